@@ -1,0 +1,34 @@
+# Two commands on a fresh machine:
+#   make demo   — bootstrap .venv, build the demo corpus, run the main job into runs/demo/
+#   make test   — bootstrap .venv, run the test suite
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+# Extra pip arguments, e.g. PIP_ARGS="--extra-index-url https://download.pytorch.org/whl/cpu"
+PIP_ARGS ?=
+STAMP := $(VENV)/.bootstrapped
+PYTEST_ARGS ?=
+
+.PHONY: demo test bootstrap bench clean-venv
+
+bootstrap: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -c constraints.txt $(PIP_ARGS) -e '.[test]'
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m analysis run --manifest demo --out runs/demo --archive-existing
+
+test: $(STAMP)
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	$(PY) bench/bench_prosody.py
+	$(PY) bench/bench_hmm.py
+	$(PY) bench/bench_pipeline.py
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,27 @@
+"""Corpora: YAML manifests of one speaker's recordings, their loaders, and the demo speaker.
+
+Public names (imported lazily so that each submodule stays independent):
+
+- :func:`load_manifest`, :class:`Corpus`, :class:`Recording` — :mod:`analysis.corpus.manifest`
+- :func:`read_wav`, :func:`read_pose_csv`, :func:`write_pose_csv` — :mod:`analysis.corpus.io`
+- :func:`build_demo_corpus`, :func:`resolve_manifest` — :mod:`analysis.corpus.demo`
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "load_manifest": "manifest", "Corpus": "manifest", "Recording": "manifest",
+    "read_wav": "io", "read_pose_csv": "io", "write_pose_csv": "io",
+    "build_demo_corpus": "demo", "resolve_manifest": "demo",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        module = importlib.import_module(f"{__name__}.{_EXPORTS[name]}")
+        return getattr(module, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

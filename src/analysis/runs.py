@@ -1,0 +1,178 @@
+"""Run directories: ``runs/<name>/`` with the parameters and environment that made them.
+
+A run is never deleted and never silently overwritten:
+
+* ``new_run(name)`` refuses when ``runs/<name>`` already exists;
+* ``new_run(name, exist_ok=True)`` reuses it (files written again are replaced);
+* ``new_run(name, archive_existing=True)`` first renames the old run to
+  ``runs/<name>.<UTC timestamp>`` so that nothing already written is lost.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import platform
+import subprocess
+import sys
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from . import config
+from .errors import RunError
+
+#: Packages whose versions every run records.
+TRACKED_PACKAGES = (
+    "numpy", "scipy", "numba", "pomegranate", "torch", "praat-parselmouth",
+    "opencv-contrib-python-headless", "matplotlib", "pyvista", "papermill", "pyyaml",
+)
+
+
+@dataclass
+class Run:
+    """An open run directory.
+
+    Attributes
+    ----------
+    path : Path
+        ``runs/<name>/``.
+    """
+
+    path: Path
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    def subdir(self, name: str) -> Path:
+        """``<run>/<name>/``, created if missing."""
+        p = self.path / name
+        p.mkdir(parents=True, exist_ok=True)
+        return p
+
+    def write_json(self, relpath: str, obj: Any) -> Path:
+        """Write ``obj`` as indented, key-sorted json (byte-stable for the same input)."""
+        target = self.path / relpath
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_jsonable) + "\n")
+        self._record_step(relpath)
+        return target
+
+    def _record_step(self, relpath: str) -> None:
+        index = self.path / "outputs.json"
+        entries = json.loads(index.read_text()) if index.is_file() else []
+        if relpath not in entries:
+            entries.append(relpath)
+            index.write_text(json.dumps(sorted(entries), indent=2) + "\n")
+
+    def record(self, relpath: str) -> None:
+        """Note that ``relpath`` (written by the caller) is one of the run's outputs."""
+        self._record_step(relpath)
+
+
+def _jsonable(obj: Any) -> Any:
+    try:
+        import numpy as np
+        if isinstance(obj, np.generic):
+            return obj.item()
+        if isinstance(obj, np.ndarray):
+            return obj.tolist()
+    except ImportError:  # pragma: no cover
+        pass
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"cannot write {type(obj).__name__} to json")
+
+
+def _git_commit(root: Path) -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                             text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def environment_info(seed: int | None = None) -> dict:
+    """Package versions, Python, platform, git commit and seed."""
+    versions = {}
+    for pkg in TRACKED_PACKAGES:
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = None
+    return {
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "packages": versions,
+        "git_commit": _git_commit(config.project_root()),
+        "seed": seed,
+    }
+
+
+def run_path(name: str | Path, root: Path | None = None) -> Path:
+    """Where run ``name`` lives: a bare name goes under :func:`analysis.config.runs_dir`."""
+    p = Path(name)
+    if p.is_absolute() or len(p.parts) > 1:
+        return p.resolve()
+    return (root or config.runs_dir()) / p
+
+
+def new_run(name: str | Path, params: Mapping[str, Any] | None = None, *, seed: int | None = None,
+            exist_ok: bool = False, archive_existing: bool = False,
+            root: Path | None = None) -> Run:
+    """Create (or, if told to, reuse or archive) a run directory.
+
+    Parameters
+    ----------
+    name : str or Path
+        A bare name (``"demo"`` → ``runs/demo``) or a path.
+    params : mapping, optional
+        Written to ``params.yaml``.
+    seed : int, optional
+        Recorded in ``environment.json``.
+    exist_ok : bool
+        Reuse an existing run directory (files written again are replaced).
+    archive_existing : bool
+        Rename an existing run to ``<name>.<timestamp>`` first.
+
+    Raises
+    ------
+    RunError
+        The run exists and neither ``exist_ok`` nor ``archive_existing`` was given.
+    """
+    path = run_path(name, root)
+    if path.exists():
+        if not path.is_dir():
+            raise RunError(f"run path {path} exists and is not a directory: choose another --out")
+        if archive_existing:
+            stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+            target = path.with_name(f"{path.name}.{stamp}")
+            n = 1
+            while target.exists():
+                target = path.with_name(f"{path.name}.{stamp}-{n}")
+                n += 1
+            path.rename(target)
+        elif not exist_ok:
+            raise RunError(
+                f"run directory {path} already exists: pass a new name, or exist_ok=True "
+                "(CLI: --force) to write into it, or archive_existing=True (CLI: --archive-existing) "
+                "to keep it under a timestamped name")
+    path.mkdir(parents=True, exist_ok=True)
+    run = Run(path)
+    (path / "params.yaml").write_text(yaml.safe_dump(dict(params or {}), sort_keys=True))
+    (path / "environment.json").write_text(
+        json.dumps(environment_info(seed), indent=2, sort_keys=True) + "\n")
+    return run
+
+
+def open_run(name: str | Path, root: Path | None = None) -> Run:
+    """Open an existing run (e.g. from a notebook given ``run_dir``), creating it if missing."""
+    path = run_path(name, root)
+    path.mkdir(parents=True, exist_ok=True)
+    return Run(path)
