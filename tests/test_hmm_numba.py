@@ -1,0 +1,151 @@
+"""The numba backend against brute-force enumeration of all state paths (dynamax-style oracle)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from analysis.errors import ModelError
+from analysis.hmm.backends import get_backend
+from analysis.hmm.topology import ParallelTopology
+
+nb = get_backend("numba")
+
+
+def _random_model(rng, M, N):
+    topo = ParallelTopology(M, N)
+    selfloop = rng.uniform(0.2, 0.8, topo.n_total)
+    entry = rng.dirichlet(np.ones(M))
+    return topo, selfloop, entry
+
+
+def _enumerate(log_b, start, A, end):
+    """All K^T paths: returns (log Σ P, best log P, best path, posterior gamma, xi dense)."""
+    T, K = log_b.shape
+    paths = np.array(list(itertools.product(range(K), repeat=T)))
+    with np.errstate(divide="ignore"):
+        lp = np.log(start[paths[:, 0]]) + np.log(end[paths[:, -1]])
+        lp = lp + log_b[np.arange(T)[None, :], paths].sum(axis=1)
+        for t in range(1, T):
+            lp = lp + np.log(A[paths[:, t - 1], paths[:, t]])
+    finite = np.isfinite(lp)
+    top = lp[finite].max()
+    w = np.exp(lp - top)
+    total = top + np.log(w.sum())
+    post = w / w.sum()
+    gamma = np.zeros((T, K))
+    for t in range(T):
+        np.add.at(gamma[t], paths[:, t], post)
+    xi = np.zeros((K, K))
+    for t in range(1, T):
+        np.add.at(xi, (paths[:, t - 1], paths[:, t]), post)
+    best = int(np.argmax(lp))
+    return total, lp[best], paths[best], gamma, xi
+
+
+@pytest.mark.parametrize("T", [2, 3, 5, 8])
+def test_forward_backward_and_viterbi_match_enumeration(rng, T):
+    topo, selfloop, entry = _random_model(rng, 2, 2)
+    src, dst = topo.edges
+    log_a, log_start, log_end = topo.log_edge_probs(selfloop, entry)
+    a, start, end = topo.edge_probs(selfloop, entry)
+    A = topo.dense_transmat(selfloop, entry)
+    log_b = rng.normal(0.0, 2.0, (T, topo.n_total))
+    total, best_lp, best_path, gamma_ref, xi_ref = _enumerate(log_b, start, A, end)
+
+    log_lik, gamma, xi = nb.forward_backward(log_b, src, dst, log_a, log_start, log_end)
+    assert log_lik == pytest.approx(total, abs=1e-10)
+    np.testing.assert_allclose(gamma, gamma_ref, atol=1e-12)
+    xi_dense = np.zeros_like(xi_ref)
+    np.add.at(xi_dense, (src, dst), xi)
+    np.testing.assert_allclose(xi_dense, xi_ref, atol=1e-12)
+
+    log_prob, path = nb.viterbi(log_b, src, dst, log_a, log_start, log_end)
+    assert log_prob == pytest.approx(best_lp, abs=1e-10)
+    np.testing.assert_array_equal(path, best_path)
+
+
+def test_wide_emission_range_does_not_underflow(rng):
+    """Frames where the best-fitting state is unreachable (log_b gap ~ 5000) keep a finite likelihood."""
+    topo, selfloop, entry = _random_model(rng, 2, 3)
+    src, dst = topo.edges
+    log_a, log_start, log_end = topo.log_edge_probs(selfloop, entry)
+    T = 6
+    log_b = rng.normal(0.0, 1.0, (T, topo.n_total))
+    log_b[0, 1] = 5000.0  # state 1 cannot be occupied at frame 0
+    log_b[1:, :] -= 3000.0
+    ll, gamma, _ = nb.forward_backward(log_b, src, dst, log_a, log_start, log_end)
+    # log-domain reference forward pass (no scaling at all)
+    A = topo.dense_transmat(selfloop, entry)
+    with np.errstate(divide="ignore"):
+        logA = np.log(A)
+    la = log_start + log_b[0]
+    for t in range(1, T):
+        la = np.logaddexp.reduce(la[:, None] + logA, axis=0) + log_b[t]
+    ll_ref = np.logaddexp.reduce(la + log_end)
+    assert np.isfinite(ll)
+    assert ll == pytest.approx(ll_ref, rel=1e-12)
+    np.testing.assert_allclose(gamma.sum(axis=1), 1.0, atol=1e-12)
+    assert gamma[0, 1] == 0.0
+
+
+def test_categorical_impossible_emissions(rng):
+    """-inf emissions (zero-probability symbols) are handled exactly."""
+    topo, selfloop, entry = _random_model(rng, 2, 2)
+    src, dst = topo.edges
+    log_a, log_start, log_end = topo.log_edge_probs(selfloop, entry)
+    A = topo.dense_transmat(selfloop, entry)
+    a, start, end = topo.edge_probs(selfloop, entry)
+    log_b = rng.normal(0.0, 1.0, (6, 4))
+    log_b[2, [0, 3]] = -np.inf
+    total, best_lp, best_path, _, _ = _enumerate(log_b, start, A, end)
+    assert nb.forward_backward(log_b, src, dst, log_a, log_start, log_end)[0] == pytest.approx(total, abs=1e-10)
+    lp, path = nb.viterbi(log_b, src, dst, log_a, log_start, log_end)
+    assert lp == pytest.approx(best_lp, abs=1e-10)
+    np.testing.assert_array_equal(path, best_path)
+
+
+def test_too_short_sequence_raises(rng):
+    topo, selfloop, entry = _random_model(rng, 2, 4)
+    src, dst = topo.edges
+    args = topo.log_edge_probs(selfloop, entry)
+    log_b = np.zeros((3, topo.n_total))
+    with pytest.raises(ModelError, match="zero probability"):
+        nb.forward_backward(log_b, src, dst, *args)
+    with pytest.raises(ModelError, match="zero probability"):
+        nb.viterbi(log_b, src, dst, *args)
+    # exactly N frames is possible
+    ll, gamma, _ = nb.forward_backward(np.zeros((4, topo.n_total)), src, dst, *args)
+    np.testing.assert_allclose(gamma.sum(axis=1), 1.0)
+
+
+def test_bad_arrays_raise():
+    topo = ParallelTopology(2, 2)
+    src, dst = topo.edges
+    args = topo.log_edge_probs(np.full(4, 0.5), np.full(2, 0.5))
+    with pytest.raises(ModelError, match="NaN"):
+        nb.forward_backward(np.full((3, 4), np.nan), src, dst, *args)
+    with pytest.raises(ModelError, match="shape"):
+        nb.forward_backward(np.zeros((3, 5)), src, dst, *args)
+
+
+def test_mass_on_badly_fitting_states_uses_exact_shift():
+    """Frame 0: the best-fitting state has prior 1e-250, the likely one fits 1000 nats worse."""
+    topo = ParallelTopology(2, 2)
+    src, dst = topo.edges
+    selfloop = np.full(4, 0.5)
+    entry = np.array([1e-250, 1.0])
+    log_a, log_start, log_end = topo.log_edge_probs(selfloop, entry)
+    log_b = np.zeros((4, 4))
+    log_b[0] = [0.0, 0.0, -1000.0, -1000.0]
+    ll, gamma, _ = nb.forward_backward(log_b, src, dst, log_a, log_start, log_end)
+    A = topo.dense_transmat(selfloop, entry)
+    with np.errstate(divide="ignore"):
+        logA = np.log(A)
+    la = log_start + log_b[0]
+    for t in range(1, 4):
+        la = np.logaddexp.reduce(la[:, None] + logA, axis=0) + log_b[t]
+    assert ll == pytest.approx(np.logaddexp.reduce(la + log_end), rel=1e-12)
+    assert gamma[0, 0] == pytest.approx(1.0)
