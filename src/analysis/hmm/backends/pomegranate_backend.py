@@ -4,8 +4,9 @@ Implements the backend interface of :mod:`analysis.hmm.backends` (one sequence, 
 the log domain, transitions as an edge list) on pomegranate's dense recursions:
 
 * the edge list becomes a dense K×K **log** transition matrix whose structural zeros are ``-inf``;
-  duplicated edges (the same ``src → dst`` listed twice) are merged by ``logaddexp``, i.e. treated as
-  one transition whose probability is their sum;
+  duplicated edges (the same ``src → dst`` listed twice) are merged by ``logaddexp`` (one transition
+  whose probability is their sum) for forward-backward, whose ξ is still reported per listed edge,
+  and by ``max`` for Viterbi (parallel edges are distinct paths there);
 * ``log_start`` and ``log_end`` are written into the model's ``starts`` / ``ends`` **log** tensors
   as given. pomegranate 1.1 re-normalises ``ends`` together with each transition row in
   ``from_summaries`` (its M-step) and checks ``0 ≤ ends ≤ 1`` in the constructor; we never call its
@@ -132,10 +133,14 @@ def _validate(log_b, src, dst, log_a, log_start, log_end):
     return log_b, src, dst, log_a, log_start, log_end
 
 
-def _dense_log_transitions(n_states, src, dst, log_a):
-    """K×K log transition matrix, -inf at structural zeros, duplicate edges merged by logaddexp."""
+def _dense_log_transitions(n_states, src, dst, log_a, merge=np.logaddexp):
+    """K×K log transition matrix, -inf at structural zeros, duplicate edges combined by ``merge``.
+
+    ``np.logaddexp`` (sum of the parallel edges' probabilities) for the forward-backward sums;
+    ``np.maximum`` (the best of them) for Viterbi, where parallel edges are distinct paths.
+    """
     dense = np.full((n_states, n_states), -np.inf)
-    np.logaddexp.at(dense, (src, dst), log_a)
+    merge.at(dense, (src, dst), log_a)
     return dense
 
 
@@ -229,7 +234,7 @@ def forward_backward(log_b, src, dst, log_a, log_start, log_end):
         if n_frames > 1 and src.size:
             src_t = torch.as_tensor(src, device=device)
             dst_t = torch.as_tensor(dst, device=device)
-            edge_t = model.edges[src_t, dst_t]
+            edge_t = torch.as_tensor(log_a, device=device)  # per listed edge, duplicates apart
             after = b[1:] + emissions[0, 1:]  # (T-1, K): log P(x_{t+1}, x_{t+2}.., end | s_{t+1})
             step = max(1, _CHUNK_ELEMENTS // src.size)
             for lo in range(0, n_frames - 1, step):
@@ -249,6 +254,10 @@ def viterbi(log_b, src, dst, log_a, log_start, log_end):
     (start + transitions + emissions + end) under the same parameters, i.e. the maximum that
     pomegranate's recursion selected. Ties between equally probable paths are broken by
     pomegranate's ``torch.max`` and may differ from other backends.
+
+    Parallel edges (the same ``src → dst`` listed twice, as the §3.1 topology has for N = 1: a
+    self-loop and a re-entry into the same branch) are distinct paths here, as distinct segmentations
+    are in eq. 4: the best of them is taken, not their sum (which :func:`forward_backward` uses).
 
     Parameters
     ----------
@@ -271,7 +280,7 @@ def viterbi(log_b, src, dst, log_a, log_start, log_end):
     n_frames, n_states = log_b.shape
     if n_frames > 1 and src.size == 0:
         raise _no_path_error(n_frames)
-    dense = _dense_log_transitions(n_states, src, dst, log_a)
+    dense = _dense_log_transitions(n_states, src, dst, log_a, merge=np.maximum)
     torch = _torch()
     device = torch_device()
     with float64_default(), torch.no_grad():
