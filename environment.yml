@@ -1,0 +1,31 @@
+# Conda route (alternative to `make test` / `make demo`, which use a stdlib venv + pip):
+#   conda env create -f environment.yml && conda activate prosody-head-gesture
+# Keep in step with pyproject.toml: tests/test_environment.py checks that both name the
+# same dependencies with the same version bounds.
+name: prosody-head-gesture
+channels:
+  - conda-forge
+  - nodefaults
+dependencies:
+  - python=3.11
+  - pip
+  # runtime ([project] dependencies)
+  - numpy >=1.24
+  - scipy >=1.10
+  - numba >=0.58
+  - pomegranate >=1.0,<2
+  - pytorch-cpu            # CPU-only torch, needed by pomegranate (pip pins it in constraints.txt)
+  - praat-parselmouth >=0.4.3
+  - matplotlib >=3.7
+  - pyvista >=0.42
+  - papermill >=2.5
+  - ipykernel >=6.25
+  - pyyaml >=6.0
+  - tqdm >=4.65
+  # tests ([project.optional-dependencies] test)
+  - pytest >=7.4
+  - hmmlearn >=0.3.2
+  - pip:
+      # not on conda-forge under this name (conda-forge's opencv is a different build)
+      - opencv-contrib-python-headless>=4.8
+      - -e .
