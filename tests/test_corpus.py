@@ -550,3 +550,32 @@ def test_real_data_round_trip(shared_data, tmp_path):
         assert audio.size == rec.audio_info.n_frames and np.abs(audio).max() <= 1.0
         assert 0.001 < audio.std() < 0.5  # real speech, not silence or noise at full scale
         assert angles.shape[1] == 3 and 0.3 < angles.std(axis=0).max() < 20  # degrees
+
+
+# --------------------------------------------------------------------------- documentation
+
+def test_readme_example_manifest_loads(tmp_path):
+    """The example in data_manifests/README.md is a valid manifest once its files exist."""
+    from analysis import config
+
+    text = (config.manifests_dir() / "README.md").read_text()
+    doc = yaml.safe_load(re.search(r"```yaml\n(.*?)```", text, re.S).group(1))
+    for i, rec in enumerate(doc["recordings"]):
+        audio = rec["audio"] if isinstance(rec["audio"], dict) else {"path": rec["audio"]}
+        if os.path.isabs(audio["path"]):
+            audio["path"] = str(tmp_path / "elsewhere" / Path(audio["path"]).name)
+        apath = tmp_path / audio["path"]
+        write_wav_int16(apath, tone(2 * SR, i))
+        if "sha256" in audio:
+            audio["sha256"] = sha256_file(apath)
+        rec["audio"] = audio
+        if "pose" in rec:
+            pose = rec["pose"] if isinstance(rec["pose"], dict) else {"path": rec["pose"]}
+            write_pose_csv(tmp_path / pose["path"], pose_angles(2 * FPS, i), FPS)
+            if "sha256" in pose:
+                pose["sha256"] = sha256_file(tmp_path / pose["path"])
+    path = tmp_path / "my-speaker.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    corpus = load_manifest(path)
+    assert [len(corpus.train), len(corpus.test), len(corpus.synth)] == [3, 1, 1]
+    assert corpus["story3"].pose_format == "csv"
