@@ -579,3 +579,33 @@ def test_readme_example_manifest_loads(tmp_path):
     corpus = load_manifest(path)
     assert [len(corpus.train), len(corpus.test), len(corpus.synth)] == [3, 1, 1]
     assert corpus["story3"].pose_format == "csv"
+
+
+def _extensible_wav(path: Path, samples: np.ndarray, sr: int, bits: int) -> Path:
+    """A WAVE_FORMAT_EXTENSIBLE (0xFFFE) PCM file, as many recorders write (stdlib 3.11
+    `wave` cannot open it)."""
+    import struct
+
+    samples = np.asarray(samples, dtype=np.int64)
+    width = bits // 8
+    ch = 1 if samples.ndim == 1 else samples.shape[1]
+    data = b"".join(int(v).to_bytes(width, "little", signed=True) for v in samples.ravel())
+    guid = struct.pack("<IHH8s", 1, 0, 0x10, bytes.fromhex("800000aa00389b71"))
+    fmt = struct.pack("<HHIIHHHHI", 0xFFFE, ch, sr, sr * ch * width, ch * width, bits, 22,
+                      bits, (1 << ch) - 1) + guid
+    body = b"WAVE" + b"fmt " + struct.pack("<I", len(fmt)) + fmt + b"data" + \
+        struct.pack("<I", len(data)) + data
+    path.write_bytes(b"RIFF" + struct.pack("<I", len(body)) + body)
+    return path
+
+
+@pytest.mark.parametrize("bits", [16, 24])
+def test_extensible_wav(tmp_path, bits):
+    full = 2 ** (bits - 1)
+    x = np.array([[0, 0], [full // 2, -full // 2], [-full, full - 1], [full // 4, 0]])
+    path = _extensible_wav(tmp_path / "ext.wav", x, 48000, bits)
+    assert wav_info(path)[:3] == (4, 48000, 2)
+    # decode without resampling, to check values exactly: the mix-down is the channel mean
+    y, sr, notes = read_wav(path, target_sr=48000)
+    np.testing.assert_allclose(y, x.mean(axis=1) / full, atol=1e-12)
+    assert notes == ["ext.wav: mixed down 2 channels to mono (channel mean)"]

@@ -97,7 +97,13 @@ def _scipy_info(path: Path, first_error: Exception) -> WavInfo:
     from scipy.io import wavfile
 
     try:
-        sr, data = wavfile.read(str(path), mmap=True)
+        try:
+            sr, data = wavfile.read(str(path), mmap=True)
+        except ValueError as exc:
+            if "mmap" not in str(exc):
+                raise
+            # e.g. 24-bit WAVE_FORMAT_EXTENSIBLE: scipy cannot memory-map it, so decode.
+            sr, data = wavfile.read(str(path))
     except Exception as exc:  # scipy raises ValueError, or worse, on garbage
         raise AudioError(
             f"audio file {path} is not a readable wav file ({first_error}; {exc}); "
