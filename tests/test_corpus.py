@@ -156,6 +156,24 @@ def test_manifest_missing(tmp_path):
         load_manifest(tmp_path / "nope.yaml")
 
 
+def test_manifest_is_a_folder(tmp_path):
+    with pytest.raises(ManifestError, match="is a folder, not a file; pass the path of a corpus"):
+        load_manifest(tmp_path)
+
+
+def test_unreadable_file_with_checksum(corpus_dir, monkeypatch):
+    from analysis.corpus import manifest
+
+    def deny(path, chunk=0):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    folder, recs = corpus_dir
+    recs[1]["audio"] = {"path": "audio/story2.wav", "sha256": "0" * 64}
+    monkeypatch.setattr(manifest, "sha256_file", deny)
+    expect_error(folder, recs, "recording 'story2'.*cannot read audio file.*Permission denied.*"
+                               "check its permissions")
+
+
 def test_yaml_does_not_parse(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("name: x\nrecordings: [\n  - id: a\n")

@@ -303,7 +303,8 @@ def load_manifest(path: str | os.PathLike) -> Corpus:
 
     mpath = Path(path).expanduser().resolve()
     if not mpath.is_file():
-        raise ManifestError(f"manifest {mpath} does not exist; pass the path of a corpus .yaml "
+        what = "is a folder, not a file" if mpath.is_dir() else "does not exist"
+        raise ManifestError(f"manifest {mpath} {what}; pass the path of a corpus .yaml "
                             "(see data_manifests/README.md)")
     try:
         doc = yaml.safe_load(mpath.read_text(encoding="utf-8"))
@@ -397,7 +398,12 @@ def _check_file(path: Path, sha: str | None, what: str, rid: str,
                           "resolve against the manifest's folder) or add the file")
         return False
     if sha is not None:
-        actual = sha256_file(path)
+        try:
+            actual = sha256_file(path)
+        except OSError as exc:
+            problems.add(rid, f"cannot read {what} file {path} to check its sha256: {exc}; "
+                              "check its permissions")
+            return False
         if actual != sha.lower():
             problems.add(rid, f"{what} file {path} has sha256 {actual}, but the manifest "
                               f"expects {sha.lower()}; the file changed or is the wrong one: "
