@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
+from scipy.linalg import solve_triangular
 
 from ..errors import ParameterError
 
@@ -139,7 +140,7 @@ def mahalanobis(orig, synth, cov=None) -> float:
             "may be constant — pass cov= (e.g. the training-set covariance)"
         )
     L = np.linalg.cholesky(C)
-    z = np.linalg.solve(L, (a - b).T)  # L z = d  ⇒  ‖z‖² = dᵀ C⁻¹ d
+    z = solve_triangular(L, (a - b).T, lower=True)  # L z = d  ⇒  ‖z‖² = dᵀ C⁻¹ d
     return float(np.mean(np.sqrt(np.sum(z * z, axis=0))))
 
 

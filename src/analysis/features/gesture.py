@@ -55,7 +55,7 @@ def deltas(x) -> np.ndarray:
 
     Parameters
     ----------
-    x : array_like, shape (n_frames, ...) 
+    x : array_like, shape (n_frames, ...)
 
     Returns
     -------
