@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import doctest
 import itertools
 import json
 
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 
 from analysis.errors import AnalysisWarning, ModelError
+from analysis.hmm import iohmm
 from analysis.hmm.iohmm import IOHMM
 
 
@@ -446,3 +448,7 @@ def test_zero_probability_outputs_raise_with_a_fix():
     assert m.score([0, 1], [0, 1]) == pytest.approx(0.0)
     with pytest.raises(ModelError, match="probability zero.*pseudocount > 0"):
         m.score([0, 1], [1, 1])
+
+
+def test_module_doctest():
+    assert doctest.testmod(iohmm).failed == 0

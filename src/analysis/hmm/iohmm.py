@@ -72,8 +72,6 @@ import json
 import math
 import warnings
 from pathlib import Path
-from typing import Sequence
-
 import numpy as np
 from numba import njit
 
@@ -396,7 +394,8 @@ class IOHMM:
         Maximum number of EM iterations (M-steps) per restart.
     tol : float, default 1e-4
         Stop when the penalised log-likelihood (summed over all training frames, nats) improves
-        by less than ``tol`` (absolute, hmmlearn's convention).
+        by less than ``tol`` (absolute, hmmlearn's convention).  On paper-scale data (~40k frames,
+        K = 24) 100 iterations usually end before this tolerance: check ``converged_``.
     n_init : int, default 3
         Random restarts; the one with the highest final penalised log-likelihood is kept.
     output_depends_on_input : bool, default True
