@@ -42,10 +42,12 @@ filter* ``P(s_t | u_1..T) = P(s_t | u_1..t)``, computed by ``p_t = p_{t-1} · A[
 
 * ``method="filter"`` (default): ``ŷ_t = argmax_y Σ_s P(s_t = s | u_1..t) P(y | s, u_t)``, i.e. the
   per-frame maximum of the exact output marginal ``P(y_t | u_1..T)`` (:meth:`IOHMM.predict_proba`).
-  This is the default because Li & Shum synthesise the output as the maximum-likelihood estimate
-  given the input sequence, with the state sequence marginalised rather than fixed to one path; for
-  discrete outputs, the frame-wise maximiser of ``P(y_t | U)`` is the estimate that maximises the
-  expected number of correct frames.
+  This is the default because Li & Shum synthesise "the output sequence by maximum likelihood
+  estimation given the input sequence" (their abstract; we could not consult the full text), i.e.
+  with the state sequence marginalised rather than fixed to one path; for discrete outputs the
+  frame-wise maximiser of ``P(y_t | U)`` is the estimate that maximises the expected number of
+  correct frames (the exact joint ``argmax_Y P(Y | U)`` is a max-of-sums with no exact polynomial
+  recursion).
 * ``method="viterbi"``: the most probable state path of the input-driven chain,
   ``argmax_s P(s_1..T | u_1..T)`` (outputs marginalised, so emissions do not enter), then on that
   path ``ŷ_t = argmax_y P(y | s_t, u_t)``.  This mirrors the paper's synthesis step iii for Γ_gp
