@@ -1,0 +1,187 @@
+"""Figures for the notebooks. Every function returns a :class:`matplotlib.figure.Figure`.
+
+Figures are built with the object-oriented API (``matplotlib.figure.Figure``, no
+``pyplot``), so they work headless (Agg) and never pile up in pyplot's global state; in a
+notebook the returned figure displays itself, and ``fig.savefig(path)`` writes it.
+
+Corpus plots (notebook 00): :func:`plot_waveform`, :func:`plot_pose_angles`, and the helper
+:func:`shade_labels` that shades a frame-label stream behind any time axis.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+
+from .errors import ParameterError
+
+__all__ = ["shade_labels", "plot_waveform", "plot_pose_angles", "label_runs"]
+
+#: Colours of label values 0, 1, 2, … (cycled), from matplotlib's qualitative ``tab10``.
+LABEL_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
+                "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+
+
+def label_runs(labels) -> np.ndarray:
+    """Runs of equal consecutive labels.
+
+    Parameters
+    ----------
+    labels : array_like of int, shape (n_frames,)
+
+    Returns
+    -------
+    ndarray, shape (n_runs, 3), int
+        ``[start, stop, label]`` with ``stop`` exclusive.
+
+    Examples
+    --------
+    >>> label_runs([0, 0, 2, 2, 2, 1]).tolist()
+    [[0, 2, 0], [2, 5, 2], [5, 6, 1]]
+    """
+    lab = np.asarray(labels)
+    if lab.ndim != 1:
+        raise ParameterError(f"labels must be 1-D (one label per frame), got shape {lab.shape}")
+    if lab.size == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    cut = np.flatnonzero(lab[1:] != lab[:-1]) + 1
+    starts = np.concatenate([[0], cut])
+    stops = np.concatenate([cut, [lab.size]])
+    return np.stack([starts, stops, lab[starts]], axis=1).astype(np.int64)
+
+
+def shade_labels(ax, labels, rate: float, names: Sequence[str] | None = None, *,
+                 alpha: float = 0.18, legend: bool = True) -> None:
+    """Shade the time axis of ``ax`` by a frame-label stream.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+        Its x axis is time in seconds.
+    labels : array_like of int, shape (n_frames,)
+        Label of frame ``k``, which covers ``[k / rate, (k + 1) / rate)`` seconds.
+    rate : float
+        Label frame rate in Hz (30 for the gesture-rate labels).
+    names : sequence of str, optional
+        Name of each label value, for the legend.
+    alpha : float
+        Opacity of the shading.
+    legend : bool
+        Add a legend entry per label value present.
+    """
+    if not rate > 0:
+        raise ParameterError(f"rate={rate!r} must be a positive frame rate in Hz")
+    runs = label_runs(labels)
+    for start, stop, lab in runs:
+        ax.axvspan(start / rate, stop / rate, color=LABEL_COLORS[int(lab) % len(LABEL_COLORS)],
+                   alpha=alpha, lw=0)
+    if legend and runs.size:
+        present = sorted({int(v) for v in runs[:, 2]})
+        handles = [Patch(color=LABEL_COLORS[v % len(LABEL_COLORS)], alpha=min(1.0, 3 * alpha),
+                         label=names[v] if names is not None and v < len(names) else str(v))
+                   for v in present]
+        ax.legend(handles=handles, loc="upper right", fontsize="small", ncol=len(handles),
+                  framealpha=0.8)
+
+
+def plot_waveform(audio, sr: int, *, labels=None, label_rate: float = 30.0,
+                  label_names: Sequence[str] | None = None, f0=None, f0_rate: float = 100.0,
+                  title: str | None = None, max_points: int = 20000) -> Figure:
+    """Audio waveform, optionally with a shaded label stream and an F0 track.
+
+    Parameters
+    ----------
+    audio : array_like, shape (n_samples,)
+        Mono samples, full scale ±1.
+    sr : int
+        Sample rate, Hz.
+    labels : array_like of int, shape (n_frames,), optional
+        E.g. the planted prosody labels at ``label_rate``.
+    label_rate : float
+        Frame rate of ``labels`` (Hz).
+    label_names : sequence of str, optional
+        Legend names of the label values.
+    f0 : array_like, shape (n_f0,), optional
+        F0 in Hz at ``f0_rate`` (0 = unvoiced, not drawn), on a second y axis.
+    f0_rate : float
+        Frame rate of ``f0`` (Hz).
+    title : str, optional
+    max_points : int
+        The waveform is drawn as a min/max envelope over at most this many bins.
+
+    Returns
+    -------
+    Figure
+    """
+    x = np.asarray(audio, dtype=np.float64)
+    if x.ndim != 1 or x.size == 0:
+        raise ParameterError(f"audio must be a non-empty 1-D array, got shape {x.shape}")
+    if not sr > 0:
+        raise ParameterError(f"sr={sr!r} must be a positive sample rate in Hz")
+    fig = Figure(figsize=(11, 3.2), layout="constrained")
+    ax = fig.add_subplot()
+    n_bins = min(max_points, x.size)
+    edges = np.linspace(0, x.size, n_bins + 1).astype(np.int64)
+    edges = np.unique(edges)
+    lo = np.minimum.reduceat(x, edges[:-1])
+    hi = np.maximum.reduceat(x, edges[:-1])
+    t = edges[:-1] / sr
+    ax.fill_between(t, lo, hi, color="0.25", lw=0.4, step="post")
+    ax.set_xlim(0, x.size / sr)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("amplitude (full scale)")
+    if labels is not None:
+        shade_labels(ax, labels, label_rate, label_names)
+    if f0 is not None:
+        f = np.asarray(f0, dtype=np.float64)
+        ax2 = ax.twinx()
+        tf = np.arange(f.size) / f0_rate
+        ax2.plot(tf, np.where(f > 0, f, np.nan), color="crimson", lw=1.2, label="F0")
+        ax2.set_ylabel("F0 (Hz)", color="crimson")
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def plot_pose_angles(angles, fps: float, *, labels=None, label_names: Sequence[str] | None = None,
+                     title: str | None = None) -> Figure:
+    """Head Euler angles, one panel each, optionally with a shaded label stream.
+
+    Parameters
+    ----------
+    angles : array_like, shape (n_frames, 3), degrees
+        [pitch, yaw, roll] (about x, y, z).
+    fps : float
+        Frame rate, Hz.
+    labels : array_like of int, shape (n_frames,), optional
+        E.g. the planted gesture labels (same frame rate).
+    label_names : sequence of str, optional
+    title : str, optional
+
+    Returns
+    -------
+    Figure
+    """
+    a = np.asarray(angles, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] == 0:
+        raise ParameterError(f"angles must have shape (n_frames, 3) [pitch, yaw, roll], "
+                             f"got {a.shape}")
+    if not fps > 0:
+        raise ParameterError(f"fps={fps!r} must be a positive frame rate in Hz")
+    fig = Figure(figsize=(11, 5.5), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    t = np.arange(a.shape[0]) / fps
+    for i, (ax, name) in enumerate(zip(axes, ("pitch (x)", "yaw (y)", "roll (z)"))):
+        ax.plot(t, a[:, i], color="k", lw=1.0)
+        ax.axhline(0.0, color="0.6", lw=0.6)
+        ax.set_ylabel(f"{name} (°)")
+        if labels is not None:
+            shade_labels(ax, labels, fps, label_names, legend=(i == 0))
+    axes[-1].set_xlim(0, a.shape[0] / fps)
+    axes[-1].set_xlabel("time (s)")
+    if title:
+        axes[0].set_title(title)
+    return fig
