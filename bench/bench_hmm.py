@@ -1,0 +1,331 @@
+"""Speed of Stage-I parallel-HMM EM at paper scale (issue 4, "Speed").
+
+Synthetic data sampled from planted parallel HMMs of the paper's sizes:
+
+* gesture model Λ_g: M = 5 branches × N = 10 states (K = 50), 6-D, full covariance,
+  3 sequences totalling ≈ 38k frames (≈ 21 min at 30 fps);
+* prosody model Λ_p: M = 5 × N = 5 (K = 25), 3-D, full covariance, ≈ 126k frames (≈ 21 min at 100 Hz).
+
+Timed, from identical starting parameters (the planted model perturbed, fixed seed):
+
+* ``ParallelHMM(backend="numba")`` and ``ParallelHMM(backend="pomegranate")`` — one EM iteration and a
+  full fit of ``--fit-iter`` iterations (see :func:`run_parallel` for how the bench starts its EM
+  from given parameters; tol = 0 there and -inf for hmmlearn, so each runs every iteration unless
+  the log-likelihood stops increasing);
+* hmmlearn ``GaussianHMM`` with the same structure (transmat with the structural zeros,
+  ``init_params=""``, ``params="stmc"``).
+
+Median of ``--repeats`` runs after a warm-up (numba compilation, torch import). pomegranate is about
+50× slower than numba, so its full fit is timed ``--pomegranate-fit-repeats`` times (default 1).
+
+Checks printed before the table (one EM E-step from the same parameters):
+
+* numba vs pomegranate log-likelihood per frame, equal to 1e-6 relative;
+* numba backend with uniform end weights (hmmlearn has no end state: ``log_end = 0``) vs hmmlearn's
+  log-likelihood, equal to 1e-6 relative. The parallel HMM itself lets a sequence end only in a
+  branch's last state with weight exit_m, so its log-likelihood differs from hmmlearn's by those end
+  terms (a few nats over ~10⁴ frames), which is why its own row shows a different LL/frame.
+
+Run ``.venv/bin/python bench/bench_hmm.py`` (≈ 15 min on 2 cores); ``--write-readme`` puts the table in
+``bench/README.md`` under ``## HMM``; ``--smoke`` runs tiny sizes to check the script.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import statistics
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from analysis.hmm.backends import get_backend
+from analysis.hmm.topology import ParallelTopology
+
+README = Path(__file__).resolve().parent / "README.md"
+SEED = 20070415
+
+
+# ----------------------------------------------------------------------------- problems
+
+
+@dataclass
+class Problem:
+    name: str
+    topology: ParallelTopology
+    X: list  # of ndarray (T_i, D)
+    means: np.ndarray  # (K, D) starting parameters, identical for every implementation
+    covars: np.ndarray  # (K, D, D)
+    selfloop: np.ndarray  # (K,)
+    entry: np.ndarray  # (M,)
+
+    @property
+    def n_frames(self) -> int:
+        return sum(len(x) for x in self.X)
+
+
+def _random_covariance(rng, n_dim, scale):
+    factor = rng.normal(0.0, scale, (n_dim, n_dim))
+    return factor @ factor.T + scale**2 * np.eye(n_dim)
+
+
+def _sample_sequence(rng, topology, selfloop, entry, means, chol, n_target):
+    """Whole-branch segments (start at a first state, end at a last state) until ≥ n_target frames."""
+    n = topology.n_states
+    states = []
+    while len(states) < n_target:
+        m = rng.choice(topology.n_branches, p=entry)
+        for k in range(m * n, (m + 1) * n):
+            stay = 1 + rng.geometric(1.0 - selfloop[k]) - 1
+            states.extend([k] * stay)
+    states = np.asarray(states)
+    noise = rng.normal(size=(len(states), means.shape[1]))
+    return means[states] + np.einsum("tij,tj->ti", chol[states], noise)
+
+
+def make_problem(name, n_branches, n_states, n_dim, lengths, rng) -> Problem:
+    """A planted parallel HMM, data sampled from it, and perturbed starting parameters."""
+    topology = ParallelTopology(n_branches, n_states)
+    k = topology.n_total
+    means = rng.normal(0.0, 2.0, (k, n_dim))
+    covars = np.stack([_random_covariance(rng, n_dim, 0.6) for _ in range(k)])
+    selfloop = rng.uniform(0.6, 0.9, k)
+    entry = rng.dirichlet(np.full(n_branches, 5.0))
+    chol = np.linalg.cholesky(covars)
+    X = [_sample_sequence(rng, topology, selfloop, entry, means, chol, n) for n in lengths]
+    return Problem(
+        name=name, topology=topology, X=X,
+        means=means + rng.normal(0.0, 0.5, means.shape),
+        covars=covars * 1.5,
+        selfloop=np.full(k, 0.75),
+        entry=np.full(n_branches, 1.0 / n_branches),
+    )
+
+
+def problems(smoke: bool, rng) -> list[Problem]:
+    if smoke:
+        return [make_problem("gesture K=50 (smoke)", 5, 10, 6, [800, 700, 700], rng),
+                make_problem("prosody K=25 (smoke)", 5, 5, 3, [1000, 1000, 1000], rng)]
+    return [make_problem("gesture K=50, 6-D full", 5, 10, 6, [12700, 12700, 12600], rng),
+            make_problem("prosody K=25, 3-D full", 5, 5, 3, [42000, 42000, 42000], rng)]
+
+
+# ----------------------------------------------------------------------------- E-step reference
+
+
+def gaussian_log_b(X, means, covars):
+    """log N(x_t; μ_k, Σ_k), shape (T, K), by Cholesky solves."""
+    chol = np.linalg.cholesky(covars)
+    out = np.empty((len(X), len(means)))
+    for k in range(len(means)):
+        z = np.linalg.solve(chol[k], (X - means[k]).T)
+        out[:, k] = -0.5 * (z * z).sum(axis=0) - np.log(np.diag(chol[k])).sum() \
+            - 0.5 * X.shape[1] * np.log(2 * np.pi)
+    return out
+
+
+def backend_log_lik(problem: Problem, backend: str, uniform_end: bool) -> float:
+    """Σ_sequences log P(X) at the starting parameters through a backend directly."""
+    src, dst = problem.topology.edges
+    log_a, log_start, log_end = problem.topology.log_edge_probs(problem.selfloop, problem.entry)
+    if uniform_end:
+        log_end = np.zeros_like(log_end)
+    fb = get_backend(backend).forward_backward
+    return sum(fb(gaussian_log_b(x, problem.means, problem.covars), src, dst, log_a, log_start, log_end)[0]
+               for x in problem.X)
+
+
+# ----------------------------------------------------------------------------- implementations
+
+
+def run_parallel(problem: Problem, backend: str, max_iter: int):
+    """``ParallelHMM`` EM from the problem's starting parameters; return (seconds, LL history).
+
+    ``ParallelHMM.fit`` always initialises itself (k-means on chunk summaries), and has no public
+    warm start, so the bench drives its EM internals with the given parameters (converted to its
+    standardised coordinates): ``max_iter == 1`` times one E-step + one M-step (what one hmmlearn
+    iteration does); otherwise ``_em`` with ``max_iter`` M-steps (and max_iter + 1 E-steps, the last
+    one scoring the final model), exactly as ``fit`` runs it after initialisation.
+    """
+    from analysis.hmm.parallel import ParallelHMM
+
+    top = problem.topology
+    model = ParallelHMM(top.n_branches, top.n_states, emission="gaussian", covariance="full",
+                        backend=backend, max_iter=max_iter, tol=0.0, n_init=1, random_state=SEED)
+    X = np.concatenate(problem.X)
+    bounds = np.concatenate([[0], np.cumsum([len(x) for x in problem.X])])
+    start = time.perf_counter()
+    model._setup_emission_data(X)
+    data = model._prepare(X)
+    mean, scale = model.feature_mean_, model.feature_scale_
+    params = {"selfloop": problem.selfloop.copy(), "entry": problem.entry.copy(),
+              "mu": (problem.means - mean) / scale, "cov": problem.covars / np.outer(scale, scale)}
+    if max_iter == 1:
+        ll, stats = model._e_step(params, data, bounds)
+        model._m_step_trans(params, stats)
+        model._m_step_emission(stats["gamma"], data)
+        history = [ll]
+    else:
+        history = model._em(params, data, bounds, np.random.default_rng(SEED))["monitor"]
+    return time.perf_counter() - start, list(history)
+
+
+def run_hmmlearn(problem: Problem, max_iter: int):
+    from hmmlearn.hmm import GaussianHMM
+
+    top = problem.topology
+    startprob = np.zeros(top.n_total)
+    startprob[top.first_states] = problem.entry
+    model = GaussianHMM(n_components=top.n_total, covariance_type="full", init_params="",
+                        params="stmc", n_iter=max_iter, tol=-np.inf, implementation="log")
+    model.startprob_ = startprob
+    model.transmat_ = top.dense_transmat(problem.selfloop, problem.entry)
+    model.means_ = problem.means.copy()
+    model.covars_ = problem.covars.copy()
+    X = np.concatenate(problem.X)
+    lengths = [len(x) for x in problem.X]
+    start = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model.fit(X, lengths)
+    return time.perf_counter() - start, list(model.monitor_.history)
+
+
+def timed(fn, repeats):
+    runs = [fn() for _ in range(repeats)]
+    return statistics.median(r[0] for r in runs), runs[0][1]
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import numba
+    import torch
+    return (f"{os.cpu_count()} cores (nproc {len(os.sched_getaffinity(0))}), {cpu}; "
+            f"Python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}, "
+            f"torch {torch.__version__}; load average at the end {os.getloadavg()[0]:.1f} "
+            "(a shared machine: other jobs ran beside the bench)")
+
+
+def write_readme(section: str) -> None:
+    text = README.read_text() if README.exists() else "# Benchmarks\n"
+    pattern = re.compile(r"^## HMM\n.*?(?=^## |\Z)", re.S | re.M)
+    if pattern.search(text):
+        text = pattern.sub(lambda _: section, text)
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    README.write_text(text)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=5, help="timed repeats (median reported)")
+    parser.add_argument("--fit-iter", type=int, default=20, help="EM iterations of a full fit")
+    parser.add_argument("--pomegranate-repeats", type=int, default=5,
+                        help="timed repeats of pomegranate's one EM iteration")
+    parser.add_argument("--pomegranate-fit-repeats", type=int, default=1,
+                        help="timed repeats of pomegranate's full fit (0: skip it, reported n/a)")
+    parser.add_argument("--smoke", action="store_true", help="tiny sizes, to check the script")
+    parser.add_argument("--write-readme", action="store_true", help="write the table to bench/README.md")
+    args = parser.parse_args(argv)
+
+    rng = np.random.default_rng(SEED)
+    rows, checks = [], []
+    for problem in problems(args.smoke, rng):
+        T = problem.n_frames
+        print(f"\n== {problem.name}: {len(problem.X)} sequences, {T} frames", flush=True)
+        # warm-up: numba compilation (cached), torch/pomegranate import
+        short = Problem(problem.name, problem.topology, [x[:500] for x in problem.X[:1]], problem.means,
+                        problem.covars, problem.selfloop, problem.entry)
+        for backend in ("numba", "pomegranate"):
+            run_parallel(short, backend, 1)
+        run_hmmlearn(short, 1)
+
+        # identical starting parameters: E-step log-likelihoods must agree
+        ll_numba = backend_log_lik(problem, "numba", uniform_end=False)
+        ll_pome = backend_log_lik(problem, "pomegranate", uniform_end=False)
+        ll_uniform = backend_log_lik(problem, "numba", uniform_end=True)
+        print("  E-step checks computed", flush=True)
+        results = {}
+        for label, fn, reps in [
+            ("numba", lambda it: run_parallel(problem, "numba", it), (args.repeats, args.repeats)),
+            ("pomegranate", lambda it: run_parallel(problem, "pomegranate", it),
+             (args.pomegranate_repeats, args.pomegranate_fit_repeats)),
+            ("hmmlearn", lambda it: run_hmmlearn(problem, it), (args.repeats, args.repeats)),
+        ]:
+            one, hist1 = timed(lambda: fn(1), reps[0])
+            if reps[1] > 0:
+                full, hist = timed(lambda: fn(args.fit_iter), reps[1])
+            else:
+                full, hist = float("nan"), [float("nan")]
+            results[label] = (one, full, hist1[0], hist[-1])
+            print(f"  {label:12s} 1 iter {one:8.3f} s   {args.fit_iter} iter {full:8.2f} s   "
+                  f"LL/frame start {hist1[0] / T:.6f} final {hist[-1] / T:.6f} "
+                  f"({len(hist) - 1} M-steps)", flush=True)
+
+        def rel(a, b):
+            return abs(a - b) / abs(b)
+
+        for what, a, b in [
+            ("ParallelHMM numba vs backend E-step", results["numba"][2], ll_numba),
+            ("ParallelHMM numba vs pomegranate", results["numba"][2], results["pomegranate"][2]),
+            ("backend numba vs pomegranate", ll_numba, ll_pome),
+            ("numba (log_end = 0) vs hmmlearn", ll_uniform, results["hmmlearn"][2]),
+        ]:
+            ok = rel(a, b) <= 1e-6
+            checks.append(f"{problem.name}: {what}: {a / T:.9f} vs {b / T:.9f} LL/frame, "
+                          f"rel diff {rel(a, b):.1e} {'OK' if ok else 'FAIL'}")
+            print("  check " + checks[-1], flush=True)
+        speedup = results["hmmlearn"][0] / results["numba"][0]
+        for label in ("numba", "pomegranate", "hmmlearn"):
+            one, full, ll0, ll_end = results[label]
+            full_s = "n/a" if np.isnan(full) else f"{full:.2f}"
+            end_s = "n/a" if np.isnan(ll_end) else f"{ll_end / T:.6f}"
+            rows.append(f"| {problem.name} | {T} | {label} | {one:.3f} | {full_s} | "
+                        f"{ll0 / T:.6f} | {end_s} | "
+                        f"{results['hmmlearn'][0] / one:.1f}× |")
+        print(f"  numba speed-up per EM iteration vs hmmlearn: {speedup:.1f}×", flush=True)
+
+    header = ("| model | frames | implementation | 1 EM iter (s) | "
+              f"{args.fit_iter} EM iter (s) | LL/frame at start | LL/frame after fit | "
+              "speed-up vs hmmlearn (1 iter) |\n|---|---|---|---|---|---|---|---|")
+    table = header + "\n" + "\n".join(rows)
+    print("\n" + table)
+    section = (
+        "## HMM\n\n"
+        "`bench/bench_hmm.py` (issue 4, \"Speed\"): Stage-I parallel HMM EM on synthetic data of the "
+        "paper's sizes, all implementations from identical starting parameters. Median of "
+        f"{args.repeats} runs after a warm-up (pomegranate: {args.pomegranate_repeats} runs of one "
+        f"iteration, {args.pomegranate_fit_repeats} of the full fit, n/a = not run); full fit = "
+        f"{args.fit_iter} EM "
+        "iterations (ParallelHMM EM driven from the given parameters, see `run_parallel`). hmmlearn has no end state, so its LL/frame counts every state as a "
+        "possible end with weight 1; the parallel HMM ends only in a branch's last state with weight "
+        "exit_m. The checks compare like with like.\n\n"
+        f"Machine: {machine()}.\n"
+        f"Command: `.venv/bin/python bench/bench_hmm.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
+        "\n\n" + table + "\n\nChecks (one E-step from the same parameters, 1e-6 relative):\n\n"
+        + "\n".join(f"- {c}" for c in checks) + "\n"
+    )
+    if args.write_readme:
+        write_readme(section)
+        print(f"\nwrote {README}")
+    return 0 if all(c.endswith("OK") for c in checks) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
