@@ -757,3 +757,29 @@ def to_gesture_rate(x: np.ndarray, n_frames: int | None = None, src_rate: float 
     if xf.ndim == 1:
         return np.interp(pos, src_pos, xf)
     return np.stack([np.interp(pos, src_pos, xf[:, j]) for j in range(xf.shape[1])], axis=1)
+
+
+def summarize(pf: ProsodyFeatures) -> dict[str, Any]:
+    """Per-recording figures for a run summary (json-ready).
+
+    Returns
+    -------
+    dict
+        ``n_frames``; ``duration_s``; ``voiced_fraction`` and ``active_fraction`` (of all
+        frames); ``n_utterances``; ``pitch_hz`` with ``min``, ``p5``, ``median``, ``p95``,
+        ``max`` of the voiced raw pitch (None when nothing is voiced); ``params``.
+    """
+    v = pf.pitch_hz[~np.isnan(pf.pitch_hz)]
+    rng_hz = None
+    if v.size:
+        q = np.percentile(v, [5, 50, 95])
+        rng_hz = {"min": float(v.min()), "p5": float(q[0]), "median": float(q[1]),
+                  "p95": float(q[2]), "max": float(v.max())}
+    return {
+        "n_frames": pf.n_frames, "duration_s": float(pf.params.get("duration_s", np.nan)),
+        "voiced_fraction": float(np.mean(~np.isnan(pf.pitch_hz))),
+        "active_fraction": float(np.mean(pf.active)),
+        "n_utterances": int(np.asarray(pf.utterances).reshape(-1, 2).shape[0]),
+        "pitch_hz": rng_hz,
+        "params": json.loads(json.dumps(pf.params, default=_jsonable)),
+    }

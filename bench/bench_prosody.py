@@ -1,0 +1,165 @@
+"""Speed of prosody extraction f^p = [P, ΔP, I] (issue 3, "Speed"): real-time factor on one core.
+
+Signals timed with :func:`analysis.features.prosody.extract_prosody` (default parameters:
+two-pass automatic pitch range, 5 Hz low-pass):
+
+* ``synthetic-60s``: a 60 s speech-like signal built here — a glottal pulse train whose F0
+  follows slow declining phrases (90–220 Hz) with 0.3–0.8 s pauses, through three formant
+  resonators, plus −60 dB noise;
+* ``demo/<id>``: the demo corpus (:func:`analysis.corpus.demo.build_demo_corpus`, built into the
+  data cache if missing; ``--demo-duration`` s per recording, default 60);
+* ``real/<clip>``: ``../shared/data/styletalk-samples/wav/*.wav`` when present (16 kHz speech).
+
+Real-time factor = audio duration / extraction time (wall clock, the process pinned to one CPU
+with ``os.sched_setaffinity``; CPU time is shown too). Median of ``--repeats`` runs (≥ 5) after one
+warm-up run. Audio files are read inside the timed call (reading is part of extraction).
+
+Run ``.venv/bin/python bench/bench_prosody.py``; ``--write-readme`` puts the table in
+``bench/README.md`` under ``## Prosody``; ``--smoke`` times a 5 s signal only, to check the script.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.signal import lfilter
+
+from analysis import config
+from analysis.features.prosody import extract_prosody
+
+README = Path(__file__).resolve().parent / "README.md"
+SR = 16000
+SEED = 20070415
+TARGET_RTF = 100.0
+
+
+def synthetic_speech(duration_s: float, rng: np.random.Generator, sr: int = SR) -> np.ndarray:
+    """Phrases of 1–3 s (declining F0 with a syllable-rate wobble) separated by short pauses."""
+    n = int(duration_s * sr)
+    f0 = np.zeros(n)
+    t = 0.0
+    while t < duration_s:
+        length = rng.uniform(1.0, 3.0)
+        i0, i1 = int(t * sr), min(n, int((t + length) * sr))
+        u = np.arange(i1 - i0) / sr
+        start = rng.uniform(130, 220)
+        f0[i0:i1] = np.maximum(90.0, start - 25 * u + 12 * np.sin(2 * np.pi * 4.5 * u))
+        t += length + rng.uniform(0.3, 0.8)
+    phase = np.cumsum(f0) / sr
+    k = np.floor(phase)
+    pulse = np.zeros(n)
+    pulse[np.flatnonzero(np.diff(k, prepend=k[0]) > 0)] = 1.0
+    y = lfilter([1.0], [1, -0.9], pulse)
+    for fr, bw in [(650, 120), (1200, 90), (2500, 150)]:
+        r = np.exp(-np.pi * bw / sr)
+        y = lfilter([1 - r], [1, -2 * r * np.cos(2 * np.pi * fr / sr), r * r], y)
+    y = 0.3 * y / np.max(np.abs(y))
+    y[f0 == 0] = 0.0
+    return y + 1e-3 * rng.standard_normal(n)
+
+
+def time_one(audio, sr, repeats: int) -> tuple[float, float, dict]:
+    """Median wall and CPU seconds of ``extract_prosody`` over ``repeats`` runs (after a warm-up)."""
+    pf = extract_prosody(audio, sr, rng=np.random.default_rng(0))
+    walls, cpus = [], []
+    for i in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        extract_prosody(audio, sr, rng=np.random.default_rng(i))
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus), pf.params
+
+
+def signals(args) -> list[tuple[str, object, float | None, float]]:
+    rng = np.random.default_rng(SEED)
+    if args.smoke:
+        return [("synthetic-5s", synthetic_speech(5.0, rng), SR, 5.0)]
+    out: list[tuple[str, object, float | None, float]] = [
+        ("synthetic-60s", synthetic_speech(60.0, rng), SR, 60.0)]
+    if not args.no_demo:
+        from analysis.corpus.demo import build_demo_corpus
+        from analysis.corpus.manifest import load_manifest
+        corpus = load_manifest(build_demo_corpus(seed=0, duration_s=args.demo_duration))
+        for rec in corpus:
+            out.append((f"demo/{rec.id}", rec.audio_path, None, rec.duration))
+    shared = config.shared_data_dir()
+    if shared is not None:
+        for wav in sorted((shared / "styletalk-samples" / "wav").glob("*.wav")):
+            from analysis.corpus.io import wav_info
+            out.append((f"real/{wav.stem}", wav, None, wav_info(wav).duration))
+    return out
+
+
+def write_readme(section: str) -> None:
+    text = README.read_text() if README.exists() else "# Benchmarks\n"
+    pattern = re.compile(r"^## Prosody\n.*?(?=^## |\Z)", re.S | re.M)
+    if pattern.search(text):
+        text = pattern.sub(lambda _: section, text)
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    README.write_text(text)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=5, help="timed repeats (median, ≥ 5)")
+    parser.add_argument("--demo-duration", type=float, default=60.0,
+                        help="seconds per demo recording")
+    parser.add_argument("--no-demo", action="store_true", help="skip the demo corpus")
+    parser.add_argument("--smoke", action="store_true", help="one 5 s signal, to check the script")
+    parser.add_argument("--write-readme", action="store_true",
+                        help="write the table to bench/README.md under ## Prosody")
+    args = parser.parse_args(argv)
+    if args.repeats < 5 and not args.smoke:
+        parser.error("--repeats must be ≥ 5")
+    pinned = "no"
+    if hasattr(os, "sched_setaffinity"):
+        cpu = sorted(os.sched_getaffinity(0))[-1]
+        os.sched_setaffinity(0, {cpu})
+        pinned = f"CPU {cpu}"
+
+    rows = []
+    for name, audio, sr, dur in signals(args):
+        wall, cpu_s, params = time_one(audio, sr, args.repeats)
+        rows.append((name, dur, wall, cpu_s, dur / wall, dur / cpu_s,
+                     params["pitch_floor"], params["pitch_ceiling"]))
+        print(f"{name:28s} {dur:6.1f} s  wall {1e3 * wall:7.1f} ms  ×{dur / wall:6.1f} real time "
+              f"(cpu ×{dur / cpu_s:6.1f})", flush=True)
+
+    total_dur = sum(r[1] for r in rows)
+    total_wall = sum(r[2] for r in rows)
+    header = ("| signal | audio (s) | wall (ms) | CPU (ms) | × real time (wall) | "
+              "× real time (CPU) | floor–ceiling (Hz) |\n|---|---|---|---|---|---|---|\n")
+    body = "".join(f"| {n} | {d:.1f} | {1e3 * w:.1f} | {1e3 * c:.1f} | {rw:.0f} | {rc:.0f} | "
+                   f"{fl:.0f}–{ce:.0f} |\n" for n, d, w, c, rw, rc, fl, ce in rows)
+    worst = min(r[4] for r in rows)
+    summary = (f"\nAll signals: {total_dur:.1f} s of audio in {total_wall:.2f} s, "
+               f"×{total_dur / total_wall:.0f} real time; slowest ×{worst:.0f} "
+               f"(target ×{TARGET_RTF:.0f}: {'met' if worst >= TARGET_RTF else 'NOT met'}).\n")
+    machine = (f"{platform.machine()}, {os.cpu_count()} CPUs visible, pinned: {pinned}, "
+               f"Python {platform.python_version()}")
+    table = header + body + summary
+    print("\n" + table)
+    print(machine)
+    if args.write_readme and not args.smoke:
+        section = (
+            "## Prosody\n\n"
+            "`bench/bench_prosody.py` (issue 3): `extract_prosody` with default parameters "
+            "(two-pass automatic pitch range = two Praat `To Pitch (ac)` passes, Kaiser intensity, "
+            f"activity, 5 Hz low-pass), median of {args.repeats} runs after a warm-up, one core. "
+            f"Machine: {machine}.\n\n" + table + "\n")
+        write_readme(section)
+        print(f"wrote {README}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
