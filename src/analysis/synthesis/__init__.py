@@ -21,3 +21,11 @@ __all__ = [
     "gaussian_kernel",
     "smooth_angles",
 ]
+
+
+def __getattr__(name: str):
+    # synthesize & co. import the HMM layer; load them only when asked for
+    if name in ("synthesize", "synthesize_from_labels", "HeadMotion", "generate_angles"):
+        from . import generate
+        return getattr(generate, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,155 @@
+"""Stage training over a corpus, the model bundle, synthesis (§4) and the systems of Table 1."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from analysis import stages
+from analysis.corpus.demo import build_demo_corpus
+from analysis.corpus.manifest import load_manifest
+from analysis.errors import ModelError, ParameterError
+from analysis.evaluation.recovery import matched_agreement
+from analysis.evaluation.systems import (SYSTEMS, HeldOutRecording, evaluate_systems,
+                                         format_table1)
+from analysis.export import read_bvh
+from analysis.features.gesture import gesture_features
+from analysis.features.prosody import extract_prosody
+from analysis.synthesis.generate import (generate_angles, random_gesture_labels, synthesize)
+
+FIT = dict(n_init=1, max_iter=15)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A bundle trained on the smoke-size demo corpus (quick EM settings)."""
+    root = tmp_path_factory.mktemp("demo")
+    corpus = load_manifest(build_demo_corpus(seed=0, duration_s=10.0, root=root / "corpus"))
+    pf = {r.id: extract_prosody(r.audio_path, rng=np.random.default_rng([0, i]))
+          for i, r in enumerate(corpus.recordings)}
+    ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
+    lg = stages.train_gesture_model([ang[r.id] for r in corpus.train], random_state=0, **FIT)
+    lp = stages.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=0, **FIT)
+    lab = {r.id: (lg.branch_labels(gesture_features(ang[r.id])),
+                  stages.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0]))
+           for r in corpus.train + corpus.test}
+    gg = stages.train_joint_model([stages.joint_label_stream(*lab[r.id]) for r in corpus.train],
+                                  n_gesture=5, n_prosody=5, random_state=0, **FIT)
+    io = stages.train_iohmm([lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
+                            n_prosody=5, n_gesture=5, random_state=0, **FIT)
+    bundle = stages.ModelBundle(
+        lg, lp, gg, io, prosody_params={}, fps=30.0,
+        mean_pose=np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
+        label_stats=stages.label_statistics([lab[r.id][0] for r in corpus.train], 5))
+    return dict(corpus=corpus, bundle=bundle, prosody=pf, angles=ang, labels=lab, root=root)
+
+
+def test_label_statistics_exact():
+    stats = stages.label_statistics([np.array([0, 0, 1, 1, 1, 0]), np.array([1, 1])], 2)
+    assert stats["durations"] == [[2, 1], [3, 2]]
+    # first segments: label 0 once, label 1 once, plus 0.5 smoothing each
+    assert stats["first"] == [0.5, 0.5]
+    # transitions 0→1 once, 1→0 once; diagonal is structurally zero
+    assert stats["transitions"] == [[0.0, 1.0], [1.0, 0.0]]
+
+
+def test_joint_label_stream_checks_lengths():
+    with pytest.raises(ModelError, match="equally long"):
+        stages.joint_label_stream(np.zeros(5, int), np.zeros(4, int))
+
+
+def test_bundle_round_trip(trained, tmp_path):
+    b = trained["bundle"]
+    b.save(tmp_path / "models")
+    b2 = stages.ModelBundle.load(tmp_path / "models")
+    audio = trained["corpus"].test[0].audio_path
+    m1 = synthesize(audio, b, rng=5)
+    m2 = synthesize(audio, b2, rng=5)
+    np.testing.assert_array_equal(m1.angles, m2.angles)
+
+
+def test_bundle_load_errors(tmp_path):
+    with pytest.raises(ModelError, match="does not exist"):
+        stages.ModelBundle.load(tmp_path / "nope")
+    (tmp_path / "half").mkdir()
+    with pytest.raises(ModelError, match="bundle.json is missing"):
+        stages.ModelBundle.load(tmp_path / "half")
+
+
+def test_synthesis_is_seeded_and_sized(trained):
+    b, rec = trained["bundle"], trained["corpus"].test[0]
+    a = synthesize(rec.audio_path, b, rng=1)
+    again = synthesize(rec.audio_path, b, rng=1)
+    other = synthesize(rec.audio_path, b, rng=2)
+    np.testing.assert_array_equal(a.angles, again.angles)
+    assert not np.allclose(a.angles, other.angles)
+    n_pose = trained["angles"][rec.id].shape[0]
+    assert abs(a.angles.shape[0] - n_pose) <= 1
+    assert a.angles.shape[1] == 3 and np.isfinite(a.angles).all()
+    # every segment is long enough for its branch, and segments tile the stream
+    lengths = [stop - start for start, stop, _ in a.segments]
+    assert sum(lengths) == a.angles.shape[0] and min(lengths) >= b.lambda_g.n_states
+
+
+def test_generated_angles_are_continuous(trained):
+    """Across segment boundaries the jump is no larger than inside segments (delta-consistent)."""
+    b = trained["bundle"]
+    labels = np.repeat([0, 1, 2, 3, 4, 0], 40)
+    raw, lab = generate_angles(b.lambda_g, labels, np.random.default_rng(0), method="sample")
+    steps = np.linalg.norm(np.diff(raw, axis=0), axis=1)
+    bounds = np.flatnonzero(np.diff(lab)) 
+    inside = np.delete(steps, bounds)
+    assert steps[bounds].max() <= 4 * np.percentile(inside, 99) + 1e-9
+    mean_traj, _ = generate_angles(b.lambda_g, labels, np.random.default_rng(0), method="mlpg")
+    # the ML trajectory is smoother than a draw from the trajectory model
+    assert np.abs(np.diff(mean_traj, 2, axis=0)).mean() < np.abs(np.diff(raw, 2, axis=0)).mean()
+
+
+def test_too_short_speech_is_a_clear_error(trained):
+    with pytest.raises(ParameterError, match="at least 10 frames"):
+        generate_angles(trained["bundle"].lambda_g, np.zeros(5, int), np.random.default_rng(0))
+
+
+def test_random_labels_follow_training_durations(trained):
+    stats = {"first": [1.0, 0.0], "transitions": [[0.0, 1.0], [1.0, 0.0]],
+             "durations": [[3], [5]]}
+    lab = random_gesture_labels(stats, 20, np.random.default_rng(0))
+    np.testing.assert_array_equal(lab, [0] * 3 + [1] * 5 + [0] * 3 + [1] * 5 + [0] * 3 + [1])
+
+
+def test_evaluate_systems_schema_and_controls(trained):
+    b, corpus = trained["bundle"], trained["corpus"]
+    tests = [HeldOutRecording(r.id, trained["angles"][r.id], trained["prosody"][r.id].features)
+             for r in corpus.test]
+    res = evaluate_systems(b, tests, n_draws=2, seed=0)
+    assert set(res["systems"]) == set(SYSTEMS)
+    for s, metrics in res["systems"].items():
+        assert set(metrics) == {"euclidean", "mahalanobis", "cca", "jerk", "velocity_hellinger",
+                                "frechet"}
+        assert all(np.isfinite(v["mean"]) and v["std"] >= 0 for v in metrics.values())
+    mp = res["systems"]["mean_pose"]
+    assert mp["euclidean"]["std"] == 0 and mp["jerk"]["mean"] == 0 and mp["cca"]["mean"] == 0
+    again = evaluate_systems(b, tests, n_draws=2, seed=0)
+    assert json.dumps(res, sort_keys=True) == json.dumps(again, sort_keys=True)
+    table = format_table1(res, corpus.name)
+    assert "12.518" in table and "mean_pose" in table and "oracle_labels" in table
+
+
+def test_evaluate_systems_bad_input(trained):
+    with pytest.raises(ParameterError, match="no test recordings"):
+        evaluate_systems(trained["bundle"], [], n_draws=1)
+    rec = trained["corpus"].test[0]
+    t = [HeldOutRecording(rec.id, trained["angles"][rec.id], trained["prosody"][rec.id].features)]
+    with pytest.raises(ParameterError, match="unknown systems"):
+        evaluate_systems(trained["bundle"], t, systems=("best",))
+
+
+def test_head_motion_exports(trained, tmp_path):
+    m = synthesize(trained["corpus"].test[0].audio_path, trained["bundle"], rng=0)
+    m.to_csv(tmp_path / "m.csv")
+    m.to_bvh(tmp_path / "m.bvh")
+    angles, fps = read_bvh(tmp_path / "m.bvh")
+    assert fps == pytest.approx(30.0) and angles.shape == m.angles.shape
+    np.testing.assert_allclose(angles, m.angles, atol=1e-5)
