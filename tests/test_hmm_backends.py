@@ -400,3 +400,33 @@ def test_one_em_step_matches_hmmlearn(backend, covariance_type, rng):
     np.testing.assert_allclose(model.transmat_, new_trans, atol=TOL, rtol=0)
     np.testing.assert_allclose(model.startprob_, first / len(lengths), atol=TOL, rtol=0)
     assert np.all(model.transmat_[transmat == 0] == 0)  # the structures coincide after the step
+
+
+# ----------------------------------------------------------------------------- ParallelHMM EM
+
+
+@pytest.mark.parametrize("covariance", ["full", "diag"])
+def test_parallel_hmm_em_identical_across_backends(covariance, rng):
+    from analysis.hmm.parallel import ParallelHMM
+
+    src, dst, log_a, log_start, log_end = parallel_topology(rng, 2, 3)
+    means = np.array([[-2.0, 0.0], [0.0, 1.0], [2.0, 0.0], [0.0, -3.0], [3.0, 3.0], [-3.0, 3.0]])
+    X = [means[np.repeat(np.arange(6), 8)[np.arange(n) % 48]] + rng.normal(0, 0.7, (n, 2))
+         for n in (150, 190)]
+    fits = {}
+    for name in BACKENDS:
+        fits[name] = ParallelHMM(2, 3, emission="gaussian", covariance=covariance, backend=name,
+                                 random_state=7, max_iter=3, tol=0.0, n_init=1).fit(X)
+    n_frames = sum(len(x) for x in X)
+    numba_ll = np.asarray(fits["numba"].monitor_) / n_frames
+    pome_ll = np.asarray(fits["pomegranate"].monitor_) / n_frames
+    assert len(numba_ll) == len(pome_ll) == 4  # initial model + 3 EM iterations
+    np.testing.assert_allclose(pome_ll, numba_ll, atol=TOL, rtol=0)
+    np.testing.assert_allclose(fits["pomegranate"].means_, fits["numba"].means_, atol=1e-8)
+    np.testing.assert_allclose(fits["pomegranate"].transmat_, fits["numba"].transmat_, atol=1e-8)
+    assert np.all(np.diff(numba_ll) >= -1e-12)  # EM does not decrease the likelihood
+    # both decode the same best path
+    lp_n, path_n = fits["numba"].decode(X[0])
+    lp_p, path_p = fits["pomegranate"].decode(X[0])
+    assert abs(lp_n - lp_p) / len(X[0]) <= TOL
+    np.testing.assert_array_equal(path_n, path_p)
