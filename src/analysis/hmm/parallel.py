@@ -27,6 +27,7 @@ __all__ = ["ParallelHMM"]
 FORMAT_VERSION = 1
 _LOG_2PI = np.log(2.0 * np.pi)
 _DEAD = 1e-3  # a state whose expected occupancy falls below this many frames is re-initialised
+_KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-cluster SSE is kept)
 _CHUNK = 8192  # rows per block when evaluating Gaussian log-densities
 
 
@@ -202,6 +203,65 @@ class ParallelHMM:
         self._check_fitted()
         X, cols = self._validate_one(X, streams)
         return self._log_b(X, cols)
+
+    @classmethod
+    def from_params(cls, selfloop, branch_entry, *, means=None, covars=None, emissionprob=None,
+                    n_states: int, **hyper) -> "ParallelHMM":
+        """A fitted-looking model from given parameters (planted models, tests, hand-built models).
+
+        Parameters
+        ----------
+        selfloop : ndarray, shape (K,)
+            Self-loop probability of every state (K = M·N; last states: 1 − exit_m).
+        branch_entry : ndarray, shape (M,)
+            π, sums to 1.
+        means : ndarray, shape (K, D), optional
+            Gaussian means (data units).
+        covars : ndarray, shape (K, D, D), optional
+            Gaussian covariances (symmetric positive definite; used as given, not floored).
+        emissionprob : list of ndarray, shape (K, V_i), optional
+            Categorical emission tables, one per stream (rows sum to 1).
+        n_states : int
+            N; M is ``len(branch_entry)``.
+        **hyper
+            Further constructor arguments (``covariance``, ``stream_weights``, ...).
+        """
+        selfloop = np.asarray(selfloop, dtype=np.float64)
+        entry = np.asarray(branch_entry, dtype=np.float64)
+        gaussian = means is not None
+        if gaussian == (emissionprob is not None):
+            raise ModelError("give either means= and covars= (Gaussian) or emissionprob= (categorical)")
+        model = cls(len(entry), n_states, emission="gaussian" if gaussian else "categorical", **hyper)
+        K = model.n_total
+        if selfloop.shape != (K,) or (selfloop < 0).any() or (selfloop > 1).any():
+            raise ModelError(f"selfloop must be {K} probabilities, got shape {selfloop.shape}")
+        if not np.isclose(entry.sum(), 1.0) or (entry < 0).any():
+            raise ModelError("branch_entry must be a probability vector (non-negative, sums to 1)")
+        params = {"selfloop": selfloop.copy(), "entry": entry.copy()}
+        if gaussian:
+            means = np.asarray(means, dtype=np.float64)
+            covars = np.asarray(covars, dtype=np.float64)
+            if means.ndim != 2 or means.shape[0] != K or covars.shape != (K, means.shape[1], means.shape[1]):
+                raise ModelError(f"means must be ({K}, D) and covars ({K}, D, D), got {means.shape}, {covars.shape}")
+            D = means.shape[1]
+            model.feature_mean_, model.feature_scale_ = np.zeros(D), np.ones(D)
+            params.update(mu=means.copy(), cov=covars.copy())
+        else:
+            B = [np.asarray(b, dtype=np.float64) for b in emissionprob]
+            if any(b.ndim != 2 or b.shape[0] != K or not np.allclose(b.sum(1), 1.0) for b in B):
+                raise ModelError(f"emissionprob must be a list of ({K}, V) row-stochastic tables")
+            D = len(B)
+            model._V = [b.shape[1] for b in B]
+            kappa = [1.0] * D if model.stream_weights is None else model.stream_weights
+            if len(kappa) != D:
+                raise ModelError(f"stream_weights has {len(kappa)} entries for {D} streams")
+            model._kappa = np.array(kappa, dtype=np.float64)
+            params["B"] = B
+        model._n_features = D
+        model._set_params(params)
+        model.monitor_, model.converged_, model.n_iter_, model.reinit_iterations_ = [], False, 0, []
+        model._fitted = True
+        return model
 
     # ================================================================== validation
     def _check_fitted(self, kind=None):
@@ -440,14 +500,14 @@ class ParallelHMM:
     def _init_params(self, X, data, bounds, rng):
         """Topology-aware start: k-means on chunk summaries, uniform state alignment in each chunk.
 
-        Chunks of L ≈ 2N..4N frames (L drawn per restart) are summarised by their N sub-segment means
+        Chunks of L ≈ N..2N frames (L drawn per restart; shorter chunks straddle fewer pattern boundaries, which recovered planted branches far more reliably than 2N..4N) are summarised by their N sub-segment means
         (Gaussian: a coarse trajectory; categorical: per-stream symbol histograms of the chunk);
-        k-means (``scipy.cluster.vq.kmeans2``, k-means++) groups them into M branches; each chunk is
+        k-means (``scipy.cluster.vq.kmeans2``, k-means++, best of 10 by SSE) groups them into M branches; each chunk is
         cut uniformly into N pieces assigned to the branch's states in order. Self-loops start at
         1 − N/L (dwell ≈ L/N frames per state); π at the share of chunks per branch.
         """
         M, N, K = self.n_branches, self.n_states, self.n_total
-        length = int(round(N * rng.uniform(2.0, 4.0)))
+        length = int(round(N * rng.uniform(1.0, 2.0)))
         chunks = self._chunks(bounds, rng, length)
         if len(chunks) < M:
             length = N
@@ -461,9 +521,14 @@ class ParallelHMM:
             summ = np.array([np.concatenate([Xs[p[n]:p[n + 1]].mean(0) for n in range(N)]) for p in pieces])
         else:
             summ = np.array([np.concatenate([oh[s:e].mean(0) for oh in data["onehot"]]) for s, e in chunks])
+        best_sse, lab = np.inf, None
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            _, lab = kmeans2(summ, M, minit="++", seed=rng)
+            for _ in range(_KMEANS_TRIES):  # cheap next to EM: keep the tightest of several k-means++ runs
+                cent, lab_try = kmeans2(summ, M, minit="++", seed=rng)
+                sse = ((summ - cent[lab_try]) ** 2).sum()
+                if sse < best_sse:
+                    best_sse, lab = sse, lab_try
         # empty clusters: give them random chunks
         for m in range(M):
             if not (lab == m).any():
