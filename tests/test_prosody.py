@@ -392,6 +392,27 @@ def test_bad_parameters():
         extract_prosody(x, SR, rng=0)
 
 
+def test_semitone_pitch_unit(glide):
+    x, pf = glide
+    st = extract_prosody(x, SR, rng=np.random.default_rng(7), pitch_unit="semitones",
+                         lowpass_hz=None)
+    hz = extract_prosody(x, SR, rng=np.random.default_rng(7), lowpass_hz=None)
+    np.testing.assert_array_equal(st.active, hz.active)
+    # log and linear contours of the same glide: monotone relation, not identical
+    a = st.active
+    assert np.corrcoef(st.features[a, 0], hz.features[a, 0])[0, 1] > 0.99
+    assert not np.allclose(st.features[a, 0], hz.features[a, 0])
+    assert st.params["pitch_unit"] == "semitones"
+
+
+def test_int16_clipping_at_both_rails_warns():
+    t = np.arange(SR) / SR
+    x = np.clip(4 * glottal_voice(np.full(SR, 120.0) + 20 * t), -1, 1)
+    pcm = np.clip(np.round(x * 32768), -32768, 32767).astype(np.int16)
+    with pytest.warns(AnalysisWarning, match="clipped"):
+        extract_prosody(pcm, SR)
+
+
 def test_preset_range():
     t = np.arange(SR) / SR
     pf = extract_prosody(glottal_voice(np.full(SR, 120.0) + 20 * t), SR, pitch_floor="male")

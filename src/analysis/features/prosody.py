@@ -272,11 +272,16 @@ def _check_samples(x: np.ndarray, sr: float, name: str) -> None:
 
 
 def _count_clipped_runs(x: np.ndarray, min_run: int = 3) -> int:
-    """Runs of ≥ ``min_run`` consecutive samples at ± the peak absolute value."""
-    peak = float(np.max(np.abs(x)))
-    if peak == 0.0:
+    """Runs of ≥ ``min_run`` consecutive samples at the positive or the negative peak."""
+    hi, lo = float(np.max(x)), float(np.min(x))
+    if hi == lo:
         return 0
-    at = np.abs(x) >= peak * (1.0 - 1e-9)
+    # each polarity on its own (int16 clips at +32767 and −32768)
+    at = np.zeros(x.shape, bool)
+    if hi > 0:
+        at |= x >= hi * (1.0 - 1e-9)
+    if lo < 0:
+        at |= x <= lo * (1.0 - 1e-9)
     if np.count_nonzero(at) < min_run:
         return 0
     starts, stops = _runs(at)
@@ -625,10 +630,12 @@ def extract_prosody(audio: Any, sr: float | None = None, rng: np.random.Generato
     # pitch range and pitch
     fl, ce = p["pitch_floor"], p["pitch_ceiling"]
     periods = 6.0 if p["very_accurate"] else 3.0
-    first_floor = min(AUTO_FIRST_PASS[0], fl if not isinstance(fl, str) else np.inf)
+    auto = fl == "auto" or ce == "auto"
+    first_floor = min(AUTO_FIRST_PASS[0], fl) if auto and not isinstance(fl, str) else (
+        AUTO_FIRST_PASS[0] if auto else fl)
     sound = _aligned_sound(x, sr_f, periods / first_floor)
     auto_info: dict[str, Any] = {}
-    if fl == "auto" or ce == "auto":
+    if auto:
         afl, ace, auto_info = auto_pitch_range(sound, p, name)
         fl = afl if fl == "auto" else fl
         ce = ace if ce == "auto" else ce
