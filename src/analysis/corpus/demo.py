@@ -38,9 +38,9 @@ Gestures (30 fps, degrees, [pitch, yaw, roll] = rotations about x, y, z; positiv
 chin down). Every gesture starts and ends at the neutral pose (0, 0, 0):
 
 * ``nod``: pitch ``A·|sin(π c u)|``, A = 8°, c = 1 cycle (2 when longer than 1 s);
-* ``shake``: yaw ``A·sin(2π c u)``, A = 10°, c = 2 cycles (3 when longer than 1.3 s),
-  always starting towards positive yaw;
-* ``tilt``: roll ``A·sin(π u)^0.5`` (quick excursion, hold, return), A = 7°;
+* ``shake``: yaw ``A·sin(2π c u)·sin(π u)``, A = 11° (peaks ≈ 10°), c = 2 cycles (3 when
+  longer than 1.3 s), always starting towards positive yaw;
+* ``tilt``: roll ``A·sin(π u)^0.7`` (quick excursion, hold, return), A = 7°;
 * ``drift``: slow excursion ``yaw = 4°·sin(π u)``, ``pitch = −2.5°·sin(π u)`` (head up);
 * ``still``: neutral.
 
@@ -117,7 +117,7 @@ SMOKE_DURATION_S = 10.0
 #: Default length of each demo recording, seconds.
 DEFAULT_DURATION_S = 60.0
 #: Bumped whenever the generator's output changes; recorded in the manifest description.
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 #: Audio sample rate (Hz), video frame rate (fps) and rate of the planted F0 track (Hz).
 AUDIO_SR = 16000
@@ -187,7 +187,7 @@ JOINT_TRANSITIONS = np.array([
 JOINT_TRANSITIONS.setflags(write=False)
 
 # gesture amplitudes (degrees) and prosody contours (Hz) at nominal scale
-_NOD_DEG, _SHAKE_DEG, _TILT_DEG = 8.0, 10.0, 7.0
+_NOD_DEG, _SHAKE_DEG, _TILT_DEG = 8.0, 11.0, 7.0
 _DRIFT_YAW_DEG, _DRIFT_PITCH_DEG = 4.0, -2.5
 _POSE_NOISE_DEG = 0.3
 _AMP_RANGE = (0.75, 1.25)
@@ -293,9 +293,9 @@ def _gesture_shape(g: int, u: np.ndarray, seg_s: float) -> np.ndarray:
         out[:, 0] = _NOD_DEG * np.abs(np.sin(np.pi * c * u))
     elif name == "shake":
         c = 2 if seg_s <= 1.3 else 3
-        out[:, 1] = _SHAKE_DEG * np.sin(2 * np.pi * c * u)
+        out[:, 1] = _SHAKE_DEG * np.sin(2 * np.pi * c * u) * np.sin(np.pi * u)
     elif name == "tilt":
-        out[:, 2] = _TILT_DEG * np.sqrt(np.sin(np.pi * u))
+        out[:, 2] = _TILT_DEG * np.sin(np.pi * u) ** 0.7
     elif name == "drift":
         hump = np.sin(np.pi * u)
         out[:, 0] = _DRIFT_PITCH_DEG * hump
