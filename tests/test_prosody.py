@@ -388,6 +388,10 @@ def test_bad_parameters():
         extract_prosody(x, SR, lowpass_hz=60)
     with pytest.raises(FeatureError, match="Nyquist"):
         extract_prosody(x, 1000, pitch_floor=75, pitch_ceiling=600)
+    with pytest.raises(FeatureError, match="max_candidates"):
+        extract_prosody(x, SR, max_candidates=0)
+    with pytest.raises(FeatureError, match="octave_cost"):
+        extract_prosody(x, SR, octave_cost="high")
     with pytest.raises(FeatureError, match="Generator"):
         extract_prosody(x, SR, rng=0)
 

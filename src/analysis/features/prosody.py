@@ -324,6 +324,15 @@ def _resolve_params(params: Mapping[str, Any]) -> dict[str, Any]:
         raise FeatureError(f"pitch_unit={p['pitch_unit']!r}: use 'hz' or 'semitones'")
     if p["intensity_scale"] not in ("db", "linear"):
         raise FeatureError(f"intensity_scale={p['intensity_scale']!r}: use 'db' or 'linear'")
+    for key in ("voicing_threshold", "praat_silence_threshold", "octave_cost",
+                "octave_jump_cost", "voiced_unvoiced_cost"):
+        if not _is_num(p[key]):
+            raise FeatureError(f"{key}={p[key]!r} must be a number (Praat To Pitch (ac))")
+    mc = p["max_candidates"]
+    if not (isinstance(mc, (int, np.integer)) and not isinstance(mc, bool) and mc >= 2):
+        raise FeatureError(f"max_candidates={mc!r} must be an integer ≥ 2 (Praat To Pitch (ac))")
+    if not isinstance(p["very_accurate"], (bool, np.bool_)):
+        raise FeatureError(f"very_accurate={p['very_accurate']!r} must be True or False")
     p["lowpass_order"] = int(p["lowpass_order"])
     return p
 
@@ -421,16 +430,26 @@ def _aligned_sound(x: np.ndarray, sr: float, window_s: float):
 
 
 def _praat_pitch(sound, floor: float, ceiling: float, time_step: float,
-                 p: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+                 p: Mapping[str, Any], name: str = "<array>") -> tuple[np.ndarray, np.ndarray]:
     """Praat To Pitch (ac): frame times (s) and F0 (Hz, 0 = unvoiced)."""
-    pitch = sound.to_pitch_ac(
+    import parselmouth
+    try:
+        pitch = _to_pitch(sound, floor, ceiling, time_step, p)
+    except parselmouth.PraatError as exc:
+        raise FeatureError(f"Praat To Pitch (ac) failed on {name} with floor {floor:.1f} Hz, "
+                           f"ceiling {ceiling:.1f} Hz: {str(exc).strip()}; check the pitch "
+                           "range and the Praat parameters") from exc
+    return np.asarray(pitch.xs(), dtype=np.float64), pitch.selected_array["frequency"].astype(
+        np.float64)
+
+
+def _to_pitch(sound, floor: float, ceiling: float, time_step: float, p: Mapping[str, Any]):
+    return sound.to_pitch_ac(
         time_step=time_step, pitch_floor=floor, max_number_of_candidates=int(p["max_candidates"]),
         very_accurate=bool(p["very_accurate"]), silence_threshold=p["praat_silence_threshold"],
         voicing_threshold=p["voicing_threshold"], octave_cost=p["octave_cost"],
         octave_jump_cost=p["octave_jump_cost"], voiced_unvoiced_cost=p["voiced_unvoiced_cost"],
         pitch_ceiling=ceiling)
-    return np.asarray(pitch.xs(), dtype=np.float64), pitch.selected_array["frequency"].astype(
-        np.float64)
 
 
 def _sample_pitch_on_grid(xs: np.ndarray, f0: np.ndarray, grid: np.ndarray) -> np.ndarray:
@@ -479,7 +498,7 @@ def auto_pitch_range(sound, p: Mapping[str, Any], name: str = "<array>"
     :class:`AnalysisWarning` when the first pass finds fewer than ``auto_min_voiced`` voiced frames.
     """
     _, f0 = _praat_pitch(sound, AUTO_FIRST_PASS[0], AUTO_FIRST_PASS[1],
-                         float(p["auto_time_step"]), p)
+                         float(p["auto_time_step"]), p, name)
     v = f0[f0 > 0]
     info: dict[str, Any] = {"auto_first_pass_hz": list(AUTO_FIRST_PASS),
                             "auto_first_pass_voiced": int(v.size)}
@@ -648,7 +667,7 @@ def extract_prosody(audio: Any, sr: float | None = None, rng: np.random.Generato
                            f"{nyq:.0f} Hz of {name}: lower it")
     if periods / fl != periods / first_floor:
         sound = _aligned_sound(x, sr_f, periods / fl)
-    xs, f0 = _praat_pitch(sound, fl, ce, HOP_S, p)
+    xs, f0 = _praat_pitch(sound, fl, ce, HOP_S, p, name)
     grid = np.arange(n) * HOP_S
     pitch_hz = _sample_pitch_on_grid(xs, f0, grid)
     voiced = ~np.isnan(pitch_hz)
