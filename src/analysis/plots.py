@@ -18,7 +18,9 @@ from matplotlib.patches import Patch
 
 from .errors import ParameterError
 
-__all__ = ["shade_labels", "plot_waveform", "plot_pose_angles", "label_runs"]
+__all__ = ["shade_labels", "plot_waveform", "plot_pose_angles", "label_runs", "log_likelihood_curves",
+           "segmentation", "branch_means", "joint_patterns", "motion_comparison", "variations",
+           "system_comparison"]
 
 #: Colours of label values 0, 1, 2, … (cycled), from matplotlib's qualitative ``tab10``.
 LABEL_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
@@ -184,4 +186,136 @@ def plot_pose_angles(angles, fps: float, *, labels=None, label_names: Sequence[s
     axes[-1].set_xlabel("time (s)")
     if title:
         axes[0].set_title(title)
+    return fig
+
+
+# ------------------------------------------------------ Stage I / II, synthesis, evaluation (02–05)
+
+_ANGLES = ("pitch", "yaw", "roll")
+
+
+def _colour(k: int) -> str:
+    return LABEL_COLORS[int(k) % len(LABEL_COLORS)]
+
+
+def log_likelihood_curves(models: dict) -> Figure:
+    """EM total log-likelihood against iteration for each named model (its ``monitor_``)."""
+    fig = Figure(figsize=(6, 3.2), layout="constrained")
+    ax = fig.subplots()
+    for name, model in models.items():
+        hist = np.asarray(model.monitor_, dtype=float)
+        ax.plot(np.arange(hist.size), hist, marker=".", label=name)
+    ax.set_xlabel("EM iteration")
+    ax.set_ylabel("total log-likelihood")
+    ax.set_title("EM log-likelihood")
+    ax.legend()
+    return fig
+
+
+def segmentation(angles, labels, fps: float = 30.0, title: str = "") -> Figure:
+    """Angles (n_frames, 3) over time, shaded by a frame-label stream (eq. 6 segments)."""
+    angles = np.asarray(angles)
+    fig = Figure(figsize=(10, 3.5), layout="constrained")
+    ax = fig.subplots()
+    t = np.arange(angles.shape[0]) / fps
+    for d, name in enumerate(_ANGLES):
+        ax.plot(t, angles[:, d], lw=1, color=("k", "0.35", "0.65")[d], label=name)
+    handles = ax.get_legend_handles_labels()
+    shade_labels(ax, labels, fps, names=[f"branch {m}" for m in range(10)])
+    ax.add_artist(ax.legend(*handles, loc="upper left", fontsize="small"))
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("angle (deg)")
+    ax.set_title(title)
+    return fig
+
+
+def branch_means(model) -> Figure:
+    """Each Λ_g branch's state means of the three angles, state by state (its mean trajectory)."""
+    M, N = model.n_branches, model.n_states
+    means = np.asarray(model.means_).reshape(M, N, -1)
+    fig = Figure(figsize=(2.4 * M, 2.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, M, sharey=True))
+    for m, ax in enumerate(axes):
+        for d, name in enumerate(_ANGLES):
+            ax.plot(np.arange(N), means[m, :, d], marker=".", label=name)
+        ax.set_title(f"branch {m}")
+        ax.set_xlabel("state")
+    axes[0].set_ylabel("mean angle (deg)")
+    axes[-1].legend(fontsize="small")
+    return fig
+
+
+def joint_patterns(cooccurrence, gamma_gp) -> Figure:
+    """Gesture × prosody label co-occurrence, and each Γ_gp state's most likely label pair."""
+    C = np.asarray(cooccurrence, dtype=float)
+    fig = Figure(figsize=(10, 3.6), layout="constrained")
+    a0, a1 = fig.subplots(1, 2)
+    im = a0.imshow(C / max(C.sum(), 1.0), cmap="viridis")
+    a0.set_xlabel("prosody label ℓ^p")
+    a0.set_ylabel("gesture label ℓ^g")
+    a0.set_title("training co-occurrence (fraction of frames)")
+    fig.colorbar(im, ax=a0)
+    g = np.argmax(gamma_gp.emissionprob_[0], axis=1)
+    p = np.argmax(gamma_gp.emissionprob_[1], axis=1)
+    k = np.arange(g.size)
+    a1.scatter(k, g, marker="s", label="argmax P(ℓ^g | s)")
+    a1.scatter(k, p + 0.15, marker="o", label="argmax P(ℓ^p | s)")
+    for m in range(1, gamma_gp.n_branches):
+        a1.axvline(m * gamma_gp.n_states - 0.5, color="0.6", lw=0.5)
+    a1.set_xlabel("Γ_gp state (branches separated by lines)")
+    a1.set_ylabel("label")
+    a1.set_title("label pair of each state")
+    a1.legend(fontsize="small")
+    return fig
+
+
+def motion_comparison(original, synthesised, fps: float = 30.0, labels=None,
+                      title: str = "") -> Figure:
+    """Original and synthesised angles, one panel per axis (synthesised gesture runs shaded)."""
+    original, synthesised = np.asarray(original), np.asarray(synthesised)
+    fig = Figure(figsize=(10, 5.5), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    for d, ax in enumerate(axes):
+        if labels is not None:
+            shade_labels(ax, labels, fps, alpha=0.12, legend=False)
+        ax.plot(np.arange(original.shape[0]) / fps, original[:, d], color="k", lw=1,
+                label="original")
+        ax.plot(np.arange(synthesised.shape[0]) / fps, synthesised[:, d], color=_colour(3),
+                lw=1, label="synthesised")
+        ax.set_ylabel(f"{_ANGLES[d]} (deg)")
+    axes[0].legend(fontsize="small", loc="upper right")
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+def variations(motions, fps: float = 30.0, title: str = "") -> Figure:
+    """Several synthesised trajectories of the same speech (different seeds)."""
+    fig = Figure(figsize=(10, 5), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    for k, m in enumerate(motions):
+        m = np.asarray(m)
+        for d, ax in enumerate(axes):
+            ax.plot(np.arange(m.shape[0]) / fps, m[:, d], lw=1, color=_colour(k), label=f"seed {k}")
+    for d, ax in enumerate(axes):
+        ax.set_ylabel(f"{_ANGLES[d]} (deg)")
+    axes[0].legend(fontsize="small", loc="upper right")
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+def system_comparison(result: dict,
+                      metrics=("euclidean", "mahalanobis", "cca", "velocity_hellinger")) -> Figure:
+    """Bars (mean ± std over draws) of every system of :func:`evaluate_systems` for a few metrics."""
+    systems = list(result["systems"])
+    fig = Figure(figsize=(3.2 * len(metrics), 3.4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(metrics)))
+    x = np.arange(len(systems))
+    for ax, m in zip(axes, metrics):
+        ax.bar(x, [result["systems"][s][m]["mean"] for s in systems],
+               yerr=[result["systems"][s][m]["std"] for s in systems],
+               color=[_colour(i) for i in x])
+        ax.set_xticks(x, systems, rotation=45, ha="right", fontsize="small")
+        ax.set_title(m)
     return fig

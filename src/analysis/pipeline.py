@@ -1,0 +1,117 @@
+"""The main job: the notebook chain 00 → 05 executed with papermill into one run directory.
+
+``run_pipeline(manifest, out)`` validates the corpus up front, creates the run (never over an
+existing one unless told to), executes each notebook into ``<out>/notebooks/`` with the shared
+parameters (``manifest``, ``run_dir``, ``seed``, ``smoke``) plus any ``--set key=value`` overrides
+that the notebook declares, and stops at the first failing notebook (the partially executed
+notebook is kept and named in the error).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .corpus.demo import resolve_manifest
+from .corpus.manifest import load_manifest
+from .errors import ParameterError, RunError
+from .notebook_runner import execute_notebook, notebook_path
+from .runs import new_run
+
+__all__ = ["NOTEBOOKS", "COMMON_PARAMETERS", "notebook_parameters", "parse_overrides", "run_pipeline"]
+
+NOTEBOOKS = ("00_corpus", "01_prosody_features", "02_stage1_patterns", "03_stage2_joint",
+             "04_synthesis", "05_evaluation")
+COMMON_PARAMETERS = ("manifest", "run_dir", "seed", "smoke")
+
+_TYPES = {"int": int, "float": (int, float), "bool": bool, "str": str}
+
+
+def notebook_parameters(name: str) -> dict[str, dict]:
+    """The parameters cell of notebook ``name``: {parameter: {"type": ..., "default": ...}}."""
+    import papermill as pm
+
+    params = pm.inspect_notebook(str(notebook_path(name)))
+    return {k: {"type": v.get("inferred_type_name", "None"), "default": v.get("default"),
+                "help": v.get("help", "")} for k, v in params.items()}
+
+
+def parse_overrides(pairs: list[str] | None, notebooks=NOTEBOOKS) -> dict[str, Any]:
+    """``["key=value", ...]`` → typed values, checked against the notebooks' parameters.
+
+    Values are parsed as YAML scalars (``3``, ``0.5``, ``true``, ``text``) and must match the
+    type the parameters cell declares. Unknown keys raise :class:`ParameterError` listing the
+    known ones.
+    """
+    known: dict[str, str] = {}
+    for nb in notebooks:
+        for k, v in notebook_parameters(nb).items():
+            known.setdefault(k, v["type"])
+    out: dict[str, Any] = {}
+    for pair in pairs or []:
+        if "=" not in pair:
+            raise ParameterError(f"--set {pair!r}: write key=value")
+        key, raw = pair.split("=", 1)
+        key = key.strip()
+        if key in COMMON_PARAMETERS:
+            raise ParameterError(f"--set {key}=...: use the --{key.replace('_', '-')} option instead")
+        if key not in known:
+            raise ParameterError(f"--set {key}: unknown parameter; the notebooks take "
+                                 f"{', '.join(sorted(k for k in known if k not in COMMON_PARAMETERS))}")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            value = raw
+        want = _TYPES.get(known[key].split("[")[0].strip())
+        if want is not None:
+            if want is str:
+                value = raw
+            elif isinstance(value, bool) and want is not bool:
+                raise ParameterError(f"--set {key}={raw}: expected {known[key]}")
+            elif not isinstance(value, want):
+                raise ParameterError(f"--set {key}={raw}: expected {known[key]}, got {type(value).__name__}")
+            if want == (int, float):
+                value = float(value)
+        out[key] = value
+    return out
+
+
+def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke: bool = False,
+                 overrides: Mapping[str, Any] | None = None, force: bool = False,
+                 archive_existing: bool = False, progress_bar: bool = True,
+                 notebooks=NOTEBOOKS) -> Path:
+    """Execute the notebook chain; returns the run directory.
+
+    Raises
+    ------
+    ManifestError
+        The corpus is invalid (before anything is written).
+    ParameterError
+        An override names no notebook parameter (before anything is written).
+    RunError
+        The run directory exists (without ``force``/``archive_existing``) or a notebook failed.
+    """
+    overrides = dict(overrides or {})
+    manifest_path = resolve_manifest(manifest, seed=seed, smoke=smoke)
+    corpus = load_manifest(manifest_path)  # validate before writing anything
+    per_nb = {nb: notebook_parameters(nb) for nb in notebooks}
+    declared = {k for p in per_nb.values() for k in p}
+    unknown = sorted(set(overrides) - declared)
+    if unknown:
+        raise ParameterError(f"unknown parameters {unknown}: the notebooks take {sorted(declared)}")
+    params = {"manifest": str(manifest_path), "seed": int(seed), "smoke": bool(smoke), **overrides}
+    run = new_run(out, {**params, "corpus": corpus.name}, seed=seed, exist_ok=force,
+                  archive_existing=archive_existing)
+    params["run_dir"] = str(run.path)
+    nb_dir = run.subdir("notebooks")
+    for i, nb in enumerate(notebooks):
+        if progress_bar:
+            print(f"[{i + 1}/{len(notebooks)}] {nb}", file=sys.stderr, flush=True)
+        execute_notebook(nb, nb_dir, {k: v for k, v in params.items() if k in per_nb[nb]},
+                         progress_bar=progress_bar)
+    if "05_evaluation" in notebooks and not (run.path / "metrics.json").is_file():
+        raise RunError(f"notebook 05_evaluation finished but {run.path / 'metrics.json'} is missing")
+    return run.path
