@@ -7,11 +7,12 @@ number of edges (for the parallel HMM of §3.1, E = 2K − M + M² instead of K�
 Numerical scheme (forward–backward)
 -----------------------------------
 The forward pass keeps, per frame t, the *predicted* mass ``pred_t(k) = Σ_e α̂_{t−1}(src_e) a_e``
-(``pred_1 = start``) and the normalised filtered state ``α̂_t(k) ∝ pred_t(k) · b_t(k)``. The emission
-is shifted per frame by ``c_t = max_k [log pred_t(k) + log b_t(k)]`` before exponentiation, i.e. the
-per-frame max of ``log_b`` restricted to (and weighted by) the reachable states, so the largest term
-is exactly 1 and the scale factor never underflows even when the best-fitting state of a frame is
-unreachable. ``log P(X) = Σ_t (c_t + log s_t) + log Σ_k α̂_T(k) end(k)``.
+(``pred_1 = start``) and the normalised filtered state ``α̂_t(k) ∝ pred_t(k) · b_t(k)``. Emissions
+are exponentiated once, vectorised, after the per-frame max-subtraction ``b̂_t = exp(log_b_t − max_k
+log_b_t)``. When that leaves the frame's scale ``s_t = Σ_k pred_t(k) b̂_t(k)`` below 1e-200 (the
+predicted mass sits on states that fit the frame thousands of nats worse than an unreachable one),
+the frame is redone exactly with the shift ``c_t = max_k [log pred_t(k) + log b_t(k)]``, so the
+largest term is 1 and nothing underflows. ``log P(X) = Σ_t (c_t + log s_t) + log Σ_k α̂_T(k) end(k)``.
 
 The backward pass needs no further exponentials: with ``u_{t+1}(j) = γ_{t+1}(j) / pred_{t+1}(j)``
 (which equals ``b̂_{t+1}(j) β̂_{t+1}(j) / s_{t+1}`` of the textbook scaled recursion),
@@ -35,7 +36,7 @@ _SAFE = 1e-200  # below this scale sum, the fast per-frame shift is redone exact
 
 
 @njit(cache=True)
-def _forward_backward(log_b, src, dst, a, start, end):
+def _forward_backward(log_b, b_hat, rowmax, src, dst, a, start, end):
     """Return (status, fail_frame, log_lik, gamma, xi); status 0 = ok, 1 = zero probability."""
     T, K = log_b.shape
     E = src.shape[0]
@@ -54,22 +55,16 @@ def _forward_backward(log_b, src, dst, a, start, end):
             prev = alpha[t - 1]
             for e in range(E):
                 p[dst[e]] += prev[src[e]] * a[e]
-        # fast path: shift by the max of log_b over the reachable states
-        c = -np.inf
-        for k in range(K):
-            if p[k] > _TINY:
-                if log_b[t, k] > c:
-                    c = log_b[t, k]
-            else:
-                p[k] = 0.0
-        if not (c > -np.inf):
-            return 1, t, 0.0, gamma, xi
+        # fast path: b_hat = exp(log_b − rowmax) was precomputed (vectorised) outside the loop
         s = 0.0
         at = alpha[t]
         for k in range(K):
-            if p[k] > 0.0:
-                at[k] = p[k] * np.exp(log_b[t, k] - c)
+            if p[k] > _TINY:
+                at[k] = p[k] * b_hat[t, k]
                 s += at[k]
+            else:
+                p[k] = 0.0
+        c = rowmax[t]
         if s < _SAFE:
             # slow path: the mass sits on states that fit the frame badly; shift by
             # max_k [log pred + log b] so the largest term is exactly 1
@@ -209,7 +204,11 @@ def forward_backward(log_b, src, dst, log_a, log_start, log_end):
     log_b, src, dst, log_a, log_start, log_end = _check(log_b, src, dst, log_a, log_start, log_end)
     with np.errstate(over="ignore", under="ignore"):
         a, start, end = np.exp(log_a), np.exp(log_start), np.exp(log_end)
-    status, frame, log_lik, gamma, xi = _forward_backward(log_b, src, dst, a, start, end)
+    rowmax = log_b.max(axis=1)
+    finite = np.isfinite(rowmax)
+    with np.errstate(invalid="ignore"):
+        b_hat = np.exp(log_b - np.where(finite, rowmax, 0.0)[:, None])
+    status, frame, log_lik, gamma, xi = _forward_backward(log_b, b_hat, rowmax, src, dst, a, start, end)
     if status:
         where = "at the end (no end state reachable)" if frame == log_b.shape[0] else f"at frame {frame}"
         raise ModelError(
