@@ -1,0 +1,128 @@
+"""The main job end to end: ``python -m analysis run`` on the smoke-size demo corpus, then
+``python -m analysis synthesize`` with its models; schema, reproducibility and bad input."""
+
+from __future__ import annotations
+
+import json
+import wave
+
+import numpy as np
+import pytest
+
+from analysis.__main__ import main
+from analysis.corpus.io import read_pose_csv
+from analysis.evaluation.systems import METRICS, SYSTEMS
+from analysis.export import read_bvh
+
+
+@pytest.fixture(scope="module")
+def smoke_runs(tmp_path_factory):
+    """Two smoke runs of the whole chain with the same seed."""
+    root = tmp_path_factory.mktemp("pipeline")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ANALYSIS_DATA_DIR", str(root / "data"))
+        mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
+        for name in ("a", "b"):
+            assert main(["run", "--manifest", "demo", "--out", str(root / "runs" / name),
+                         "--smoke", "--seed", "0", "--no-progress"]) == 0
+    return root
+
+
+def test_metrics_schema(smoke_runs):
+    m = json.loads((smoke_runs / "runs" / "a" / "metrics.json").read_text())
+    assert m["corpus"].startswith("demo") and m["seed"] == 0 and m["n_draws"] == 10
+    assert m["test"] == ["story4"]
+    assert set(m["systems"]) == set(SYSTEMS)
+    for system in SYSTEMS:
+        assert set(m["systems"][system]) == set(METRICS)
+        for metric in METRICS:
+            entry = m["systems"][system][metric]
+            assert set(entry) == {"mean", "std"} and np.isfinite(entry["mean"])
+    table = (smoke_runs / "runs" / "a" / "table1.md").read_text()
+    assert "12.518" in table and "random_labels" in table and "mean_pose" in table
+
+
+def test_run_directory_contents(smoke_runs):
+    run = smoke_runs / "runs" / "a"
+    for nb in ("00_corpus", "01_prosody_features", "02_stage1_patterns", "03_stage2_joint",
+               "04_synthesis", "05_evaluation"):
+        assert (run / "notebooks" / f"{nb}.ipynb").is_file()
+    for f in ("params.yaml", "environment.json", "models/bundle.json", "figures/evaluation_systems.png",
+              "synthesis/story4.csv", "synthesis/synth1.bvh"):
+        assert (run / f).is_file(), f
+
+
+def test_same_seed_gives_byte_identical_metrics(smoke_runs):
+    a = (smoke_runs / "runs" / "a" / "metrics.json").read_bytes()
+    b = (smoke_runs / "runs" / "b" / "metrics.json").read_bytes()
+    assert a == b
+
+
+def test_smoke_demo_recovers_planted_gestures(smoke_runs):
+    """Smoke size (3 × 10 s of training speech): a looser bound than the 60 s demo's ≥ 0.9
+    (see tests/test_demo_acceptance.py, marked slow)."""
+    m = json.loads((smoke_runs / "runs" / "a" / "metrics.json").read_text())
+    agreement = m["stage1_planted_gesture_agreement"]
+    assert np.mean([agreement[k] for k in ("story1", "story2", "story3")]) >= 0.8
+    s = m["systems"]
+    assert s["oracle_labels"]["euclidean"]["mean"] < s["random_labels"]["euclidean"]["mean"]
+
+
+def test_synthesize_cli_round_trip(smoke_runs, tmp_path):
+    run = smoke_runs / "runs" / "a"
+    audio = next((smoke_runs / "data").rglob("synth1.wav"))
+    out, bvh = tmp_path / "motion.csv", tmp_path / "motion.bvh"
+    assert main(["synthesize", "--models", str(run / "models"), "--audio", str(audio),
+                 "--out", str(out), "--bvh", str(bvh), "--seed", "3"]) == 0
+    angles, fps, _ = read_pose_csv(out)
+    with wave.open(str(audio)) as w:
+        duration = w.getnframes() / w.getframerate()
+    assert fps == pytest.approx(30.0) and abs(angles.shape[0] - int(duration * 30)) <= 1
+    b_angles, b_fps = read_bvh(bvh)
+    assert b_angles.shape[0] == angles.shape[0] and b_fps == pytest.approx(30.0)
+    # the output exists now: a second call refuses to overwrite it
+    before = out.read_bytes()
+    assert main(["synthesize", "--models", str(run / "models"), "--audio", str(audio),
+                 "--out", str(out)]) == 2
+    assert out.read_bytes() == before
+
+
+def test_synthesize_bad_input(smoke_runs, tmp_path, capsys):
+    run = smoke_runs / "runs" / "a"
+    audio = next((smoke_runs / "data").rglob("synth1.wav"))
+    assert main(["synthesize", "--models", str(tmp_path / "missing"), "--audio", str(audio),
+                 "--out", str(tmp_path / "m.csv")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    silent = tmp_path / "silent.wav"
+    with wave.open(str(silent), "wb") as w:
+        w.setnchannels(1), w.setsampwidth(2), w.setframerate(16000)
+        w.writeframes(np.zeros(16000 * 3, dtype=np.int16).tobytes())
+    assert main(["synthesize", "--models", str(run / "models"), "--audio", str(silent),
+                 "--out", str(tmp_path / "m.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "no active speech" in err and "silent.wav" in err
+    assert not (tmp_path / "m.csv").exists()
+
+
+def test_run_refuses_existing_and_unknown_parameters(smoke_runs, capsys):
+    run = smoke_runs / "runs" / "a"
+    before = (run / "metrics.json").read_bytes()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ANALYSIS_DATA_DIR", str(smoke_runs / "data"))
+        assert main(["run", "--manifest", "demo", "--out", str(run), "--smoke", "--no-progress"]) == 2
+        assert "already exists" in capsys.readouterr().err
+        assert main(["run", "--manifest", "demo", "--out", str(smoke_runs / "runs" / "c"),
+                     "--smoke", "--set", "n_statez=3"]) == 2
+        err = capsys.readouterr().err
+        assert "n_statez" in err and "gesture_states" in err
+        assert main(["run", "--manifest", "demo", "--out", str(smoke_runs / "runs" / "c"),
+                     "--smoke", "--set", "gesture_states=many"]) == 2
+        assert "expected int" in capsys.readouterr().err
+    assert (run / "metrics.json").read_bytes() == before
+    assert not (smoke_runs / "runs" / "c").exists()
+
+
+def test_run_missing_manifest(tmp_path, capsys):
+    assert main(["run", "--manifest", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "r")]) == 2
+    assert "nope.yaml" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
