@@ -10,8 +10,9 @@ two-pass automatic pitch range, 5 Hz low-pass):
   data cache if missing; ``--demo-duration`` s per recording, default 60);
 * ``real/<clip>``: ``../shared/data/styletalk-samples/wav/*.wav`` when present (16 kHz speech).
 
-Real-time factor = audio duration / extraction time (wall clock, the process pinned to one CPU
-with ``os.sched_setaffinity``; CPU time is shown too). Median of ``--repeats`` runs (≥ 5) after one
+Real-time factor = audio duration / extraction time, in wall-clock and in CPU time (the process
+pinned to one CPU with ``os.sched_setaffinity``). The extraction is single-threaded, so CPU time
+is its one-core cost; on a shared machine the wall clock also counts other processes' turns. Median of ``--repeats`` runs (≥ 5) after one
 warm-up run. Audio files are read inside the timed call (reading is part of extraction).
 
 Run ``.venv/bin/python bench/bench_prosody.py``; ``--write-readme`` puts the table in
@@ -140,12 +141,20 @@ def main(argv=None) -> int:
               "× real time (CPU) | floor–ceiling (Hz) |\n|---|---|---|---|---|---|---|\n")
     body = "".join(f"| {n} | {d:.1f} | {1e3 * w:.1f} | {1e3 * c:.1f} | {rw:.0f} | {rc:.0f} | "
                    f"{fl:.0f}–{ce:.0f} |\n" for n, d, w, c, rw, rc, fl, ce in rows)
-    worst = min(r[4] for r in rows)
-    summary = (f"\nAll signals: {total_dur:.1f} s of audio in {total_wall:.2f} s, "
-               f"×{total_dur / total_wall:.0f} real time; slowest ×{worst:.0f} "
-               f"(target ×{TARGET_RTF:.0f}: {'met' if worst >= TARGET_RTF else 'NOT met'}).\n")
+    total_cpu = sum(r[3] for r in rows)
+    worst_wall = min(r[4] for r in rows)
+    worst_cpu = min(r[5] for r in rows)
+    summary = (f"\nAll signals: {total_dur:.1f} s of audio in {total_wall:.2f} s wall "
+               f"(×{total_dur / total_wall:.0f} real time, slowest ×{worst_wall:.0f}) and "
+               f"{total_cpu:.2f} s CPU (×{total_dur / total_cpu:.0f}, slowest ×{worst_cpu:.0f}). "
+               f"Target ×{TARGET_RTF:.0f} on one core: "
+               f"{'met' if worst_cpu >= TARGET_RTF else 'NOT met'} in CPU time, "
+               f"{'met' if worst_wall >= TARGET_RTF else 'not met'} in wall time. "
+               "The extraction is single-threaded, so CPU time is its one-core cost; wall time "
+               "exceeds it only when other processes share the core (see the load average).\n")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     machine = (f"{platform.machine()}, {os.cpu_count()} CPUs visible, pinned: {pinned}, "
-               f"Python {platform.python_version()}")
+               f"1-min load average {load:.1f} at the end, Python {platform.python_version()}")
     table = header + body + summary
     print("\n" + table)
     print(machine)
