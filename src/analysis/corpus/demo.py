@@ -65,6 +65,15 @@ targets smoothed over 25 ms) and a raised-sine intensity envelope that never dro
 a constant white noise floor 60 dB below the speech RMS level (the only thing left in
 pauses). Speech is scaled to an RMS of 0.1 full scale over voiced samples.
 
+Separability (measured on seed 0, 3 × 60 s train + 1 × 60 s test)
+-----------------------------------------------------------------
+A 5-branch × 10-state diagonal-Gaussian parallel HMM on ``[angles, Δangles]`` whose states
+are fitted to the planted segments recovers the planted gestures with 0.98–0.99 frame
+agreement (``tests/test_demo.py`` checks ≥ 0.95); EM (hmmlearn) started there stays at 0.98
+and reaches a far higher likelihood than EM from random 1 s chunks (three such restarts gave
+0.59–0.87 agreement): the planted patterns are the likelihood optimum, but Stage I needs a
+careful initialisation or enough restarts to find them.
+
 Files
 -----
 ``<root>/manifest.yaml`` (the format of ``data_manifests/README.md``, every file with its
