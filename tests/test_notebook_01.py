@@ -43,3 +43,15 @@ def test_notebook_01_smoke(tmp_runs):
         direct = extract_prosody(rec.audio_path, rng=np.random.default_rng([3, i]), lowpass_hz=4.0)
         np.testing.assert_array_equal(saved.features, direct.features)
         np.testing.assert_array_equal(saved.active, direct.active)
+
+
+def test_notebook_01_speaker_range(tmp_runs):
+    run_dir = tmp_runs / "runs" / "nb01-speaker"
+    execute_notebook("01_prosody_features", tmp_runs / "out",
+                     {"run_dir": str(run_dir), "seed": 3, "smoke": True, "speaker_range": True})
+    summary = json.loads((run_dir / "prosody_summary.json").read_text())
+    req = summary["requested"]
+    assert isinstance(req["pitch_floor"], float) and req["pitch_floor"] < req["pitch_ceiling"]
+    for s in summary["recordings"].values():
+        assert (s["params"]["pitch_floor"], s["params"]["pitch_ceiling"]) == (
+            req["pitch_floor"], req["pitch_ceiling"])

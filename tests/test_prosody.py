@@ -13,6 +13,7 @@ from analysis.errors import AnalysisWarning, AudioError, FeatureError
 from analysis.features.prosody import (
     DEFAULT_PARAMS, PROSODY_RATE, ProsodyFeatures, _sample_pitch_on_grid, detect_active,
     extract_prosody, intensity_db, intervals_from_mask, kaiser_window, n_frames_for,
+    speaker_pitch_range,
     to_gesture_rate, windowed_energy,
 )
 
@@ -415,6 +416,22 @@ def test_int16_clipping_at_both_rails_warns():
     pcm = np.clip(np.round(x * 32768), -32768, 32767).astype(np.int16)
     with pytest.warns(AnalysisWarning, match="clipped"):
         extract_prosody(pcm, SR)
+
+
+def test_speaker_range_pools_recordings(glide):
+    x, pf = glide
+    t = np.arange(2 * SR) / SR
+    high = glottal_voice(220 + 20 * t)
+    fl, ce = speaker_pitch_range([x, high], SR)
+    # pooled quartiles lie between those of either recording alone
+    fl_low, ce_low = speaker_pitch_range([x], SR)
+    fl_high, ce_high = speaker_pitch_range(high, SR)
+    assert fl_low < fl < fl_high and ce_low < ce < ce_high
+    assert fl_low == pytest.approx(pf.params["pitch_floor"])  # same first pass as extract
+    with pytest.raises(FeatureError, match="voiced frames"):
+        speaker_pitch_range([np.zeros(SR)], SR)
+    with pytest.raises(FeatureError, match="at least one"):
+        speaker_pitch_range([], SR)
 
 
 def test_preset_range():

@@ -515,6 +515,51 @@ def auto_pitch_range(sound, p: Mapping[str, Any], name: str = "<array>"
                             "auto_fallback": False}
 
 
+def speaker_pitch_range(audios: Any, sr: float | None = None, **params: Any
+                        ) -> tuple[float, float]:
+    """One speaker's pitch floor and ceiling from several recordings (two-pass, pooled).
+
+    The first pass (50–700 Hz, ``auto_time_step``) runs on every recording and the quartiles are
+    taken over the pooled voiced frames, so a speaker gets one range (§5: one speaker) instead of
+    one per recording. Pass the result as ``pitch_floor=``, ``pitch_ceiling=`` to
+    :func:`extract_prosody`.
+
+    Parameters
+    ----------
+    audios : sequence of (path or ndarray)
+        Arrays share the rate ``sr``.
+    **params
+        ``floor_factor``, ``ceiling_factor``, ``auto_time_step`` and the Praat settings.
+
+    Returns
+    -------
+    floor, ceiling : float, Hz
+
+    Raises
+    ------
+    FeatureError
+        No recordings, or fewer than ``auto_min_voiced`` voiced first-pass frames in all of them.
+    """
+    p = _resolve_params(params)
+    audios = list(audios) if not isinstance(audios, (str, os.PathLike, np.ndarray)) else [audios]
+    if not audios:
+        raise FeatureError("speaker_pitch_range needs at least one recording")
+    voiced = []
+    for a in audios:
+        x, sr_f, name, _ = _load_audio(a, sr)
+        _check_samples(x, sr_f, name)
+        sound = _aligned_sound(x, sr_f, (6.0 if p["very_accurate"] else 3.0) / AUTO_FIRST_PASS[0])
+        _, f0 = _praat_pitch(sound, AUTO_FIRST_PASS[0], AUTO_FIRST_PASS[1],
+                             float(p["auto_time_step"]), p, name)
+        voiced.append(f0[f0 > 0])
+    v = np.concatenate(voiced)
+    if v.size < int(p["auto_min_voiced"]):
+        raise FeatureError(f"only {v.size} voiced frames in {len(audios)} recording(s): cannot "
+                           "estimate the speaker's pitch range; set pitch_floor/pitch_ceiling")
+    q25, q75 = np.percentile(v, [25, 75])
+    return float(p["floor_factor"]) * float(q25), float(p["ceiling_factor"]) * float(q75)
+
+
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Start and stop (exclusive) indices of the True runs of a 1-D bool mask."""
     m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
