@@ -37,12 +37,19 @@ always means pattern 5 and prosody context alone disambiguates the gesture. Patt
 Gestures (30 fps, degrees, [pitch, yaw, roll] = rotations about x, y, z; positive pitch =
 chin down). Every gesture starts and ends at the neutral pose (0, 0, 0):
 
-* ``nod``: pitch ``A·|sin(π c u)|``, A = 8°, c = 1 cycle (2 when longer than 1 s);
-* ``shake``: yaw ``A·sin(2π c u)·sin(π u)``, A = 11° (peaks ≈ 10°), c = 2 cycles (3 when
-  longer than 1.3 s), always starting towards positive yaw;
+* ``nod``: pitch ``A·sin(π u)``, A = 8°: one chin-down-and-back movement;
+* ``shake``: yaw ``A·sin(4π u)·sin(π u)``, A = 11° (peaks ≈ 10°), two cycles, always
+  starting towards positive yaw;
 * ``tilt``: roll ``A·sin(π u)^0.7`` (quick excursion, hold, return), A = 7°;
-* ``drift``: slow excursion ``yaw = 4°·sin(π u)``, ``pitch = −2.5°·sin(π u)`` (head up);
+* ``drift``: slow excursion ``yaw = 7°·sin(π u)``, ``pitch = −4.5°·sin(π u)`` (head up and
+  aside);
 * ``still``: neutral.
+
+Each gesture has **one shape whatever its length** (only its speed and amplitude vary): a
+left-to-right branch of N states models one shape, so a gesture whose number of cycles grew
+with its length would be two patterns to Stage I. (Generator v2 had 1–2 nods and 2–3 shake
+cycles and a drift of 4°: EM then preferred splitting shake and merging drift with still,
+with a higher likelihood than the planted labelling — frame agreement ≈ 0.72 on 3 × 60 s.)
 
 Here ``u ∈ [0, 1)`` is the position within the gesture segment after a monotone time warp
 ``u + w sin(2πu)/(2π)``, ``w ~ U(−0.2, 0.2)`` (speed ±20 %); amplitudes are scaled by
@@ -126,7 +133,7 @@ SMOKE_DURATION_S = 10.0
 #: Default length of each demo recording, seconds.
 DEFAULT_DURATION_S = 60.0
 #: Bumped whenever the generator's output changes; recorded in the manifest description.
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 
 #: Audio sample rate (Hz), video frame rate (fps) and rate of the planted F0 track (Hz).
 AUDIO_SR = 16000
@@ -197,7 +204,7 @@ JOINT_TRANSITIONS.setflags(write=False)
 
 # gesture amplitudes (degrees) and prosody contours (Hz) at nominal scale
 _NOD_DEG, _SHAKE_DEG, _TILT_DEG = 8.0, 11.0, 7.0
-_DRIFT_YAW_DEG, _DRIFT_PITCH_DEG = 4.0, -2.5
+_DRIFT_YAW_DEG, _DRIFT_PITCH_DEG = 7.0, -4.5
 _POSE_NOISE_DEG = 0.3
 _AMP_RANGE = (0.75, 1.25)
 _WARP_MAX = 0.2
@@ -293,16 +300,14 @@ def _timeline(duration_s: float, rng: np.random.Generator) -> _Timeline:
 # head pose
 # ---------------------------------------------------------------------------------------------
 
-def _gesture_shape(g: int, u: np.ndarray, seg_s: float) -> np.ndarray:
+def _gesture_shape(g: int, u: np.ndarray) -> np.ndarray:
     """Nominal angles (len(u), 3) of gesture ``g`` at warped positions ``u`` in [0, 1)."""
     out = np.zeros((u.size, 3))
     name = GESTURE_PATTERNS[g]
     if name == "nod":
-        c = 1 if seg_s <= 1.0 else 2
-        out[:, 0] = _NOD_DEG * np.abs(np.sin(np.pi * c * u))
+        out[:, 0] = _NOD_DEG * np.sin(np.pi * u)
     elif name == "shake":
-        c = 2 if seg_s <= 1.3 else 3
-        out[:, 1] = _SHAKE_DEG * np.sin(2 * np.pi * c * u) * np.sin(np.pi * u)
+        out[:, 1] = _SHAKE_DEG * np.sin(4 * np.pi * u) * np.sin(np.pi * u)
     elif name == "tilt":
         out[:, 2] = _TILT_DEG * np.sin(np.pi * u) ** 0.7
     elif name == "drift":
@@ -322,7 +327,7 @@ def _pose(tl: _Timeline, n_frames: int, rng: np.random.Generator) -> np.ndarray:
         w = rng.uniform(-_WARP_MAX, _WARP_MAX)
         u = (t[k] - a) / (b - a)
         u = np.clip(u + w * np.sin(2 * np.pi * u) / (2 * np.pi), 0.0, 1.0)
-        angles[k] = amp * _gesture_shape(int(g), u, b - a)
+        angles[k] = amp * _gesture_shape(int(g), u)
     angles += rng.normal(0.0, _POSE_NOISE_DEG, size=angles.shape)
     return angles
 
