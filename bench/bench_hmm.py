@@ -176,14 +176,15 @@ def run_parallel(problem: Problem, backend: str, max_iter: int):
     return time.perf_counter() - start, list(history)
 
 
-def run_hmmlearn(problem: Problem, max_iter: int):
+def run_hmmlearn(problem: Problem, max_iter: int, implementation: str = "scaling"):
     from hmmlearn.hmm import GaussianHMM
 
     top = problem.topology
     startprob = np.zeros(top.n_total)
     startprob[top.first_states] = problem.entry
     model = GaussianHMM(n_components=top.n_total, covariance_type="full", init_params="",
-                        params="stmc", n_iter=max_iter, tol=-np.inf, implementation="log")
+                        params="stmc", n_iter=max_iter, tol=-np.inf,
+                        implementation=implementation)
     model.startprob_ = startprob
     model.transmat_ = top.dense_transmat(problem.selfloop, problem.entry)
     model.means_ = problem.means.copy()
@@ -194,6 +195,7 @@ def run_hmmlearn(problem: Problem, max_iter: int):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model.fit(X, lengths)
+    # history holds the log-likelihood before each M-step; append a NaN-free marker of the count
     return time.perf_counter() - start, list(model.monitor_.history)
 
 
@@ -240,6 +242,8 @@ def main(argv=None) -> int:
                         help="timed repeats of pomegranate's one EM iteration")
     parser.add_argument("--pomegranate-fit-repeats", type=int, default=1,
                         help="timed repeats of pomegranate's full fit (0: skip it, reported n/a)")
+    parser.add_argument("--hmmlearn-implementation", default="scaling", choices=["scaling", "log"],
+                        help="hmmlearn's forward-backward: 'scaling' (its faster one) or 'log'")
     parser.add_argument("--smoke", action="store_true", help="tiny sizes, to check the script")
     parser.add_argument("--write-readme", action="store_true", help="write the table to bench/README.md")
     args = parser.parse_args(argv)
@@ -266,17 +270,20 @@ def main(argv=None) -> int:
             ("numba", lambda it: run_parallel(problem, "numba", it), (args.repeats, args.repeats)),
             ("pomegranate", lambda it: run_parallel(problem, "pomegranate", it),
              (args.pomegranate_repeats, args.pomegranate_fit_repeats)),
-            ("hmmlearn", lambda it: run_hmmlearn(problem, it), (args.repeats, args.repeats)),
+            ("hmmlearn", lambda it: run_hmmlearn(problem, it, args.hmmlearn_implementation),
+             (args.repeats, args.repeats)),
         ]:
             one, hist1 = timed(lambda: fn(1), reps[0])
             if reps[1] > 0:
                 full, hist = timed(lambda: fn(args.fit_iter), reps[1])
             else:
                 full, hist = float("nan"), [float("nan")]
-            results[label] = (one, full, hist1[0], hist[-1])
+            # ParallelHMM's monitor: initial LL + one per M-step; hmmlearn's: one per M-step
+            n_steps = len(hist) if label == "hmmlearn" else len(hist) - 1
+            results[label] = (one, full, hist1[0], hist[-1], n_steps if reps[1] > 0 else 0)
             print(f"  {label:12s} 1 iter {one:8.3f} s   {args.fit_iter} iter {full:8.2f} s   "
                   f"LL/frame start {hist1[0] / T:.6f} final {hist[-1] / T:.6f} "
-                  f"({len(hist) - 1} M-steps)", flush=True)
+                  f"({results[label][4]} M-steps)", flush=True)
 
         def rel(a, b):
             return abs(a - b) / abs(b)
@@ -293,8 +300,8 @@ def main(argv=None) -> int:
             print("  check " + checks[-1], flush=True)
         speedup = results["hmmlearn"][0] / results["numba"][0]
         for label in ("numba", "pomegranate", "hmmlearn"):
-            one, full, ll0, ll_end = results[label]
-            full_s = "n/a" if np.isnan(full) else f"{full:.2f}"
+            one, full, ll0, ll_end, n_steps = results[label]
+            full_s = "n/a" if np.isnan(full) else f"{full:.2f} ({n_steps})"
             end_s = "n/a" if np.isnan(ll_end) else f"{ll_end / T:.6f}"
             rows.append(f"| {problem.name} | {T} | {label} | {one:.3f} | {full_s} | "
                         f"{ll0 / T:.6f} | {end_s} | "
@@ -302,7 +309,7 @@ def main(argv=None) -> int:
         print(f"  numba speed-up per EM iteration vs hmmlearn: {speedup:.1f}×", flush=True)
 
     header = ("| model | frames | implementation | 1 EM iter (s) | "
-              f"{args.fit_iter} EM iter (s) | LL/frame at start | LL/frame after fit | "
+              f"fit, ≤ {args.fit_iter} EM iter (s) (M-steps run) | LL/frame at start | LL/frame after fit | "
               "speed-up vs hmmlearn (1 iter) |\n|---|---|---|---|---|---|---|---|")
     table = header + "\n" + "\n".join(rows)
     print("\n" + table)
@@ -314,7 +321,8 @@ def main(argv=None) -> int:
         f"iteration, {args.pomegranate_fit_repeats} of the full fit, n/a = not run); full fit = "
         f"{args.fit_iter} EM "
         "iterations (ParallelHMM EM driven from the given parameters, see `run_parallel`). hmmlearn has no end state, so its LL/frame counts every state as a "
-        "possible end with weight 1; the parallel HMM ends only in a branch's last state with weight "
+        "possible end with weight 1 (its LL after the fit is the E-step before its last M-step); "
+        f"hmmlearn implementation={args.hmmlearn_implementation!r}. The parallel HMM ends only in a branch's last state with weight "
         "exit_m. The checks compare like with like.\n\n"
         f"Machine: {machine()}.\n"
         f"Command: `.venv/bin/python bench/bench_hmm.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
