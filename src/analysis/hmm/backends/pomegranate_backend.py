@@ -18,10 +18,11 @@ the log domain, transitions as an edge list) on pomegranate's dense recursions:
   takes its dtype from the default dtype at construction) and restores it afterwards.
 
 pomegranate 1.1 pitfalls handled here: its float32 default; ``DenseHMM.forward_backward`` builds a
-(T-1)×K×K tensor (≈0.8 GB for the paper's gesture model) — we call ``forward`` and ``backward`` and
-form the posteriors ourselves in time chunks, on the E listed edges only; its ``viterbi`` returns the
-path but not its probability — the probability is the path's exact score under the same parameters;
-a sequence with no admissible path gives NaN rows there — we raise :class:`~analysis.errors.ModelError`.
+(T-1)×K×K tensor (≈0.25 GB for a 12.7k-frame sequence at K = 50, plus temporaries) — we call
+``forward`` and ``backward`` and form the posteriors ourselves in time chunks, on the E listed edges
+only; its ``viterbi`` returns the path but not its probability — the probability is the path's
+exact score under the same parameters; a sequence with no admissible path gives NaN rows there — we
+raise :class:`~analysis.errors.ModelError`.
 ``DenseHMM.predict`` (posterior argmax, not Viterbi) is not used.
 
 Device: ``$ANALYSIS_TORCH_DEVICE`` (default ``"cpu"``; e.g. ``"cuda"`` or ``"cuda:1"``). Asking
