@@ -1,0 +1,138 @@
+"""Pipeline benchmark (issue 5): the demo main job, synthesis from 60 s of speech, and the full
+analysis on a paper-scale demo corpus (3 × 7 min train + 1 × 7 min test, like §5).
+
+    python bench/bench_pipeline.py [--repeats 3] [--skip-demo] [--paper-minutes 7]
+
+Prints a markdown table (median of the repeats, machine noted). The demo corpora are built in a
+temporary data directory, so the project's cache is not touched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _machine() -> str:
+    model = "?"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{platform.machine()}, {os.cpu_count()} CPUs ({model}), Python {platform.python_version()}"
+
+
+def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
+    """The computations of notebooks 01–05 as library calls; seconds per step."""
+    from analysis import stages
+    from analysis.evaluation.systems import HeldOutRecording, evaluate_systems
+    from analysis.features.gesture import gesture_features
+    from analysis.features.prosody import extract_prosody
+
+    t = {}
+    t0 = time.perf_counter()
+    pf = {r.id: extract_prosody(r.audio_path, rng=np.random.default_rng([seed, i]))
+          for i, r in enumerate(corpus.recordings)}
+    t["prosody features"] = time.perf_counter() - t0
+    ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
+    t0 = time.perf_counter()
+    lg = stages.train_gesture_model([ang[r.id] for r in corpus.train], random_state=seed)
+    t["Λ_g (5×10, full)"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    lp = stages.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=seed)
+    t["Λ_p (5×5, full)"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    lab = {r.id: (lg.branch_labels(gesture_features(ang[r.id])),
+                  stages.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0]))
+           for r in corpus.train + corpus.test}
+    t["Stage-I labels"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    gg = stages.train_joint_model([stages.joint_label_stream(*lab[r.id]) for r in corpus.train],
+                                  n_gesture=5, n_prosody=5, random_state=seed)
+    t["Γ_gp (6×4)"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    io = stages.train_iohmm([lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
+                            n_prosody=5, n_gesture=5, random_state=seed)
+    t["IOHMM (24)"] = time.perf_counter() - t0
+    bundle = stages.ModelBundle(
+        lg, lp, gg, io, {}, 30.0, np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
+        stages.label_statistics([lab[r.id][0] for r in corpus.train], 5))
+    t0 = time.perf_counter()
+    tests = [HeldOutRecording(r.id, ang[r.id], pf[r.id].features) for r in corpus.test]
+    evaluate_systems(bundle, tests, n_draws=n_draws, seed=seed)
+    t[f"evaluation (5 systems × {n_draws} draws)"] = time.perf_counter() - t0
+    t["total"] = sum(t.values())
+    t["_bundle"] = bundle  # type: ignore[assignment]
+    t["_prosody"] = pf     # type: ignore[assignment]
+    return t
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--skip-demo", action="store_true", help="skip timing the demo main job")
+    ap.add_argument("--paper-minutes", type=float, default=7.0)
+    args = ap.parse_args(argv)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
+    os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
+    os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")
+    from analysis.corpus.demo import build_demo_corpus
+    from analysis.corpus.manifest import load_manifest
+    from analysis.pipeline import run_pipeline
+    from analysis.synthesis.generate import synthesize
+
+    rows = []
+    print(f"machine: {_machine()}", flush=True)
+    if not args.skip_demo:
+        build_demo_corpus(seed=0)  # built once, outside the timing
+        times = []
+        for k in range(args.repeats):
+            t0 = time.perf_counter()
+            run_pipeline("demo", f"demo{k}", seed=0, progress_bar=False)
+            times.append(time.perf_counter() - t0)
+        rows.append(("demo main job (notebooks 00→05, 4 × 60 s)", times))
+    # paper-scale analysis
+    corpus = load_manifest(build_demo_corpus(seed=0, duration_s=60.0 * args.paper_minutes))
+    per_step: dict[str, list[float]] = {}
+    last = None
+    for _ in range(args.repeats):
+        last = analyse(corpus)
+        for k, v in last.items():
+            if not k.startswith("_"):
+                per_step.setdefault(k, []).append(v)
+    for k, v in per_step.items():
+        rows.append((f"paper scale ({args.paper_minutes:g} min × 4): {k}", v))
+    # synthesis from 60 s of speech, features excluded
+    bundle, pf = last["_bundle"], last["_prosody"]
+    rec = corpus.test[0]
+    from analysis.features.prosody import ProsodyFeatures  # noqa: F401  (type of pf values)
+    feats = pf[rec.id]
+    n60 = 6000
+    cut = ProsodyFeatures(features=feats.features[:n60], rate=feats.rate, active=feats.active[:n60],
+                          pitch_hz=feats.pitch_hz[:n60], intensity_db=feats.intensity_db[:n60],
+                          params=feats.params, utterances=feats.utterances)
+    times = []
+    for k in range(max(5, args.repeats)):
+        t0 = time.perf_counter()
+        synthesize(None, bundle, rng=k, prosody=cut)
+        times.append(time.perf_counter() - t0)
+    rows.append(("synthesis from 60 s of speech (features given)", times))
+    print("\n| what | median (s) | runs (s) |\n|---|---|---|")
+    for name, v in rows:
+        print(f"| {name} | {statistics.median(v):.2f} | {', '.join(f'{x:.2f}' for x in v)} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
