@@ -320,3 +320,29 @@ def test_categorical_labels_out_of_range(rng):
         model.decode(np.full((10, 2), -1))
     with pytest.raises(ModelError, match="integer labels"):
         model.decode(np.full((10, 2), 0.5))
+
+
+# ------------------------------------------------------------------ initialisation
+@pytest.mark.parametrize("emission", ["gaussian", "categorical"])
+def test_chunk_summaries_equal_per_piece_loop(rng, emission):
+    """The vectorised k-means input equals the per-chunk loop it replaced (to rounding)."""
+    N = 4
+    if emission == "gaussian":
+        model = ParallelHMM(3, N, n_init=1, max_iter=0, random_state=0)
+        X = rng.normal(0.0, 2.0, (937, 3))
+    else:
+        model = ParallelHMM(3, N, emission="categorical", n_init=1, max_iter=0, random_state=0)
+        X = np.column_stack([rng.integers(0, 4, 937), rng.integers(0, 3, 937)])
+    model._setup_emission_data(X)
+    data = model._prepare(X)
+    bounds = np.array([0, 400, 937])
+    chunks = model._chunks(bounds, np.random.default_rng(3), 7)
+    assert chunks[0][0] == 0 and chunks[-1][1] == 937
+    assert all(a[1] == b[0] for a, b in zip(chunks[:-1], chunks[1:]))
+    pieces = [np.linspace(s, e, N + 1).round().astype(int) for s, e in chunks]
+    if emission == "gaussian":
+        loop = np.array([np.concatenate([data["Xs"][p[n]:p[n + 1]].mean(0) for n in range(N)]) for p in pieces])
+    else:
+        loop = np.array([np.concatenate([oh[s:e].mean(0) for oh in data["onehot"]]) for s, e in chunks])
+    got = model._chunk_summaries(data, np.array(pieces))
+    np.testing.assert_allclose(got, loop, rtol=1e-14, atol=1e-15)

@@ -497,6 +497,25 @@ class ParallelHMM:
             out += [(int(s), int(e)) for s, e in zip(edges[:-1], edges[1:])]
         return out
 
+    def _chunk_summaries(self, data, pieces):
+        """k-means input of the initialisation, one row per chunk, shape (C, N·D) or (C, Σ V_i).
+
+        ``pieces`` (C, N + 1) holds each chunk's piece boundaries (frame indices, increasing, every
+        piece non-empty, chunk c ending where chunk c + 1 starts, together tiling all frames).
+        Gaussian: the N piece means of the standardised features, concatenated; categorical: the
+        chunk's per-stream symbol histograms (fractions). Computed with ``np.add.reduceat`` in one
+        pass over the data; equal to ``Xs[a:b].mean(0)`` per piece up to the summation order
+        (a last-bit difference at most, on long pieces).
+        """
+        N = pieces.shape[1] - 1
+        if self.emission == "gaussian":
+            sizes = np.diff(pieces, axis=1)  # (C, N)
+            sums = np.add.reduceat(data["Xs"], pieces[:, :N].ravel(), axis=0)  # (C·N, D)
+            return (sums / sizes.reshape(-1, 1)).reshape(len(pieces), -1)
+        starts, stops = pieces[:, 0], pieces[:, N]
+        return np.concatenate([np.add.reduceat(oh, starts, axis=0) / (stops - starts)[:, None]
+                               for oh in data["onehot"]], axis=1)
+
     def _init_params(self, X, data, bounds, rng):
         """Topology-aware start: k-means on chunk summaries, uniform state alignment in each chunk.
 
@@ -515,12 +534,11 @@ class ParallelHMM:
         if len(chunks) < M:
             raise ModelError(f"only {len(chunks)} segments of {N} frames in the data, fewer than n_branches={M}: "
                              "use fewer branches or more data")
-        pieces = [np.linspace(s, e, N + 1).round().astype(int) for s, e in chunks]
-        if self.emission == "gaussian":
-            Xs = data["Xs"]
-            summ = np.array([np.concatenate([Xs[p[n]:p[n + 1]].mean(0) for n in range(N)]) for p in pieces])
-        else:
-            summ = np.array([np.concatenate([oh[s:e].mean(0) for oh in data["onehot"]]) for s, e in chunks])
+        starts = np.array([c[0] for c in chunks], dtype=np.int64)
+        stops = np.array([c[1] for c in chunks], dtype=np.int64)
+        # piece boundaries, row c = np.linspace(start_c, stop_c, N + 1) rounded; the pieces tile the data
+        pieces = np.linspace(starts, stops, N + 1, axis=1).round().astype(np.int64)  # (C, N + 1)
+        summ = self._chunk_summaries(data, pieces)
         best_sse, lab = np.inf, None
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -533,10 +551,8 @@ class ParallelHMM:
         for m in range(M):
             if not (lab == m).any():
                 lab[rng.integers(len(lab))] = m
-        state_of_frame = np.empty(X.shape[0], dtype=np.int64)
-        for c, p in enumerate(pieces):
-            for n in range(N):
-                state_of_frame[p[n]:p[n + 1]] = lab[c] * N + n
+        state_of_piece = lab[:, None] * N + np.arange(N)  # (C, N)
+        state_of_frame = np.repeat(state_of_piece.ravel(), np.diff(pieces, axis=1).ravel())
         R = np.zeros((X.shape[0], K))
         R[np.arange(X.shape[0]), state_of_frame] = 1.0
         selfloop = np.full(K, max(0.0, 1.0 - N / length))
