@@ -220,9 +220,9 @@ def segmentation(angles, labels, fps: float = 30.0, title: str = "") -> Figure:
     t = np.arange(angles.shape[0]) / fps
     for d, name in enumerate(_ANGLES):
         ax.plot(t, angles[:, d], lw=1, color=("k", "0.35", "0.65")[d], label=name)
-    handles = ax.get_legend_handles_labels()
-    shade_labels(ax, labels, fps, names=[f"branch {m}" for m in range(10)])
-    ax.add_artist(ax.legend(*handles, loc="upper left", fontsize="small"))
+    ax.add_artist(ax.legend(loc="upper left", fontsize="small"))
+    n_labels = int(np.max(labels)) + 1 if np.size(labels) else 0
+    shade_labels(ax, labels, fps, names=[f"branch {m}" for m in range(n_labels)])
     ax.set_xlabel("time (s)")
     ax.set_ylabel("angle (deg)")
     ax.set_title(title)
