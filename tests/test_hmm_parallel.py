@@ -346,3 +346,44 @@ def test_chunk_summaries_equal_per_piece_loop(rng, emission):
         loop = np.array([np.concatenate([oh[s:e].mean(0) for oh in data["onehot"]]) for s, e in chunks])
     got = model._chunk_summaries(data, np.array(pieces))
     np.testing.assert_allclose(got, loop, rtol=1e-14, atol=1e-15)
+
+
+# ------------------------------------------------------------------ Gaussian log-densities
+def _gemm_logpdf(mu, cov, Xs):
+    """The former numpy evaluation: vec(Σ⁻¹)·vec(xxᵀ) − 2(Σ⁻¹μ)·x + μᵀΣ⁻¹μ as two matrix products."""
+    K, D = mu.shape
+    P = np.linalg.inv(cov)
+    Pmu = np.einsum("kij,kj->ki", P, mu)
+    const = -0.5 * D * np.log(2 * np.pi) - 0.5 * np.linalg.slogdet(cov)[1] - 0.5 * (Pmu * mu).sum(1)
+    xx = (Xs[:, :, None] * Xs[:, None, :]).reshape(-1, D * D)
+    return const - 0.5 * xx @ P.reshape(K, D * D).T + Xs @ Pmu.T
+
+
+@pytest.mark.parametrize("covariance", ["full", "diag"])
+def test_numba_gauss_logpdf_equals_numpy_evaluations(rng, covariance):
+    K, D, T = 7, 6, 500
+    A = rng.normal(size=(K, D, D))
+    cov = A @ A.transpose(0, 2, 1) / D + 0.1 * np.eye(D)
+    if covariance == "diag":
+        cov = cov * np.eye(D)
+    means = rng.normal(0.0, 2.0, (K, D))
+    model = ParallelHMM.from_params(np.full(K, 0.5), [1.0], means=means, covars=cov, n_states=K,
+                                    covariance=covariance)
+    X = rng.normal(0.0, 2.0, (T, D))
+    got = model.log_emission(X)
+    assert got.shape == (T, K) and got.flags.c_contiguous
+    np.testing.assert_allclose(got, _gemm_logpdf(means, cov, X), rtol=0, atol=1e-10)
+    # brute force: solve with each full covariance
+    diff = X[:, None, :] - means[None]
+    quad = np.einsum("tki,tki->tk", diff, np.linalg.solve(cov[None], diff[..., None])[..., 0])
+    oracle = -0.5 * (D * np.log(2 * np.pi) + np.linalg.slogdet(cov)[1] + quad)
+    np.testing.assert_allclose(got, oracle, rtol=0, atol=1e-10)
+
+
+def test_log_emission_in_data_units_after_fit(rng):
+    """Standardisation is undone exactly: log N(x; means_, covars_) in data units."""
+    X = rng.normal(0.0, [0.5, 20.0], (400, 2)) + [3.0, -50.0]
+    model = ParallelHMM(2, 3, n_init=1, max_iter=2, random_state=0).fit(X)
+    oracle = np.column_stack([multivariate_normal(model.means_[k], model.covars_[k]).logpdf(X)
+                              for k in range(model.n_total)])
+    np.testing.assert_allclose(model.log_emission(X), oracle, rtol=0, atol=1e-9)

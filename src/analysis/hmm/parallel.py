@@ -16,6 +16,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 from scipy.cluster.vq import kmeans2
 
 from ..errors import AnalysisWarning, ModelError
@@ -28,7 +29,29 @@ FORMAT_VERSION = 1
 _LOG_2PI = np.log(2.0 * np.pi)
 _DEAD = 1e-3  # a state whose expected occupancy falls below this many frames is re-initialised
 _KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-cluster SSE is kept)
-_CHUNK = 8192  # rows per block when evaluating Gaussian log-densities
+
+
+@njit(cache=True, fastmath=False)
+def _gauss_logpdf_chol(Xs, mu, L, inv_diag, const, out):
+    """out[t, k] = const[k] − ½ |L_k⁻¹ (x_t − μ_k)|² by forward substitution.
+
+    Xs (T, D), mu (K, D), L (K, D, D) lower Cholesky factors, inv_diag (K, D) = 1 / diag(L_k),
+    const (K,), out (T, K) written in place.
+    """
+    T, D = Xs.shape
+    K = mu.shape[0]
+    z = np.empty(D)
+    for t in range(T):
+        for k in range(K):
+            q = 0.0
+            for i in range(D):
+                acc = Xs[t, i] - mu[k, i]
+                for j in range(i):
+                    acc -= L[k, i, j] * z[j]
+                zi = acc * inv_diag[k, i]
+                z[i] = zi
+                q += zi * zi
+            out[t, k] = const[k] - 0.5 * q
 
 
 def _as_rng(random_state) -> np.random.Generator:
@@ -345,11 +368,8 @@ class ParallelHMM:
     def _log_b(self, X, cols=None, data=None) -> np.ndarray:
         """log P(x_t | k), shape (T, K); ``data`` = fit-time precomputations of the same X."""
         if self.emission == "gaussian":
-            if data is not None:
-                Xs, XX = data["Xs"], (data["XX"] if self.covariance == "full" else None)
-            else:
-                Xs, XX = (X - self.feature_mean_) / self.feature_scale_, None
-            return self._gauss_logpdf(Xs, XX) - np.log(self.feature_scale_).sum()
+            Xs = data["Xs"] if data is not None else (X - self.feature_mean_) / self.feature_scale_
+            return self._gauss_logpdf(Xs, shift=np.log(self.feature_scale_).sum())
         cols = list(range(len(self.emissionprob_))) if cols is None else cols
         out = np.zeros((X.shape[0], self.n_total))
         with np.errstate(divide="ignore"):
@@ -357,32 +377,29 @@ class ParallelHMM:
                 out += self._kappa[s] * np.log(self.emissionprob_[s]).T[X[:, j]]
         return out
 
-    def _gauss_logpdf(self, Xs, XX=None) -> np.ndarray:
-        """log N(x; μ_k, Σ_k) in standardised coordinates, shape (T, K)."""
-        K, D = self._mu.shape
-        T = Xs.shape[0]
-        out = np.empty((T, K))
+    def _gauss_logpdf(self, Xs, shift=0.0) -> np.ndarray:
+        """log N(x; μ_k, Σ_k) − ``shift`` in standardised coordinates, shape (T, K).
+
+        Each state's Cholesky factor Σ_k = L_k L_kᵀ is computed once (numpy); a numba kernel then
+        solves L_k z = x_t − μ_k by forward substitution for every frame and state and writes
+        −½ D log 2π − Σ_i log L_k,ii − ½ zᵀz − shift straight into the (T, K) output (no (T, K, D)
+        temporaries). ``shift`` = Σ_d log σ_d turns the density into data units.
+        """
         if self.covariance == "diag":
-            var = np.diagonal(self._cov, axis1=1, axis2=2)  # (K, D)
-            iv = 1.0 / var
-            const = -0.5 * (D * _LOG_2PI + np.log(var).sum(1) + (self._mu ** 2 * iv).sum(1))
-            out[:] = const - 0.5 * (Xs ** 2) @ iv.T + Xs @ (self._mu * iv).T
-            return out
-        # full: (x−μ)ᵀP(x−μ) = vec(P)·vec(xxᵀ) − 2(Pμ)·x + μᵀPμ — two matrix products over all frames
-        try:
-            L = np.linalg.cholesky(self._cov)
-        except np.linalg.LinAlgError as exc:  # pragma: no cover - the floor keeps Σ positive definite
-            raise ModelError("a covariance is not positive definite: raise covar_floor") from exc
-        Linv = np.linalg.inv(L)
-        P = np.einsum("kji,kjl->kil", Linv, Linv)  # Σ⁻¹ = L⁻ᵀL⁻¹, (K, D, D)
-        Pmu = np.einsum("kij,kj->ki", P, self._mu)
-        const = (-0.5 * D * _LOG_2PI - np.log(np.diagonal(L, axis1=1, axis2=2)).sum(1)
-                 - 0.5 * (Pmu * self._mu).sum(1))
-        Pv = P.reshape(K, D * D).T.copy()
-        for a in range(0, T, _CHUNK):
-            x = Xs[a:a + _CHUNK]
-            xx = XX[a:a + _CHUNK] if XX is not None else (x[:, :, None] * x[:, None, :]).reshape(-1, D * D)
-            out[a:a + _CHUNK] = const - 0.5 * (xx @ Pv) + x @ Pmu.T
+            L = np.zeros_like(self._cov)
+            idx = np.arange(self._cov.shape[1])
+            L[:, idx, idx] = np.sqrt(np.diagonal(self._cov, axis1=1, axis2=2))
+        else:
+            try:
+                L = np.linalg.cholesky(self._cov)
+            except np.linalg.LinAlgError as exc:  # pragma: no cover - the floor keeps Σ positive definite
+                raise ModelError("a covariance is not positive definite: raise covar_floor") from exc
+        diag = np.diagonal(L, axis1=1, axis2=2)
+        D = L.shape[1]
+        const = -0.5 * D * _LOG_2PI - np.log(diag).sum(1) - float(shift)
+        out = np.empty((Xs.shape[0], L.shape[0]))
+        _gauss_logpdf_chol(np.ascontiguousarray(Xs, dtype=np.float64), np.ascontiguousarray(self._mu),
+                           np.ascontiguousarray(L), np.ascontiguousarray(1.0 / diag), const, out)
         return out
 
     # ================================================================== fitting
