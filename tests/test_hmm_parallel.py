@@ -387,3 +387,60 @@ def test_log_emission_in_data_units_after_fit(rng):
     oracle = np.column_stack([multivariate_normal(model.means_[k], model.covars_[k]).logpdf(X)
                               for k in range(model.n_total)])
     np.testing.assert_allclose(model.log_emission(X), oracle, rtol=0, atol=1e-9)
+
+
+# ------------------------------------------------------------------ restart screening
+def _spy_runs(model, monkeypatch):
+    """Record a copy of every restart's monitor after each call of ``_em``."""
+    calls = []
+    inner = model._em
+
+    def spy(run, data, bounds, rng, until):
+        out = inner(run, data, bounds, rng, until)
+        calls.append((until, list(out["monitor"]), id(out)))
+        return out
+
+    monkeypatch.setattr(model, "_em", spy)
+    return calls
+
+
+def test_screening_keeps_best_short_run_and_continues_it(rng, monkeypatch):
+    truth = planted_gaussian(rng, 3, 3, 2)
+    X, _ = truth.sample(900, rng)
+    model = ParallelHMM(3, 3, n_init=4, n_screen=2, max_iter=12, tol=0.0, random_state=3)
+    calls = _spy_runs(model, monkeypatch)
+    model.fit(X)
+    screened, final = calls[:4], calls[4]
+    assert [c[0] for c in screened] == [2] * 4 and all(len(c[1]) == 3 for c in screened)
+    best = max(screened, key=lambda c: c[1][-1])
+    assert final[2] == best[2] and final[0] == 12
+    assert model.monitor_[:3] == best[1]            # the history includes the screening part
+    assert len(model.monitor_) == 13 and model.n_iter_ == 12
+    mon = np.asarray(model.monitor_)
+    assert model.reinit_iterations_ == [] and (np.diff(mon) >= -1e-8 * np.abs(mon[1:])).all()
+    assert model.score(X) == pytest.approx(mon[-1], rel=1e-10)
+
+
+def test_screening_at_max_iter_is_best_of_full_runs(rng, monkeypatch):
+    X, _ = planted_gaussian(rng, 2, 3, 2).sample(600, rng)
+    model = ParallelHMM(2, 3, n_init=3, n_screen=6, max_iter=6, tol=0.0, random_state=1)
+    calls = _spy_runs(model, monkeypatch)
+    model.fit(X)
+    assert all(len(c[1]) == 7 for c in calls)
+    assert model.monitor_[-1] == max(c[1][-1] for c in calls[:3])
+
+
+def test_single_restart_ignores_n_screen(rng):
+    X, _ = planted_gaussian(rng, 2, 3, 2).sample(600, rng)
+    a = ParallelHMM(2, 3, n_init=1, n_screen=0, max_iter=7, random_state=5).fit(X)
+    b = ParallelHMM(2, 3, n_init=1, n_screen=50, max_iter=7, random_state=5).fit(X)
+    assert a.monitor_ == b.monitor_
+    np.testing.assert_array_equal(a.means_, b.means_)
+
+
+def test_n_screen_validated_and_saved(rng, tmp_path):
+    with pytest.raises(ModelError, match="n_screen must be a non-negative integer"):
+        ParallelHMM(2, 3, n_screen=-1)
+    X, _ = planted_gaussian(rng, 2, 3, 2).sample(400, rng)
+    ParallelHMM(2, 3, n_init=2, n_screen=3, max_iter=4, random_state=0).fit(X).save(tmp_path / "m")
+    assert ParallelHMM.load(tmp_path / "m").n_screen == 3

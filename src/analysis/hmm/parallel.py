@@ -83,9 +83,11 @@ class ParallelHMM:
         With κ ≠ 1 the M-step is the usual count ratio, i.e. EM on the tempered model is then a
         heuristic (exact for κ = 1).
     n_init : int
-        Restarts from different initialisations; the run with the highest final log-likelihood is kept.
+        Restarts from different initialisations. They are screened by short runs (Biernacki, Celeux
+        & Govaert 2003, "short runs" strategy): each restart runs ``n_screen`` EM iterations, and only
+        the one with the highest log-likelihood after them continues to ``max_iter`` / ``tol``.
     max_iter : int
-        EM iterations (M-steps) per restart.
+        EM iterations (M-steps) of the kept run in all, screening included.
     tol : float
         Convergence threshold on the improvement of the **per-frame** log-likelihood (nats/frame).
     covar_floor : float
@@ -100,6 +102,12 @@ class ParallelHMM:
         Inference backend name, ``"numba"`` (default) or ``"pomegranate"``.
     random_state : None, int or numpy.random.Generator
         Seed of the initialisation (k-means, chunking). Same int → identical fit.
+    n_screen : int
+        EM iterations every restart gets before the best is chosen (ignored when ``n_init == 1``).
+        Choice: default 8, so ``n_init`` restarts cost about ``n_init · n_screen + max_iter`` EM
+        iterations instead of ``n_init · max_iter`` (2.4× fewer for 3 × 50). ``n_screen >= max_iter``
+        runs every restart to the end and keeps the best final log-likelihood (the behaviour before
+        screening existed); a restart that converges during screening competes with its final value.
 
     Attributes
     ----------
@@ -114,7 +122,8 @@ class ParallelHMM:
     emissionprob_ : list of ndarray, shape (K, V_i)
         Categorical emission probabilities per stream.
     monitor_ : list of float
-        Total log-likelihood after each EM iteration of the kept restart (entry 0 = initial model).
+        Total log-likelihood after each EM iteration of the kept restart (entry 0 = initial model;
+        its screening iterations included).
     converged_ : bool
     n_iter_ : int
     reinit_iterations_ : list of int
@@ -142,13 +151,14 @@ class ParallelHMM:
         pseudocount: float = 0.1,
         backend: str = "numba",
         random_state=None,
+        n_screen: int = 8,
     ):
         self.topology = ParallelTopology(n_branches, n_states)
         if emission not in ("gaussian", "categorical"):
             raise ModelError(f"emission must be 'gaussian' or 'categorical', got {emission!r}")
         if covariance not in ("full", "diag"):
             raise ModelError(f"covariance must be 'full' or 'diag', got {covariance!r}")
-        for name, value in (("n_init", n_init), ("max_iter", max_iter)):
+        for name, value in (("n_init", n_init), ("max_iter", max_iter), ("n_screen", n_screen)):
             if not isinstance(value, (int, np.integer)) or value < (1 if name == "n_init" else 0):
                 raise ModelError(f"{name} must be a {'positive' if name == 'n_init' else 'non-negative'} integer, got {value!r}")
         if not (tol >= 0):
@@ -168,6 +178,7 @@ class ParallelHMM:
         self.stream_weights = None if stream_weights is None else [float(w) for w in stream_weights]
         self.n_init = int(n_init)
         self.max_iter = int(max_iter)
+        self.n_screen = int(n_screen)
         self.tol = float(tol)
         self.covar_floor = float(covar_floor)
         self.pseudocount = float(pseudocount)
@@ -433,11 +444,14 @@ class ParallelHMM:
         data = self._prepare(X)
         bounds = np.concatenate([[0], np.cumsum(lengths)])
         best = None
-        for _ in range(self.n_init):
-            params = self._init_params(X, data, bounds, rng)
-            result = self._em(params, data, bounds, rng)
-            if best is None or result["monitor"][-1] > best["monitor"][-1]:
-                best = result
+        screen = min(self.n_screen, self.max_iter) if self.n_init > 1 else self.max_iter
+        for _ in range(self.n_init):  # short runs: every restart gets `screen` EM iterations
+            run = self._em(self._em_start(self._init_params(X, data, bounds, rng), data, bounds),
+                           data, bounds, rng, screen)
+            if best is None or run["monitor"][-1] > best["monitor"][-1]:
+                best = run
+        best = self._em(best, data, bounds, rng, self.max_iter)  # only the best one goes on
+        best.pop("stats")
         self._set_params(best["params"])
         self.monitor_ = best["monitor"]
         self.converged_ = best["converged"]
@@ -675,23 +689,30 @@ class ParallelHMM:
         params["selfloop"] = np.minimum(params["selfloop"], 1.0 - 1e-6)
         return len(dead)
 
-    def _em(self, params, data, bounds, rng):
-        n_frames = bounds[-1]
+    def _em_start(self, params, data, bounds):
+        """A restart's EM state after the E-step of its initial model (``monitor`` entry 0)."""
         ll, stats = self._e_step(params, data, bounds)
-        monitor, reinit, converged = [ll], [], False
-        for it in range(1, self.max_iter + 1):
+        return {"params": params, "stats": stats, "monitor": [ll], "converged": False, "reinit": []}
+
+    def _em(self, run, data, bounds, rng, until):
+        """Continue EM on ``run`` (in place) until ``until`` M-steps in all or convergence."""
+        n_frames = bounds[-1]
+        params, stats, monitor = run["params"], run["stats"], run["monitor"]
+        for it in range(len(monitor), until + 1):
+            if run["converged"]:
+                break
             selfloop, entry = self._m_step_trans(params, stats)
             params = {"selfloop": selfloop, "entry": entry}
             params.update(self._m_step_emission(stats["gamma"], data))
             revived = self._reinit_dead(params, stats, data, rng)
             if revived:
-                reinit.append(it)
+                run["reinit"].append(it)
             ll, stats = self._e_step(params, data, bounds)
             monitor.append(ll)
             if not revived and (monitor[-1] - monitor[-2]) < self.tol * n_frames:
-                converged = True
-                break
-        return {"params": params, "monitor": monitor, "converged": converged, "reinit": reinit}
+                run["converged"] = True
+        run["params"], run["stats"] = params, stats
+        return run
 
     # ================================================================== inference
     def score(self, X) -> float:
@@ -858,7 +879,7 @@ class ParallelHMM:
         return {
             "n_branches": self.n_branches, "n_states": self.n_states, "emission": self.emission,
             "covariance": self.covariance, "n_symbols": self.n_symbols, "stream_weights": self.stream_weights,
-            "n_init": self.n_init, "max_iter": self.max_iter, "tol": self.tol, "covar_floor": self.covar_floor,
+            "n_init": self.n_init, "max_iter": self.max_iter, "n_screen": self.n_screen, "tol": self.tol, "covar_floor": self.covar_floor,
             "pseudocount": self.pseudocount, "backend": self.backend,
             "random_state": self.random_state if isinstance(self.random_state, (int, type(None))) else None,
         }
