@@ -229,13 +229,40 @@ def test_em_penalised_objective_never_decreases(rng):
 def test_converges_on_tol_and_keeps_best_restart(rng):
     us, ys = small_data(rng)
     m = IOHMM(n_states=3, n_inputs=3, n_outputs=4, max_iter=500, tol=1e-3, n_init=3,
-              random_state=3).fit(us, ys)
+              n_screen=500, random_state=3).fit(us, ys)  # no screening: best of full runs
     assert m.converged_ and m.n_iter_ < 500
     assert len(m.monitor_) == m.n_iter_ + 1
     # the first restart of the 3-restart fit is the 1-restart fit with the same seed
     single = IOHMM(n_states=3, n_inputs=3, n_outputs=4, max_iter=500, tol=1e-3, n_init=1,
                    random_state=np.random.default_rng(3)).fit(us, ys)
     assert m.objective_[-1] >= single.objective_[-1]
+
+
+def test_screening_keeps_best_short_run_and_continues_it(rng, monkeypatch):
+    us, ys = small_data(rng)
+    m = IOHMM(n_states=4, n_inputs=3, n_outputs=4, max_iter=30, tol=0.0, n_init=4, n_screen=3,
+              pseudocount=0.0, random_state=4)
+    calls, inner = [], m._em
+
+    def spy(pairs, run, until):
+        out = inner(pairs, run, until)
+        calls.append((until, list(out["objective"]), id(out)))
+        return out
+
+    monkeypatch.setattr(m, "_em", spy)
+    m.fit(us, ys)
+    screened, final = calls[:4], calls[4]
+    assert [c[0] for c in screened] == [3] * 4 and all(len(c[1]) == 4 for c in screened)
+    best = max(screened, key=lambda c: c[1][-1])
+    assert final[2] == best[2] and final[0] == 30
+    assert m.objective_[:4] == best[1] and len(m.monitor_) == 31 and m.n_iter_ == 30
+    assert (np.diff(m.monitor_) >= -1e-9 * abs(m.monitor_[-1])).all()
+    assert m.score(us, ys) == pytest.approx(m.monitor_[-1], rel=1e-12)
+    # a single restart ignores n_screen
+    kw = dict(n_states=4, n_inputs=3, n_outputs=4, max_iter=12, n_init=1, random_state=9)
+    assert IOHMM(n_screen=0, **kw).fit(us, ys).monitor_ == IOHMM(n_screen=99, **kw).fit(us, ys).monitor_
+    with pytest.raises(ModelError, match="n_screen=-1 must be >= 0"):
+        IOHMM(n_screen=-1)
 
 
 def test_same_random_state_gives_identical_fit(rng):

@@ -393,13 +393,15 @@ class IOHMM:
     n_outputs : int
         Size of the output alphabet (gesture labels ℓ^g: M = 5 branches of Λ_g).
     max_iter : int, default 100
-        Maximum number of EM iterations (M-steps) per restart.
+        Maximum number of EM iterations (M-steps) of the kept restart, screening included.
     tol : float, default 1e-4
         Stop when the penalised log-likelihood (summed over all training frames, nats) improves
         by less than ``tol`` (absolute, hmmlearn's convention).  On paper-scale data (~40k frames,
         K = 24) 100 iterations usually end before this tolerance: check ``converged_``.
     n_init : int, default 3
-        Random restarts; the one with the highest final penalised log-likelihood is kept.
+        Random restarts, screened by short runs (Biernacki, Celeux & Govaert 2003): each runs
+        ``n_screen`` EM iterations, and only the one with the highest penalised log-likelihood after
+        them continues to ``max_iter`` / ``tol``.
     output_depends_on_input : bool, default True
         ``P(y_t | s_t, u_t)`` (Bengio & Frasconi's general IOHMM) or ``P(y_t | s_t)``.
     pseudocount : float, default 1e-3
@@ -408,6 +410,11 @@ class IOHMM:
     random_state : int, numpy.random.Generator or None, default 0
         Seeds the random initial tables (Dirichlet(1) rows).  Same int → identical fit; ``None``
         draws fresh entropy.
+    n_screen : int, default 8
+        EM iterations every restart gets before the best is chosen (ignored when ``n_init == 1``).
+        Choice: 8, so ``n_init`` restarts cost about ``n_init · n_screen + max_iter`` iterations
+        instead of ``n_init · max_iter``.  ``n_screen >= max_iter`` runs every restart to the end
+        and keeps the best final value (the behaviour before screening existed).
 
     Attributes
     ----------
@@ -419,24 +426,26 @@ class IOHMM:
         ``P(y_t | s_t, u_t)`` (or ``P(y_t | s_t)`` when ``output_depends_on_input=False``).
     monitor_ : list of float
         Training log-likelihood ``Σ_sequences log P(Y | U)`` (nats) of the kept restart: the initial
-        tables first, then after every M-step; the last entry belongs to the final tables.
+        tables first, then after every M-step (screening iterations included); the last entry
+        belongs to the final tables.
     objective_ : list of float
         ``monitor_`` plus the log prior ``pseudocount · Σ log θ`` — the quantity EM never decreases.
     converged_ : bool
         Whether the kept restart stopped on ``tol`` rather than on ``max_iter``.
     n_iter_ : int
-        EM iterations (M-steps) run by the kept restart.
+        EM iterations (M-steps) run by the kept restart, screening included.
     """
 
     def __init__(self, n_states: int = 24, n_inputs: int = 5, n_outputs: int = 5,
                  max_iter: int = 100, tol: float = 1e-4, n_init: int = 3,
                  output_depends_on_input: bool = True, pseudocount: float = 1e-3,
-                 random_state=0):
+                 random_state=0, n_screen: int = 8):
         self.n_states = _check_int_param("n_states", n_states, 1)
         self.n_inputs = _check_int_param("n_inputs", n_inputs, 1)
         self.n_outputs = _check_int_param("n_outputs", n_outputs, 1)
         self.max_iter = _check_int_param("max_iter", max_iter, 1)
         self.n_init = _check_int_param("n_init", n_init, 1)
+        self.n_screen = _check_int_param("n_screen", n_screen, 0)
         self.tol = _check_float_param("tol", tol)
         self.pseudocount = _check_float_param("pseudocount", pseudocount)
         if not isinstance(output_depends_on_input, (bool, np.bool_)):
@@ -537,26 +546,29 @@ class IOHMM:
         a = self.pseudocount
         return _normalise(start_c + a), _normalise(trans_c + a), _normalise(emis_c + a)
 
-    def _em(self, pairs, params):
+    def _em_start(self, pairs, params):
+        """A restart's EM state after the E-step of its initial tables."""
         start, trans, emis = params
         ll, *counts = self._e_step_all(pairs, start, trans, emis)
-        monitor = [ll]
-        objective = [ll + self._log_prior(start, trans, emis)]
-        converged = False
-        n_iter = 0
-        for _ in range(self.max_iter):
-            start, trans, emis = self._m_step(*counts)
+        return {"params": params, "counts": counts, "monitor": [ll],
+                "objective": [ll + self._log_prior(start, trans, emis)], "converged": False}
+
+    def _em(self, pairs, run, until):
+        """Continue EM on ``run`` (in place) until ``until`` M-steps in all or convergence."""
+        counts, monitor, objective = run["counts"], run["monitor"], run["objective"]
+        params = run["params"]
+        while len(monitor) <= until and not run["converged"]:
+            start, trans, emis = params = self._m_step(*counts)
             ll, *counts = self._e_step_all(pairs, start, trans, emis)
-            n_iter += 1
             monitor.append(ll)
             objective.append(ll + self._log_prior(start, trans, emis))
             if not np.isfinite(ll):
                 raise ModelError("IOHMM.fit: the training data got probability zero during EM; "
                                  "use pseudocount > 0")
             if objective[-1] - objective[-2] < self.tol:
-                converged = True
-                break
-        return (start, trans, emis), monitor, objective, converged, n_iter
+                run["converged"] = True
+        run["params"], run["counts"] = params, counts
+        return run
 
     def fit(self, inputs_list, outputs_list) -> "IOHMM":
         """Train by EM on frame-aligned (input, output) label sequences.
@@ -583,16 +595,17 @@ class IOHMM:
                           AnalysisWarning, stacklevel=2)
         rng = _resolve_rng(self.random_state)
         best = None
-        for _ in range(self.n_init):
-            result = self._em(pairs, self._init_params(rng))
-            if best is None or result[2][-1] > best[2][-1]:
-                best = result
-        (start, trans, emis), monitor, objective, converged, n_iter = best
-        self.startprob_, self.transmat_, self.emissionprob_ = start, trans, emis
-        self.monitor_ = [float(v) for v in monitor]
-        self.objective_ = [float(v) for v in objective]
-        self.converged_ = bool(converged)
-        self.n_iter_ = int(n_iter)
+        screen = min(self.n_screen, self.max_iter) if self.n_init > 1 else self.max_iter
+        for _ in range(self.n_init):  # short runs: every restart gets `screen` EM iterations
+            run = self._em(pairs, self._em_start(pairs, self._init_params(rng)), screen)
+            if best is None or run["objective"][-1] > best["objective"][-1]:
+                best = run
+        best = self._em(pairs, best, self.max_iter)  # only the best one goes on
+        self.startprob_, self.transmat_, self.emissionprob_ = best["params"]
+        self.monitor_ = [float(v) for v in best["monitor"]]
+        self.objective_ = [float(v) for v in best["objective"]]
+        self.converged_ = bool(best["converged"])
+        self.n_iter_ = len(best["monitor"]) - 1
         return self
 
     # ---------------------------------------------------------------- inference
@@ -740,7 +753,7 @@ class IOHMM:
             "format": _FORMAT, "version": _FORMAT_VERSION,
             "params": {"n_states": self.n_states, "n_inputs": self.n_inputs,
                        "n_outputs": self.n_outputs, "max_iter": self.max_iter, "tol": self.tol,
-                       "n_init": self.n_init,
+                       "n_init": self.n_init, "n_screen": self.n_screen,
                        "output_depends_on_input": self.output_depends_on_input,
                        "pseudocount": self.pseudocount,
                        "random_state": (int(self.random_state)
