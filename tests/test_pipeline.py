@@ -126,3 +126,18 @@ def test_run_missing_manifest(tmp_path, capsys):
     assert main(["run", "--manifest", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "r")]) == 2
     assert "nope.yaml" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_failed_notebook_stops_the_run_and_keeps_it(smoke_runs, capsys):
+    """Λ_g with 400 states per branch cannot be fitted on 3 × 10 s: notebook 02 fails."""
+    out = smoke_runs / "runs" / "failing"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ANALYSIS_DATA_DIR", str(smoke_runs / "data"))
+        code = main(["run", "--manifest", "demo", "--out", str(out), "--smoke", "--no-progress",
+                     "--set", "gesture_states=400"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "02_stage1_patterns" in err and "ModelError" in err and "kept at" in err
+    partial = out / "notebooks" / "02_stage1_patterns.ipynb"
+    assert partial.is_file() and not (out / "notebooks" / "03_stage2_joint.ipynb").exists()
+    assert (out / "features").is_dir()  # the notebooks before the failure wrote their results
