@@ -129,6 +129,22 @@ def test_bad_arrays_raise():
         nb.forward_backward(np.full((3, 4), np.nan), src, dst, *args)
     with pytest.raises(ModelError, match="shape"):
         nb.forward_backward(np.zeros((3, 5)), src, dst, *args)
+    for bad in (np.nan, np.inf):  # one bad entry among finite ones, wherever it sits in the row
+        for k in range(4):
+            log_b = np.full((3, 4), -1.0)
+            log_b[1, 0] = -np.inf
+            log_b[2, k] = bad
+            with pytest.raises(ModelError, match="NaN or \\+inf"):
+                nb.forward_backward(log_b, src, dst, *args)
+            with pytest.raises(ModelError, match="NaN or \\+inf"):
+                nb.viterbi(log_b, src, dst, *args)
+
+
+def test_row_shift_is_the_finite_row_max():
+    log_b = np.array([[-3.0, -1.0, -np.inf], [-np.inf, -np.inf, -np.inf], [2.0, -7.0, 1.0]])
+    shift, bad = nb._row_shift(log_b)
+    np.testing.assert_array_equal(shift, [-1.0, 0.0, 2.0])
+    assert not bad
 
 
 def test_mass_on_badly_fitting_states_uses_exact_shift():

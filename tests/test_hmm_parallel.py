@@ -444,3 +444,16 @@ def test_n_screen_validated_and_saved(rng, tmp_path):
     X, _ = planted_gaussian(rng, 2, 3, 2).sample(400, rng)
     ParallelHMM(2, 3, n_init=2, n_screen=3, max_iter=4, random_state=0).fit(X).save(tmp_path / "m")
     assert ParallelHMM.load(tmp_path / "m").n_screen == 3
+
+
+def test_threaded_e_step_gives_identical_fit(rng):
+    truth = planted_gaussian(rng, 2, 3, 2)
+    seqs = [truth.sample(n, rng)[0] for n in (5000, 300, 2500)]  # 5000 rows: blocked densities too
+    kw = dict(n_init=2, n_screen=2, max_iter=4, random_state=0)
+    a = ParallelHMM(2, 3, n_jobs=1, **kw).fit(seqs)
+    b = ParallelHMM(2, 3, n_jobs=3, **kw).fit(seqs)
+    assert a.monitor_ == b.monitor_
+    np.testing.assert_array_equal(a.means_, b.means_)
+    np.testing.assert_array_equal(a.log_emission(seqs[0]), b.log_emission(seqs[0]))
+    with pytest.raises(ModelError, match="n_jobs must be None or a positive integer"):
+        ParallelHMM(2, 3, n_jobs=0)

@@ -12,7 +12,9 @@ exactly zero through EM. Inference (forward–backward, Viterbi) is delegated to
 from __future__ import annotations
 
 import json
+import os
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +33,7 @@ _DEAD = 1e-3  # a state whose expected occupancy falls below this many frames is
 _KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-cluster SSE is kept)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, nogil=True)
 def _gauss_logpdf_chol(Xs, mu, L, inv_diag, const, out):
     """out[t, k] = const[k] − ½ |L_k⁻¹ (x_t − μ_k)|² by forward substitution.
 
@@ -102,6 +104,12 @@ class ParallelHMM:
         Inference backend name, ``"numba"`` (default) or ``"pomegranate"``.
     random_state : None, int or numpy.random.Generator
         Seed of the initialisation (k-means, chunking). Same int → identical fit.
+    n_jobs : int or None
+        Threads of the E-step with the numba backend: the Gaussian densities are computed in
+        ``n_jobs`` row blocks and the sequences' forward–backward passes run concurrently (numba
+        kernels that release the GIL). Results are identical for every ``n_jobs`` (per-sequence
+        statistics are summed in sequence order). Choice: ``None`` = ``os.cpu_count()``; other
+        backends always use 1.
     n_screen : int
         EM iterations every restart gets before the best is chosen (ignored when ``n_init == 1``).
         Choice: default 8, so ``n_init`` restarts cost about ``n_init · n_screen + max_iter`` EM
@@ -152,6 +160,7 @@ class ParallelHMM:
         backend: str = "numba",
         random_state=None,
         n_screen: int = 8,
+        n_jobs: int | None = None,
     ):
         self.topology = ParallelTopology(n_branches, n_states)
         if emission not in ("gaussian", "categorical"):
@@ -179,6 +188,9 @@ class ParallelHMM:
         self.n_init = int(n_init)
         self.max_iter = int(max_iter)
         self.n_screen = int(n_screen)
+        if n_jobs is not None and (not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1):
+            raise ModelError(f"n_jobs must be None or a positive integer, got {n_jobs!r}")
+        self.n_jobs = None if n_jobs is None else int(n_jobs)
         self.tol = float(tol)
         self.covar_floor = float(covar_floor)
         self.pseudocount = float(pseudocount)
@@ -408,10 +420,24 @@ class ParallelHMM:
         diag = np.diagonal(L, axis1=1, axis2=2)
         D = L.shape[1]
         const = -0.5 * D * _LOG_2PI - np.log(diag).sum(1) - float(shift)
-        out = np.empty((Xs.shape[0], L.shape[0]))
-        _gauss_logpdf_chol(np.ascontiguousarray(Xs, dtype=np.float64), np.ascontiguousarray(self._mu),
-                           np.ascontiguousarray(L), np.ascontiguousarray(1.0 / diag), const, out)
+        T = Xs.shape[0]
+        out = np.empty((T, L.shape[0]))
+        args = (np.ascontiguousarray(self._mu), np.ascontiguousarray(L), np.ascontiguousarray(1.0 / diag), const)
+        Xs = np.ascontiguousarray(Xs, dtype=np.float64)
+        jobs = self._threads()
+        if jobs == 1 or T < 4096:
+            _gauss_logpdf_chol(Xs, *args, out)
+            return out
+        cuts = np.linspace(0, T, jobs + 1).astype(np.int64)
+        with ThreadPoolExecutor(jobs) as pool:  # row blocks of out are contiguous, written in place
+            list(pool.map(lambda ab: _gauss_logpdf_chol(Xs[ab[0]:ab[1]], *args, out[ab[0]:ab[1]]),
+                          zip(cuts[:-1], cuts[1:])))
         return out
+
+    def _threads(self) -> int:
+        if self.backend != "numba":
+            return 1
+        return self.n_jobs if self.n_jobs is not None else max(1, os.cpu_count() or 1)
 
     # ================================================================== fitting
     def fit(self, sequences) -> "ParallelHMM":
@@ -605,8 +631,15 @@ class ParallelHMM:
         start = np.zeros(K)
         end = np.zeros(K)
         total = 0.0
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            ll, g, x = self._backend.forward_backward(log_b[a:b], src, dst, log_a, log_start, log_end)
+        spans = list(zip(bounds[:-1], bounds[1:]))
+        fb = lambda ab: self._backend.forward_backward(log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end)
+        jobs = min(self._threads(), len(spans))
+        if jobs > 1:
+            with ThreadPoolExecutor(jobs) as pool:
+                results = list(pool.map(fb, spans))
+        else:
+            results = map(fb, spans)
+        for (a, b), (ll, g, x) in zip(spans, results):  # summed in sequence order: same for any n_jobs
             total += ll
             gamma[a:b] = g
             xi += x
@@ -879,7 +912,8 @@ class ParallelHMM:
         return {
             "n_branches": self.n_branches, "n_states": self.n_states, "emission": self.emission,
             "covariance": self.covariance, "n_symbols": self.n_symbols, "stream_weights": self.stream_weights,
-            "n_init": self.n_init, "max_iter": self.max_iter, "n_screen": self.n_screen, "tol": self.tol, "covar_floor": self.covar_floor,
+            "n_init": self.n_init, "max_iter": self.max_iter, "n_screen": self.n_screen, "n_jobs": self.n_jobs,
+            "tol": self.tol, "covar_floor": self.covar_floor,
             "pseudocount": self.pseudocount, "backend": self.backend,
             "random_state": self.random_state if isinstance(self.random_state, (int, type(None))) else None,
         }

@@ -35,7 +35,7 @@ _TINY = 1e-300
 _SAFE = 1e-200  # below this scale sum, the fast per-frame shift is redone exactly
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _forward_backward(log_b, b_hat, rowmax, src, dst, a, start, end):
     """Return (status, fail_frame, log_lik, gamma, xi); status 0 = ok, 1 = zero probability."""
     T, K = log_b.shape
@@ -149,12 +149,31 @@ def _viterbi(log_b, src, dst, log_a, log_start, log_end):
     return best, path, 0
 
 
+@njit(cache=True, nogil=True)
+def _row_shift(log_b):
+    """One pass over log_b: (shift (T,), bad); shift_t = max_k log_b[t, k], or 0 where that is −inf;
+    bad = any NaN or +inf."""
+    T, K = log_b.shape
+    shift = np.empty(T)
+    bad = False
+    for t in range(T):
+        mx = -np.inf
+        for k in range(K):
+            v = log_b[t, k]
+            if v > mx:
+                mx = v
+            elif not (v <= mx):  # NaN
+                bad = True
+        if mx == np.inf:
+            bad = True
+        shift[t] = mx if mx > -np.inf else 0.0
+    return shift, bad
+
+
 def _check(log_b, src, dst, log_a, log_start, log_end):
     log_b = np.ascontiguousarray(log_b, dtype=np.float64)
     if log_b.ndim != 2 or log_b.shape[0] < 1:
         raise ModelError(f"log_b must have shape (T >= 1, K), got {log_b.shape}")
-    if np.isnan(log_b).any() or np.isposinf(log_b).any():
-        raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
     K = log_b.shape[1]
     src = np.ascontiguousarray(src, dtype=np.int64)
     dst = np.ascontiguousarray(dst, dtype=np.int64)
@@ -202,13 +221,14 @@ def forward_backward(log_b, src, dst, log_a, log_start, log_end):
         path from a start state to an end state).
     """
     log_b, src, dst, log_a, log_start, log_end = _check(log_b, src, dst, log_a, log_start, log_end)
+    shift, bad = _row_shift(log_b)
+    if bad:
+        raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
     with np.errstate(over="ignore", under="ignore"):
         a, start, end = np.exp(log_a), np.exp(log_start), np.exp(log_end)
-    rowmax = log_b.max(axis=1)
-    finite = np.isfinite(rowmax)
-    with np.errstate(invalid="ignore"):
-        b_hat = np.exp(log_b - np.where(finite, rowmax, 0.0)[:, None])
-    status, frame, log_lik, gamma, xi = _forward_backward(log_b, b_hat, rowmax, src, dst, a, start, end)
+        b_hat = np.subtract(log_b, shift[:, None])
+        np.exp(b_hat, out=b_hat)  # rows that are all −inf give 0: the slow path then reports them
+    status, frame, log_lik, gamma, xi = _forward_backward(log_b, b_hat, shift, src, dst, a, start, end)
     if status:
         where = "at the end (no end state reachable)" if frame == log_b.shape[0] else f"at frame {frame}"
         raise ModelError(
@@ -232,6 +252,8 @@ def viterbi(log_b, src, dst, log_a, log_start, log_end):
         of the edge list along the way.
     """
     log_b, src, dst, log_a, log_start, log_end = _check(log_b, src, dst, log_a, log_start, log_end)
+    if _row_shift(log_b)[1]:
+        raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
     log_prob, path, status = _viterbi(log_b, src, dst, log_a, log_start, log_end)
     if status or not np.isfinite(log_prob):
         raise ModelError(
