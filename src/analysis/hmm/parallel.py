@@ -34,26 +34,32 @@ _KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-clust
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def _gauss_logpdf_chol(Xs, mu, L, inv_diag, const, out):
+def _gauss_logpdf_chol(Xs, muT, LT, inv_diagT, const, out):
     """out[t, k] = const[k] − ½ |L_k⁻¹ (x_t − μ_k)|² by forward substitution.
 
-    Xs (T, D), mu (K, D), L (K, D, D) lower Cholesky factors, inv_diag (K, D) = 1 / diag(L_k),
-    const (K,), out (T, K) written in place.
+    Xs (T, D); state-last layouts so that the innermost loops run over the states (contiguous, SIMD):
+    muT (D, K) = μᵀ, LT (D, D, K) with LT[i, j, k] = L_k[i, j] (lower Cholesky factors),
+    inv_diagT (D, K) = 1 / L_k[i, i]; const (K,); out (T, K) written in place.
     """
     T, D = Xs.shape
-    K = mu.shape[0]
-    z = np.empty(D)
+    K = muT.shape[1]
+    z = np.empty((D, K))
+    q = np.empty(K)
     for t in range(T):
         for k in range(K):
-            q = 0.0
-            for i in range(D):
-                acc = Xs[t, i] - mu[k, i]
-                for j in range(i):
-                    acc -= L[k, i, j] * z[j]
-                zi = acc * inv_diag[k, i]
-                z[i] = zi
-                q += zi * zi
-            out[t, k] = const[k] - 0.5 * q
+            q[k] = 0.0
+        for i in range(D):
+            x = Xs[t, i]
+            for k in range(K):
+                z[i, k] = x - muT[i, k]
+            for j in range(i):
+                for k in range(K):
+                    z[i, k] -= LT[i, j, k] * z[j, k]
+            for k in range(K):
+                z[i, k] *= inv_diagT[i, k]
+                q[k] += z[i, k] * z[i, k]
+        for k in range(K):
+            out[t, k] = const[k] - 0.5 * q[k]
 
 
 def _as_rng(random_state) -> np.random.Generator:
@@ -422,17 +428,27 @@ class ParallelHMM:
         const = -0.5 * D * _LOG_2PI - np.log(diag).sum(1) - float(shift)
         T = Xs.shape[0]
         out = np.empty((T, L.shape[0]))
-        args = (np.ascontiguousarray(self._mu), np.ascontiguousarray(L), np.ascontiguousarray(1.0 / diag), const)
+        args = (np.ascontiguousarray(self._mu.T), np.ascontiguousarray(L.transpose(1, 2, 0)),
+                np.ascontiguousarray((1.0 / diag).T), const)
         Xs = np.ascontiguousarray(Xs, dtype=np.float64)
         jobs = self._threads()
         if jobs == 1 or T < 4096:
             _gauss_logpdf_chol(Xs, *args, out)
             return out
-        cuts = np.linspace(0, T, jobs + 1).astype(np.int64)
-        with ThreadPoolExecutor(jobs) as pool:  # row blocks of out are contiguous, written in place
-            list(pool.map(lambda ab: _gauss_logpdf_chol(Xs[ab[0]:ab[1]], *args, out[ab[0]:ab[1]]),
-                          zip(cuts[:-1], cuts[1:])))
+        cuts = np.linspace(0, T, jobs + 1).astype(np.int64)  # row blocks of out are contiguous
+        self._map(lambda ab: _gauss_logpdf_chol(Xs[ab[0]:ab[1]], *args, out[ab[0]:ab[1]]),
+                  list(zip(cuts[:-1], cuts[1:])), jobs)
         return out
+
+    def _map(self, fn, items, jobs):
+        """``[fn(i) for i in items]`` on ``jobs`` threads (the fit's pool when there is one), in order."""
+        if jobs <= 1 or len(items) <= 1:
+            return [fn(i) for i in items]
+        pool = getattr(self, "_pool", None)
+        if pool is not None:
+            return list(pool.map(fn, items))
+        with ThreadPoolExecutor(jobs) as tmp:
+            return list(tmp.map(fn, items))
 
     def _threads(self) -> int:
         if self.backend != "numba":
@@ -469,6 +485,24 @@ class ParallelHMM:
         self._setup_emission_data(X)
         data = self._prepare(X)
         bounds = np.concatenate([[0], np.cumsum(lengths)])
+        jobs = self._threads()
+        self._pool = ThreadPoolExecutor(jobs) if jobs > 1 else None  # one pool for the whole fit
+        try:
+            best = self._fit_restarts(X, data, bounds, rng)
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown()
+            self._pool = None
+        self._set_params(best["params"])
+        self.monitor_ = best["monitor"]
+        self.converged_ = best["converged"]
+        self.n_iter_ = len(best["monitor"]) - 1
+        self.reinit_iterations_ = best["reinit"]
+        self._fitted = True
+        return self
+
+    def _fit_restarts(self, X, data, bounds, rng):
+        """Short-run screening of the ``n_init`` restarts, then the best one continued to the end."""
         best = None
         screen = min(self.n_screen, self.max_iter) if self.n_init > 1 else self.max_iter
         for _ in range(self.n_init):  # short runs: every restart gets `screen` EM iterations
@@ -478,13 +512,7 @@ class ParallelHMM:
                 best = run
         best = self._em(best, data, bounds, rng, self.max_iter)  # only the best one goes on
         best.pop("stats")
-        self._set_params(best["params"])
-        self.monitor_ = best["monitor"]
-        self.converged_ = best["converged"]
-        self.n_iter_ = len(best["monitor"]) - 1
-        self.reinit_iterations_ = best["reinit"]
-        self._fitted = True
-        return self
+        return best
 
     # ---- per-fit data preparation --------------------------------------------------------
     def _setup_emission_data(self, X):
@@ -633,12 +661,7 @@ class ParallelHMM:
         total = 0.0
         spans = list(zip(bounds[:-1], bounds[1:]))
         fb = lambda ab: self._backend.forward_backward(log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end)
-        jobs = min(self._threads(), len(spans))
-        if jobs > 1:
-            with ThreadPoolExecutor(jobs) as pool:
-                results = list(pool.map(fb, spans))
-        else:
-            results = map(fb, spans)
+        results = self._map(fb, spans, self._threads())
         for (a, b), (ll, g, x) in zip(spans, results):  # summed in sequence order: same for any n_jobs
             total += ll
             gamma[a:b] = g
