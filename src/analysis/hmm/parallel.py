@@ -33,6 +33,44 @@ _DEAD = 1e-3  # a state whose expected occupancy falls below this many frames is
 _KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-cluster SSE is kept)
 
 
+@njit(cache=True, nogil=True)
+def _logaddexp(a, b):
+    if a == -np.inf:
+        return b
+    if b == -np.inf:
+        return a
+    hi = max(a, b)
+    return hi + np.log1p(np.exp(min(a, b) - hi))
+
+
+@njit(cache=True, nogil=True)
+def _sample_branch_states(la, L, u):
+    """State offsets 0..N−1 (non-decreasing, each visited) of an exactly-L-frame branch path.
+
+    ``la`` (N,) log self-loop probabilities, ``u`` (L,) uniforms on [0, 1). The backward table
+    g[n, r] = log total weight of spending exactly r frames in states n..N−1 gives each frame
+    the exact conditional probability of staying, ``a_n g(n, r−1) / g(n, r)``.
+    """
+    N = la.shape[0]
+    g = np.full((N + 1, L + 1), -np.inf)
+    g[N, 0] = 0.0
+    for n in range(N - 1, -1, -1):
+        for r in range(1, L + 1):
+            g[n, r] = _logaddexp(g[n + 1, r - 1], la[n] + g[n, r - 1])
+    out = np.empty(L, dtype=np.int64)
+    n, r = 0, L
+    for t in range(L):
+        out[t] = n
+        if r == 1:
+            break
+        log_stay, log_adv = la[n] + g[n, r - 1], g[n + 1, r - 1]
+        p_stay = 0.0 if log_stay == -np.inf else 1.0 / (1.0 + np.exp(log_adv - log_stay))
+        if n < N - 1 and not u[t] < p_stay:
+            n += 1
+        r -= 1
+    return out
+
+
 @njit(cache=True, fastmath=False, nogil=True)
 def _gauss_logpdf_chol(Xs, muT, LT, inv_diagT, const, out):
     """out[t, k] = const[k] − ½ |L_k⁻¹ (x_t − μ_k)|² by forward substitution.
@@ -887,26 +925,7 @@ class ParallelHMM:
             raise ModelError(f"n_frames={n_frames} is shorter than a branch (n_states={N}): need n_frames >= {N}")
         with np.errstate(divide="ignore"):
             la = np.log(self.selfloop_[m * N:(m + 1) * N])
-        # g[n, r] = log total weight of spending exactly r frames in states n..N-1
-        g = np.full((N + 1, L + 1), -np.inf)
-        g[N, 0] = 0.0
-        for n in range(N - 1, -1, -1):
-            for r in range(1, L + 1):
-                g[n, r] = np.logaddexp(g[n + 1, r - 1], la[n] + g[n, r - 1])
-        states = np.empty(L, dtype=np.int64)
-        n, r = 0, L
-        for t in range(L):
-            states[t] = m * N + n
-            if r == 1:
-                break
-            # stay in n with weight a_n g(n, r-1), advance with g(n+1, r-1)
-            log_stay, log_adv = la[n] + g[n, r - 1], g[n + 1, r - 1]
-            p_stay = 0.0 if log_stay == -np.inf else 1.0 / (1.0 + np.exp(log_adv - log_stay))
-            if n == N - 1 or rng.random() < p_stay:
-                pass
-            else:
-                n += 1
-            r -= 1
+        states = m * N + _sample_branch_states(la, L, rng.random(L))
         return states, self._emit(states, rng)
 
     def sample(self, n_frames: int, rng: np.random.Generator):
