@@ -172,7 +172,8 @@ def run_parallel(problem: Problem, backend: str, max_iter: int):
         model._m_step_emission(stats["gamma"], data)
         history = [ll]
     else:
-        history = model._em(params, data, bounds, np.random.default_rng(SEED))["monitor"]
+        run = model._em_start(params, data, bounds)
+        history = model._em(run, data, bounds, np.random.default_rng(SEED), max_iter)["monitor"]
     return time.perf_counter() - start, list(history)
 
 
