@@ -165,3 +165,42 @@ def test_mass_on_badly_fitting_states_uses_exact_shift():
         la = np.logaddexp.reduce(la[:, None] + logA, axis=0) + log_b[t]
     assert ll == pytest.approx(np.logaddexp.reduce(la + log_end), rel=1e-12)
     assert gamma[0, 0] == pytest.approx(1.0)
+
+
+def test_edge_order_and_random_graphs_match_enumeration(rng):
+    """Any edge order, any sparse graph: the kernel's grouping by source / destination is exact."""
+    K, T = 4, 5
+    mask = rng.random((K, K)) < 0.6
+    mask[np.arange(K), (np.arange(K) + 1) % K] = True  # keep every state reachable
+    src, dst = np.nonzero(mask)
+    perm = rng.permutation(src.size)
+    src, dst = src[perm], dst[perm]
+    A = np.zeros((K, K))
+    A[src, dst] = rng.uniform(0.1, 1.0, src.size)
+    A /= A.sum(1, keepdims=True)
+    start, end = rng.dirichlet(np.ones(K)), rng.uniform(0.1, 1.0, K)
+    log_b = rng.normal(0.0, 2.0, (T, K))
+    total, _, _, gamma_ref, xi_ref = _enumerate(log_b, start, A, end)
+    ll, gamma, xi = nb.forward_backward(log_b, src, dst, np.log(A[src, dst]), np.log(start), np.log(end))
+    assert ll == pytest.approx(total, abs=1e-10)
+    np.testing.assert_allclose(gamma, gamma_ref, atol=1e-12)
+    np.testing.assert_allclose(xi, xi_ref[src, dst], atol=1e-12)
+
+
+def test_out_and_work_buffers(rng):
+    topo, selfloop, entry = _random_model(rng, 3, 2)
+    src, dst = topo.edges
+    args = topo.log_edge_probs(selfloop, entry)
+    log_b = rng.normal(0.0, 2.0, (50, topo.n_total))
+    ll, gamma, xi = nb.forward_backward(log_b, src, dst, *args)
+    big = np.full((60, topo.n_total), 7.0)
+    work = np.full_like(log_b, np.nan)  # scratch contents must not matter
+    ll2, gamma2, xi2 = nb.forward_backward(log_b, src, dst, *args, out=big[5:55], work=work)
+    assert gamma2.base is big and ll2 == ll
+    np.testing.assert_array_equal(big[5:55], gamma)
+    np.testing.assert_array_equal(xi2, xi)
+    assert (big[:5] == 7.0).all() and (big[55:] == 7.0).all()
+    with pytest.raises(ModelError, match="out= must be a writeable C-contiguous float64 array of shape"):
+        nb.forward_backward(log_b, src, dst, *args, out=np.empty((49, topo.n_total)))
+    with pytest.raises(ModelError, match="work= must be"):
+        nb.forward_backward(log_b, src, dst, *args, work=np.empty((topo.n_total, 50)).T)

@@ -594,7 +594,7 @@ class ParallelHMM:
                 XX = (Xs[:, :, None] * Xs[:, None, :]).reshape(-1, D * D)
             else:
                 XX = Xs ** 2
-            return {"X": X, "Xs": Xs, "XX": XX}
+            return {"X": X, "Xs": Xs, "XsXX": np.concatenate([Xs, XX], axis=1)}
         onehot = [np.eye(V)[X[:, s]] for s, V in enumerate(self._V)]
         return {"X": X, "onehot": onehot}
 
@@ -698,16 +698,26 @@ class ParallelHMM:
         end = np.zeros(K)
         total = 0.0
         spans = list(zip(bounds[:-1], bounds[1:]))
-        fb = lambda ab: self._backend.forward_backward(log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end)
+        if self.backend == "numba":
+            # γ straight into its rows of the (T, K) array; one scratch buffer for the whole fit
+            work = data.get("_fb_work")
+            if work is None or work.shape != (T, K):
+                work = data["_fb_work"] = np.empty((T, K))
+            fb = lambda ab: self._backend.forward_backward(
+                log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end,
+                out=gamma[ab[0]:ab[1]], work=work[ab[0]:ab[1]])
+        else:
+            fb = lambda ab: self._backend.forward_backward(log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end)
         results = self._map(fb, spans, self._threads())
         for (a, b), (ll, g, x) in zip(spans, results):  # summed in sequence order: same for any n_jobs
             total += ll
-            gamma[a:b] = g
+            if self.backend != "numba":
+                gamma[a:b] = g
             xi += x
             start += g[0]
             end += g[-1]
-        best_fit = log_b.max(1)
-        return total, {"gamma": gamma, "xi": xi, "start": start, "end": end, "best_fit": best_fit}
+        # log_b is kept for the rare dead-state re-initialisation (its row maxima, best_fit)
+        return total, {"gamma": gamma, "xi": xi, "start": start, "end": end, "log_b": log_b}
 
     def _m_step_trans(self, params, stats):
         topo = self.topology
@@ -724,21 +734,25 @@ class ParallelHMM:
         entry = entry_counts / entry_counts.sum() if entry_counts.sum() > 0 else params["entry"]
         return selfloop, entry
 
-    def _m_step_emission(self, R, data, shrink=False):
-        """Emission M-step from responsibilities R (T, K); ``shrink`` blends in pooled statistics (init)."""
-        Nk = R.sum(0)
+    def _m_step_emission(self, R, data, shrink=False, Nk=None):
+        """Emission M-step from responsibilities R (T, K); ``shrink`` blends in pooled statistics (init).
+
+        ``Nk`` = ``R.sum(0)`` when the caller has it. Gaussian: the first and second moments come from
+        one matrix product ``R.T @ [Xs, XX]`` (``data["XsXX"]``, shape (T, D + D²) or (T, 2D)).
+        """
+        Nk = R.sum(0) if Nk is None else Nk
         if self.emission == "categorical":
             B = []
             for oh in data["onehot"]:
                 c = R.T @ oh + self.pseudocount + (1.0 if shrink else 0.0)
                 B.append(c / c.sum(1, keepdims=True))
             return {"B": B}
-        Xs, XX = data["Xs"], data["XX"]
-        D = Xs.shape[1]
+        D = data["Xs"].shape[1]
+        moments = R.T @ data["XsXX"]
         safe = np.maximum(Nk, 1e-300)[:, None]
-        mu = (R.T @ Xs) / safe
+        mu = moments[:, :D] / safe
         if self.covariance == "full":
-            S = (R.T @ XX).reshape(-1, D, D) - Nk[:, None, None] * mu[:, :, None] * mu[:, None, :]
+            S = moments[:, D:].reshape(-1, D, D) - Nk[:, None, None] * mu[:, :, None] * mu[:, None, :]
             if shrink:
                 pooled = S.sum(0) / Nk.sum()
                 nu = D + 2.0
@@ -750,7 +764,7 @@ class ParallelHMM:
             w = np.maximum(w, self.covar_floor)
             cov = np.einsum("kij,kj,klj->kil", v, w, v)
         else:
-            S = R.T @ XX - Nk[:, None] * mu ** 2
+            S = moments[:, D:] - Nk[:, None] * mu ** 2
             if shrink:
                 nu = 2.0
                 var = (S + nu * S.sum(0) / Nk.sum()) / (Nk + nu)[:, None]
@@ -763,11 +777,12 @@ class ParallelHMM:
 
     def _reinit_dead(self, params, stats, data, rng):
         """Re-seed states with < _DEAD expected frames from the worst-explained frames; returns count."""
-        Nk = stats["gamma"].sum(0)
+        Nk = stats["Nk"] if "Nk" in stats else stats["gamma"].sum(0)
         dead = np.flatnonzero(Nk < _DEAD)
         if dead.size == 0:
             return 0
-        worst = np.argsort(stats["best_fit"])[: max(len(dead), len(stats["best_fit"]) // 100)]
+        best_fit = stats["log_b"].max(1)
+        worst = np.argsort(best_fit)[: max(len(dead), len(best_fit) // 100)]
         picks = rng.choice(worst, size=len(dead), replace=len(worst) < len(dead))
         init_stay = float(np.median(params["selfloop"]))
         for k, t in zip(dead, picks):
@@ -797,7 +812,8 @@ class ParallelHMM:
                 break
             selfloop, entry = self._m_step_trans(params, stats)
             params = {"selfloop": selfloop, "entry": entry}
-            params.update(self._m_step_emission(stats["gamma"], data))
+            stats["Nk"] = stats["gamma"].sum(0)  # shared by the emission M-step and _reinit_dead
+            params.update(self._m_step_emission(stats["gamma"], data, Nk=stats["Nk"]))
             revived = self._reinit_dead(params, stats, data, rng)
             if revived:
                 run["reinit"].append(it)

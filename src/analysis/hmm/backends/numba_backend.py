@@ -8,8 +8,9 @@ Numerical scheme (forward–backward)
 -----------------------------------
 The forward pass keeps, per frame t, the *predicted* mass ``pred_t(k) = Σ_e α̂_{t−1}(src_e) a_e``
 (``pred_1 = start``) and the normalised filtered state ``α̂_t(k) ∝ pred_t(k) · b_t(k)``. Emissions
-are exponentiated once, vectorised, after the per-frame max-subtraction ``b̂_t = exp(log_b_t − max_k
-log_b_t)``. When that leaves the frame's scale ``s_t = Σ_k pred_t(k) b̂_t(k)`` below 1e-200 (the
+are exponentiated inside the forward loop after the per-frame max-subtraction ``b̂_t = exp(log_b_t −
+max_k log_b_t)`` (the same pass finds the row maximum and rejects NaN / +inf), so no (T, K) array of
+b̂ is ever formed. When that leaves the frame's scale ``s_t = Σ_k pred_t(k) b̂_t(k)`` below 1e-200 (the
 predicted mass sits on states that fit the frame thousands of nats worse than an unreachable one),
 the frame is redone exactly with the shift ``c_t = max_k [log pred_t(k) + log b_t(k)]``, so the
 largest term is 1 and nothing underflows. ``log P(X) = Σ_t (c_t + log s_t) + log Σ_k α̂_T(k) end(k)``.
@@ -17,6 +18,12 @@ largest term is 1 and nothing underflows. ``log P(X) = Σ_t (c_t + log s_t) + lo
 The backward pass needs no further exponentials: with ``u_{t+1}(j) = γ_{t+1}(j) / pred_{t+1}(j)``
 (which equals ``b̂_{t+1}(j) β̂_{t+1}(j) / s_{t+1}`` of the textbook scaled recursion),
 ``β̂_t(i) = Σ_j a_ij u_{t+1}(j)``, ``γ_t = α̂_t β̂_t`` and ``ξ_t(e) = α̂_t(src) a_e u_{t+1}(dst)``.
+
+Memory and order: the kernel holds two (T, K) arrays, α̂ (overwritten in place by γ during the
+backward pass, since ξ_t and γ_t are the last uses of α̂_t) and ``pred``; callers may pass both
+(``out=``, ``work=``) to avoid fresh allocations. The edge list is regrouped once per call by
+destination (forward sums) and by source (backward sums), stably, so each state's sum runs in a
+register in the edge list's order: the results are those of a plain loop over the edge list.
 
 Choice: predicted masses below ``1e-300`` (relative to the frame's total) are set to zero, i.e.
 paths whose posterior weight is below 1e-300 are dropped; this keeps ``u`` finite.
@@ -36,48 +43,65 @@ _SAFE = 1e-200  # below this scale sum, the fast per-frame shift is redone exact
 
 
 @njit(cache=True, nogil=True)
-def _forward_backward(log_b, b_hat, rowmax, src, dst, a, start, end):
-    """Return (status, fail_frame, log_lik, gamma, xi); status 0 = ok, 1 = zero probability."""
+def _forward_backward(log_b, in_ptr, in_src, in_a, out_ptr, out_dst, out_a, start, end, alpha, pred):
+    """Return (status, frame, log_lik, xi_out); status 0 = ok, 1 = zero probability, 2 = NaN/+inf.
+
+    ``alpha`` (T, K) receives γ (it holds α̂ between the passes), ``pred`` (T, K) is scratch.
+
+    Edges come twice, grouped by destination for the forward pass (CSR: state k's incoming edges are
+    ``in_ptr[k]:in_ptr[k+1]``, sources ``in_src``, probabilities ``in_a``) and grouped by source for
+    the backward pass (``out_ptr``, ``out_dst``, ``out_a``); ``xi_out`` is in the source-grouped order.
+    Each state's sum then accumulates in a register, in the edge list's order (stable grouping), so
+    every sum is the same as over the plain edge list.
+    """
     T, K = log_b.shape
-    E = src.shape[0]
-    alpha = np.zeros((T, K))
-    pred = np.zeros((T, K))
-    gamma = np.zeros((T, K))
+    E = out_dst.shape[0]
     xi = np.zeros(E)
     log_lik = 0.0
     v = np.empty(K)
     for t in range(T):
         p = pred[t]
+        at = alpha[t]
+        lb = log_b[t]
         if t == 0:
             for k in range(K):
                 p[k] = start[k]
         else:
             prev = alpha[t - 1]
-            for e in range(E):
-                p[dst[e]] += prev[src[e]] * a[e]
-        # fast path: b_hat = exp(log_b − rowmax) was precomputed (vectorised) outside the loop
-        s = 0.0
-        at = alpha[t]
+            for k in range(K):
+                acc = 0.0
+                for e in range(in_ptr[k], in_ptr[k + 1]):
+                    acc += prev[in_src[e]] * in_a[e]
+                p[k] = acc
+        # row max (the fast shift) and the NaN / +inf check in one pass
+        mx = -np.inf
         for k in range(K):
-            if p[k] > _TINY:
-                at[k] = p[k] * b_hat[t, k]
-                s += at[k]
-            else:
-                p[k] = 0.0
-        c = rowmax[t]
+            x = lb[k]
+            if x != x or x == np.inf:
+                return 2, t, 0.0, xi
+            mx = max(mx, x)
+        c = mx if mx > -np.inf else 0.0
+        # fast path: α̃_t(k) = pred_t(k) exp(log_b_t(k) − max_k log_b_t); masses <= _TINY dropped
+        s = 0.0
+        for k in range(K):
+            pk = p[k] if p[k] > _TINY else 0.0
+            p[k] = pk
+            y = pk * np.exp(lb[k] - c)
+            at[k] = y
+            s += y
         if s < _SAFE:
             # slow path: the mass sits on states that fit the frame badly; shift by
             # max_k [log pred + log b] so the largest term is exactly 1
             c = -np.inf
             for k in range(K):
-                if p[k] > 0.0 and log_b[t, k] > -np.inf:
-                    v[k] = np.log(p[k]) + log_b[t, k]
+                if p[k] > 0.0 and lb[k] > -np.inf:
+                    v[k] = np.log(p[k]) + lb[k]
                     if v[k] > c:
                         c = v[k]
                 else:
                     v[k] = -np.inf
             if not (c > -np.inf):
-                return 1, t, 0.0, gamma, xi
+                return 1, t, 0.0, xi
             s = 0.0
             for k in range(K):
                 at[k] = np.exp(v[k] - c) if v[k] > -np.inf else 0.0
@@ -90,28 +114,28 @@ def _forward_backward(log_b, b_hat, rowmax, src, dst, a, start, end):
     for k in range(K):
         z += alpha[T - 1, k] * end[k]
     if not (z > 0.0):
-        return 1, T, 0.0, gamma, xi
+        return 1, T, 0.0, xi
     log_lik += np.log(z)
-    # backward: beta_{T-1} = end / z
-    beta = np.empty(K)
-    u = np.zeros(K)
+    # backward: beta_{T-1} = end / z; γ_t overwrites α̂_t once ξ_t is done with it
+    gamma = alpha
+    u = np.empty(K)
     for k in range(K):
-        beta[k] = end[k] / z
-        gamma[T - 1, k] = alpha[T - 1, k] * beta[k]
+        gamma[T - 1, k] = alpha[T - 1, k] * (end[k] / z)
     for t in range(T - 2, -1, -1):
         pn = pred[t + 1]
         gn = gamma[t + 1]
         for k in range(K):
             u[k] = gn[k] / pn[k] if pn[k] > 0.0 else 0.0
-            beta[k] = 0.0
         at = alpha[t]
-        for e in range(E):
-            w = a[e] * u[dst[e]]
-            beta[src[e]] += w
-            xi[e] += at[src[e]] * w
-        for k in range(K):
-            gamma[t, k] = at[k] * beta[k]
-    return 0, -1, log_lik, gamma, xi
+        for i in range(K):
+            ai = at[i]
+            b = 0.0
+            for e in range(out_ptr[i], out_ptr[i + 1]):
+                w = out_a[e] * u[out_dst[e]]
+                b += w
+                xi[e] += ai * w
+            at[i] = ai * b
+    return 0, -1, log_lik, xi
 
 
 @njit(cache=True)
@@ -191,7 +215,17 @@ def _check(log_b, src, dst, log_a, log_start, log_end):
     return log_b, src, dst, log_a, log_start, log_end
 
 
-def forward_backward(log_b, src, dst, log_a, log_start, log_end):
+def _buffer(arr, name, shape):
+    if arr is None:
+        return np.empty(shape)
+    if not (isinstance(arr, np.ndarray) and arr.dtype == np.float64 and arr.shape == shape
+            and arr.flags.c_contiguous and arr.flags.writeable):
+        raise ModelError(f"{name}= must be a writeable C-contiguous float64 array of shape {shape} "
+                         f"(the shape of log_b), got {getattr(arr, 'dtype', type(arr))} {getattr(arr, 'shape', '')}")
+    return arr
+
+
+def forward_backward(log_b, src, dst, log_a, log_start, log_end, *, out=None, work=None):
     """Posterior state occupancies and expected edge counts of one sequence.
 
     Parameters
@@ -204,6 +238,13 @@ def forward_backward(log_b, src, dst, log_a, log_start, log_end):
         Their log probabilities.
     log_start, log_end : ndarray, shape (K,)
         Log start probabilities and log end weights (``-inf`` where impossible).
+    out : ndarray, shape (T, K), float64, C-contiguous, optional
+        Where to write ``gamma`` (returned as is); e.g. a row block of a caller's array over all
+        sequences, which saves the copy. Default: a new array.
+    work : ndarray, shape (T, K), float64, C-contiguous, optional
+        Scratch space for the predicted masses (overwritten). Reusing one buffer across calls saves
+        the page faults of fresh (T, K) allocations, a sizeable part of a pass's cost. Default: new.
+        ``out`` and ``work`` are numba-backend extensions of the backend interface.
 
     Returns
     -------
@@ -221,20 +262,27 @@ def forward_backward(log_b, src, dst, log_a, log_start, log_end):
         path from a start state to an end state).
     """
     log_b, src, dst, log_a, log_start, log_end = _check(log_b, src, dst, log_a, log_start, log_end)
-    shift, bad = _row_shift(log_b)
-    if bad:
-        raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
+    K = log_b.shape[1]
     with np.errstate(over="ignore", under="ignore"):
         a, start, end = np.exp(log_a), np.exp(log_start), np.exp(log_end)
-        b_hat = np.subtract(log_b, shift[:, None])
-        np.exp(b_hat, out=b_hat)  # rows that are all −inf give 0: the slow path then reports them
-    status, frame, log_lik, gamma, xi = _forward_backward(log_b, b_hat, shift, src, dst, a, start, end)
+    by_dst = np.argsort(dst, kind="stable")
+    by_src = np.argsort(src, kind="stable")
+    in_ptr = np.searchsorted(dst[by_dst], np.arange(K + 1))
+    out_ptr = np.searchsorted(src[by_src], np.arange(K + 1))
+    gamma = _buffer(out, "out", log_b.shape)
+    status, frame, log_lik, xi_out = _forward_backward(
+        log_b, in_ptr, src[by_dst], a[by_dst], out_ptr, dst[by_src], a[by_src], start, end,
+        gamma, _buffer(work, "work", log_b.shape))
+    if status == 2:
+        raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
     if status:
         where = "at the end (no end state reachable)" if frame == log_b.shape[0] else f"at frame {frame}"
         raise ModelError(
             f"the sequence of {log_b.shape[0]} frames has zero probability under the model ({where}): "
             "it may be shorter than the shortest path through the topology, or emissions are impossible"
         )
+    xi = np.empty_like(xi_out)
+    xi[by_src] = xi_out
     return float(log_lik), gamma, xi
 
 
