@@ -8,9 +8,11 @@ import wave
 
 import numpy as np
 import pytest
+import yaml
 
 from analysis.__main__ import main
 from analysis.corpus.io import read_pose_csv
+from analysis.corpus.manifest import load_manifest
 from analysis.evaluation.systems import METRICS, SYSTEMS
 from analysis.export import read_bvh
 
@@ -78,6 +80,15 @@ def test_synthesize_cli_round_trip(smoke_runs, tmp_path):
     with wave.open(str(audio)) as w:
         duration = w.getnframes() / w.getframerate()
     assert fps == pytest.approx(30.0) and abs(angles.shape[0] - int(duration * 30)) <= 1
+    # the csv is a valid pose file of the manifests: it loads back through the corpus loader
+    manifest = tmp_path / "synth.yaml"
+    manifest.write_text(yaml.safe_dump({
+        "name": "round-trip", "license": "CC0", "recordings": [
+            {"id": "a", "split": "train", "audio": str(audio), "pose": str(out)},
+            {"id": "b", "split": "test", "audio": str(audio), "pose": str(out)}]}))
+    loaded, loaded_fps = load_manifest(manifest)["a"].load_pose()
+    np.testing.assert_allclose(loaded, angles)
+    assert loaded_fps == pytest.approx(30.0)
     b_angles, b_fps = read_bvh(bvh)
     assert b_angles.shape[0] == angles.shape[0] and b_fps == pytest.approx(30.0)
     # the output exists now: a second call refuses to overwrite it
