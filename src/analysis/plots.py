@@ -217,35 +217,41 @@ def log_likelihood_curves(models: dict) -> Figure:
     return fig
 
 
-def segmentation(angles, labels, fps: float = 30.0, title: str = "") -> Figure:
-    """Angles (n_frames, 3) over time, shaded by a frame-label stream (eq. 6 segments)."""
-    angles = np.asarray(angles)
+def segmentation(values, labels, rate: float = 30.0, title: str = "", names=_ANGLES,
+                 ylabel: str = "angle (deg)") -> Figure:
+    """A stream (n_frames, d) over time, shaded by a frame-label stream (eq. 6 segments).
+
+    Angles at 30 fps by default; for prosody pass ``rate=100``, ``names=("P", "ΔP", "I")``.
+    """
+    values = np.asarray(values)
     fig = Figure(figsize=(10, 3.5), layout="constrained")
     ax = fig.subplots()
-    t = np.arange(angles.shape[0]) / fps
-    for d, name in enumerate(_ANGLES):
-        ax.plot(t, angles[:, d], lw=1, color=("k", "0.35", "0.65")[d], label=name)
+    t = np.arange(values.shape[0]) / rate
+    greys = ("k", "0.35", "0.65", "0.8")
+    for d, name in enumerate(names[:values.shape[1]]):
+        ax.plot(t, values[:, d], lw=1, color=greys[d % len(greys)], label=name)
     ax.add_artist(ax.legend(loc="upper left", fontsize="small"))
     n_labels = int(np.max(labels)) + 1 if np.size(labels) else 0
-    shade_labels(ax, labels, fps, names=[f"branch {m}" for m in range(n_labels)])
+    shade_labels(ax, labels, rate, names=[f"branch {m}" for m in range(n_labels)])
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("angle (deg)")
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     return fig
 
 
-def branch_means(model) -> Figure:
-    """Each Λ_g branch's state means of the three angles, state by state (its mean trajectory)."""
+def branch_means(model, names=_ANGLES, ylabel: str = "mean angle (deg)") -> Figure:
+    """Each branch's state means of the first ``len(names)`` features, state by state: the
+    branch's mean trajectory (Λ_g: the three angles; Λ_p: ``names=("P", "ΔP", "I")``)."""
     M, N = model.n_branches, model.n_states
     means = np.asarray(model.means_).reshape(M, N, -1)
     fig = Figure(figsize=(2.4 * M, 2.6), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, M, sharey=True))
     for m, ax in enumerate(axes):
-        for d, name in enumerate(_ANGLES):
+        for d, name in enumerate(names):
             ax.plot(np.arange(N), means[m, :, d], marker=".", label=name)
         ax.set_title(f"branch {m}")
         ax.set_xlabel("state")
-    axes[0].set_ylabel("mean angle (deg)")
+    axes[0].set_ylabel(ylabel)
     axes[-1].legend(fontsize="small")
     return fig
 
