@@ -100,6 +100,31 @@ def _gauss_logpdf_chol(Xs, muT, LT, inv_diagT, const, out):
             out[t, k] = const[k] - 0.5 * q[k]
 
 
+@njit(cache=True, nogil=True)
+def _standardise(X, mean, scale, full):
+    """(Xs, Z): Xs = (X − mean) / scale, shape (T, D); Z = [1, Xs, Xs ⊗ Xs] per row, shape
+    (T, 1 + D + D²) (``full``) or [1, Xs, Xs²], shape (T, 1 + 2D): the design of the Gaussian
+    M-step's single matrix product R.T @ Z (counts, first and second moments)."""
+    T, D = X.shape
+    W = 1 + D + (D * D if full else D)
+    Xs = np.empty((T, D))
+    Z = np.empty((T, W))
+    for t in range(T):
+        Z[t, 0] = 1.0
+        for i in range(D):
+            v = (X[t, i] - mean[i]) / scale[i]
+            Xs[t, i] = v
+            Z[t, 1 + i] = v
+        if full:
+            for i in range(D):
+                for j in range(D):
+                    Z[t, 1 + D + i * D + j] = Xs[t, i] * Xs[t, j]
+        else:
+            for i in range(D):
+                Z[t, 1 + D + i] = Xs[t, i] * Xs[t, i]
+    return Xs, Z
+
+
 def _as_rng(random_state) -> np.random.Generator:
     if isinstance(random_state, np.random.Generator):
         return random_state
@@ -556,8 +581,9 @@ class ParallelHMM:
     def _setup_emission_data(self, X):
         self._n_features = X.shape[1]
         if self.emission == "gaussian":
-            mean = X.mean(0)
-            std = X.std(0)
+            Xt = np.ascontiguousarray(X.T)  # row reductions: ~2x faster than axis-0 on (T, few)
+            mean = Xt.mean(1)
+            std = Xt.std(1)
             const = ~(std > 1e-12 * np.maximum(1.0, np.abs(mean)))
             if const.any():
                 warnings.warn(
@@ -588,13 +614,9 @@ class ParallelHMM:
     def _prepare(self, X):
         """Fit-time data in the form the M-step wants (standardised features or one-hot labels)."""
         if self.emission == "gaussian":
-            Xs = (X - self.feature_mean_) / self.feature_scale_
-            D = Xs.shape[1]
-            if self.covariance == "full":
-                XX = (Xs[:, :, None] * Xs[:, None, :]).reshape(-1, D * D)
-            else:
-                XX = Xs ** 2
-            return {"X": X, "Xs": Xs, "XsXX": np.concatenate([Xs, XX], axis=1)}
+            Xs, Z = _standardise(np.ascontiguousarray(X, dtype=np.float64), self.feature_mean_,
+                                 self.feature_scale_, self.covariance == "full")
+            return {"X": X, "Xs": Xs, "Z": Z}
         onehot = [np.eye(V)[X[:, s]] for s, V in enumerate(self._V)]
         return {"X": X, "onehot": onehot}
 
@@ -734,13 +756,20 @@ class ParallelHMM:
         entry = entry_counts / entry_counts.sum() if entry_counts.sum() > 0 else params["entry"]
         return selfloop, entry
 
-    def _m_step_emission(self, R, data, shrink=False, Nk=None):
+    def _m_step_emission(self, R, data, shrink=False, stats=None):
         """Emission M-step from responsibilities R (T, K); ``shrink`` blends in pooled statistics (init).
 
-        ``Nk`` = ``R.sum(0)`` when the caller has it. Gaussian: the first and second moments come from
-        one matrix product ``R.T @ [Xs, XX]`` (``data["XsXX"]``, shape (T, D + D²) or (T, 2D)).
+        Gaussian: the counts N_k and the first and second moments come from one matrix product
+        ``R.T @ Z`` (``data["Z"]``, see :func:`_standardise`). ``stats``, when given, receives
+        ``stats["Nk"]`` (for :meth:`_reinit_dead`).
         """
-        Nk = R.sum(0) if Nk is None else Nk
+        if self.emission == "gaussian":
+            moments = R.T @ data["Z"]
+            Nk = moments[:, 0].copy()
+        else:
+            Nk = R.sum(0)
+        if stats is not None:
+            stats["Nk"] = Nk
         if self.emission == "categorical":
             B = []
             for oh in data["onehot"]:
@@ -748,11 +777,10 @@ class ParallelHMM:
                 B.append(c / c.sum(1, keepdims=True))
             return {"B": B}
         D = data["Xs"].shape[1]
-        moments = R.T @ data["XsXX"]
         safe = np.maximum(Nk, 1e-300)[:, None]
-        mu = moments[:, :D] / safe
+        mu = moments[:, 1:1 + D] / safe
         if self.covariance == "full":
-            S = moments[:, D:].reshape(-1, D, D) - Nk[:, None, None] * mu[:, :, None] * mu[:, None, :]
+            S = moments[:, 1 + D:].reshape(-1, D, D) - Nk[:, None, None] * mu[:, :, None] * mu[:, None, :]
             if shrink:
                 pooled = S.sum(0) / Nk.sum()
                 nu = D + 2.0
@@ -764,7 +792,7 @@ class ParallelHMM:
             w = np.maximum(w, self.covar_floor)
             cov = np.einsum("kij,kj,klj->kil", v, w, v)
         else:
-            S = moments[:, D:] - Nk[:, None] * mu ** 2
+            S = moments[:, 1 + D:] - Nk[:, None] * mu ** 2
             if shrink:
                 nu = 2.0
                 var = (S + nu * S.sum(0) / Nk.sum()) / (Nk + nu)[:, None]
@@ -812,8 +840,7 @@ class ParallelHMM:
                 break
             selfloop, entry = self._m_step_trans(params, stats)
             params = {"selfloop": selfloop, "entry": entry}
-            stats["Nk"] = stats["gamma"].sum(0)  # shared by the emission M-step and _reinit_dead
-            params.update(self._m_step_emission(stats["gamma"], data, Nk=stats["Nk"]))
+            params.update(self._m_step_emission(stats["gamma"], data, stats=stats))
             revived = self._reinit_dead(params, stats, data, rng)
             if revived:
                 run["reinit"].append(it)
