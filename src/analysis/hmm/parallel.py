@@ -458,10 +458,18 @@ class ParallelHMM:
 
     # ================================================================== emissions
     def _log_b(self, X, cols=None, data=None) -> np.ndarray:
-        """log P(x_t | k), shape (T, K); ``data`` = fit-time precomputations of the same X."""
+        """log P(x_t | k), shape (T, K); ``data`` = fit-time precomputations of the same X.
+
+        With ``data`` (Gaussian), the result is written into the fit's buffer ``data["_log_b"]``,
+        so it is valid until the next such call."""
         if self.emission == "gaussian":
-            Xs = data["Xs"] if data is not None else (X - self.feature_mean_) / self.feature_scale_
-            return self._gauss_logpdf(Xs, shift=np.log(self.feature_scale_).sum())
+            if data is None:
+                Xs, out = (X - self.feature_mean_) / self.feature_scale_, None
+            else:  # fit time: one (T, K) buffer per fit (log_b is dead after each E-step)
+                Xs, out = data["Xs"], data.get("_log_b")
+                if out is None:
+                    out = data["_log_b"] = np.empty((Xs.shape[0], self.n_total))
+            return self._gauss_logpdf(Xs, shift=np.log(self.feature_scale_).sum(), out=out)
         cols = list(range(len(self.emissionprob_))) if cols is None else cols
         out = np.zeros((X.shape[0], self.n_total))
         with np.errstate(divide="ignore"):
@@ -469,13 +477,14 @@ class ParallelHMM:
                 out += self._kappa[s] * np.log(self.emissionprob_[s]).T[X[:, j]]
         return out
 
-    def _gauss_logpdf(self, Xs, shift=0.0) -> np.ndarray:
+    def _gauss_logpdf(self, Xs, shift=0.0, out=None) -> np.ndarray:
         """log N(x; μ_k, Σ_k) − ``shift`` in standardised coordinates, shape (T, K).
 
         Each state's Cholesky factor Σ_k = L_k L_kᵀ is computed once (numpy); a numba kernel then
         solves L_k z = x_t − μ_k by forward substitution for every frame and state and writes
         −½ D log 2π − Σ_i log L_k,ii − ½ zᵀz − shift straight into the (T, K) output (no (T, K, D)
-        temporaries). ``shift`` = Σ_d log σ_d turns the density into data units.
+        temporaries). ``shift`` = Σ_d log σ_d turns the density into data units. ``out`` (T, K),
+        C-contiguous float64: where to write (default: a new array).
         """
         if self.covariance == "diag":
             L = np.zeros_like(self._cov)
@@ -490,7 +499,7 @@ class ParallelHMM:
         D = L.shape[1]
         const = -0.5 * D * _LOG_2PI - np.log(diag).sum(1) - float(shift)
         T = Xs.shape[0]
-        out = np.empty((T, L.shape[0]))
+        out = np.empty((T, L.shape[0])) if out is None else out
         args = (np.ascontiguousarray(self._mu.T), np.ascontiguousarray(L.transpose(1, 2, 0)),
                 np.ascontiguousarray((1.0 / diag).T), const)
         Xs = np.ascontiguousarray(Xs, dtype=np.float64)
@@ -721,13 +730,11 @@ class ParallelHMM:
         total = 0.0
         spans = list(zip(bounds[:-1], bounds[1:]))
         if self.backend == "numba":
-            # γ straight into its rows of the (T, K) array; one scratch buffer for the whole fit
-            work = data.get("_fb_work")
-            if work is None or work.shape != (T, K):
-                work = data["_fb_work"] = np.empty((T, K))
+            # γ straight into its rows of the (T, K) array; log_b, dead after the forward pass,
+            # is the scratch space (no further (T, K) allocation)
             fb = lambda ab: self._backend.forward_backward(
                 log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end,
-                out=gamma[ab[0]:ab[1]], work=work[ab[0]:ab[1]])
+                out=gamma[ab[0]:ab[1]], work=log_b[ab[0]:ab[1]])
         else:
             fb = lambda ab: self._backend.forward_backward(log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end)
         results = self._map(fb, spans, self._threads())
@@ -738,8 +745,8 @@ class ParallelHMM:
             xi += x
             start += g[0]
             end += g[-1]
-        # log_b is kept for the rare dead-state re-initialisation (its row maxima, best_fit)
-        return total, {"gamma": gamma, "xi": xi, "start": start, "end": end, "log_b": log_b}
+        # the parameters are kept for the rare dead-state re-initialisation (it recomputes log_b)
+        return total, {"gamma": gamma, "xi": xi, "start": start, "end": end, "params": params}
 
     def _m_step_trans(self, params, stats):
         topo = self.topology
@@ -809,7 +816,8 @@ class ParallelHMM:
         dead = np.flatnonzero(Nk < _DEAD)
         if dead.size == 0:
             return 0
-        best_fit = stats["log_b"].max(1)
+        self._set_params(stats["params"])  # the E-step's model: how well it explained each frame
+        best_fit = self._log_b(data["X"], data=data).max(1)
         worst = np.argsort(best_fit)[: max(len(dead), len(best_fit) // 100)]
         picks = rng.choice(worst, size=len(dead), replace=len(worst) < len(dead))
         init_stay = float(np.median(params["selfloop"]))

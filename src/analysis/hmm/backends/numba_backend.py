@@ -46,7 +46,8 @@ _SAFE = 1e-200  # below this scale sum, the fast per-frame shift is redone exact
 def _forward_backward(log_b, in_ptr, in_src, in_a, out_ptr, out_dst, out_a, start, end, alpha, pred):
     """Return (status, frame, log_lik, xi_out); status 0 = ok, 1 = zero probability, 2 = NaN/+inf.
 
-    ``alpha`` (T, K) receives γ (it holds α̂ between the passes), ``pred`` (T, K) is scratch.
+    ``alpha`` (T, K) receives γ (it holds α̂ between the passes), ``pred`` (T, K) is scratch and
+    may be ``log_b`` itself (row t is written once frame t is done).
 
     Edges come twice, grouped by destination for the forward pass (CSR: state k's incoming edges are
     ``in_ptr[k]:in_ptr[k+1]``, sources ``in_src``, probabilities ``in_a``) and grouped by source for
@@ -59,8 +60,8 @@ def _forward_backward(log_b, in_ptr, in_src, in_a, out_ptr, out_dst, out_a, star
     xi = np.zeros(E)
     log_lik = 0.0
     v = np.empty(K)
+    p = np.empty(K)
     for t in range(T):
-        p = pred[t]
         at = alpha[t]
         lb = log_b[t]
         if t == 0:
@@ -110,6 +111,9 @@ def _forward_backward(log_b, in_ptr, in_src, in_a, out_ptr, out_dst, out_a, star
         for k in range(K):
             at[k] *= inv
         log_lik += c + np.log(s)
+        pt = pred[t]  # stored last: pred may be log_b itself, whose row t is now dead
+        for k in range(K):
+            pt[k] = p[k]
     z = 0.0
     for k in range(K):
         z += alpha[T - 1, k] * end[k]
@@ -242,8 +246,9 @@ def forward_backward(log_b, src, dst, log_a, log_start, log_end, *, out=None, wo
         Where to write ``gamma`` (returned as is); e.g. a row block of a caller's array over all
         sequences, which saves the copy. Default: a new array.
     work : ndarray, shape (T, K), float64, C-contiguous, optional
-        Scratch space for the predicted masses (overwritten). Reusing one buffer across calls saves
-        the page faults of fresh (T, K) allocations, a sizeable part of a pass's cost. Default: new.
+        Scratch space for the predicted masses (overwritten), e.g. a buffer reused across calls, or
+        ``log_b`` itself when the caller no longer needs it (it is then overwritten): either saves
+        the page faults of a fresh (T, K) allocation, a sizeable part of a pass's cost. Default: new.
         ``out`` and ``work`` are numba-backend extensions of the backend interface.
 
     Returns
