@@ -204,3 +204,23 @@ def test_out_and_work_buffers(rng):
         nb.forward_backward(log_b, src, dst, *args, out=np.empty((49, topo.n_total)))
     with pytest.raises(ModelError, match="work= must be"):
         nb.forward_backward(log_b, src, dst, *args, work=np.empty((topo.n_total, 50)).T)
+
+
+def test_split_passes_and_log_b_as_scratch(rng):
+    """forward_pass + backward_pass == forward_backward, also with work=log_b (log_b overwritten)."""
+    topo, selfloop, entry = _random_model(rng, 3, 3)
+    src, dst = topo.edges
+    args = topo.log_edge_probs(selfloop, entry)
+    log_b = rng.normal(0.0, 3.0, (40, topo.n_total))
+    log_b[7, 2] = -np.inf
+    ll, gamma, xi = nb.forward_backward(log_b, src, dst, *args)
+    ll2, gamma2, xi2 = nb.backward_pass(nb.forward_pass(log_b, src, dst, *args))
+    assert ll2 == ll
+    np.testing.assert_array_equal(gamma2, gamma)
+    np.testing.assert_array_equal(xi2, xi)
+    scratch = log_b.copy()
+    ll3, gamma3, xi3 = nb.forward_backward(scratch, src, dst, *args, work=scratch)
+    assert ll3 == ll
+    np.testing.assert_array_equal(gamma3, gamma)
+    np.testing.assert_array_equal(xi3, xi)
+    assert not np.array_equal(scratch, log_b)  # it really was the scratch space

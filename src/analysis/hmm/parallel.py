@@ -11,10 +11,11 @@ exactly zero through EM. Inference (forward–backward, Viterbi) is delegated to
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import warnings
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -123,6 +124,25 @@ def _standardise(X, mean, scale, full):
             for i in range(D):
                 Z[t, 1 + D + i] = Xs[t, i] * Xs[t, i]
     return Xs, Z
+
+
+_BLAS = []  # lazily: [threadpoolctl controller] or [None] when threadpoolctl is not installed
+
+
+def _blas_one_thread():
+    """Context in which BLAS runs on the calling thread only (threadpoolctl; a no-op without it).
+
+    Choice: the M-step's products run single-threaded. Multi-threaded OpenBLAS leaves its worker
+    threads spinning for a while after each call, and on a small machine they then compete with the
+    E-step's own threads (measured on 2 cores: ~25% slower EM iterations); the products lose ~1 ms.
+    """
+    if not _BLAS:
+        try:
+            from threadpoolctl import ThreadpoolController
+            _BLAS.append(ThreadpoolController())
+        except ImportError:  # pragma: no cover - optional
+            _BLAS.append(None)
+    return contextlib.nullcontext() if _BLAS[0] is None else _BLAS[0].limit(limits=1, user_api="blas")
 
 
 def _as_rng(random_state) -> np.random.Generator:
@@ -522,6 +542,26 @@ class ParallelHMM:
         with ThreadPoolExecutor(jobs) as tmp:
             return list(tmp.map(fn, items))
 
+    def _forward_then_backward(self, fw, spans, jobs):
+        """Numba backend: forward passes, each sequence's backward pass queued as soon as its forward
+        pass is done, so that with more sequences than threads the backward passes fill the threads
+        left idle (3 sequences on 2 threads: ≈ 2 F + B instead of 2 (F + B)). In sequence order."""
+        backward = self._backend.backward_pass
+        if jobs <= 1 or len(spans) <= 1:
+            return [backward(fw(ab)) for ab in spans]
+        pool = getattr(self, "_pool", None)
+        tmp = ThreadPoolExecutor(jobs) if pool is None else None
+        ex = pool if pool is not None else tmp
+        try:
+            fwd = {ex.submit(fw, ab): i for i, ab in enumerate(spans)}
+            bwd = [None] * len(spans)
+            for fut in as_completed(fwd):
+                bwd[fwd[fut]] = ex.submit(backward, fut.result())
+            return [b.result() for b in bwd]
+        finally:
+            if tmp is not None:
+                tmp.shutdown()
+
     def _threads(self) -> int:
         if self.backend != "numba":
             return 1
@@ -732,12 +772,13 @@ class ParallelHMM:
         if self.backend == "numba":
             # γ straight into its rows of the (T, K) array; log_b, dead after the forward pass,
             # is the scratch space (no further (T, K) allocation)
-            fb = lambda ab: self._backend.forward_backward(
+            fw = lambda ab: self._backend.forward_pass(
                 log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end,
                 out=gamma[ab[0]:ab[1]], work=log_b[ab[0]:ab[1]])
+            results = self._forward_then_backward(fw, spans, self._threads())
         else:
             fb = lambda ab: self._backend.forward_backward(log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end)
-        results = self._map(fb, spans, self._threads())
+            results = self._map(fb, spans, self._threads())
         for (a, b), (ll, g, x) in zip(spans, results):  # summed in sequence order: same for any n_jobs
             total += ll
             if self.backend != "numba":
@@ -771,7 +812,8 @@ class ParallelHMM:
         ``stats["Nk"]`` (for :meth:`_reinit_dead`).
         """
         if self.emission == "gaussian":
-            moments = R.T @ data["Z"]
+            with _blas_one_thread():
+                moments = R.T @ data["Z"]
             Nk = moments[:, 0].copy()
         else:
             Nk = R.sum(0)

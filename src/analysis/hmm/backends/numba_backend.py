@@ -36,28 +36,26 @@ from numba import njit
 
 from ...errors import ModelError
 
-__all__ = ["forward_backward", "viterbi"]
+__all__ = ["forward_backward", "forward_pass", "backward_pass", "viterbi"]
 
 _TINY = 1e-300
 _SAFE = 1e-200  # below this scale sum, the fast per-frame shift is redone exactly
 
 
 @njit(cache=True, nogil=True)
-def _forward_backward(log_b, in_ptr, in_src, in_a, out_ptr, out_dst, out_a, start, end, alpha, pred):
-    """Return (status, frame, log_lik, xi_out); status 0 = ok, 1 = zero probability, 2 = NaN/+inf.
+def _forward(log_b, in_ptr, in_src, in_a, start, end, alpha, pred):
+    """Forward pass: return (status, frame, log_lik, z); status 0 = ok, 1 = zero probability, 2 = NaN/+inf.
 
     ``alpha`` (T, K) receives γ (it holds α̂ between the passes), ``pred`` (T, K) is scratch and
     may be ``log_b`` itself (row t is written once frame t is done).
 
     Edges come twice, grouped by destination for the forward pass (CSR: state k's incoming edges are
     ``in_ptr[k]:in_ptr[k+1]``, sources ``in_src``, probabilities ``in_a``) and grouped by source for
-    the backward pass (``out_ptr``, ``out_dst``, ``out_a``); ``xi_out`` is in the source-grouped order.
+    the backward pass (:func:`_backward`: ``out_ptr``, ``out_dst``, ``out_a``; its ξ is in that order).
     Each state's sum then accumulates in a register, in the edge list's order (stable grouping), so
     every sum is the same as over the plain edge list.
     """
     T, K = log_b.shape
-    E = out_dst.shape[0]
-    xi = np.zeros(E)
     log_lik = 0.0
     v = np.empty(K)
     p = np.empty(K)
@@ -79,7 +77,7 @@ def _forward_backward(log_b, in_ptr, in_src, in_a, out_ptr, out_dst, out_a, star
         for k in range(K):
             x = lb[k]
             if x != x or x == np.inf:
-                return 2, t, 0.0, xi
+                return 2, t, 0.0, 0.0
             mx = max(mx, x)
         c = mx if mx > -np.inf else 0.0
         # fast path: α̃_t(k) = pred_t(k) exp(log_b_t(k) − max_k log_b_t); masses <= _TINY dropped
@@ -102,7 +100,7 @@ def _forward_backward(log_b, in_ptr, in_src, in_a, out_ptr, out_dst, out_a, star
                 else:
                     v[k] = -np.inf
             if not (c > -np.inf):
-                return 1, t, 0.0, xi
+                return 1, t, 0.0, 0.0
             s = 0.0
             for k in range(K):
                 at[k] = np.exp(v[k] - c) if v[k] > -np.inf else 0.0
@@ -118,11 +116,20 @@ def _forward_backward(log_b, in_ptr, in_src, in_a, out_ptr, out_dst, out_a, star
     for k in range(K):
         z += alpha[T - 1, k] * end[k]
     if not (z > 0.0):
-        return 1, T, 0.0, xi
+        return 1, T, 0.0, 0.0
     log_lik += np.log(z)
+    return 0, -1, log_lik, z
+
+
+@njit(cache=True, nogil=True)
+def _backward(out_ptr, out_dst, out_a, end, z, alpha, pred):
+    """Backward pass after :func:`_forward`: γ over α̂ in ``alpha``; returns ξ in source-grouped order."""
+    T, K = alpha.shape
+    E = out_dst.shape[0]
+    xi = np.zeros(E)
+    u = np.empty(K)
     # backward: beta_{T-1} = end / z; γ_t overwrites α̂_t once ξ_t is done with it
     gamma = alpha
-    u = np.empty(K)
     for k in range(K):
         gamma[T - 1, k] = alpha[T - 1, k] * (end[k] / z)
     for t in range(T - 2, -1, -1):
@@ -139,7 +146,7 @@ def _forward_backward(log_b, in_ptr, in_src, in_a, out_ptr, out_dst, out_a, star
                 b += w
                 xi[e] += ai * w
             at[i] = ai * b
-    return 0, -1, log_lik, xi
+    return xi
 
 
 @njit(cache=True)
@@ -266,6 +273,13 @@ def forward_backward(log_b, src, dst, log_a, log_start, log_end, *, out=None, wo
         If no state path has non-zero probability (e.g. the sequence is shorter than the shortest
         path from a start state to an end state).
     """
+    return backward_pass(forward_pass(log_b, src, dst, log_a, log_start, log_end, out=out, work=work))
+
+
+def forward_pass(log_b, src, dst, log_a, log_start, log_end, *, out=None, work=None):
+    """First half of :func:`forward_backward` (same parameters and errors); returns an opaque state
+    for :func:`backward_pass`. Splitting the passes lets a caller schedule the forward pass of one
+    sequence and the backward pass of another on different threads (numba-backend extension)."""
     log_b, src, dst, log_a, log_start, log_end = _check(log_b, src, dst, log_a, log_start, log_end)
     K = log_b.shape[1]
     with np.errstate(over="ignore", under="ignore"):
@@ -275,9 +289,8 @@ def forward_backward(log_b, src, dst, log_a, log_start, log_end, *, out=None, wo
     in_ptr = np.searchsorted(dst[by_dst], np.arange(K + 1))
     out_ptr = np.searchsorted(src[by_src], np.arange(K + 1))
     gamma = _buffer(out, "out", log_b.shape)
-    status, frame, log_lik, xi_out = _forward_backward(
-        log_b, in_ptr, src[by_dst], a[by_dst], out_ptr, dst[by_src], a[by_src], start, end,
-        gamma, _buffer(work, "work", log_b.shape))
+    pred = _buffer(work, "work", log_b.shape)
+    status, frame, log_lik, z = _forward(log_b, in_ptr, src[by_dst], a[by_dst], start, end, gamma, pred)
     if status == 2:
         raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
     if status:
@@ -286,9 +299,16 @@ def forward_backward(log_b, src, dst, log_a, log_start, log_end, *, out=None, wo
             f"the sequence of {log_b.shape[0]} frames has zero probability under the model ({where}): "
             "it may be shorter than the shortest path through the topology, or emissions are impossible"
         )
+    return (float(log_lik), z, gamma, pred, out_ptr, dst[by_src], a[by_src], end, by_src)
+
+
+def backward_pass(state):
+    """Second half of :func:`forward_backward`: ``(log_lik, gamma, xi)`` from :func:`forward_pass`'s state."""
+    log_lik, z, gamma, pred, out_ptr, out_dst, out_a, end, by_src = state
+    xi_out = _backward(out_ptr, out_dst, out_a, end, z, gamma, pred)
     xi = np.empty_like(xi_out)
     xi[by_src] = xi_out
-    return float(log_lik), gamma, xi
+    return log_lik, gamma, xi
 
 
 def viterbi(log_b, src, dst, log_a, log_start, log_end):
