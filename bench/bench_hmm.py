@@ -169,7 +169,7 @@ def run_parallel(problem: Problem, backend: str, max_iter: int):
     if max_iter == 1:
         ll, stats = model._e_step(params, data, bounds)
         model._m_step_trans(params, stats)
-        model._m_step_emission(stats["gamma"], data)
+        model._m_step_emission(stats["gamma"], data, stats=stats)  # as _em calls it
         history = [ll]
     else:
         run = model._em_start(params, data, bounds)

@@ -542,12 +542,22 @@ class ParallelHMM:
         with ThreadPoolExecutor(jobs) as tmp:
             return list(tmp.map(fn, items))
 
-    def _forward_then_backward(self, fw, spans, jobs):
+    def _forward_then_backward(self, fw, spans, jobs, data):
         """Numba backend: forward passes, each sequence's backward pass queued as soon as its forward
         pass is done, so that with more sequences than threads the backward passes fill the threads
-        left idle (3 sequences on 2 threads: ≈ 2 F + B instead of 2 (F + B)). In sequence order."""
-        backward = self._backend.backward_pass
+        left idle (3 sequences on 2 threads: ≈ 2 F + B instead of 2 (F + B)). In sequence order.
+
+        Gaussian: each backward task also forms its sequence's share γᵀ Z of the M-step product
+        (single-threaded BLAS, while the other threads still run passes); results are
+        ``(log_lik, gamma, xi, moments or None)``."""
+        Z = data.get("Z") if self.emission == "gaussian" else None
+
+        def backward(state, ab):
+            ll, g, x = self._backend.backward_pass(state)
+            return ll, g, x, (None if Z is None else g.T @ Z[ab[0]:ab[1]])
+
         if jobs <= 1 or len(spans) <= 1:
+            return [backward(fw(ab), ab) for ab in spans]
             return [backward(fw(ab)) for ab in spans]
         pool = getattr(self, "_pool", None)
         tmp = ThreadPoolExecutor(jobs) if pool is None else None
@@ -556,7 +566,8 @@ class ParallelHMM:
             fwd = {ex.submit(fw, ab): i for i, ab in enumerate(spans)}
             bwd = [None] * len(spans)
             for fut in as_completed(fwd):
-                bwd[fwd[fut]] = ex.submit(backward, fut.result())
+                i = fwd[fut]
+                bwd[i] = ex.submit(backward, fut.result(), spans[i])
             return [b.result() for b in bwd]
         finally:
             if tmp is not None:
@@ -775,11 +786,16 @@ class ParallelHMM:
             fw = lambda ab: self._backend.forward_pass(
                 log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end,
                 out=gamma[ab[0]:ab[1]], work=log_b[ab[0]:ab[1]])
-            results = self._forward_then_backward(fw, spans, self._threads())
+            with _blas_one_thread():
+                results = self._forward_then_backward(fw, spans, self._threads(), data)
         else:
-            fb = lambda ab: self._backend.forward_backward(log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end)
+            fb = lambda ab: (*self._backend.forward_backward(log_b[ab[0]:ab[1]], src, dst, log_a, log_start,
+                                                              log_end), None)
             results = self._map(fb, spans, self._threads())
-        for (a, b), (ll, g, x) in zip(spans, results):  # summed in sequence order: same for any n_jobs
+        moments = None
+        for (a, b), (ll, g, x, mom) in zip(spans, results):  # summed in sequence order: same for any n_jobs
+            if mom is not None:
+                moments = mom if moments is None else moments + mom
             total += ll
             if self.backend != "numba":
                 gamma[a:b] = g
@@ -787,7 +803,8 @@ class ParallelHMM:
             start += g[0]
             end += g[-1]
         # the parameters are kept for the rare dead-state re-initialisation (it recomputes log_b)
-        return total, {"gamma": gamma, "xi": xi, "start": start, "end": end, "params": params}
+        return total, {"gamma": gamma, "xi": xi, "start": start, "end": end, "params": params,
+                       "moments": moments}
 
     def _m_step_trans(self, params, stats):
         topo = self.topology
@@ -808,12 +825,15 @@ class ParallelHMM:
         """Emission M-step from responsibilities R (T, K); ``shrink`` blends in pooled statistics (init).
 
         Gaussian: the counts N_k and the first and second moments come from one matrix product
-        ``R.T @ Z`` (``data["Z"]``, see :func:`_standardise`). ``stats``, when given, receives
+        ``R.T @ Z`` (``data["Z"]``, see :func:`_standardise`), or from ``stats["moments"]`` when the
+        E-step formed it already (R is then that E-step's γ). ``stats``, when given, receives
         ``stats["Nk"]`` (for :meth:`_reinit_dead`).
         """
         if self.emission == "gaussian":
-            with _blas_one_thread():
-                moments = R.T @ data["Z"]
+            moments = None if stats is None else stats.get("moments")
+            if moments is None:
+                with _blas_one_thread():
+                    moments = R.T @ data["Z"]
             Nk = moments[:, 0].copy()
         else:
             Nk = R.sum(0)
