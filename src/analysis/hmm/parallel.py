@@ -195,10 +195,12 @@ class ParallelHMM:
         Seed of the initialisation (k-means, chunking). Same int → identical fit.
     n_jobs : int or None
         Threads of the E-step with the numba backend: the Gaussian densities are computed in
-        ``n_jobs`` row blocks and the sequences' forward–backward passes run concurrently (numba
-        kernels that release the GIL). Results are identical for every ``n_jobs`` (per-sequence
-        statistics are summed in sequence order). Choice: ``None`` = ``os.cpu_count()``; other
-        backends always use 1.
+        ``n_jobs`` row blocks and the sequences' forward and backward passes run concurrently (numba
+        kernels that release the GIL; a sequence's backward pass, with its share of the Gaussian
+        M-step product, is queued as soon as its forward pass ends). Results are identical for every
+        ``n_jobs`` (per-sequence statistics are summed in sequence order). Choice: ``None`` =
+        ``os.cpu_count()``; other backends always use 1. BLAS is held to one thread during the
+        passes and the M-step product (threadpoolctl, when installed).
     n_screen : int
         EM iterations every restart gets before the best is chosen (ignored when ``n_init == 1``).
         Choice: default 8, so ``n_init`` restarts cost about ``n_init · n_screen + max_iter`` EM
@@ -558,7 +560,6 @@ class ParallelHMM:
 
         if jobs <= 1 or len(spans) <= 1:
             return [backward(fw(ab), ab) for ab in spans]
-            return [backward(fw(ab)) for ab in spans]
         pool = getattr(self, "_pool", None)
         tmp = ThreadPoolExecutor(jobs) if pool is None else None
         ex = pool if pool is not None else tmp

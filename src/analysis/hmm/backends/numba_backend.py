@@ -25,6 +25,11 @@ backward pass, since ξ_t and γ_t are the last uses of α̂_t) and ``pred``; ca
 destination (forward sums) and by source (backward sums), stably, so each state's sum runs in a
 register in the edge list's order: the results are those of a plain loop over the edge list.
 
+Beyond the backend interface (numba-backend extensions, used by :class:`analysis.hmm.parallel.ParallelHMM`):
+``out=`` / ``work=`` buffers of :func:`forward_backward`, and :func:`forward_pass` /
+:func:`backward_pass`, its two halves, so a caller can run one sequence's backward pass while
+another sequence's forward pass runs on another thread.
+
 Choice: predicted masses below ``1e-300`` (relative to the frame's total) are set to zero, i.e.
 paths whose posterior weight is below 1e-300 are dropped; this keeps ``u`` finite.
 """
