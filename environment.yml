@@ -22,6 +22,7 @@ dependencies:
   - ipykernel >=6.25
   - pyyaml >=6.0
   - tqdm >=4.65
+  - threadpoolctl >=3.1
   # tests ([project.optional-dependencies] test)
   - pytest >=7.4
   - hmmlearn >=0.3.2

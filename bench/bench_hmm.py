@@ -304,14 +304,21 @@ def main(argv=None) -> int:
             one, full, ll0, ll_end, n_steps = results[label]
             full_s = "n/a" if np.isnan(full) else f"{full:.2f} ({n_steps})"
             end_s = "n/a" if np.isnan(ll_end) else f"{ll_end / T:.6f}"
-            rows.append(f"| {problem.name} | {T} | {label} | {one:.3f} | {full_s} | "
+            h_full, h_steps = results["hmmlearn"][1], results["hmmlearn"][4]
+            per_step = full / n_steps if n_steps else float("nan")
+            per_step_s = "n/a" if np.isnan(per_step) else f"{per_step:.3f}"
+            fit_speedup = (h_full / h_steps) / per_step if n_steps and h_steps else float("nan")
+            fit_speedup_s = "n/a" if np.isnan(fit_speedup) else f"{fit_speedup:.1f}×"
+            rows.append(f"| {problem.name} | {T} | {label} | {one:.3f} | {full_s} | {per_step_s} | "
                         f"{ll0 / T:.6f} | {end_s} | "
-                        f"{results['hmmlearn'][0] / one:.1f}× |")
+                        f"{results['hmmlearn'][0] / one:.1f}× | {fit_speedup_s} |")
         print(f"  numba speed-up per EM iteration vs hmmlearn: {speedup:.1f}×", flush=True)
 
     header = ("| model | frames | implementation | 1 EM iter (s) | "
-              f"fit, ≤ {args.fit_iter} EM iter (s) (M-steps run) | LL/frame at start | LL/frame after fit | "
-              "speed-up vs hmmlearn (1 iter) |\n|---|---|---|---|---|---|---|---|")
+              f"fit, ≤ {args.fit_iter} EM iter (s) (M-steps run) | per EM iter in the fit (s) | "
+              "LL/frame at start | LL/frame after fit | "
+              "speed-up vs hmmlearn (1 iter) | speed-up vs hmmlearn (per iter in the fit) |"
+              "\n|---|---|---|---|---|---|---|---|---|---|")
     table = header + "\n" + "\n".join(rows)
     print("\n" + table)
     section = (
@@ -324,7 +331,10 @@ def main(argv=None) -> int:
         "iterations (ParallelHMM EM driven from the given parameters, see `run_parallel`). hmmlearn has no end state, so its LL/frame counts every state as a "
         "possible end with weight 1 (its LL after the fit is the E-step before its last M-step); "
         f"hmmlearn implementation={args.hmmlearn_implementation!r}. The parallel HMM ends only in a branch's last state with weight "
-        "exit_m. The checks compare like with like.\n\n"
+        "exit_m. The checks compare like with like. \"1 EM iter\" is a whole one-iteration fit from "
+        "the given parameters, one-time set-up (standardising the data, buffers) included; \"per EM "
+        "iter in the fit\" divides the full fit by its M-steps (ParallelHMM runs one E-step more "
+        "than M-steps, counted against it).\n\n"
         f"Machine: {machine()}.\n"
         f"Command: `.venv/bin/python bench/bench_hmm.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
         "\n\n" + table + "\n\nChecks (one E-step from the same parameters, 1e-6 relative):\n\n"
