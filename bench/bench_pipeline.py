@@ -20,17 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).parent))
+from _report import cpu_model  # noqa: E402
+
 
 def _machine() -> str:
-    model = "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{platform.machine()}, {os.cpu_count()} CPUs ({model}), Python {platform.python_version()}"
+    return (f"{platform.machine()}, {os.cpu_count()} CPUs ({cpu_model()}), "
+            f"Python {platform.python_version()}")
 
 
 def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:

@@ -24,13 +24,15 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import re
 import statistics
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _report import cpu_model, write_readme_section  # noqa: E402
 from scipy.signal import lfilter
 
 from analysis import config
@@ -100,13 +102,7 @@ def signals(args) -> list[tuple[str, object, float | None, float]]:
 
 
 def write_readme(section: str) -> None:
-    text = README.read_text() if README.exists() else "# Benchmarks\n"
-    pattern = re.compile(r"^## Prosody\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: section, text)
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    README.write_text(text)
+    write_readme_section("Prosody", section, README)
 
 
 def main(argv=None) -> int:
