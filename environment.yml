@@ -23,9 +23,19 @@ dependencies:
   - pyyaml >=6.0
   - tqdm >=4.65
   - threadpoolctl >=3.1
+  - scikit-learn >=1.3
+  - imageio-ffmpeg >=0.4.9
+  - jupyterlab >=4.0
+  - ipywidgets >=8.0
+  - trame >=3.5
+  - trame-vtk >=2.8
+  - trame-vuetify >=2.4
+  - dask >=2024.1
+  - distributed >=2024.1
   # tests ([project.optional-dependencies] test)
   - pytest >=7.4
   - hmmlearn >=0.3.2
+  - selenium >=4.15
   - pip:
       # not on conda-forge under this name (conda-forge's opencv is a different build)
       - opencv-contrib-python-headless>=4.8
