@@ -42,15 +42,17 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
           for i, r in enumerate(corpus.recordings)}
     t["prosody features"] = time.perf_counter() - t0
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
+    fps = stages.gesture_rate(corpus.train + corpus.test)
     t0 = time.perf_counter()
-    lg = stages.train_gesture_model([ang[r.id] for r in corpus.train], random_state=seed)
+    lg = stages.train_gesture_model([ang[r.id] for r in corpus.train], fps=fps, random_state=seed)
     t["Λ_g (5×10, full)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     lp = stages.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=seed)
     t["Λ_p (5×5, full)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     lab = {r.id: (lg.branch_labels(gesture_features(ang[r.id])),
-                  stages.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0]))
+                  stages.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
+                                                       fps=fps))
            for r in corpus.train + corpus.test}
     t["Stage-I labels"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -62,7 +64,7 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
                             n_prosody=5, n_gesture=5, random_state=seed)
     t["IOHMM (24)"] = time.perf_counter() - t0
     bundle = stages.ModelBundle(
-        lg, lp, gg, io, {}, 30.0, np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
+        lg, lp, gg, io, {}, fps, np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
         stages.label_statistics([lab[r.id][0] for r in corpus.train], 5))
     t0 = time.perf_counter()
     tests = [HeldOutRecording(r.id, ang[r.id], pf[r.id].features) for r in corpus.test]

@@ -30,10 +30,12 @@ def trained(tmp_path_factory):
     pf = {r.id: extract_prosody(r.audio_path, rng=np.random.default_rng([0, i]))
           for i, r in enumerate(corpus.recordings)}
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
-    lg = stages.train_gesture_model([ang[r.id] for r in corpus.train], random_state=0, **FIT)
+    lg = stages.train_gesture_model([ang[r.id] for r in corpus.train], fps=30.0, random_state=0,
+                                   **FIT)
     lp = stages.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=0, **FIT)
     lab = {r.id: (lg.branch_labels(gesture_features(ang[r.id])),
-                  stages.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0]))
+                  stages.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
+                                                       fps=30.0))
            for r in corpus.train + corpus.test}
     gg = stages.train_joint_model([stages.joint_label_stream(*lab[r.id]) for r in corpus.train],
                                   n_gesture=5, n_prosody=5, random_state=0, **FIT)
