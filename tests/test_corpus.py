@@ -627,3 +627,106 @@ def test_extensible_wav(tmp_path, bits):
     y, sr, notes = read_wav(path, target_sr=48000)
     np.testing.assert_allclose(y, x.mean(axis=1) / full, atol=1e-12)
     assert notes == ["ext.wav: mixed down 2 channels to mono (channel mean)"]
+
+
+# --------------------------------------------------------------------------- issue 8, item 8
+
+def _write_pose_times(path: Path, times: np.ndarray, angles: np.ndarray) -> None:
+    rows = "".join(f"{t:.6f},{p:.6f},{y:.6f},{r:.6f}\n" for t, (p, y, r) in zip(times, angles))
+    path.write_text("time,pitch,yaw,roll\n" + rows)
+
+
+def test_pose_starting_after_zero_is_refused_with_its_offset(corpus_dir):
+    """Frame k is put at k / fps on the audio clock: a pose starting at 2 s would shift every
+    gesture by 2 s against the speech."""
+    folder, recs = corpus_dir
+    _write_pose_times(folder / "pose/story2.csv", 2.0 + np.arange(90) / FPS, pose_angles(90, 1))
+    expect_error(folder, recs, r"recording 'story2'.*starts at time 2\.000000 s, not 0.*"
+                               r"60\.0 frames.*cut the first 2\.000000 s from the audio")
+
+
+def test_pose_starting_before_zero_is_refused(corpus_dir):
+    folder, recs = corpus_dir
+    _write_pose_times(folder / "pose/story3.csv", -0.5 + np.arange(90) / FPS, pose_angles(90, 2))
+    expect_error(folder, recs, r"recording 'story3'.*starts at time -0\.500000 s.*drop the pose rows")
+
+
+def test_pose_start_within_half_a_frame_is_accepted(corpus_dir):
+    """Frame-centre stamps (k + ½) / fps still put frame k nearest to k / fps."""
+    folder, recs = corpus_dir
+    _write_pose_times(folder / "pose/story2.csv", (np.arange(90) + 0.5) / FPS, pose_angles(90, 1))
+    corpus = load_manifest(write_manifest(folder, recs))
+    angles, fps = corpus["story2"].load_pose()
+    assert fps == FPS and angles.shape == (90, 3)
+
+
+def test_load_pose_refuses_a_file_changed_after_validation(corpus_dir):
+    folder, recs = corpus_dir
+    corpus = load_manifest(write_manifest(folder, recs))
+    _write_pose_times(folder / "pose/story1.csv", 1.0 + np.arange(90) / FPS, pose_angles(90, 0))
+    with pytest.raises(ManifestError, match=r"'story1'.*starts at time 1\.000000 s"):
+        corpus["story1"].load_pose()
+
+
+def _truncate(path: Path, keep: float) -> None:
+    b = path.read_bytes()
+    path.write_bytes(b[:int(len(b) * keep)])
+
+
+def test_truncated_wav_is_refused_not_warned(corpus_dir, tmp_path):
+    """Header declares 3 s, the file holds 1.5 s: an error naming both, not a shorter recording."""
+    folder, recs = corpus_dir
+    wav = folder / "audio/story2.wav"
+    _truncate(wav, 0.5)
+    expect_error(folder, recs, r"recording 'story2'.*story2.wav is truncated: its header declares "
+                               r"96000 bytes.*3\.00 s.*1\.50 s.*again")
+    with pytest.raises(AudioError, match="truncated"):
+        wav_info(wav)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning may escape: it is an error
+        with pytest.raises(AudioError, match="story2.wav is truncated"):
+            read_wav(wav)
+
+
+def test_truncated_float_wav_is_refused(tmp_path):
+    wav = tmp_path / "f.wav"
+    wavfile.write(wav, SR, np.linspace(-0.5, 0.5, 2 * SR).astype(np.float32))
+    _truncate(wav, 0.6)
+    with pytest.raises(AudioError, match=r"f\.wav"):
+        read_wav(wav)
+
+
+def test_wav_with_trailing_chunk_is_complete(tmp_path):
+    """A LIST chunk after the data (as many editors write) is not mistaken for truncation."""
+    wav = write_wav_int16(tmp_path / "a.wav", tone(SR, 0))
+    b = bytearray(wav.read_bytes())
+    extra = b"LIST" + (5).to_bytes(4, "little") + b"INFOx" + b"\0"
+    b += extra
+    b[4:8] = (len(b) - 8).to_bytes(4, "little")
+    wav.write_bytes(bytes(b))
+    assert wav_info(wav).n_frames == SR
+    assert read_wav(wav)[0].shape == (SR,)
+
+
+def test_same_audio_file_in_train_and_test_is_refused(corpus_dir):
+    folder, recs = corpus_dir
+    recs[2]["audio"] = "audio/story1.wav"   # test story3 reuses train story1's audio
+    expect_error(folder, recs, r"recording 'story3': test recording's audio .*story1.wav is the "
+                               r"same file, the audio of train recording 'story1'")
+
+
+def test_same_pose_content_under_another_name_is_refused(corpus_dir):
+    folder, recs = corpus_dir
+    (folder / "pose/copy.csv").write_bytes((folder / "pose/story2.csv").read_bytes())
+    recs[2]["pose"] = {"path": "pose/copy.csv", "format": "csv"}
+    expect_error(folder, recs, r"recording 'story3': test recording's pose .*copy.csv has the same "
+                               r"sha256 as .*story2.csv, the pose of train recording 'story2'")
+
+
+def test_duplicate_within_train_or_with_synth_is_allowed(corpus_dir):
+    folder, recs = corpus_dir
+    recs[1]["audio"] = "audio/story1.wav"   # train twice: only weights it twice
+    recs[3]["audio"] = "audio/story3.wav"   # synth may be any speech
+    corpus = load_manifest(write_manifest(folder, recs))
+    assert len(corpus.train) == 2

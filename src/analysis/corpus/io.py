@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 import wave
 from fractions import Fraction
 from pathlib import Path
@@ -33,6 +34,10 @@ TARGET_SR = 16000
 
 #: Header of a pose csv, in this order.
 POSE_HEADER = ("time", "pitch", "yaw", "roll")
+
+#: Largest ``|time[0]|`` of a pose file used for analysis, in frame periods (see
+#: :func:`check_pose_start`): within half a frame, frame k is nearest to k / fps anyway.
+POSE_START_TOLERANCE_FRAMES = 0.5
 
 #: Largest allowed relative deviation of one frame period from the median period.
 #: 0.25 accepts jittery time stamps but rejects a dropped frame (a period of 2×).
@@ -55,6 +60,59 @@ class WavInfo(NamedTuple):
 
 _PCM_FORMATS = {1: "uint8", 2: "int16", 3: "int24", 4: "int32"}
 
+#: Data-chunk size that streaming writers (e.g. ffmpeg to a pipe) put in a header of unknown length.
+_UNKNOWN_SIZE = 0xFFFFFFFF
+
+
+def _data_chunk(path: Path) -> tuple[int, int, int] | None:
+    """(offset, declared size, block align) of a RIFF/WAVE file's ``data`` chunk, or None.
+
+    Walks the chunk list of the header only (a few reads); None for anything that is not a
+    plain little-endian RIFF/WAVE file with ``fmt `` before ``data``, which the decoders judge.
+    """
+    try:
+        with open(path, "rb") as f:
+            head = f.read(12)
+            if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"WAVE":
+                return None
+            pos, align = 12, None
+            while True:
+                f.seek(pos)
+                ck = f.read(8)
+                if len(ck) < 8:
+                    return None
+                size = int.from_bytes(ck[4:8], "little")
+                if ck[:4] == b"fmt ":
+                    fmt = f.read(min(size, 16))
+                    align = int.from_bytes(fmt[12:14], "little") if len(fmt) >= 14 else None
+                elif ck[:4] == b"data":
+                    return (pos + 8, size, align) if align else None
+                pos += 8 + size + (size & 1)  # chunks are padded to an even length
+    except OSError:
+        return None
+
+
+def _check_complete(path: Path, info: WavInfo) -> None:
+    """AudioError when the header declares more sample data than the file holds."""
+    chunk = _data_chunk(path)
+    if chunk is None:
+        return
+    offset, declared, align = chunk
+    present = path.stat().st_size - offset
+    if present >= declared:
+        return
+    have_s = present / align / info.sample_rate
+    want_s = declared / align / info.sample_rate
+    if declared == _UNKNOWN_SIZE:
+        raise AudioError(
+            f"audio file {path} has a streamed wav header (data size 0xFFFFFFFF, length unknown; "
+            f"{have_s:.2f} s of samples present): its duration cannot be trusted; re-export it to "
+            "a file, e.g. `ffmpeg -i in.wav -ar 16000 -ac 1 out.wav`")
+    raise AudioError(
+        f"audio file {path} is truncated: its header declares {declared} bytes of samples "
+        f"({want_s:.2f} s) but only {present} bytes ({have_s:.2f} s) are present; the "
+        "copy or export was cut short: copy or export the recording again")
+
 
 def wav_info(path: str | os.PathLike) -> WavInfo:
     """Read a wav file's header only (cheap even for long recordings).
@@ -71,7 +129,9 @@ def wav_info(path: str | os.PathLike) -> WavInfo:
     Raises
     ------
     AudioError
-        If the file is missing, not a wav file, or has a nonsensical header.
+        If the file is missing, not a wav file, has a nonsensical header, or is truncated (its
+        header declares more sample bytes than the file holds: a cut-short copy, which decoders
+        would otherwise read as a shorter recording with only a warning).
     """
     path = Path(path)
     if not path.is_file():
@@ -90,6 +150,7 @@ def wav_info(path: str | os.PathLike) -> WavInfo:
     if info.sample_rate <= 0 or info.n_channels <= 0:
         raise AudioError(f"audio file {path} has a broken header (rate {info.sample_rate} Hz, "
                          f"{info.n_channels} channels); re-export it as 16 kHz 16-bit PCM wav")
+    _check_complete(path, info)
     return info
 
 
@@ -97,13 +158,16 @@ def _scipy_info(path: Path, first_error: Exception) -> WavInfo:
     from scipy.io import wavfile
 
     try:
-        try:
-            sr, data = wavfile.read(str(path), mmap=True)
-        except ValueError as exc:
-            if "mmap" not in str(exc):
-                raise
-            # e.g. 24-bit WAVE_FORMAT_EXTENSIBLE: scipy cannot memory-map it, so decode.
-            sr, data = wavfile.read(str(path))
+        with warnings.catch_warnings():
+            # a truncated file only warns here; _check_complete then refuses it
+            warnings.simplefilter("ignore", wavfile.WavFileWarning)
+            try:
+                sr, data = wavfile.read(str(path), mmap=True)
+            except ValueError as exc:
+                if "mmap" not in str(exc):
+                    raise
+                # e.g. 24-bit WAVE_FORMAT_EXTENSIBLE: scipy cannot memory-map it, so decode.
+                sr, data = wavfile.read(str(path))
     except Exception as exc:  # scipy raises ValueError, or worse, on garbage
         raise AudioError(
             f"audio file {path} is not a readable wav file ({first_error}; {exc}); "
@@ -165,10 +229,18 @@ def read_wav(path: str | os.PathLike, target_sr: int = TARGET_SR
     if info.n_frames == 0:
         raise AudioError(f"audio file {path} is empty (0 samples); replace it with the recording")
     try:
-        sr, data = wavfile.read(str(path))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", wavfile.WavFileWarning)
+            sr, data = wavfile.read(str(path))
     except Exception as exc:
         raise AudioError(f"cannot decode audio file {path}: {exc}; re-export it as 16 kHz "
                          "16-bit PCM wav") from exc
+    for w in caught:
+        # scipy only warns ("Reached EOF prematurely") on a truncated file: refuse it instead
+        if "EOF" in str(w.message):
+            raise AudioError(f"audio file {path} is truncated ({w.message}); copy or export the "
+                             "recording again")
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     x = _to_float(np.asarray(data), path)
     notes: list[str] = []
     if x.ndim == 2:
@@ -342,3 +414,35 @@ def write_pose_csv(path: str | os.PathLike, angles: np.ndarray, fps: float, *,
         raise PoseError(f"pose file {path} already exists; pass overwrite=True to replace it "
                         "or choose another path") from None
     return path
+
+
+def check_pose_start(times: np.ndarray, fps: float, path: str | os.PathLike) -> None:
+    """Refuse a pose whose ``time`` column does not start at 0 (within half a frame).
+
+    Every consumer of a recording (prosody extraction from the wav file, the label streams,
+    synthesis, evaluation) puts pose frame k at ``k / fps`` on the audio's clock, which starts
+    at 0. A pose file starting at ``t0 = time[0]`` is therefore refused rather than silently
+    shifted by ``t0`` against the speech; the message names the offset and the fix. (Aligning
+    it instead would mean trimming the audio in every consumer; one explicit fix of the data is
+    safer.) ``|t0| ≤`` :data:`POSE_START_TOLERANCE_FRAMES` frame periods is accepted: frame k is
+    then still the frame nearest to ``k / fps``, e.g. trackers that stamp frame centres at
+    ``(k + ½) / fps``.
+
+    Raises
+    ------
+    PoseError
+        ``|time[0]|`` more than half a frame period.
+    """
+    t0 = float(times[0])
+    if abs(t0) <= POSE_START_TOLERANCE_FRAMES / float(fps) + 1.5e-6:  # + csv's 1 µs rounding
+        return
+    if t0 > 0:
+        fix = (f"cut the first {t0:.6f} s from the audio (e.g. `ffmpeg -ss {t0:.6f} -i in.wav "
+               f"out.wav`) and subtract {t0:.6f} from the time column, so both start together")
+    else:
+        fix = (f"drop the pose rows before time 0 (or cut the first {-t0:.6f} s of the video's "
+               "pose) and shift the time column to start at 0")
+    raise PoseError(
+        f"pose file {path} starts at time {t0:.6f} s, not 0 (an offset of {t0 * fps:.1f} frames "
+        f"at {fps:g} fps): pose frame k is aligned to the audio at k / fps, so this offset would "
+        f"shift every gesture against the speech by {t0:.3f} s; {fix}")

@@ -162,7 +162,8 @@ class Recording:
                                 f"(split {self.split}) has no pose; add a pose: entry "
                                 "or do not ask for its pose")
         try:
-            angles, fps, _ = cio.read_pose_csv(self.pose_path)
+            angles, fps, times = cio.read_pose_csv(self.pose_path)
+            cio.check_pose_start(times, fps, self.pose_path)
         except AnalysisError as exc:
             raise ManifestError(f"{self.manifest_path}: recording {self.id!r}: {exc}") from exc
         return angles, fps
@@ -287,7 +288,10 @@ def load_manifest(path: str | os.PathLike) -> Corpus:
         files; sha256 mismatch (expected and actual); unreadable or empty wav; pose
         csv with a wrong header, NaN, non-monotonic time or non-constant rate; pose
         missing for a train/test recording; pose and audio durations differing by
-        more than 1 s; no train or no test recording.
+        more than 1 s; a pose ``time`` column that does not start at 0 (see
+        :func:`analysis.corpus.io.check_pose_start`); a truncated wav (header longer than its
+        data); a test recording whose audio or pose is the same file, or has the same sha256, as
+        a train recording's; no train or no test recording.
 
     Notes
     -----
@@ -349,6 +353,8 @@ def load_manifest(path: str | os.PathLike) -> Corpus:
         if rec is not None:
             recordings.append(rec)
 
+    _check_train_test_overlap(recordings, problems)
+
     # Count declared splits, valid or not otherwise, so that one broken recording
     # does not also produce a spurious "no train recording".
     splits = {r.get("split") for r in raw_recs if isinstance(r, dict)}
@@ -359,6 +365,49 @@ def load_manifest(path: str | os.PathLike) -> Corpus:
     problems.raise_if_any()
     return Corpus(name=doc["name"].strip(), description=str(doc.get("description", "")),
                   license=doc["license"].strip(), path=mpath, recordings=recordings)
+
+
+def _check_train_test_overlap(recordings: list[Recording], problems: _Problems) -> None:
+    """A test recording must not reuse a training recording's audio or pose.
+
+    Two recordings under different ids whose audio (or pose) is the same file, or has the same
+    sha256, are one recording counted twice: with one in train and one in test the held-out
+    score measures memorisation. Such a pair is a problem; duplicates within one split are left
+    alone (they only weight that recording twice). Files are compared by resolved path and by
+    sha256 (the manifest's, already verified, else computed here: one read of each train/test
+    file).
+    """
+    digests: dict[Path, str | None] = {}
+
+    def digest(path: Path, given: str | None) -> str | None:
+        if path not in digests:
+            try:
+                digests[path] = given or sha256_file(path)
+            except OSError:
+                digests[path] = None
+        return digests[path]
+
+    seen: dict[tuple[str, str], Recording] = {}
+    for rec in [r for r in recordings if r.split == "train"] + \
+            [r for r in recordings if r.split == "test"]:
+        for what, path, given in (("audio", rec.audio_path, rec.audio_sha256),
+                                  ("pose", rec.pose_path, rec.pose_sha256)):
+            if path is None:
+                continue
+            for key in {str(path), digest(path, given)} - {None}:
+                other = seen.setdefault((what, key), rec)
+                if other.split == "train" and rec.split == "test":
+                    same = ("is the same file" if _path_of(other, what) == path
+                            else f"has the same sha256 as {_path_of(other, what)}")
+                    problems.add(rec.id, f"test recording's {what} {path} {same}, the {what} of "
+                                         f"train recording {other.id!r}: a test recording must "
+                                         "be unseen speech and motion; remove one of them or "
+                                         "put both in the same split")
+                    break
+
+
+def _path_of(rec: Recording, what: str) -> Path | None:
+    return rec.audio_path if what == "audio" else rec.pose_path
 
 
 def _file_entry(value: Any, what: str, allowed: tuple[str, ...], rid: str,
@@ -482,7 +531,8 @@ def _parse_recording(raw: Any, index: int, root: Path, mpath: Path, problems: _P
                               f"{', '.join(POSE_FORMATS)} (write format: csv)")
         elif _check_file(pose_path, pose.get("sha256"), "pose", rid, problems):
             try:
-                angles, fps, _ = cio.read_pose_csv(pose_path)
+                angles, fps, times = cio.read_pose_csv(pose_path)
+                cio.check_pose_start(times, fps, pose_path)
             except AnalysisError as exc:
                 problems.add(rid, str(exc))
             else:
