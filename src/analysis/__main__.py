@@ -33,7 +33,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a notebook parameter (repeatable)")
     g = r.add_mutually_exclusive_group()
-    g.add_argument("--force", action="store_true", help="write into an existing run directory")
+    g.add_argument("--force", action="store_true", help="replace an existing run directory (the old run is kept until "
+                   "the new one succeeds, and restored if it fails)")
     g.add_argument("--archive-existing", action="store_true",
                    help="rename an existing run directory to <out>.<timestamp> first")
     r.add_argument("--no-progress", action="store_true")

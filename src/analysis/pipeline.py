@@ -10,6 +10,7 @@ notebook is kept and named in the error).
 from __future__ import annotations
 
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -19,7 +20,7 @@ from .corpus.demo import resolve_manifest
 from .corpus.manifest import load_manifest
 from .errors import ParameterError, RunError
 from .notebook_runner import execute_notebook, notebook_path
-from .runs import new_run
+from .runs import new_run, replacing_run
 
 __all__ = ["NOTEBOOKS", "COMMON_PARAMETERS", "notebook_parameters", "parse_overrides", "run_pipeline"]
 
@@ -93,6 +94,9 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
         An override names no notebook parameter (before anything is written).
     RunError
         The run directory exists (without ``force``/``archive_existing``) or a notebook failed.
+        With ``force``, a failed run never leaves the earlier run's outputs beside its own: the
+        earlier run is restored at ``out`` and the failed attempt kept at
+        ``<out>.failed-<stamp>`` (:func:`analysis.runs.replacing_run`).
     """
     overrides = dict(overrides or {})
     manifest_path = resolve_manifest(manifest, seed=seed, smoke=smoke)
@@ -103,15 +107,21 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
     if unknown:
         raise ParameterError(f"unknown parameters {unknown}: the notebooks take {sorted(declared)}")
     params = {"manifest": str(manifest_path), "seed": int(seed), "smoke": bool(smoke), **overrides}
-    run = new_run(out, {**params, "corpus": corpus.name}, seed=seed, exist_ok=force,
-                  archive_existing=archive_existing)
-    params["run_dir"] = str(run.path)
-    nb_dir = run.subdir("notebooks")
-    for i, nb in enumerate(notebooks):
-        if progress_bar:
-            print(f"[{i + 1}/{len(notebooks)}] {nb}", file=sys.stderr, flush=True)
-        execute_notebook(nb, nb_dir, {k: v for k, v in params.items() if k in per_nb[nb]},
-                         progress_bar=progress_bar)
-    if "05_evaluation" in notebooks and not (run.path / "metrics.json").is_file():
-        raise RunError(f"notebook 05_evaluation finished but {run.path / 'metrics.json'} is missing")
+    run_params = {**params, "corpus": corpus.name}
+    if force:  # replace the old run only once the new one is complete (analysis.runs)
+        opened = replacing_run(out, run_params, seed=seed)
+    else:
+        opened = nullcontext(new_run(out, run_params, seed=seed,
+                                     archive_existing=archive_existing))
+    with opened as run:
+        params["run_dir"] = str(run.path)
+        nb_dir = run.subdir("notebooks")
+        for i, nb in enumerate(notebooks):
+            if progress_bar:
+                print(f"[{i + 1}/{len(notebooks)}] {nb}", file=sys.stderr, flush=True)
+            execute_notebook(nb, nb_dir, {k: v for k, v in params.items() if k in per_nb[nb]},
+                             progress_bar=progress_bar)
+        if "05_evaluation" in notebooks and not (run.path / "metrics.json").is_file():
+            raise RunError(f"notebook 05_evaluation finished but {run.path / 'metrics.json'} "
+                           "is missing")
     return run.path

@@ -5,25 +5,38 @@ A run is never deleted and never silently overwritten:
 * ``new_run(name)`` refuses when ``runs/<name>`` already exists;
 * ``new_run(name, exist_ok=True)`` reuses it (files written again are replaced);
 * ``new_run(name, archive_existing=True)`` first renames the old run to
-  ``runs/<name>.<UTC timestamp>`` so that nothing already written is lost.
+  ``runs/<name>.<UTC timestamp>`` so that nothing already written is lost;
+* ``replacing_run(name)`` (CLI ``--force``) replaces a run without ever mixing the two: the old
+  run is moved aside to ``runs/<name>.previous-<stamp>``, the new one is built in a fresh
+  ``runs/<name>``; on success the old one is deleted, on any failure (an exception, Ctrl-C) the
+  failed attempt is moved to ``runs/<name>.failed-<stamp>`` and the old run is moved back, so
+  ``runs/<name>`` always holds one complete run's outputs, never stale files of the earlier run
+  beside new ones. Renames stay inside one folder (atomic on POSIX); if the process is killed
+  outright, the old run is still there under ``.previous-<stamp>``.
+
+``new_run(name, exist_ok=True)`` writes into an existing directory and keeps its other files:
+use it only for a run you are extending step by step (a notebook's ``run_dir``), not to redo one.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import platform
+import shutil
 import subprocess
 import sys
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import yaml
 
 from . import config
-from .errors import RunError
+from .errors import AnalysisError, RunError
 
 #: Packages whose versions every run records.
 TRACKED_PACKAGES = (
@@ -151,24 +164,73 @@ def new_run(name: str | Path, params: Mapping[str, Any] | None = None, *, seed: 
         if not path.is_dir():
             raise RunError(f"run path {path} exists and is not a directory: choose another --out")
         if archive_existing:
-            stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-            target = path.with_name(f"{path.name}.{stamp}")
-            n = 1
-            while target.exists():
-                target = path.with_name(f"{path.name}.{stamp}-{n}")
-                n += 1
-            path.rename(target)
+            path.rename(_sibling(path, ""))
         elif not exist_ok:
             raise RunError(
-                f"run directory {path} already exists: pass a new name, or exist_ok=True "
-                "(CLI: --force) to write into it, or archive_existing=True (CLI: --archive-existing) "
-                "to keep it under a timestamped name")
+                f"run directory {path} already exists: pass a new name, or replace it with "
+                "replacing_run (CLI: --force; the old run is kept until the new one succeeds), or "
+                "archive_existing=True (CLI: --archive-existing) to keep it under a timestamped name")
     path.mkdir(parents=True, exist_ok=True)
     run = Run(path)
     (path / "params.yaml").write_text(yaml.safe_dump(dict(params or {}), sort_keys=True))
     (path / "environment.json").write_text(
         json.dumps(environment_info(seed), indent=2, sort_keys=True) + "\n")
     return run
+
+
+def _sibling(path: Path, tag: str) -> Path:
+    """A free ``<name>.<tag><UTC stamp>[-n]`` next to ``path``."""
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    target = path.with_name(f"{path.name}.{tag}{stamp}")
+    n = 1
+    while target.exists():
+        target = path.with_name(f"{path.name}.{tag}{stamp}-{n}")
+        n += 1
+    return target
+
+
+@contextmanager
+def replacing_run(name: str | Path, params: Mapping[str, Any] | None = None, *,
+                  seed: int | None = None, root: Path | None = None) -> Iterator[Run]:
+    """A fresh run at ``name`` that replaces an existing one only if the body succeeds.
+
+    Design (module docstring): the old run is moved to ``<name>.previous-<stamp>``; the body
+    writes into a new, empty ``<name>`` (so paths recorded inside the run name its final place);
+    on success the old run is deleted; on failure the attempt goes to ``<name>.failed-<stamp>``
+    and the old run is moved back to ``<name>`` untouched, and the failure is re-raised (as a
+    :class:`RunError` naming both folders when it was an :class:`~analysis.errors.AnalysisError`).
+
+    Yields
+    ------
+    Run
+        The new run (``params.yaml`` and ``environment.json`` written).
+    """
+    path = run_path(name, root)
+    if path.exists() and not path.is_dir():
+        raise RunError(f"run path {path} exists and is not a directory: choose another --out")
+    previous = None
+    if path.exists():
+        previous = _sibling(path, "previous-")
+        path.rename(previous)
+    try:
+        run = new_run(path, params, seed=seed)
+        yield run
+    except BaseException as exc:
+        if previous is None:
+            raise  # nothing to restore: the failed run stays where it is, as without --force
+        failed = _sibling(path, "failed-")
+        if path.exists():
+            path.rename(failed)
+        previous.rename(path)
+        if isinstance(exc, AnalysisError):
+            # paths inside the attempt (e.g. the partial notebook) now live under `failed`
+            msg = str(exc).replace(f"{path}{os.sep}", f"{failed}{os.sep}")
+            raise RunError(f"{msg}\n--force run failed: the earlier run is unchanged at {path}; "
+                           f"the failed attempt is kept at {failed} (delete it when done)"
+                           ) from exc
+        raise
+    if previous is not None:
+        shutil.rmtree(previous)
 
 
 def open_run(name: str | Path, root: Path | None = None) -> Run:
