@@ -455,3 +455,90 @@ def test_real_speech_is_plausible(shared_data):
         assert 60 < lo < med < hi < 400 and 70 < med < 300, path.name
         assert 40 <= pf.params["pitch_floor"] < pf.params["pitch_ceiling"] <= 700, path.name
         assert abs(pf.n_frames - pf.params["duration_s"] * 100) <= 1
+
+
+# ------------------------------------------------------------------ noisy recordings (issue 8)
+
+@pytest.mark.parametrize("below_db", [18.0, 23.0])
+def test_pause_found_when_the_background_is_close_to_speech(below_db):
+    """White background noise only 18–23 dB below the speech peak (q99 of intensity): the old
+    peak-relative threshold (25 dB below q99) read the whole signal as active; the noise-floor
+    term finds the planted 2 s pause within 30 ms."""
+    t = np.arange(6 * SR) / SR
+    f0 = np.nan_to_num(true_f0(t))
+    peak = np.percentile(intensity_db(glottal_voice(f0, noise_db=-200.0), SR), 99)
+    x = glottal_voice(f0, noise_db=peak - below_db)
+    pf = extract_prosody(x, SR, rng=np.random.default_rng(7))
+    utt = np.asarray(pf.utterances)
+    assert utt.shape == (2, 2)
+    assert abs(utt[0, 1] - 2.0) <= 0.03 and abs(utt[1, 0] - 4.0) <= 0.03
+    floor = np.percentile(pf.intensity_db, DEFAULT_PARAMS["noise_floor_percentile"])
+    q99 = np.percentile(pf.intensity_db, 99)
+    assert pf.params["intensity_threshold_db"] == pytest.approx(min(floor + 6.0, q99 - 15.0))
+
+
+def test_threshold_is_the_larger_of_peak_and_noise_floor_terms():
+    """Closed form on a hand-made intensity track: 70 frames at −20 dB, 30 at −40 dB."""
+    inten = np.r_[np.full(35, -20.0), np.full(30, -40.0), np.full(35, -20.0)]
+    voiced = inten > -30
+    kw = dict(min_pause_s=0.0, min_utterance_s=0.0, min_voiced_s=0.0)
+    # peak rule alone: −20 − 25 = −45 dB, below the −40 dB background: all active
+    act, thr = detect_active(inten, voiced, silence_threshold_db=25.0, **kw)
+    assert thr == pytest.approx(-45.0) and act.all()
+    # noise floor (10th percentile = −40 dB) + 6 dB = −34 dB wins: the 30 quiet frames are a pause
+    act, thr = detect_active(inten, voiced, silence_threshold_db=25.0, noise_floor_percentile=10.0,
+                             noise_margin_db=6.0, speech_range_db=10.0, **kw)
+    assert thr == pytest.approx(-34.0)
+    np.testing.assert_array_equal(act, inten > -30)
+    # ... capped at q99 − speech_range_db: −20 − 15 = −35 dB
+    act, thr = detect_active(inten, voiced, silence_threshold_db=25.0, noise_floor_percentile=10.0,
+                             noise_margin_db=6.0, speech_range_db=15.0, **kw)
+    assert thr == pytest.approx(-35.0)
+    np.testing.assert_array_equal(act, inten > -30)
+    # on clean speech (background 60 dB down) the peak rule is the larger: unchanged
+    clean = np.where(inten < -30, -80.0, inten)
+    act, thr = detect_active(clean, voiced, silence_threshold_db=25.0, noise_floor_percentile=10.0,
+                             noise_margin_db=6.0, **kw)
+    assert thr == pytest.approx(-45.0)
+
+
+def test_noise_floor_parameters_are_checked():
+    x = glottal_voice(np.full(SR, 120.0))
+    with pytest.raises(FeatureError, match="noise_floor_percentile"):
+        extract_prosody(x, SR, noise_floor_percentile=99.5)
+    with pytest.raises(FeatureError, match="noise_margin_db"):
+        extract_prosody(x, SR, noise_margin_db="6")
+    with pytest.raises(FeatureError, match="speech_range_db"):
+        extract_prosody(x, SR, speech_range_db=0)
+
+
+def test_continuous_voicing_stays_active():
+    """No pause at all: the 10th percentile is speech, and the cap keeps it all active."""
+    pf = extract_prosody(glottal_voice(np.full(2 * SR, 120.0), noise_db=-40.0), SR)
+    assert pf.active.mean() > 0.98
+
+
+def _silent_pauses(pf, min_s=0.3):
+    """Oracle pauses independent of intensity: runs of ≥ min_s without a voiced frame."""
+    from analysis.features.prosody import _runs
+    s, e = _runs(~pf.voiced)
+    return [(a, b) for a, b in zip(s, e) if b - a >= min_s * PROSODY_RATE]
+
+
+@pytest.mark.parametrize("name", ["andrew_clip_1", "andrew_clip_2", "KristiNoem", "reagan_clip1"])
+def test_real_recordings_pauses_are_found(shared_data, name):
+    """The andrew_* clips' background sits ~28 dB below their speech peak: they read 98.8 / 99.1 %
+    active before. Now every recording has a sensible active fraction and at least 85 % of the
+    long voiceless stretches (≥ 0.3 s, judged by Praat's voicing alone) are mostly pause."""
+    path = shared_data / "styletalk-samples" / "wav" / f"{name}.wav"
+    if not path.is_file():
+        pytest.skip(f"{path} is absent")
+    pf = extract_prosody(path, rng=np.random.default_rng(0))
+    assert 0.6 < pf.active.mean() < 0.93, pf.active.mean()
+    pauses = _silent_pauses(pf)
+    assert len(pauses) >= 3
+    found = [(~pf.active[a:b]).mean() >= 0.5 for a, b in pauses]
+    assert np.mean(found) >= 0.85, found
+    assert len(pf.utterances) >= 3
+    # voiced speech is kept: at most 12 % of voiced frames fall outside the utterances
+    assert (pf.voiced & ~pf.active).sum() <= 0.12 * pf.voiced.sum()

@@ -25,8 +25,24 @@ The paper's recipe, and the choices this module makes where it is silent:
    scale squared (a ±1 constant reads 0 dB, a full-scale sine −3.01 dB), floored at
    :data:`INTENSITY_FLOOR_DB`. The feature is dB by default, ``intensity_scale="linear"`` uses
    ``E_k / Σ w``.
-5. **Active utterances**: a frame is *loud* when its intensity is above
-   ``q99(intensity_db) − silence_threshold_db``. Quieter runs shorter than ``min_pause_s`` between
+5. **Active utterances**: a frame is *loud* when its intensity is above the threshold
+   ``max(q99 − silence_threshold_db, min(noise_floor + noise_margin_db, q99 − speech_range_db))``,
+   ``q99`` the 99th percentile of ``intensity_db`` (the speech peak level) and ``noise_floor`` its
+   ``noise_floor_percentile``-th percentile (the level of the pauses). The first term alone (25 dB
+   below the peak) suits clean recordings, whose pauses sit 40–70 dB below speech, but it finds
+   no pauses when the background is only ~28 dB below the peak: on the styletalk andrew_* clips
+   (noise floor ≈ −41 dB, q99 ≈ −16 dB re. full scale) it read 98.8 % and 99.1 % of frames as
+   active. The second term puts the threshold a fixed margin above the noise floor instead, and
+   the larger of the two wins, so clean recordings are unchanged (both terms measured on the demo
+   speaker and on KristiNoem / reagan: the peak term is the larger). Choice of 10th percentile +
+   6 dB, measured on the four styletalk clips against the long pauses that voicing shows (runs
+   of ≥ 0.3 s without a voiced frame): andrew_clip_1 86 % active, 3/3 such pauses found;
+   andrew_clip_2 86 %, 7/7 (5th percentile + 6 dB found 6/7; + 4 dB 3/7); KristiNoem 85 %, 6/6,
+   and reagan 70 %, 10/11, as before. It assumes at least ~10 % of a recording is pause; with
+   fewer, the 10th percentile is quiet speech; the cap ``q99 − speech_range_db`` (15 dB) keeps
+   the noise-floor term from ever calling frames within 15 dB of the peak a pause (without it,
+   continuous voicing without any pause, whose intensity spans only a few dB, read as no speech
+   at all), and soft consonants cut below it are put back by the pause closing. Quieter runs shorter than ``min_pause_s`` between
    loud runs are closed (stop closures are not pauses); loud runs shorter than
    ``min_utterance_s`` and runs with less than ``min_voiced_s`` of voiced frames (breaths,
    clicks, noise) are dropped. The rest are the active utterances (mask and intervals).
@@ -94,6 +110,9 @@ DEFAULT_PARAMS: dict[str, Any] = {
     "max_candidates": 15,
     "very_accurate": False,
     "silence_threshold_db": 25.0,   # dB below the 99th percentile of intensity
+    "noise_floor_percentile": 10.0,  # percentile of intensity taken as the noise floor
+    "noise_margin_db": 6.0,         # loud = also this far above the noise floor; None = off
+    "speech_range_db": 15.0,        # ... but the noise term never rises above q99 − this
     "min_pause_s": 0.2,             # shorter pauses inside an utterance are closed
     "min_utterance_s": 0.1,         # shorter loud runs are dropped
     "min_voiced_s": 0.03,           # an utterance needs this much voiced time
@@ -311,9 +330,15 @@ def _resolve_params(params: Mapping[str, Any]) -> dict[str, Any]:
     if not isinstance(fl, str) and not isinstance(ce, str) and fl >= ce:
         raise FeatureError(f"pitch_floor={fl} Hz must be below pitch_ceiling={ce} Hz")
     for key in ("floor_factor", "ceiling_factor", "auto_time_step", "silence_threshold_db",
-                "lowpass_order"):
+                "lowpass_order", "speech_range_db"):
         if not _is_pos(p[key]):
             raise FeatureError(f"{key}={p[key]!r} must be a positive number")
+    pct = p["noise_floor_percentile"]
+    if not (_is_num(pct) and 0 <= pct < 99):
+        raise FeatureError(f"noise_floor_percentile={pct!r} must be a percentile in [0, 99)")
+    if p["noise_margin_db"] is not None and not _is_num(p["noise_margin_db"]):
+        raise FeatureError(f"noise_margin_db={p['noise_margin_db']!r} must be a number of dB or "
+                           "None (peak-relative threshold only)")
     for key in ("min_pause_s", "min_utterance_s", "min_voiced_s"):
         if not (_is_num(p[key]) and p[key] >= 0):
             raise FeatureError(f"{key}={p[key]!r} must be a duration ≥ 0 in seconds")
@@ -569,7 +594,9 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def detect_active(intensity: np.ndarray, voiced: np.ndarray, *, silence_threshold_db: float,
                   min_pause_s: float, min_utterance_s: float, min_voiced_s: float,
-                  rate: float = PROSODY_RATE) -> tuple[np.ndarray, float]:
+                  noise_floor_percentile: float = 10.0, noise_margin_db: float | None = None,
+                  speech_range_db: float = 15.0, rate: float = PROSODY_RATE
+                  ) -> tuple[np.ndarray, float]:
     """Active-utterance mask from intensity (dB) and voicing (module docstring, step 5).
 
     Parameters
@@ -577,7 +604,12 @@ def detect_active(intensity: np.ndarray, voiced: np.ndarray, *, silence_threshol
     intensity : ndarray, shape (n_frames,), dB
     voiced : ndarray, shape (n_frames,), bool
     silence_threshold_db : float
-        Loud = above ``q99(intensity) − silence_threshold_db``.
+        Loud = above ``q99(intensity) − silence_threshold_db`` ...
+    noise_floor_percentile, noise_margin_db, speech_range_db : float
+        ... and above ``min(q_pct(intensity) + noise_margin_db, q99 − speech_range_db)`` (the
+        noise floor plus a margin, capped 15 dB below the peak; ``noise_margin_db=None``, the
+        default here, leaves the peak-relative rule alone; :func:`extract_prosody` passes its
+        ``DEFAULT_PARAMS``, 10th percentile + 6 dB).
     min_pause_s, min_utterance_s, min_voiced_s : float, seconds
 
     Returns
@@ -588,8 +620,10 @@ def detect_active(intensity: np.ndarray, voiced: np.ndarray, *, silence_threshol
     """
     intensity = np.asarray(intensity, dtype=np.float64)
     voiced = np.asarray(voiced, dtype=bool)
-    ref = float(np.percentile(intensity, 99))
+    ref, floor = (float(v) for v in np.percentile(intensity, [99, noise_floor_percentile]))
     thr = ref - float(silence_threshold_db)
+    if noise_margin_db is not None:
+        thr = max(thr, min(floor + float(noise_margin_db), ref - float(speech_range_db)))
     loud = intensity > thr
     if ref <= INTENSITY_FLOOR_DB:
         return np.zeros(intensity.shape, bool), thr
@@ -721,7 +755,10 @@ def extract_prosody(audio: Any, sr: float | None = None, rng: np.random.Generato
 
     active, thr = detect_active(idb, voiced, silence_threshold_db=p["silence_threshold_db"],
                                 min_pause_s=p["min_pause_s"], min_utterance_s=p["min_utterance_s"],
-                                min_voiced_s=p["min_voiced_s"])
+                                min_voiced_s=p["min_voiced_s"],
+                                noise_floor_percentile=p["noise_floor_percentile"],
+                                noise_margin_db=p["noise_margin_db"],
+                                speech_range_db=p["speech_range_db"])
     if not active.any():
         raise FeatureError(
             f"no active speech found in {name}: check the silence threshold "
