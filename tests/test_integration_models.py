@@ -155,3 +155,47 @@ def test_head_motion_exports(trained, tmp_path):
     angles, fps = read_bvh(tmp_path / "m.bvh")
     assert fps == pytest.approx(30.0) and angles.shape == m.angles.shape
     np.testing.assert_allclose(angles, m.angles, atol=1e-5)
+
+
+# --------------------------------------------------------------------------- corrupt models (issue 8)
+
+@pytest.fixture
+def saved_run(trained, tmp_path):
+    """A run folder with params.yaml and the bundle in models/."""
+    run = tmp_path / "myrun"
+    trained["bundle"].save(run / "models")
+    (run / "params.yaml").write_text("manifest: /data/corpus.yaml\nseed: 3\nsmoke: true\n")
+    return run
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty"])
+@pytest.mark.parametrize("name", ["lambda_g", "gamma_gp", "iohmm"])
+def test_corrupt_model_file_names_the_file_and_the_run(saved_run, name, damage):
+    npz = saved_run / "models" / f"{name}.npz"
+    b = npz.read_bytes()
+    npz.write_bytes({"truncate": b[:len(b) // 2], "garbage": b"\0" * 100 + b[100:],
+                     "empty": b""}[damage])
+    with pytest.raises(ModelError) as info:
+        stages.ModelBundle.load(saved_run / "models")
+    msg = str(info.value)
+    assert str(npz) in msg and f"retrain run {saved_run}" in msg, msg
+    assert f"--manifest /data/corpus.yaml --out {saved_run} --force --smoke --seed 3" in msg
+
+
+def test_corrupt_bundle_json(saved_run):
+    (saved_run / "models" / "bundle.json").write_text('{"version": 1, "fps": ')
+    with pytest.raises(ModelError, match=r"bundle.json cannot be read.*retrain run"):
+        stages.ModelBundle.load(saved_run / "models")
+
+
+def test_synthesize_cli_reports_a_truncated_model(saved_run, trained, tmp_path, capsys):
+    from analysis.__main__ import main
+
+    npz = saved_run / "models" / "lambda_p.npz"
+    npz.write_bytes(npz.read_bytes()[:200])
+    audio = trained["corpus"].synth[0].audio_path
+    code = main(["synthesize", "--models", str(saved_run / "models"), "--audio", str(audio),
+                 "--out", str(tmp_path / "o.csv")])
+    err = capsys.readouterr().err
+    assert code == 2 and "lambda_p.npz" in err and "retrain run" in err
+    assert "Traceback" not in err and not (tmp_path / "o.csv").exists()

@@ -291,7 +291,16 @@ class ModelBundle:
 
     @classmethod
     def load(cls, directory: Path | str) -> "ModelBundle":
-        """Load a bundle written by :meth:`save`; clear errors when files are missing."""
+        """Load a bundle written by :meth:`save`.
+
+        Raises
+        ------
+        ModelError
+            Missing folder or files, or a file that cannot be read (truncated or corrupt
+            ``.npz``, ``.json`` that does not parse, wrong shapes): the message names the file
+            and the run to retrain (:func:`_retrain_hint`), never a raw ``zipfile`` or ``json``
+            traceback.
+        """
         d = Path(directory)
         meta_path = d / "bundle.json"
         if not d.is_dir():
@@ -300,7 +309,13 @@ class ModelBundle:
         if not meta_path.is_file():
             raise ModelError(f"{meta_path} is missing: {d} is not a complete models folder; rerun "
                              "notebooks 02 and 03 (or `python -m analysis run`)")
-        meta = json.loads(meta_path.read_text())
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+            if not isinstance(meta, dict):
+                raise ValueError(f"a json {type(meta).__name__}, not an object")
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ModelError(f"{meta_path} cannot be read ({exc}): the models folder is corrupt; "
+                             f"{_retrain_hint(d)}") from None
         if meta.get("version") != BUNDLE_VERSION:
             raise ModelError(f"{meta_path} has bundle version {meta.get('version')}, this code "
                              f"reads version {BUNDLE_VERSION}: retrain with this version")
@@ -313,9 +328,43 @@ class ModelBundle:
             base = d / name
             if not (base.with_suffix(".npz").is_file() or Path(str(base) + ".npz").is_file()):
                 raise ModelError(f"model file {base}.npz is missing from {d}: rerun training")
-            models[name] = loader.load(base)
-        return cls(prosody_params=meta["prosody_params"], fps=float(meta["fps"]),
-                   mean_pose=meta["mean_pose"], label_stats=meta["label_stats"], **models)
+            models[name] = _load_model(loader, base, d)
+        try:
+            return cls(prosody_params=meta["prosody_params"], fps=float(meta["fps"]),
+                       mean_pose=meta["mean_pose"], label_stats=meta["label_stats"], **models)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelError(f"{meta_path} lacks or garbles {exc}: the models folder is corrupt; "
+                             f"{_retrain_hint(d)}") from None
+
+
+def _retrain_hint(models_dir: Path) -> str:
+    """How to rebuild the run that owns ``models_dir`` (its params.yaml names the corpus)."""
+    run = models_dir.parent
+    try:
+        import yaml
+        params = yaml.safe_load((run / "params.yaml").read_text(encoding="utf-8"))
+    except Exception:  # no or unreadable params.yaml: a generic hint
+        params = None
+    if isinstance(params, dict) and params.get("manifest"):
+        cmd = (f"python -m analysis run --manifest {params['manifest']} --out {run} --force"
+               + (" --smoke" if params.get("smoke") else "")
+               + (f" --seed {params['seed']}" if params.get("seed") is not None else ""))
+        return f"retrain run {run}: `{cmd}`"
+    return (f"retrain run {run} (rerun notebooks 02 and 03 into it, or "
+            f"`python -m analysis run --manifest ... --out {run} --force`)")
+
+
+def _load_model(loader, base: Path, models_dir: Path):
+    """``loader.load(base)``, with any unreadable-file failure turned into a ModelError."""
+    import zipfile
+
+    try:
+        return loader.load(base)
+    except ModelError as exc:
+        raise ModelError(f"{exc}; {_retrain_hint(models_dir)}") from None
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, KeyError, TypeError) as exc:
+        raise ModelError(f"model file {base}.npz (or its .json) is truncated or corrupt "
+                         f"({type(exc).__name__}: {exc}); {_retrain_hint(models_dir)}") from None
 
 
 def _plain(obj):
