@@ -542,3 +542,61 @@ def test_real_recordings_pauses_are_found(shared_data, name):
     assert len(pf.utterances) >= 3
     # voiced speech is kept: at most 12 % of voiced frames fall outside the utterances
     assert (pf.voiced & ~pf.active).sum() <= 0.12 * pf.voiced.sum()
+
+
+# ------------------------------------------------------------------ speed without scipy.signal (issue 8)
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4, 5, 8])
+@pytest.mark.parametrize("cutoff", [0.5, 5.0, 45.0])
+def test_zero_phase_lowpass_equals_scipy_sosfiltfilt(order, cutoff):
+    """Second implementation as oracle: scipy's butter + sosfiltfilt, same padding rule."""
+    from scipy.signal import butter, sosfiltfilt
+
+    from analysis.features.prosody import butter_lowpass_response, zero_phase_lowpass
+    sos = butter(order, cutoff, btype="low", fs=100.0, output="sos")
+    pad = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+    h, gain, n_sections = butter_lowpass_response(order, cutoff, 100.0)
+    assert n_sections == len(sos) and gain == pytest.approx(1.0, abs=1e-12)
+    assert 3 * (2 * n_sections + 1 - order % 2) == pad
+    r = np.random.default_rng(order)
+    for n in (3, 4, 11, 250, 2000):
+        x = r.standard_normal(n).cumsum() + 3.0
+        p = min(pad, n - 1)
+        want = sosfiltfilt(sos, x, padtype="odd", padlen=p)
+        got = zero_phase_lowpass(x, h, gain, padlen=p)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * np.max(np.abs(want)))
+
+
+def test_kaiser_window_equals_scipy():
+    from scipy.signal.windows import kaiser
+    for sr in (8000, 16000, 22050, 44100):
+        w = kaiser_window(sr)
+        np.testing.assert_allclose(w, kaiser(w.size, 20.0, sym=True), rtol=1e-12, atol=1e-15)
+
+
+def test_strided_energy_equals_brute_force():
+    """Integral hop (16 kHz) takes the strided path; brute-force sum per frame as oracle."""
+    r = np.random.default_rng(3)
+    x = r.standard_normal(SR // 2 + 37)
+    e = windowed_energy(x, SR)
+    w = kaiser_window(SR)
+    half = (w.size - 1) // 2
+    xp = np.concatenate([np.zeros(half), x, np.zeros(half + 200)])
+    brute = np.array([np.sum(w * xp[c:c + w.size] ** 2) for c in range(0, 160 * e.size, 160)])
+    np.testing.assert_allclose(e, brute, rtol=1e-12)
+
+
+def test_first_call_imports_neither_scipy_signal_nor_scipy_io(tmp_path):
+    """The first extraction of a 16 kHz PCM wav paid ~0.85 s of CPU importing scipy.signal (the
+    Kaiser window, the low-pass) and scipy.io (the wav reader); neither is needed now."""
+    import subprocess
+    import sys
+
+    wav = tmp_path / "a.wav"
+    wavfile.write(wav, SR, (glottal_voice(np.full(SR, 120.0)) * 20000).astype(np.int16))
+    code = ("import sys; from analysis.features.prosody import extract_prosody; "
+            f"extract_prosody({str(wav)!r}); "
+            "print(sorted(m for m in ('scipy.signal', 'scipy.io') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"

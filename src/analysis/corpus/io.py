@@ -218,9 +218,6 @@ def read_wav(path: str | os.PathLike, target_sr: int = TARGET_SR
     AudioError
         Missing, unreadable or empty file, or non-finite samples.
     """
-    from scipy.io import wavfile
-    from scipy.signal import resample_poly
-
     path = Path(path)
     if int(target_sr) != target_sr or target_sr <= 0:
         raise AudioError(f"target_sr={target_sr!r} must be a positive integer rate in Hz")
@@ -228,6 +225,63 @@ def read_wav(path: str | os.PathLike, target_sr: int = TARGET_SR
     info = wav_info(path)
     if info.n_frames == 0:
         raise AudioError(f"audio file {path} is empty (0 samples); replace it with the recording")
+    decoded = _read_pcm_stdlib(path, info)
+    if decoded is not None:
+        sr, data = decoded
+    else:
+        sr, data = _read_scipy(path)
+    x = _to_float(np.asarray(data), path)
+    notes: list[str] = []
+    if x.ndim == 2:
+        if x.shape[1] > 1:
+            notes.append(mixdown_note(path, x.shape[1]))
+        x = x.mean(axis=1)
+    if x.size == 0:
+        raise AudioError(f"audio file {path} is empty (0 samples); replace it with the recording")
+    if not np.all(np.isfinite(x)):
+        raise AudioError(f"audio file {path} contains NaN or infinite samples; re-export it")
+    if sr != target_sr:
+        from scipy.signal import resample_poly  # only when needed: a ~0.7 s import
+
+        ratio = Fraction(target_sr, int(sr))
+        x = resample_poly(x, ratio.numerator, ratio.denominator)
+        notes.append(resample_note(path, int(sr), target_sr))
+    n_clip = int(np.count_nonzero(np.abs(x) > 1.0))
+    if n_clip:
+        x = np.clip(x, -1.0, 1.0)
+        notes.append(f"{path.name}: clipped {n_clip} samples outside [-1, 1]")
+    return np.ascontiguousarray(x, dtype=np.float64), target_sr, notes
+
+
+def _read_pcm_stdlib(path: Path, info: WavInfo) -> tuple[int, np.ndarray] | None:
+    """Integer PCM through the stdlib :mod:`wave` (no ``scipy.io`` import, ~0.2 s of CPU on a
+    first call), as scipy would return it: uint8, int16, int32, and 24-bit left-justified in
+    int32. None for what :mod:`wave` cannot read (IEEE float, WAVE_FORMAT_EXTENSIBLE)."""
+    try:
+        with wave.open(str(path), "rb") as w:
+            width, ch, sr = w.getsampwidth(), w.getnchannels(), w.getframerate()
+            raw = w.readframes(w.getnframes())
+    except (wave.Error, EOFError):
+        return None
+    except OSError as exc:
+        raise AudioError(f"cannot read audio file {path}: {exc}; check its permissions") from exc
+    n = len(raw) // (width * ch)
+    if n != info.n_frames:
+        raise AudioError(f"audio file {path} is truncated: {n} of the {info.n_frames} samples "
+                         "its header declares are present; copy or export the recording again")
+    if width == 3:
+        b = np.frombuffer(raw, dtype=np.uint8, count=n * ch * 3).reshape(-1, 3).astype(np.int32)
+        data = (b[:, 0] << 8) | (b[:, 1] << 16) | (b[:, 2] << 24)
+    elif width in (1, 2, 4):
+        data = np.frombuffer(raw, dtype={1: np.uint8, 2: "<i2", 4: "<i4"}[width])
+    else:
+        return None
+    return sr, (data.reshape(-1, ch) if ch > 1 else data)
+
+
+def _read_scipy(path: Path) -> tuple[int, np.ndarray]:
+    from scipy.io import wavfile
+
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", wavfile.WavFileWarning)
@@ -241,25 +295,7 @@ def read_wav(path: str | os.PathLike, target_sr: int = TARGET_SR
             raise AudioError(f"audio file {path} is truncated ({w.message}); copy or export the "
                              "recording again")
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    x = _to_float(np.asarray(data), path)
-    notes: list[str] = []
-    if x.ndim == 2:
-        if x.shape[1] > 1:
-            notes.append(mixdown_note(path, x.shape[1]))
-        x = x.mean(axis=1)
-    if x.size == 0:
-        raise AudioError(f"audio file {path} is empty (0 samples); replace it with the recording")
-    if not np.all(np.isfinite(x)):
-        raise AudioError(f"audio file {path} contains NaN or infinite samples; re-export it")
-    if sr != target_sr:
-        ratio = Fraction(target_sr, int(sr))
-        x = resample_poly(x, ratio.numerator, ratio.denominator)
-        notes.append(resample_note(path, int(sr), target_sr))
-    n_clip = int(np.count_nonzero(np.abs(x) > 1.0))
-    if n_clip:
-        x = np.clip(x, -1.0, 1.0)
-        notes.append(f"{path.name}: clipped {n_clip} samples outside [-1, 1]")
-    return np.ascontiguousarray(x, dtype=np.float64), target_sr, notes
+    return int(sr), data
 
 
 def _to_float(data: np.ndarray, path: Path) -> np.ndarray:

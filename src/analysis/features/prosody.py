@@ -50,7 +50,8 @@ The paper's recipe, and the choices this module makes where it is silent:
    the active utterances; unvoiced frames *inside* an utterance are linearly interpolated
    between the surrounding voiced frames, leading/trailing unvoiced frames hold the nearest voiced
    value (voiced frames outside the active utterances are ignored); mean over active frames
-   removed; then a zero-phase Butterworth low-pass (``scipy.signal.sosfiltfilt``, order
+   removed; then a zero-phase Butterworth low-pass (``scipy.signal.sosfiltfilt``'s filter and
+   padding, computed here by :func:`zero_phase_lowpass`; order
    ``lowpass_order``, cut-off ``lowpass_hz`` = 5 Hz by default: prosodic patterns span several
    syllables, ≈ 4–5 syllables/s) applied to each utterance separately, so that no filter smears
    one utterance into the next.
@@ -65,6 +66,7 @@ The paper's recipe, and the choices this module makes where it is silent:
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -381,11 +383,109 @@ def n_frames_for(n_samples: int, sr: float) -> int:
     return int(math.floor(n_samples / (sr * HOP_S) + 1e-9))
 
 
+@functools.lru_cache(maxsize=8)
+def _kaiser(n: int) -> np.ndarray:
+    w = np.kaiser(n, KAISER_BETA)
+    w.flags.writeable = False
+    return w
+
+
 def kaiser_window(sr: float) -> np.ndarray:
-    """The 32 ms, β = 20 Kaiser window of §2.2, odd length ``2·round(0.016·sr) + 1``."""
-    from scipy.signal.windows import kaiser
+    """The 32 ms, β = 20 Kaiser window of §2.2, odd length ``2·round(0.016·sr) + 1``.
+
+    ``numpy.kaiser`` (symmetric, the same window as ``scipy.signal.windows.kaiser(n, β,
+    sym=True)``; it spares the first call importing ``scipy.signal``, ~0.7 s of CPU). Cached
+    per length and read-only.
+    """
     half = int(round(INTENSITY_WINDOW_S / 2 * sr))
-    return kaiser(2 * half + 1, KAISER_BETA, sym=True)
+    return _kaiser(2 * half + 1)
+
+
+@functools.lru_cache(maxsize=16)
+def butter_lowpass_response(order: int, cutoff_hz: float, fs: float
+                            ) -> tuple[np.ndarray, float, int]:
+    """Impulse response of the digital Butterworth low-pass of ``scipy.signal.butter``.
+
+    The same filter as ``butter(order, cutoff_hz, fs=fs, output="sos")`` (analog prototype
+    poles ``−exp(iπm / 2N)``, pre-warped bilinear transform, zeros at z = −1, unit gain at DC),
+    run as its cascade of second-order sections (one first-order section for odd orders) on a
+    unit impulse until the remaining tail is below 1e-17 of the response's sum of magnitudes
+    (bounded by the slowest pole: 314 samples for order 4 at 5 Hz / 100 Hz).
+
+    Returns
+    -------
+    h : ndarray, shape (n_taps,), read-only
+    gain : float
+        The DC gain ``H(1)`` (1 up to rounding), exact, for the infinite constant history that
+        :func:`zero_phase_lowpass` assumes before the signal.
+    n_sections : int
+        Number of sections (``scipy.signal.sosfiltfilt``'s default pad length is
+        ``3 · (2 · n_sections + 1)``).
+    """
+    order = int(order)
+    m = np.arange(-order + 1, order, 2)
+    proto = -np.exp(1j * np.pi * m / (2 * order))
+    warped = 4.0 * math.tan(math.pi * cutoff_hz / fs)  # 2 · fs' · tan(π Wn / 2), fs' = 2
+    pa = warped * proto
+    pd = (4.0 + pa) / (4.0 - pa)
+    k = float(np.real(warped ** order / np.prod(4.0 - pa)))
+    # sections: conjugate pairs (upper half plane), then the real pole of an odd order
+    pairs = pd[np.imag(pd) > 1e-12]
+    real = pd[np.abs(np.imag(pd)) <= 1e-12].real
+    sections = [(1.0, 2.0, 1.0, -2.0 * z.real, abs(z) ** 2) for z in pairs]
+    sections += [(1.0, 1.0, 0.0, -float(r), 0.0) for r in real]
+    gain = k
+    for b0, b1, b2, a1, a2 in sections:
+        gain *= (b0 + b1 + b2) / (1.0 + a1 + a2)
+    radius = float(np.max(np.abs(pd)))
+    n = int(math.ceil(-41.0 / math.log10(radius) * 0.5 + 8 * order)) if radius > 0 else 8 * order
+    while True:
+        x = [0.0] * n
+        x[0] = k
+        for b0, b1, b2, a1, a2 in sections:
+            y = [0.0] * n
+            x1 = x2 = y1 = y2 = 0.0
+            for i in range(n):
+                xi = x[i]
+                yi = b0 * xi + b1 * x1 + b2 * x2 - a1 * y1 - a2 * y2
+                y[i] = yi
+                x2, x1, y2, y1 = x1, xi, y1, yi
+            x = y
+        h = np.asarray(x)
+        tail = np.abs(h[-max(8, n // 8):]).sum()
+        if tail < 1e-17 * np.abs(h).sum():
+            break
+        n *= 2
+    h.flags.writeable = False
+    return h, float(gain), len(sections)
+
+
+def zero_phase_lowpass(x: np.ndarray, h: np.ndarray, gain: float, padlen: int) -> np.ndarray:
+    """Forward-backward filtering as ``scipy.signal.sosfiltfilt(sos, x, padtype="odd", padlen)``.
+
+    ``x`` is extended at both ends by odd reflection over ``padlen`` samples; each pass starts
+    from the steady state of a constant input equal to its first sample (sosfiltfilt's
+    ``sosfilt_zi · x[0]``), i.e. it is the convolution with the impulse response ``h`` of the
+    signal preceded by that constant forever, the constant's infinite history contributing
+    ``x[0] · (gain − Σ_{k ≤ n} h_k)`` at sample n. Agrees with scipy to ~1e-15 (tests), and is a
+    few plain ``numpy.convolve`` calls: no ``scipy.signal`` import, no per-call linear solve.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if padlen > 0:
+        x = np.concatenate([2 * x[0] - x[padlen:0:-1], x, 2 * x[-1] - x[-2:-padlen - 2:-1]])
+    y = _causal_from_steady_state(x, h, gain)
+    y = _causal_from_steady_state(y[::-1], h, gain)[::-1]
+    return y[padlen:x.size - padlen] if padlen > 0 else y
+
+
+def _causal_from_steady_state(x: np.ndarray, h: np.ndarray, gain: float) -> np.ndarray:
+    n = x.size
+    y = np.convolve(x, h)[:n]
+    cum = np.cumsum(h)
+    hist = np.full(n, gain - cum[-1]) if n > h.size else gain - cum[:n]
+    if n > h.size:
+        hist[:h.size] = gain - cum
+    return y + x[0] * hist
 
 
 def windowed_energy(x: np.ndarray, sr: float, n_frames: int | None = None,
@@ -416,6 +516,14 @@ def windowed_energy(x: np.ndarray, sr: float, n_frames: int | None = None,
     need = int(centres[-1]) + half + 1 if n_frames else 0
     x2 = np.zeros(max(need, x.size) + 2 * half + 1)
     x2[half:half + x.size] = x * x
+    hop = sr * HOP_S
+    if n_frames and hop == int(hop):
+        # integral hop (160 samples at 16 kHz): frame k's window starts at k · hop, so one
+        # strided view holds every window without the fancy-indexed copies below (3.5× faster)
+        frames = np.lib.stride_tricks.as_strided(
+            x2, shape=(n_frames, w.size), strides=(int(hop) * x2.strides[0], x2.strides[0]),
+            writeable=False)
+        return frames @ w
     view = np.lib.stride_tricks.sliding_window_view(x2, w.size)
     out = np.empty(n_frames)
     for s in range(0, n_frames, chunk):
@@ -777,14 +885,14 @@ def extract_prosody(audio: Any, sr: float | None = None, rng: np.random.Generato
     contour[active] -= contour[active].mean()
     contour[~active] = 0.0
     if p["lowpass_hz"] is not None:
-        from scipy.signal import butter, sosfiltfilt
-        sos = butter(p["lowpass_order"], p["lowpass_hz"], btype="low", fs=PROSODY_RATE,
-                     output="sos")
-        default_pad = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+        h, gain, n_sections = butter_lowpass_response(p["lowpass_order"], p["lowpass_hz"],
+                                                      PROSODY_RATE)
+        # scipy.signal.sosfiltfilt's default padlen (an odd order's first-order section counts less)
+        default_pad = 3 * (2 * n_sections + 1 - p["lowpass_order"] % 2)
         for s, e in zip(starts, stops):
             if e - s >= 3:
-                contour[s:e] = sosfiltfilt(sos, contour[s:e], padtype="odd",
-                                           padlen=min(default_pad, e - s - 1))
+                contour[s:e] = zero_phase_lowpass(contour[s:e], h, gain,
+                                                  padlen=min(default_pad, e - s - 1))
     dpitch = np.zeros(n)
     for s, e in zip(starts, stops):
         if e - s >= 2:
