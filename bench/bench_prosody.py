@@ -8,7 +8,15 @@ two-pass automatic pitch range, 5 Hz low-pass):
   resonators, plus −60 dB noise;
 * ``demo/<id>``: the demo corpus (:func:`analysis.corpus.demo.build_demo_corpus`, built into the
   data cache if missing; ``--demo-duration`` s per recording, default 60);
-* ``real/<clip>``: ``../shared/data/styletalk-samples/wav/*.wav`` when present (16 kHz speech).
+* ``real/<clip>``: ``../shared/data/styletalk-samples/wav/*.wav`` when present (16 kHz speech);
+* ``real/styletalk-63s-16k`` and ``real/styletalk-63s-44k1-stereo``: the andrew_* clips (the
+  lowest voice, the slowest to analyse: pitch floor ≈ 64 Hz, Praat's 47 ms windows need
+  2048-point FFTs) concatenated and repeated to 63 s, written as 16 kHz mono and as 44.1 kHz
+  stereo (the format of a mocap session's audio, read with a channel mix-down and
+  ``resample_poly`` to 16 kHz inside the timed call), when the shared data are present;
+* ``first call``: a fresh Python process (the machine's pinning inherited) timing
+  ``import analysis.features.prosody`` plus the first ``extract_prosody`` of a real clip
+  (imports, Praat start-up), median of 3 processes; the warm rows above exclude it.
 
 Real-time factor = audio duration / extraction time, in wall-clock and in CPU time (the process
 pinned to one CPU with ``os.sched_setaffinity``). The extraction is single-threaded, so CPU time
@@ -95,10 +103,51 @@ def signals(args) -> list[tuple[str, object, float | None, float]]:
             out.append((f"demo/{rec.id}", rec.audio_path, None, rec.duration))
     shared = config.shared_data_dir()
     if shared is not None:
-        for wav in sorted((shared / "styletalk-samples" / "wav").glob("*.wav")):
-            from analysis.corpus.io import wav_info
+        from analysis.corpus.io import wav_info
+        wavs = sorted((shared / "styletalk-samples" / "wav").glob("*.wav"))
+        for wav in wavs:
             out.append((f"real/{wav.stem}", wav, None, wav_info(wav).duration))
+        long = long_real_recordings([w for w in wavs if w.stem.startswith("andrew")], args.tmp)
+        out += [(name, path, None, 63.0) for name, path in long]
     return out
+
+
+def long_real_recordings(wavs: list[Path], folder: Path) -> list[tuple[str, Path]]:
+    """63 s of real speech as a 16 kHz mono and a 44.1 kHz stereo wav (see the module docstring)."""
+    from scipy.io import wavfile
+    from scipy.signal import resample_poly
+
+    from analysis.corpus.io import read_wav
+    if not wavs:
+        return []
+    x = np.concatenate([read_wav(w)[0] for w in wavs])
+    x = np.tile(x, int(np.ceil(63 * SR / x.size)))[:63 * SR]
+    y = resample_poly(x, 441, 160)
+    stereo = np.stack([y, 0.9 * y], axis=1)
+    out = []
+    for name, sr, data in (("real/styletalk-63s-16k", SR, x),
+                           ("real/styletalk-63s-44k1-stereo", 44100, stereo)):
+        path = folder / (name.split("/")[1] + ".wav")
+        wavfile.write(path, sr, np.round(np.clip(data, -1, 1) * 32767).astype(np.int16))
+        out.append((name, path))
+    return out
+
+
+def first_call(path: Path, runs: int = 3) -> tuple[float, float]:
+    """Median (wall, CPU) seconds of import + first extraction in fresh processes."""
+    import json
+    import subprocess
+    code = ("import time; w, c = time.perf_counter(), time.process_time(); "
+            "from analysis.features.prosody import extract_prosody; "
+            f"extract_prosody({str(path)!r}); import json; "
+            "print(json.dumps([time.perf_counter() - w, time.process_time() - c]))")
+    res = [json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True,
+                                     text=True, check=True).stdout) for _ in range(runs)]
+    return statistics.median(r[0] for r in res), statistics.median(r[1] for r in res)
+
+
+def rows_by_name(rows, name: str) -> float:
+    return next((r[1] for r in rows if r[0] == name), float("nan"))
 
 
 def write_readme(section: str) -> None:
@@ -123,6 +172,9 @@ def main(argv=None) -> int:
         os.sched_setaffinity(0, {cpu})
         pinned = f"CPU {cpu}"
 
+    import tempfile
+    tmp = tempfile.TemporaryDirectory()
+    args.tmp = Path(tmp.name)
     rows = []
     for name, audio, sr, dur in signals(args):
         wall, cpu_s, params = time_one(audio, sr, args.repeats)
@@ -148,10 +200,20 @@ def main(argv=None) -> int:
                f"{'met' if worst_wall >= TARGET_RTF else 'not met'} in wall time. "
                "The extraction is single-threaded, so CPU time is its one-core cost; wall time "
                "exceeds it only when other processes share the core (see the load average).\n")
+    first = ""
+    shared = config.shared_data_dir()
+    clips = sorted((shared / "styletalk-samples" / "wav").glob("andrew*.wav")) if shared else []
+    if clips and not args.smoke:
+        fw, fc = first_call(clips[0])
+        first = (f"\nFirst call (fresh process: import + first `extract_prosody` of "
+                 f"{clips[0].name}, {rows_by_name(rows, 'real/' + clips[0].stem):.1f} s of audio; "
+                 f"median of 3): {fw:.2f} s wall, {fc:.2f} s CPU.\n")
+        print(first)
+    tmp.cleanup()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     machine = (f"{platform.machine()}, {os.cpu_count()} CPUs visible, pinned: {pinned}, "
                f"1-min load average {load:.1f} at the end, Python {platform.python_version()}")
-    table = header + body + summary
+    table = header + body + summary + first
     print("\n" + table)
     print(machine)
     if args.write_readme and not args.smoke:

@@ -230,12 +230,20 @@ def read_wav(path: str | os.PathLike, target_sr: int = TARGET_SR
         sr, data = decoded
     else:
         sr, data = _read_scipy(path)
-    x = _to_float(np.asarray(data), path)
+    data = np.asarray(data)
     notes: list[str] = []
-    if x.ndim == 2:
-        if x.shape[1] > 1:
-            notes.append(mixdown_note(path, x.shape[1]))
-        x = x.mean(axis=1)
+    if data.ndim == 2:
+        ch = data.shape[1]
+        if ch > 1:
+            notes.append(mixdown_note(path, ch))
+        # channel mean, one column at a time: the same sums as x.mean(axis=1) in the same order,
+        # ~5x faster than reducing along the short, strided axis of an (n, ch) array
+        x = _to_float(data[:, 0], path)
+        for j in range(1, ch):
+            x = x + _to_float(data[:, j], path)
+        x = x / ch if ch > 1 else x
+    else:
+        x = _to_float(data, path)
     if x.size == 0:
         raise AudioError(f"audio file {path} is empty (0 samples); replace it with the recording")
     if not np.all(np.isfinite(x)):
