@@ -338,7 +338,8 @@ def read_pose_csv(path: str | os.PathLike, rate_tolerance: float = POSE_RATE_TOL
         of 0.001 when the difference is within what 1 µs rounding of the two end
         time stamps explains (so files written at 30 fps give exactly 30.0).
     times : ndarray, shape (n_frames,), float64, seconds
-        The ``time`` column as written (it need not start at 0).
+        The ``time`` column as written (this reader accepts any start; analysis requires 0,
+        see :func:`check_pose_start`).
 
     Raises
     ------
