@@ -219,7 +219,12 @@ def main(argv=None) -> int:
     if args.write_readme and not args.smoke:
         section = (
             "## Prosody\n\n"
-            "`bench/bench_prosody.py` (issue 3): `extract_prosody` with default parameters "
+            "Command (one core really: BLAS threads off and the whole process pinned): "
+            "`OPENBLAS_NUM_THREADS=1 taskset -c 1 .venv/bin/python bench/bench_prosody.py "
+            f"--repeats {args.repeats} --write-readme`. On a shared, loaded machine (load average "
+            "above the core count) read the CPU columns: the wall clock then mostly counts other "
+            "processes' turns, and even CPU time varies by ±15 % between runs.\n\n"
+            "`bench/bench_prosody.py` (issues 3 and 8): `extract_prosody` with default parameters "
             "(two-pass automatic pitch range = two Praat `To Pitch (ac)` passes, Kaiser intensity, "
             f"activity, 5 Hz low-pass), median of {args.repeats} runs after a warm-up, one core. "
             f"Machine: {machine}.\n\n" + table + "\n")
