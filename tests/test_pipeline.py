@@ -85,7 +85,10 @@ def test_synthesize_cli_round_trip(smoke_runs, tmp_path):
     manifest.write_text(yaml.safe_dump({
         "name": "round-trip", "license": "CC0", "recordings": [
             {"id": "a", "split": "train", "audio": str(audio), "pose": str(out)},
-            {"id": "b", "split": "test", "audio": str(audio), "pose": str(out)}]}))
+            # a test recording must not reuse the train recording's files (issue 8)
+            {"id": "b", "split": "test",
+             "audio": str(next((smoke_runs / "data").rglob("story4.wav"))),
+             "pose": str(next((smoke_runs / "data").rglob("story4.csv")))}]}))
     loaded, loaded_fps = load_manifest(manifest)["a"].load_pose()
     np.testing.assert_allclose(loaded, angles)
     assert loaded_fps == pytest.approx(30.0)
