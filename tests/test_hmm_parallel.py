@@ -103,7 +103,11 @@ def _structure_ok(model):
     start_mask[topo.first_states] = True
     end_mask = np.zeros(model.n_total, bool)
     end_mask[topo.last_states] = True
-    assert (model.startprob_[~start_mask] == 0.0).all() and (model.endprob_[~end_mask] == 0.0).all()
+    assert (model.startprob_[~start_mask] == 0.0).all()
+    if model.end == "final":  # a censored end (the default since issue 9) may end in any state
+        assert (model.endprob_[~end_mask] == 0.0).all()
+    else:
+        assert (model.endprob_ == 1.0).all()
     np.testing.assert_allclose(model.branch_entry_.sum(), 1.0)
 
 

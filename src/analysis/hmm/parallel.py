@@ -24,11 +24,15 @@ from scipy.cluster.vq import kmeans2
 
 from ..errors import AnalysisWarning, ModelError
 from .backends import get_backend
+from .backends.numba_backend import ScratchOverwritten
 from .topology import ParallelTopology
 
 __all__ = ["ParallelHMM"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: hyper-parameter ``end``; a version-1 file implies end="final"
+_LOADABLE_VERSIONS = (1, 2)
+_END_RULES = ("censored", "final")
+_MIN_INIT_STAY = 0.2  # floor of the initial self-loops (see _init_params)
 _LOG_2PI = np.log(2.0 * np.pi)
 _DEAD = 1e-3  # a state whose expected occupancy falls below this many frames is re-initialised
 _KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-cluster SSE is kept)
@@ -191,6 +195,23 @@ class ParallelHMM:
         strictly the likelihood (``monitor_`` records the likelihood).
     backend : str
         Inference backend name, ``"numba"`` (default) or ``"pomegranate"``.
+    end : {"censored", "final"}
+        How a sequence may end. ``"censored"`` (default): a recording is cut wherever the speaker
+        happened to be, so the sequence may end in **any** state with weight 1, i.e. its likelihood
+        is that of a prefix of a longer run of the model, P(x_1..x_T) = Σ_k α_T(k) (the future is
+        summed out; a right-censored observation). The last segment may then be a partial branch,
+        and EM counts no exit at the end (only re-entries are exits). ``"final"``: the paper's
+        non-emitting end state s_e taken literally: a sequence ends only in a branch's last state,
+        with weight exit_m; a sequence cut mid-branch must then rush through the rest of its branch
+        in its last frames (and has zero probability where those states cannot emit them, e.g. a
+        sparse categorical table). Choice: ``"censored"``, because none of the corpora ends its
+        recordings at gesture boundaries; measured on a planted 5 × 10 model (7000-frame sequences
+        cut at random frames), the true model scores every cut sequence finitely with either rule,
+        but ``"final"`` bends the last segment's Viterbi path and, before issue 9, its scaled forward
+        pass underflowed to a ``ModelError``. The numba backend redoes a sequence in log space when
+        its scaled pass finds no end mass, so ``"final"`` raises only when no path exists at all.
+        Files saved before this option existed (format version 1) load with ``"final"``, their
+        behaviour then. The start is not censored: a sequence starts at a branch's first state (§3.1).
     random_state : None, int or numpy.random.Generator
         Seed of the initialisation (k-means, chunking). Same int → identical fit.
     n_jobs : int or None
@@ -252,10 +273,14 @@ class ParallelHMM:
         random_state=None,
         n_screen: int = 8,
         n_jobs: int | None = None,
+        end: str = "censored",
     ):
         self.topology = ParallelTopology(n_branches, n_states)
         if emission not in ("gaussian", "categorical"):
             raise ModelError(f"emission must be 'gaussian' or 'categorical', got {emission!r}")
+        if end not in _END_RULES:
+            raise ModelError(f"end must be one of {_END_RULES}, got {end!r}")
+        self.end = end
         if covariance not in ("full", "diag"):
             raise ModelError(f"covariance must be 'full' or 'diag', got {covariance!r}")
         for name, value in (("n_init", n_init), ("max_iter", max_iter), ("n_screen", n_screen)):
@@ -303,9 +328,19 @@ class ParallelHMM:
 
     @property
     def endprob_(self) -> np.ndarray:
-        """shape (K,): exit_m at last states, 0 elsewhere (end weight)."""
+        """shape (K,): the weight of ending a sequence in each state: exit_m at last states and 0
+        elsewhere for ``end="final"``; 1 everywhere for ``end="censored"``."""
         self._check_fitted()
+        if self.end == "censored":
+            return np.ones(self.n_total)
         return self.topology.edge_probs(self.selfloop_, self.branch_entry_)[2]
+
+    def _log_edges(self, selfloop, entry):
+        """``(log_a, log_start, log_end)`` of the folded topology under this model's end rule."""
+        log_a, log_start, log_end = self.topology.log_edge_probs(selfloop, entry)
+        if self.end == "censored":
+            log_end = np.zeros_like(log_end)
+        return log_a, log_start, log_end
 
     @property
     def transmat_(self) -> np.ndarray:
@@ -333,7 +368,7 @@ class ParallelHMM:
         """``(src, dst, log_a, log_start, log_end)`` of the fitted model, as the backends take them."""
         self._check_fitted()
         src, dst = self.topology.edges
-        return (src, dst, *self.topology.log_edge_probs(self.selfloop_, self.branch_entry_))
+        return (src, dst, *self._log_edges(self.selfloop_, self.branch_entry_))
 
     def log_emission(self, X, streams=None) -> np.ndarray:
         """log P(x_t | state k), shape (T, K), for one sequence ``X`` (see :meth:`decode` for ``streams``)."""
@@ -498,6 +533,12 @@ class ParallelHMM:
             for j, s in enumerate(cols):
                 out += self._kappa[s] * np.log(self.emissionprob_[s]).T[X[:, j]]
         return out
+
+    def _log_b_rows(self, data, a, b) -> np.ndarray:
+        """log P(x_t | k) of the fit's frames a..b−1 under the current parameters, a fresh array."""
+        if self.emission == "gaussian":
+            return self._gauss_logpdf(data["Xs"][a:b], shift=np.log(self.feature_scale_).sum())
+        return self._log_b(data["X"][a:b])
 
     def _gauss_logpdf(self, Xs, shift=0.0, out=None) -> np.ndarray:
         """log N(x; μ_k, Σ_k) − ``shift`` in standardised coordinates, shape (T, K).
@@ -729,7 +770,11 @@ class ParallelHMM:
         (Gaussian: a coarse trajectory; categorical: per-stream symbol histograms of the chunk);
         k-means (``scipy.cluster.vq.kmeans2``, k-means++, best of 10 by SSE) groups them into M branches; each chunk is
         cut uniformly into N pieces assigned to the branch's states in order. Self-loops start at
-        1 − N/L (dwell ≈ L/N frames per state); π at the share of chunks per branch.
+        max(1 − N/L, 0.2) (dwell ≈ L/N frames per state); π at the share of chunks per branch.
+        The floor: a self-loop of exactly 0 is a fixed point of EM (its expected stay count stays 0)
+        and makes every branch last exactly N frames, so that only sequence lengths that are sums of
+        multiples of N are possible. With L = N (drawn for N = 4 in about one restart in four) this
+        made Γ_gp's 606- and 1906-frame label streams impossible: the smoke-mode crash of issue 8.
         """
         M, N, K = self.n_branches, self.n_states, self.n_total
         length = int(round(N * rng.uniform(1.0, 2.0)))
@@ -761,7 +806,7 @@ class ParallelHMM:
         state_of_frame = np.repeat(state_of_piece.ravel(), np.diff(pieces, axis=1).ravel())
         R = np.zeros((X.shape[0], K))
         R[np.arange(X.shape[0]), state_of_frame] = 1.0
-        selfloop = np.full(K, max(0.0, 1.0 - N / length))
+        selfloop = np.full(K, max(_MIN_INIT_STAY, 1.0 - N / length))
         counts = np.bincount(lab, minlength=M).astype(float)
         entry = counts / counts.sum()
         params = {"selfloop": selfloop, "entry": entry}
@@ -772,7 +817,7 @@ class ParallelHMM:
     def _e_step(self, params, data, bounds):
         self._set_params(params)
         src, dst = self.topology.edges
-        log_a, log_start, log_end = self.topology.log_edge_probs(params["selfloop"], params["entry"])
+        log_a, log_start, log_end = self._log_edges(params["selfloop"], params["entry"])
         log_b = self._log_b(data["X"], data=data)
         T, K = log_b.shape
         gamma = np.empty((T, K))
@@ -784,9 +829,15 @@ class ParallelHMM:
         if self.backend == "numba":
             # γ straight into its rows of the (T, K) array; log_b, dead after the forward pass,
             # is the scratch space (no further (T, K) allocation)
-            fw = lambda ab: self._backend.forward_pass(
-                log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end,
-                out=gamma[ab[0]:ab[1]], work=log_b[ab[0]:ab[1]])
+            def fw(ab):
+                try:
+                    return self._backend.forward_pass(
+                        log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end,
+                        out=gamma[ab[0]:ab[1]], work=log_b[ab[0]:ab[1]])
+                except ScratchOverwritten:  # rare: the log-space fallback needs this sequence's log_b again
+                    fresh = self._log_b_rows(data, ab[0], ab[1])
+                    return self._backend.forward_pass(fresh, src, dst, log_a, log_start, log_end,
+                                                      out=gamma[ab[0]:ab[1]])
             with _blas_one_thread():
                 results = self._forward_then_backward(fw, spans, self._threads(), data)
         else:
@@ -815,7 +866,7 @@ class ParallelHMM:
         leave = np.zeros(K)
         leave[~topo.is_last] = xi[topo.advance_slice]
         R = xi[topo.reentry_slice].reshape(M, M)
-        leave[topo.last_states] = R.sum(1) + stats["end"][topo.last_states]
+        leave[topo.last_states] = R.sum(1) + (stats["end"][topo.last_states] if self.end == "final" else 0.0)
         den = stay + leave
         selfloop = np.where(den > 0, stay / np.where(den > 0, den, 1.0), params["selfloop"])
         entry_counts = stats["start"][topo.first_states] + R.sum(0)
@@ -1072,6 +1123,7 @@ class ParallelHMM:
             "tol": self.tol, "covar_floor": self.covar_floor,
             "pseudocount": self.pseudocount, "backend": self.backend,
             "random_state": self.random_state if isinstance(self.random_state, (int, type(None))) else None,
+            "end": self.end,
         }
 
     def save(self, path) -> None:
@@ -1108,11 +1160,14 @@ class ParallelHMM:
             meta = json.loads(jpath.read_text())
         except json.JSONDecodeError as exc:
             raise ModelError(f"{jpath} is not valid JSON: {exc}") from exc
-        if meta.get("class") != "ParallelHMM" or meta.get("version") != FORMAT_VERSION:
+        if meta.get("class") != "ParallelHMM" or meta.get("version") not in _LOADABLE_VERSIONS:
             raise ModelError(f"{jpath} holds {meta.get('class')!r} version {meta.get('version')!r}, "
-                             f"expected 'ParallelHMM' version {FORMAT_VERSION}")
+                             f"expected 'ParallelHMM' version {' or '.join(map(str, _LOADABLE_VERSIONS))}")
         try:
-            model = cls(**meta["hyper_parameters"])
+            hyper = dict(meta["hyper_parameters"])
+            if meta["version"] == 1:
+                hyper.setdefault("end", "final")  # version 1 knew only the final-state end
+            model = cls(**hyper)
         except (TypeError, KeyError) as exc:
             raise ModelError(f"{jpath}: bad hyper_parameters ({exc})") from exc
         with np.load(npath, allow_pickle=False) as z:

@@ -32,6 +32,14 @@ another sequence's forward pass runs on another thread.
 
 Choice: predicted masses below ``1e-300`` (relative to the frame's total) are set to zero, i.e.
 paths whose posterior weight is below 1e-300 are dropped; this keeps ``u`` finite.
+
+Log-space fallback (issue 9): dropping those masses can lose *every* path that ends where the
+sequence may end: e.g. a sequence cut mid-branch under end weights that allow only a branch's last
+state, with sharp emissions, where each path into a last state is > 690 nats below the frame's best
+one. The scaled pass then finds no end mass although the sequence has a finite likelihood. Whenever
+the scaled pass reports zero probability, the sequence is redone by :func:`_forward_backward_log`, an
+exact log-domain forward–backward (``logaddexp`` per edge, about 5× slower, run only on those
+sequences), and only if that also finds no path is :class:`ModelError` raised.
 """
 
 from __future__ import annotations
@@ -41,7 +49,12 @@ from numba import njit
 
 from ...errors import ModelError
 
-__all__ = ["forward_backward", "forward_pass", "backward_pass", "viterbi"]
+__all__ = ["forward_backward", "forward_pass", "backward_pass", "viterbi", "ScratchOverwritten"]
+
+
+class ScratchOverwritten(ModelError):
+    """The log-space fallback is needed but ``log_b`` was the scaled pass's scratch (``work=log_b``)
+    and is gone: the caller recomputes ``log_b`` and calls again without ``work=``."""
 
 _TINY = 1e-300
 _SAFE = 1e-200  # below this scale sum, the fast per-frame shift is redone exactly
@@ -152,6 +165,59 @@ def _backward(out_ptr, out_dst, out_a, end, z, alpha, pred):
                 xi[e] += ai * w
             at[i] = ai * b
     return xi
+
+
+@njit(cache=True, nogil=True)
+def _lae(a, b):
+    if a == -np.inf:
+        return b
+    if b == -np.inf:
+        return a
+    hi = max(a, b)
+    return hi + np.log1p(np.exp(min(a, b) - hi))
+
+
+@njit(cache=True, nogil=True)
+def _forward_backward_log(log_b, src, dst, log_a, log_start, log_end, gamma):
+    """Exact log-domain forward–backward over the plain edge list (the fallback of :func:`forward_pass`).
+
+    Writes γ into ``gamma`` (T, K); returns (log_lik, xi (E,) in edge-list order). log_lik = −inf
+    when no path has non-zero probability (γ and ξ are then meaningless)."""
+    T, K = log_b.shape
+    E = src.shape[0]
+    la = np.empty((T, K))  # log α
+    lbeta = np.empty((T, K))
+    for k in range(K):
+        la[0, k] = log_start[k] + log_b[0, k]
+    for t in range(1, T):
+        for k in range(K):
+            la[t, k] = -np.inf
+        for e in range(E):
+            la[t, dst[e]] = _lae(la[t, dst[e]], la[t - 1, src[e]] + log_a[e])
+        for k in range(K):
+            la[t, k] += log_b[t, k]
+    ll = -np.inf
+    for k in range(K):
+        ll = _lae(ll, la[T - 1, k] + log_end[k])
+    xi = np.zeros(E)
+    if ll == -np.inf:
+        return ll, xi
+    for k in range(K):
+        lbeta[T - 1, k] = log_end[k]
+    for t in range(T - 2, -1, -1):
+        for k in range(K):
+            lbeta[t, k] = -np.inf
+        for e in range(E):
+            w = log_a[e] + log_b[t + 1, dst[e]] + lbeta[t + 1, dst[e]]
+            lbeta[t, src[e]] = _lae(lbeta[t, src[e]], w)
+            v = la[t, src[e]] + w - ll
+            if v > -np.inf:
+                xi[e] += np.exp(v)
+    for t in range(T):
+        for k in range(K):
+            v = la[t, k] + lbeta[t, k] - ll
+            gamma[t, k] = np.exp(v) if v > -np.inf else 0.0
+    return ll, xi
 
 
 @njit(cache=True)
@@ -298,7 +364,14 @@ def forward_pass(log_b, src, dst, log_a, log_start, log_end, *, out=None, work=N
     status, frame, log_lik, z = _forward(log_b, in_ptr, src[by_dst], a[by_dst], start, end, gamma, pred)
     if status == 2:
         raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
-    if status:
+    if status:  # the scaled pass lost every admissible path (or there is none): redo in log space
+        if np.shares_memory(pred, log_b):
+            raise ScratchOverwritten(
+                "the scaled forward pass found no admissible path and log_b, used as its scratch "
+                "(work=log_b), is overwritten: call forward_pass again with a fresh log_b and no work=")
+        log_lik, xi = _forward_backward_log(log_b, src, dst, log_a, log_start, log_end, gamma)
+        if log_lik > -np.inf:
+            return ("log", float(log_lik), gamma, xi)
         where = "at the end (no end state reachable)" if frame == log_b.shape[0] else f"at frame {frame}"
         raise ModelError(
             f"the sequence of {log_b.shape[0]} frames has zero probability under the model ({where}): "
@@ -309,6 +382,8 @@ def forward_pass(log_b, src, dst, log_a, log_start, log_end, *, out=None, work=N
 
 def backward_pass(state):
     """Second half of :func:`forward_backward`: ``(log_lik, gamma, xi)`` from :func:`forward_pass`'s state."""
+    if state[0] == "log":  # the log-space fallback did both passes
+        return state[1], state[2], state[3]
     log_lik, z, gamma, pred, out_ptr, out_dst, out_a, end, by_src = state
     xi_out = _backward(out_ptr, out_dst, out_a, end, z, gamma, pred)
     xi = np.empty_like(xi_out)

@@ -22,7 +22,10 @@ pomegranate 1.1 pitfalls handled here: its float32 default; ``DenseHMM.forward_b
 ``forward`` and ``backward`` and form the posteriors ourselves in time chunks, on the E listed edges
 only; its ``viterbi`` returns the path but not its probability — the probability is the path's
 exact score under the same parameters; a sequence with no admissible path gives NaN rows there — we
-raise :class:`~analysis.errors.ModelError`.
+raise :class:`~analysis.errors.ModelError`; its forward and backward recursions exponentiate
+``f − max f`` per frame, so paths more than ~745 nats below a frame's best vanish — where any finite
+entry of either table sits > 700 nats below its frame's maximum, or no path survives, both passes are
+redone exactly in log space (``torch.logsumexp`` per frame; issue 9: sequences cut mid-branch).
 ``DenseHMM.predict`` (posterior argmax, not Viterbi) is not used.
 
 Device: ``$ANALYSIS_TORCH_DEVICE`` (default ``"cpu"``; e.g. ``"cuda"`` or ``"cuda:1"``). Asking
@@ -182,6 +185,38 @@ def _no_path_error(n_frames):
     )
 
 
+#: pomegranate's recursions exponentiate ``f − max f`` per frame; terms this far below the frame's
+#: maximum underflow (exp(−708) is float64's smallest normal number) and their paths are lost
+_FLUSH = -700.0
+
+
+def _flushed(m):
+    """True when some finite entry of a (T, K) log table sits > 700 nats below its row's maximum."""
+    torch = _torch()
+    fin = torch.isfinite(m)
+    top = torch.where(fin, m, torch.full_like(m, -np.inf)).max(dim=1, keepdim=True).values
+    return bool((fin & (m - top < _FLUSH)).any())
+
+
+def _exact_log_passes(emissions, starts, edges, ends):
+    """Exact log-domain forward and backward tables (T, K) with ``torch.logsumexp`` per frame.
+
+    The fallback of :func:`forward_backward` (issue 9) when pomegranate's shifted-exponential
+    recursion may have lost paths (see ``_FLUSH``): the same O(T·K²) work, no exponentials that can
+    underflow."""
+    torch = _torch()
+    T, K = emissions.shape
+    f = torch.empty((T, K))
+    b = torch.empty((T, K))
+    f[0] = starts + emissions[0]
+    for t in range(1, T):
+        f[t] = torch.logsumexp(f[t - 1][:, None] + edges, dim=0) + emissions[t]
+    b[T - 1] = ends
+    for t in range(T - 2, -1, -1):
+        b[t] = torch.logsumexp(edges + (emissions[t + 1] + b[t + 1])[None, :], dim=1)
+    return f, b
+
+
 def forward_backward(log_b, src, dst, log_a, log_start, log_end):
     """Posterior statistics of one sequence with pomegranate's forward and backward recursions.
 
@@ -224,6 +259,11 @@ def forward_backward(log_b, src, dst, log_a, log_start, log_end):
         f = model.forward(emissions=emissions)[0]  # (T, K): log P(x_1..x_t, s_t)
         b = model.backward(emissions=emissions)[0]  # (T, K): log P(x_{t+1}..x_T, end | s_t)
         log_lik = torch.logsumexp(f[-1] + model.ends, dim=0)
+        if not torch.isfinite(log_lik) or _flushed(f[:-1]) or _flushed(b[1:]):
+            # pomegranate may have lost paths (e.g. a sequence cut mid-branch that must still end in
+            # a last state, issue 9): redo both passes exactly in log space
+            f, b = _exact_log_passes(emissions[0], model.starts, model.edges, model.ends)
+            log_lik = torch.logsumexp(f[-1] + model.ends, dim=0)
         if not torch.isfinite(log_lik):
             raise _no_path_error(n_frames)
         # pomegranate's own formulas (DenseHMM.forward_backward), restricted to the listed edges
