@@ -249,6 +249,12 @@ class ParallelHMM:
     reinit_iterations_ : list of int
         EM iterations (index into ``monitor_``) preceded by a dead-state re-initialisation; only
         across those may ``monitor_`` decrease.
+    restarts_ : list of dict
+        One entry per restart, in order: ``seed`` (int; ``ParallelHMM(..., n_init=1,
+        random_state=seed)`` reruns it alone), ``ll_after_screen`` (total log-likelihood after its
+        screening iterations), ``ll_final`` (after the continued run; ``None`` for restarts not
+        continued), ``n_iter`` (its EM iterations), ``converged`` and ``kept`` (the returned one).
+        Plain data, saved with the model.
 
     Notes
     -----
@@ -274,6 +280,9 @@ class ParallelHMM:
         n_screen: int = 8,
         n_jobs: int | None = None,
         end: str = "censored",
+        n_keep: int = 1,
+        moves=(),
+        n_moves: int = 3,
     ):
         self.topology = ParallelTopology(n_branches, n_states)
         if emission not in ("gaussian", "categorical"):
@@ -283,9 +292,18 @@ class ParallelHMM:
         self.end = end
         if covariance not in ("full", "diag"):
             raise ModelError(f"covariance must be 'full' or 'diag', got {covariance!r}")
-        for name, value in (("n_init", n_init), ("max_iter", max_iter), ("n_screen", n_screen)):
-            if not isinstance(value, (int, np.integer)) or value < (1 if name == "n_init" else 0):
-                raise ModelError(f"{name} must be a {'positive' if name == 'n_init' else 'non-negative'} integer, got {value!r}")
+        for name, value in (("n_init", n_init), ("max_iter", max_iter), ("n_screen", n_screen), ("n_keep", n_keep)):
+            pos = name in ("n_init", "n_keep")
+            if not isinstance(value, (int, np.integer)) or value < (1 if pos else 0):
+                raise ModelError(f"{name} must be a {'positive' if pos else 'non-negative'} integer, got {value!r}")
+        self.n_keep = int(n_keep)
+        moves = (moves,) if isinstance(moves, str) else tuple(moves or ())
+        if any(m not in ("shift", "merge_split") for m in moves):
+            raise ModelError(f"moves must be a subset of ('shift', 'merge_split'), got {moves!r}")
+        self.moves = moves
+        if not isinstance(n_moves, (int, np.integer)) or n_moves < 0:
+            raise ModelError(f"n_moves must be a non-negative integer, got {n_moves!r}")
+        self.n_moves = int(n_moves)
         if not (tol >= 0):
             raise ModelError(f"tol must be >= 0, got {tol!r}")
         if not (covar_floor > 0):
@@ -432,6 +450,7 @@ class ParallelHMM:
         model._n_features = D
         model._set_params(params)
         model.monitor_, model.converged_, model.n_iter_, model.reinit_iterations_ = [], False, 0, []
+        model.restarts_ = []
         model._fitted = True
         return model
 
@@ -621,7 +640,7 @@ class ParallelHMM:
         return self.n_jobs if self.n_jobs is not None else max(1, os.cpu_count() or 1)
 
     # ================================================================== fitting
-    def fit(self, sequences) -> "ParallelHMM":
+    def fit(self, sequences, init: str = "restarts") -> "ParallelHMM":
         """Train with EM (Baum–Welch over the folded topology) on one array or a list of arrays.
 
         Parameters
@@ -629,6 +648,12 @@ class ParallelHMM:
         sequences : ndarray, shape (T, D), or list of them
             Gaussian: real features (e.g. f^g in degrees, f^p on a unit scale). Categorical: integer
             labels, shape (T, S), one column per stream (Stage II: [gesture label, prosody label]).
+        init : {"restarts", "given"}
+            ``"restarts"``: the ``n_init`` screened restarts (see the class docstring).
+            ``"given"``: a warm start — one EM run from the model's current parameters (set by
+            :meth:`from_params`, :meth:`load` or an earlier ``fit``); ``n_init``, ``n_screen`` and
+            ``random_state`` are then unused except for re-seeding dead states. ``restarts_`` holds
+            that one run with ``seed = None``.
 
         Returns
         -------
@@ -646,14 +671,19 @@ class ParallelHMM:
                 "use fewer branches/states or more data"
             )
         X = np.concatenate(seqs)
-        rng = _as_rng(self.random_state)
+        if init not in ("restarts", "given"):
+            raise ModelError(f"init must be 'restarts' or 'given', got {init!r}")
+        given = self._given_params(X) if init == "given" else None
         self._setup_emission_data(X)
         data = self._prepare(X)
         bounds = np.concatenate([[0], np.cumsum(lengths)])
         jobs = self._threads()
         self._pool = ThreadPoolExecutor(jobs) if jobs > 1 else None  # one pool for the whole fit
         try:
-            best = self._fit_restarts(X, data, bounds, rng)
+            if given is None:
+                best = self._fit_restarts(X, data, bounds)
+            else:
+                best = self._fit_given(given, data, bounds)
         finally:
             if self._pool is not None:
                 self._pool.shutdown()
@@ -663,21 +693,118 @@ class ParallelHMM:
         self.converged_ = best["converged"]
         self.n_iter_ = len(best["monitor"]) - 1
         self.reinit_iterations_ = best["reinit"]
+        self.restarts_ = best["restarts"]
         self._fitted = True
         return self
 
-    def _fit_restarts(self, X, data, bounds, rng):
-        """Short-run screening of the ``n_init`` restarts, then the best one continued to the end."""
-        best = None
-        screen = min(self.n_screen, self.max_iter) if self.n_init > 1 else self.max_iter
-        for _ in range(self.n_init):  # short runs: every restart gets `screen` EM iterations
-            run = self._em(self._em_start(self._init_params(X, data, bounds, rng), data, bounds),
-                           data, bounds, rng, screen)
-            if best is None or run["monitor"][-1] > best["monitor"][-1]:
-                best = run
-        best = self._em(best, data, bounds, rng, self.max_iter)  # only the best one goes on
-        best.pop("stats")
-        return best
+    def restart_seeds(self) -> list[int]:
+        """The seeds of the ``n_init`` restarts that :meth:`fit` draws from ``random_state``.
+
+        Each restart draws its chunk length, chunk phases, k-means++ seeding and dead-state
+        re-seeding from its own generator ``numpy.random.default_rng(seed)``, so restart i alone is
+        ``ParallelHMM(..., n_init=1, random_state=seeds[i])`` (run to the end). With ``n_init == 1``
+        and an int ``random_state`` the seed is ``random_state`` itself; otherwise the seeds are
+        drawn from ``numpy.random.SeedSequence(random_state).spawn(n_init)`` (a Generator
+        ``random_state`` supplies the entropy: the same Generator state gives the same seeds)."""
+        r = self.random_state
+        if self.n_init == 1 and isinstance(r, (int, np.integer)) and not isinstance(r, bool):
+            return [int(r)]
+        if isinstance(r, np.random.Generator):
+            r = int(r.integers(2 ** 63))
+        elif r is not None and not isinstance(r, (int, np.integer)):
+            _as_rng(r)  # raises the clear error
+        children = np.random.SeedSequence(r).spawn(self.n_init)
+        return [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
+
+    def _start_key(self, params):
+        """A permutation-invariant fingerprint of an initial model (its branches' parameters, sorted)."""
+        M, N = self.n_branches, self.n_states
+        blocks = [params["mu"].reshape(M, -1)] if self.emission == "gaussian" else [
+            b.reshape(M, -1) for b in params["B"]]
+        rows = np.round(np.concatenate(blocks + [params["selfloop"].reshape(M, N)], axis=1), 8)
+        return tuple(sorted(r.tobytes() for r in rows))
+
+    def _fit_restarts(self, X, data, bounds):
+        """The ``n_init`` restarts: screening, the best ``n_keep`` continued, the best final kept.
+
+        Every restart runs ``n_screen`` EM iterations (or to convergence); the ``n_keep`` with the
+        highest log-likelihood after them continue to ``max_iter`` / ``tol``; the highest final
+        log-likelihood wins. A restart whose initial model equals an earlier one's (same branches in
+        any order) is redrawn from the next seed of its own seed sequence, up to 10 times.
+        """
+        seeds = self.restart_seeds()
+        single = self.n_init == 1
+        screen = self.max_iter if single else min(self.n_screen, self.max_iter)
+        runs, keys = [], set()
+        for seed in seeds:  # short runs: every restart gets `screen` EM iterations
+            for attempt in range(10):
+                rng = np.random.default_rng(seed)
+                params = self._init_params(X, data, bounds, rng)
+                key = self._start_key(params)
+                if key not in keys:
+                    break
+                seed = int(np.random.SeedSequence([seed, attempt + 1]).generate_state(1, np.uint64)[0] >> np.uint64(1))
+            keys.add(key)
+            run = self._em(self._em_start(params, data, bounds), data, bounds, rng, screen)
+            run.update(seed=seed, rng=rng, ll_after_screen=float(run["monitor"][-1]))
+            runs.append(run)
+        order = sorted(range(len(runs)), key=lambda i: -runs[i]["ll_after_screen"])
+        keep = order[:max(1, min(self.n_keep, len(runs)))]
+        for i in keep:  # only the best n_keep go on
+            runs[i] = self._em(runs[i], data, bounds, runs[i]["rng"], self.max_iter)
+        best = max(keep, key=lambda i: (runs[i]["monitor"][-1], -i))
+        record = []
+        for i, run in enumerate(runs):
+            record.append({"seed": run["seed"], "ll_after_screen": run["ll_after_screen"],
+                           "ll_final": float(run["monitor"][-1]) if i in keep else None,
+                           "n_iter": len(run["monitor"]) - 1, "converged": bool(run["converged"]),
+                           "kept": i == best})
+        out = runs[best]
+        out.pop("rng")
+        self.moves_ = []
+        if self.moves:
+            out = self._refine(out, data, bounds, np.random.default_rng(out["seed"] + 1), self.moves_)
+        out.pop("stats")
+        out["restarts"] = record
+        return out
+
+    def _given_params(self, X):
+        """The current parameters in data units, checked against the new data (``fit(init="given")``)."""
+        if not self._fitted:
+            raise ModelError("fit(init='given') needs parameters: build the model with "
+                             "ParallelHMM.from_params(...) or load/fit it first")
+        if X.shape[1] != self._n_features:
+            raise ModelError(f"fit(init='given'): the data has {X.shape[1]} columns, the given model "
+                             f"{self._n_features}")
+        p = {"selfloop": self.selfloop_.copy(), "entry": self.branch_entry_.copy()}
+        if self.emission == "gaussian":
+            p.update(means=self.means_.copy(), covars=self.covars_.copy())
+        else:
+            p["B"] = [b.copy() for b in self.emissionprob_]
+            if self.n_symbols is None:  # keep the given alphabets
+                self.n_symbols = [b.shape[1] for b in p["B"]]
+        return p
+
+    def _fit_given(self, given, data, bounds):
+        """One EM run from given parameters (data units → this fit's standardised coordinates)."""
+        params = {"selfloop": given["selfloop"], "entry": given["entry"]}
+        if self.emission == "gaussian":
+            m, s = self.feature_mean_, self.feature_scale_
+            params["mu"] = (given["means"] - m) / s
+            params["cov"] = given["covars"] / s[None, :, None] / s[None, None, :]
+        else:
+            if [b.shape[1] for b in given["B"]] != list(self._V):
+                raise ModelError(f"fit(init='given'): the given tables have {[b.shape[1] for b in given['B']]} "
+                                 f"symbols per stream, the data needs {list(self._V)}")
+            params["B"] = given["B"]
+        rng = _as_rng(self.random_state)
+        run = self._em(self._em_start(params, data, bounds), data, bounds, rng, self.max_iter)
+        run.pop("stats")
+        self.moves_ = []
+        run["restarts"] = [{"seed": None, "ll_after_screen": float(run["monitor"][-1]),
+                            "ll_final": float(run["monitor"][-1]), "n_iter": len(run["monitor"]) - 1,
+                            "converged": bool(run["converged"]), "kept": True}]
+        return run
 
     # ---- per-fit data preparation --------------------------------------------------------
     def _setup_emission_data(self, X):
@@ -812,6 +939,161 @@ class ParallelHMM:
         params = {"selfloop": selfloop, "entry": entry}
         params.update(self._m_step_emission(R, data, shrink=True))
         return params
+
+    # ---- moves after convergence (issue 9: a stronger start where it pays) -----------------
+    def _viterbi_segments(self, params, data, bounds):
+        """Viterbi segments ``(start, stop, branch)`` (global frame indices) and the state path."""
+        self._set_params(params)
+        src, dst = self.topology.edges
+        log_a, log_start, log_end = self._log_edges(params["selfloop"], params["entry"])
+        segs, paths = [], []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            lb = self._log_b_rows(data, a, b)
+            path = self._backend.viterbi(lb, src, dst, log_a, log_start, log_end)[1]
+            paths.append(path)
+            segs.append([(s + a, e + a, m) for s, e, m in self.path_segments(path)])
+        return segs, np.concatenate(paths)
+
+    def _params_from_segments(self, segs, data, n_frames):
+        """Initial parameters from a hard segmentation: each segment cut uniformly into N pieces
+        assigned to its branch's states in order (as :meth:`_init_params` does with chunks)."""
+        M, N, K = self.n_branches, self.n_states, self.n_total
+        state = np.empty(n_frames, dtype=np.int64)
+        pieces = np.zeros(K)
+        counts = np.zeros(M)
+        for seq in segs:
+            for s, e, m in seq:
+                cut = np.linspace(s, e, N + 1).round().astype(np.int64)
+                for n in range(N):
+                    state[cut[n]:cut[n + 1]] = m * N + n
+                    pieces[m * N + n] += cut[n + 1] > cut[n]
+                counts[m] += 1
+        R = np.zeros((n_frames, K))
+        R[np.arange(n_frames), state] = 1.0
+        occ = R.sum(0)
+        selfloop = np.clip(1.0 - pieces / np.maximum(occ, 1.0), _MIN_INIT_STAY, 0.98)
+        entry = (counts + 1e-3) / (counts + 1e-3).sum()
+        params = {"selfloop": selfloop, "entry": entry}
+        params.update(self._m_step_emission(R, data, shrink=True))
+        return params
+
+    def _shift_move(self, segs, path, direction):
+        """Move every branch boundary by one state: ``+1`` gives each segment's last-state frames to
+        the next segment, ``-1`` each segment's first-state frames to the previous one (a model that
+        put a pose shared by all branches at their ends instead of their starts, or vice versa)."""
+        N = self.n_states
+        out = []
+        for seq in segs:
+            seq = [list(x) for x in seq]
+            for i in range(len(seq) - 1):
+                a, b = seq[i], seq[i + 1]
+                if direction > 0:
+                    cut = b[0]
+                    while cut - 1 > a[0] and path[cut - 1] % N == N - 1:
+                        cut -= 1
+                else:
+                    cut = a[1]
+                    while cut + 1 < b[1] and path[cut] % N == 0:
+                        cut += 1
+                a[1] = b[0] = cut
+            out.append([tuple(x) for x in seq])
+        return out
+
+    def _merge_split_move(self, segs, data, i, j, k, rng):
+        """Merge branch j into branch i and split branch k in two (k and j) by 2-means on its
+        segments' summaries (Ueda et al. 2000's split-and-merge, at the level of segments)."""
+        flat = [(s, e, m) for seq in segs for (s, e, m) in seq]
+        mine = [c for c, (s, e, m) in enumerate(flat) if m == k]
+        if len(mine) < 2:
+            return None
+        N = self.n_states
+        pieces = np.array([np.linspace(flat[c][0], flat[c][1], N + 1).round() for c in mine], dtype=np.int64)
+        pieces = np.maximum.accumulate(pieces, axis=1)
+        ok = (np.diff(pieces, axis=1) > 0).all(1)
+        if ok.sum() < 2:
+            return None
+        summ = np.zeros((len(mine), 1))
+        summ_ok = self._chunk_summaries_any(data, pieces[ok])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            _, lab = kmeans2(summ_ok, 2, minit="++", seed=rng)
+        side = np.zeros(len(mine), dtype=np.int64)
+        side[ok] = lab
+        new_of = {c: (j if side[q] else k) for q, c in enumerate(mine)}
+        out, c = [], 0
+        for seq in segs:
+            row = []
+            for s, e, m in seq:
+                row.append((s, e, new_of.get(c, i if m == j else m)))
+                c += 1
+            out.append(row)
+        if not any(m == j for seq in out for _, _, m in seq):
+            return None
+        del summ
+        return out
+
+    def _chunk_summaries_any(self, data, pieces):
+        """:meth:`_chunk_summaries` for pieces that need not tile the data."""
+        N = pieces.shape[1] - 1
+        if self.emission == "gaussian":
+            Xs = data["Xs"]
+            return np.stack([np.concatenate([Xs[p[n]:p[n + 1]].mean(0) for n in range(N)]) for p in pieces])
+        return np.stack([np.concatenate([oh[p[0]:p[N]].mean(0) for oh in data["onehot"]]) for p in pieces])
+
+    def _move_candidates(self, params, segs, path, data, bounds, rng):
+        """Candidate restarts from the converged model's segmentation, most promising first."""
+        cands = []
+        if "shift" in self.moves:
+            cands += [("shift+1", self._shift_move(segs, path, +1)), ("shift-1", self._shift_move(segs, path, -1))]
+        if "merge_split" in self.moves and self.n_branches >= 3:
+            M, N = self.n_branches, self.n_states
+            blocks = params["mu"] if self.emission == "gaussian" else np.concatenate(params["B"], axis=1)
+            traj = blocks.reshape(M, -1)
+            dist = ((traj[:, None, :] - traj[None, :, :]) ** 2).sum(-1)
+            pairs = sorted(((dist[a, b], a, b) for a in range(M) for b in range(a + 1, M)))
+            self._set_params(params)
+            fit = self._log_b(data["X"], data=data)[np.arange(len(path)), path]  # per-frame log density
+            br = path // N
+            worst = np.argsort([fit[br == m].mean() if (br == m).any() else np.inf for m in range(M)])
+            tried = 0
+            for _, a, b in pairs:
+                for kk in worst:
+                    if kk in (a, b):
+                        continue
+                    new = self._merge_split_move(segs, data, a, b, int(kk), rng)
+                    if new is not None:
+                        cands.append((f"merge{a}{b}-split{kk}", new))
+                        tried += 1
+                    break
+                if tried >= self.n_moves:
+                    break
+        return cands
+
+    def _refine(self, run, data, bounds, rng, log):
+        """Greedy moves after convergence: each candidate runs ``n_screen`` EM iterations; one that
+        then beats the current model continues to the end and replaces it if its final
+        log-likelihood is higher. Rounds repeat until no candidate wins (at most 3)."""
+        n_frames = int(bounds[-1])
+        for _ in range(3):
+            current = run["monitor"][-1]
+            segs, path = self._viterbi_segments(run["params"], data, bounds)
+            won = False
+            for name, new in self._move_candidates(run["params"], segs, path, data, bounds, rng):
+                cand = self._em_start(self._params_from_segments(new, data, n_frames), data, bounds)
+                cand = self._em(cand, data, bounds, rng, max(1, self.n_screen))
+                entry = {"move": name, "ll_after_screen": float(cand["monitor"][-1]), "ll_final": None}
+                if cand["monitor"][-1] > current:
+                    cand = self._em(cand, data, bounds, rng, self.max_iter)
+                    entry["ll_final"] = float(cand["monitor"][-1])
+                log.append(entry)
+                entry["n_iter"] = len(cand["monitor"]) - 1
+                if cand["monitor"][-1] > current + self.tol * n_frames:
+                    run, won = cand, True
+                    entry["accepted"] = True
+                    break
+            if not won:
+                break
+        return run
 
     # ---- EM ------------------------------------------------------------------------------------
     def _e_step(self, params, data, bounds):
@@ -1120,6 +1402,7 @@ class ParallelHMM:
             "n_branches": self.n_branches, "n_states": self.n_states, "emission": self.emission,
             "covariance": self.covariance, "n_symbols": self.n_symbols, "stream_weights": self.stream_weights,
             "n_init": self.n_init, "max_iter": self.max_iter, "n_screen": self.n_screen, "n_jobs": self.n_jobs,
+            "n_keep": self.n_keep, "moves": list(self.moves), "n_moves": self.n_moves,
             "tol": self.tol, "covar_floor": self.covar_floor,
             "pseudocount": self.pseudocount, "backend": self.backend,
             "random_state": self.random_state if isinstance(self.random_state, (int, type(None))) else None,
@@ -1142,6 +1425,7 @@ class ParallelHMM:
             "class": "ParallelHMM", "version": FORMAT_VERSION, "hyper_parameters": self._hyper(),
             "n_features": int(self._n_features), "converged": bool(self.converged_),
             "reinit_iterations": [int(i) for i in self.reinit_iterations_],
+            "restarts": getattr(self, "restarts_", []),
             "shapes": {k: list(v.shape) for k, v in arrays.items()},
         }
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -1202,5 +1486,6 @@ class ParallelHMM:
         model.converged_ = bool(meta.get("converged", False))
         model.n_iter_ = len(model.monitor_) - 1
         model.reinit_iterations_ = list(meta.get("reinit_iterations", []))
+        model.restarts_ = list(meta.get("restarts", []))
         model._fitted = True
         return model
