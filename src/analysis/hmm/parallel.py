@@ -33,6 +33,7 @@ FORMAT_VERSION = 2  # 2: hyper-parameter ``end``; a version-1 file implies end="
 _LOADABLE_VERSIONS = (1, 2)
 _END_RULES = ("censored", "final")
 _MIN_INIT_STAY = 0.2  # floor of the initial self-loops (see _init_params)
+_MOVE_ROUNDS = 6  # rounds of split-and-merge moves after convergence (each stops at the first winner)
 _LOG_2PI = np.log(2.0 * np.pi)
 _DEAD = 1e-3  # a state whose expected occupancy falls below this many frames is re-initialised
 _KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-cluster SSE is kept)
@@ -178,9 +179,21 @@ class ParallelHMM:
         With κ ≠ 1 the M-step is the usual count ratio, i.e. EM on the tempered model is then a
         heuristic (exact for κ = 1).
     n_init : int
-        Restarts from different initialisations. They are screened by short runs (Biernacki, Celeux
-        & Govaert 2003, "short runs" strategy): each restart runs ``n_screen`` EM iterations, and only
-        the one with the highest log-likelihood after them continues to ``max_iter`` / ``tol``.
+        Restarts from different initialisations, each from its own seed (:meth:`restart_seeds`):
+        its own chunk length, chunk phases, k-means++ seeding and dead-state re-seeding; a restart
+        whose initial model duplicates an earlier one's is redrawn. By default every restart runs
+        to the end and the highest final log-likelihood wins, so ``n_init = k`` never ends below the
+        best of its k restarts run alone. ``n_screen < max_iter`` screens them by short runs instead
+        (Biernacki, Celeux & Govaert 2003): only the ``n_keep`` best after ``n_screen`` iterations
+        continue. Choice (issue 9, measured on the planted 5 × 10 generator of
+        ``tests/planted_hmm.py``, 3 × 7000 frames, one data set, 10 single restarts): 3 of 10 single
+        restarts reach matched agreement ≥ 0.95 (final log-likelihoods −73 977 … −99 762); after 8
+        screening iterations the leader (−81 154) was not the restart with the best final value
+        (−73 977, 4th after 8 iterations); after 4 iterations the leader ended at agreement 0.80;
+        restarts converge in 20–56 iterations, so screening saves at most about a third of the work
+        and risks the wrong basin: no screening by default (``n_screen = 100 = max_iter``). Default
+        ``n_init = 4`` with ``moves = ("merge_split",)``: 9 of 10 random states reached agreement
+        ≥ 0.996 on that data set (with 4 restarts, screening 12, 2 kept: one, 0.715, did not).
     max_iter : int
         EM iterations (M-steps) of the kept run in all, screening included.
     tol : float
@@ -223,11 +236,31 @@ class ParallelHMM:
         ``os.cpu_count()``; other backends always use 1. BLAS is held to one thread during the
         passes and the M-step product (threadpoolctl, when installed).
     n_screen : int
-        EM iterations every restart gets before the best is chosen (ignored when ``n_init == 1``).
-        Choice: default 8, so ``n_init`` restarts cost about ``n_init · n_screen + max_iter`` EM
-        iterations instead of ``n_init · max_iter`` (2.4× fewer for 3 × 50). ``n_screen >= max_iter``
-        runs every restart to the end and keeps the best final log-likelihood (the behaviour before
-        screening existed); a restart that converges during screening competes with its final value.
+        EM iterations every restart gets before the best are chosen (ignored when ``n_init == 1``);
+        also the short run of each move candidate. ``n_screen >= max_iter`` (the default) runs
+        every restart to the end and keeps the best final log-likelihood; a restart that converges
+        during screening competes with its final value.
+    n_keep : int
+        With screening: how many of the best screened restarts continue to the end (the best final
+        log-likelihood among them wins).
+    moves : tuple of {"merge_split", "shift"}
+        Moves tried after the kept restart converged (a stronger start where it pays, issue 9):
+        ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
+        merge the two branches whose posterior occupancies overlap most (Ueda's J_merge,
+        normalised) and split the branch with
+        the worst mean per-frame log-density in two (2-means on its segments' N-piece means), refit
+        from that hard segmentation; ``n_moves`` candidates per round, each screened for
+        ``n_screen`` iterations (8 when ``n_screen >= max_iter``), the first that beats the current
+        model after that continues to the end and replaces it if its final log-likelihood is higher;
+        rounds repeat (at most 6) while one wins; ``moves_`` records every candidate. Measured on
+        single restarts of the 5 × 10 generator: agreement 0.789 → 1.0, 0.896 → 0.902, 0.712 →
+        0.876 and, within a recovered model, log-likelihood −79 700 → −61 365 (states realigned).
+        ``"shift"`` — move every branch boundary by one state (a pose shared by all branches put at
+        their ends instead of their starts); on a generator whose branches start at exactly the same
+        pose it raised the log-likelihood (above the truth's: that pose's owner is decided by dwell
+        times alone) and lowered agreement (0.94 → 0.92), so it is not a default.
+    n_moves : int
+        Merge-split candidates per round.
 
     Attributes
     ----------
@@ -270,18 +303,18 @@ class ParallelHMM:
         covariance: str = "full",
         n_symbols=None,
         stream_weights=None,
-        n_init: int = 3,
+        n_init: int = 4,
         max_iter: int = 100,
         tol: float = 1e-4,
         covar_floor: float = 1e-3,
         pseudocount: float = 0.1,
         backend: str = "numba",
         random_state=None,
-        n_screen: int = 8,
+        n_screen: int = 100,
         n_jobs: int | None = None,
         end: str = "censored",
         n_keep: int = 1,
-        moves=(),
+        moves=("merge_split",),
         n_moves: int = 3,
     ):
         self.topology = ParallelTopology(n_branches, n_states)
@@ -749,7 +782,8 @@ class ParallelHMM:
             run.update(seed=seed, rng=rng, ll_after_screen=float(run["monitor"][-1]))
             runs.append(run)
         order = sorted(range(len(runs)), key=lambda i: -runs[i]["ll_after_screen"])
-        keep = order[:max(1, min(self.n_keep, len(runs)))]
+        # without screening (screen = max_iter) every restart has run to the end: all compete
+        keep = order if screen >= self.max_iter else order[:max(1, min(self.n_keep, len(runs)))]
         for i in keep:  # only the best n_keep go on
             runs[i] = self._em(runs[i], data, bounds, runs[i]["rng"], self.max_iter)
         best = max(keep, key=lambda i: (runs[i]["monitor"][-1], -i))
@@ -1032,6 +1066,25 @@ class ParallelHMM:
         del summ
         return out
 
+    def _segment_summaries(self, segs, data, m):
+        """N-piece summaries of branch m's segments (those of at least N frames)."""
+        N = self.n_states
+        rows = [np.linspace(s, e, N + 1).round().astype(np.int64)
+                for seq in segs for s, e, b in seq if b == m and e - s >= N]
+        return None if len(rows) < 3 else self._chunk_summaries_any(data, np.array(rows))
+
+    def _split_gain(self, segs, data, m, rng):
+        """Fraction of branch m's segment-summary scatter that 2-means removes (0 if too few)."""
+        summ = self._segment_summaries(segs, data, m)
+        if summ is None:
+            return 0.0
+        sse1 = ((summ - summ.mean(0)) ** 2).sum()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cent, lab = kmeans2(summ, 2, minit="++", seed=rng)
+        sse2 = ((summ - cent[lab]) ** 2).sum()
+        return float((sse1 - sse2) / sse1) if sse1 > 0 else 0.0
+
     def _chunk_summaries_any(self, data, pieces):
         """:meth:`_chunk_summaries` for pieces that need not tile the data."""
         N = pieces.shape[1] - 1
@@ -1040,33 +1093,32 @@ class ParallelHMM:
             return np.stack([np.concatenate([Xs[p[n]:p[n + 1]].mean(0) for n in range(N)]) for p in pieces])
         return np.stack([np.concatenate([oh[p[0]:p[N]].mean(0) for oh in data["onehot"]]) for p in pieces])
 
-    def _move_candidates(self, params, segs, path, data, bounds, rng):
+    def _move_candidates(self, params, gamma, segs, path, data, bounds, rng):
         """Candidate restarts from the converged model's segmentation, most promising first."""
         cands = []
         if "shift" in self.moves:
             cands += [("shift+1", self._shift_move(segs, path, +1)), ("shift-1", self._shift_move(segs, path, -1))]
         if "merge_split" in self.moves and self.n_branches >= 3:
             M, N = self.n_branches, self.n_states
-            blocks = params["mu"] if self.emission == "gaussian" else np.concatenate(params["B"], axis=1)
-            traj = blocks.reshape(M, -1)
-            dist = ((traj[:, None, :] - traj[None, :, :]) ** 2).sum(-1)
-            pairs = sorted(((dist[a, b], a, b) for a in range(M) for b in range(a + 1, M)))
-            self._set_params(params)
-            fit = self._log_b(data["X"], data=data)[np.arange(len(path)), path]  # per-frame log density
-            br = path // N
-            worst = np.argsort([fit[br == m].mean() if (br == m).any() else np.inf for m in range(M)])
+            # Ueda's merge criterion: the overlap of the two branches' posterior occupancies
+            # (normalised), from the converged model's last E-step
+            G = gamma.reshape(len(gamma), M, N).sum(2)
+            J = G.T @ G
+            d = np.sqrt(np.maximum(np.diag(J), 1e-300))
+            J = J / d[:, None] / d[None, :]
+            pairs = sorted(((-J[a, b], a, b) for a in range(M) for b in range(a + 1, M)))
+            # split criterion: the branch whose segments fall most clearly into two groups (the SSE
+            # that 2-means on its segments' N-piece summaries removes): a branch that holds two patterns
+            splits = sorted(range(M), key=lambda m: -self._split_gain(segs, data, m, rng))[:2]
             tried = 0
-            for _, a, b in pairs:
-                for kk in worst:
-                    if kk in (a, b):
+            for kk in splits:
+                for _, a, b in pairs:
+                    if kk in (a, b) or tried >= self.n_moves:
                         continue
                     new = self._merge_split_move(segs, data, a, b, int(kk), rng)
                     if new is not None:
                         cands.append((f"merge{a}{b}-split{kk}", new))
                         tried += 1
-                    break
-                if tried >= self.n_moves:
-                    break
         return cands
 
     def _refine(self, run, data, bounds, rng, log):
@@ -1074,13 +1126,14 @@ class ParallelHMM:
         then beats the current model continues to the end and replaces it if its final
         log-likelihood is higher. Rounds repeat until no candidate wins (at most 3)."""
         n_frames = int(bounds[-1])
-        for _ in range(3):
+        for _ in range(_MOVE_ROUNDS):
             current = run["monitor"][-1]
             segs, path = self._viterbi_segments(run["params"], data, bounds)
             won = False
-            for name, new in self._move_candidates(run["params"], segs, path, data, bounds, rng):
+            gamma = run["stats"]["gamma"]
+            for name, new in self._move_candidates(run["params"], gamma, segs, path, data, bounds, rng):
                 cand = self._em_start(self._params_from_segments(new, data, n_frames), data, bounds)
-                cand = self._em(cand, data, bounds, rng, max(1, self.n_screen))
+                cand = self._em(cand, data, bounds, rng, 8 if self.n_screen >= self.max_iter else max(1, self.n_screen))
                 entry = {"move": name, "ll_after_screen": float(cand["monitor"][-1]), "ll_final": None}
                 if cand["monitor"][-1] > current:
                     cand = self._em(cand, data, bounds, rng, self.max_iter)
