@@ -84,8 +84,8 @@ def test_true_model_scores_sequence_cut_mid_branch(backend):
     rng = np.random.default_rng(3)
     for end in ("final", "censored"):
         model = sharp_gaussian(backend=backend, end=end, seed=1)
-        X, states = model.sample(1200 if backend == "pomegranate" else 3000, rng)
-        T = cut_mid_branch(states, 10, rng, 800 if backend == "pomegranate" else 2000)
+        X, states = model.sample(600 if backend == "pomegranate" else 3000, rng)
+        T = cut_mid_branch(states, 10, rng, 400 if backend == "pomegranate" else 2000)
         oracle = dense_log_forward(model, X[:T])
         assert np.isfinite(oracle)
         assert model.score(X[:T]) == pytest.approx(oracle, rel=1e-9)

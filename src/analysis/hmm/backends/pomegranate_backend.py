@@ -206,14 +206,19 @@ def _exact_log_passes(emissions, starts, edges, ends):
     underflow."""
     torch = _torch()
     T, K = emissions.shape
-    f = torch.empty((T, K))
-    b = torch.empty((T, K))
-    f[0] = starts + emissions[0]
-    for t in range(1, T):
-        f[t] = torch.logsumexp(f[t - 1][:, None] + edges, dim=0) + emissions[t]
-    b[T - 1] = ends
-    for t in range(T - 2, -1, -1):
-        b[t] = torch.logsumexp(edges + (emissions[t + 1] + b[t + 1])[None, :], dim=1)
+    f = torch.empty((T, K), device=emissions.device)
+    b = torch.empty((T, K), device=emissions.device)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # per-frame K×K ops: intra-op threads only add overhead (30× on a loaded 2-core box)
+    try:
+        f[0] = starts + emissions[0]
+        for t in range(1, T):
+            f[t] = torch.logsumexp(f[t - 1][:, None] + edges, dim=0) + emissions[t]
+        b[T - 1] = ends
+        for t in range(T - 2, -1, -1):
+            b[t] = torch.logsumexp(edges + (emissions[t + 1] + b[t + 1])[None, :], dim=1)
+    finally:
+        torch.set_num_threads(threads)
     return f, b
 
 
