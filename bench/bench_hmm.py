@@ -28,6 +28,8 @@ Checks printed before the table (one EM E-step from the same parameters):
 
 Run ``.venv/bin/python bench/bench_hmm.py`` (≈ 15 min on 2 cores); ``--write-readme`` puts the table in
 ``bench/README.md`` under ``## HMM``; ``--smoke`` runs tiny sizes to check the script.
+``--recovery 10`` adds issue 9's planted-recovery targets (default fits on the generators of
+``tests/planted_hmm.py``, 10 seeds each; section ``## HMM recovery``), ``--recovery-only`` runs only those.
 """
 
 from __future__ import annotations
@@ -149,34 +151,74 @@ def backend_log_lik(problem: Problem, backend: str, uniform_end: bool) -> float:
 def run_parallel(problem: Problem, backend: str, max_iter: int):
     """``ParallelHMM`` EM from the problem's starting parameters; return (seconds, LL history).
 
-    ``ParallelHMM.fit`` always initialises itself (k-means on chunk summaries), and has no public
-    warm start, so the bench drives its EM internals with the given parameters (converted to its
-    standardised coordinates): ``max_iter == 1`` times one E-step + one M-step (what one hmmlearn
-    iteration does); otherwise ``_em`` with ``max_iter`` M-steps (and max_iter + 1 E-steps, the last
-    one scoring the final model), exactly as ``fit`` runs it after initialisation.
+    The public warm start: ``ParallelHMM.from_params(...)`` with the starting parameters, then
+    ``fit(X, init="given")`` with ``max_iter`` M-steps and ``tol = 0`` (``max_iter + 1`` E-steps, the
+    last one scoring the final model). ``end="final"`` (a sequence ends in a branch's last state),
+    as the backend checks below assume. ``max_iter == 1`` is thus one M-step between two E-steps.
     """
     from analysis.hmm.parallel import ParallelHMM
 
     top = problem.topology
-    model = ParallelHMM(top.n_branches, top.n_states, emission="gaussian", covariance="full",
-                        backend=backend, max_iter=max_iter, tol=0.0, n_init=1, random_state=SEED)
-    X = np.concatenate(problem.X)
-    bounds = np.concatenate([[0], np.cumsum([len(x) for x in problem.X])])
+    model = ParallelHMM.from_params(problem.selfloop, problem.entry, means=problem.means,
+                                    covars=problem.covars, n_states=top.n_states, covariance="full",
+                                    backend=backend, max_iter=max_iter, tol=0.0, random_state=SEED,
+                                    end="final")
     start = time.perf_counter()
-    model._setup_emission_data(X)
-    data = model._prepare(X)
-    mean, scale = model.feature_mean_, model.feature_scale_
-    params = {"selfloop": problem.selfloop.copy(), "entry": problem.entry.copy(),
-              "mu": (problem.means - mean) / scale, "cov": problem.covars / np.outer(scale, scale)}
-    if max_iter == 1:
-        ll, stats = model._e_step(params, data, bounds)
-        model._m_step_trans(params, stats)
-        model._m_step_emission(stats["gamma"], data, stats=stats)  # as _em calls it
-        history = [ll]
-    else:
-        run = model._em_start(params, data, bounds)
-        history = model._em(run, data, bounds, np.random.default_rng(SEED), max_iter)["monitor"]
-    return time.perf_counter() - start, list(history)
+    model.fit(problem.X, init="given")
+    return time.perf_counter() - start, list(model.monitor_)
+
+
+def run_recovery(n_seeds: int, lengths, held_out: int):
+    """Default ``ParallelHMM`` fits on the planted generators of ``tests/planted_hmm.py`` (issue 9).
+
+    Per generator and seed: the truth ``gen(seed)``, its sampled training and held-out sequences,
+    one default fit (``random_state = seed``): fit seconds, the restarts' final log-likelihoods,
+    accepted split-and-merge moves, matched agreement on training and held-out frames."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from planted_hmm import GENERATORS, agreement, draw
+
+    from analysis.hmm.parallel import ParallelHMM
+
+    rows = []
+    for name, gen in GENERATORS.items():
+        for seed in range(n_seeds):
+            truth = gen(seed)
+            X, S, Xt, St = draw(truth, seed, lengths, held_out)
+            start = time.perf_counter()
+            model = ParallelHMM(truth.n_branches, truth.n_states, random_state=seed).fit(X)
+            sec = time.perf_counter() - start
+            row = {"generator": name, "seed": seed, "fit_s": sec, "ll_true": truth.score(X),
+                   "ll_fit": model.monitor_[-1], "restarts": [r["ll_final"] for r in model.restarts_],
+                   "moves": sum(bool(m.get("accepted")) for m in model.moves_), "n_moves": len(model.moves_),
+                   "train": agreement(model, X, S), "held_out": agreement(model, Xt, St)}
+            rows.append(row)
+            print(f"  {name} seed {seed}: {sec:.1f} s, LL {row['ll_fit']:.0f} (true {row['ll_true']:.0f}), "
+                  f"agreement {row['train']:.3f} / {row['held_out']:.3f}, moves {row['moves']}/{row['n_moves']}",
+                  flush=True)
+    return rows
+
+
+def recovery_section(rows, argv, lengths, held_out) -> str:
+    lines = ["| generator | seed | fit (s) | restarts' final LL | moves accepted / tried | LL fit (true) | "
+             "agreement train | held-out |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lls = ", ".join(f"{v:.0f}" for v in r["restarts"])
+        lines.append(f"| {r['generator']} | {r['seed']} | {r['fit_s']:.1f} | {lls} | {r['moves']} / {r['n_moves']} | "
+                     f"{r['ll_fit']:.0f} ({r['ll_true']:.0f}) | {r['train']:.3f} | {r['held_out']:.3f} |")
+    summary = []
+    for name in dict.fromkeys(r["generator"] for r in rows):
+        mine = [r for r in rows if r["generator"] == name]
+        ok = sum(r["train"] >= 0.95 and r["held_out"] >= 0.95 for r in mine)
+        summary.append(f"- {name}: {ok} of {len(mine)} seeds ≥ 0.95 (train and held-out); median fit "
+                       f"{statistics.median(r['fit_s'] for r in mine):.1f} s")
+    return ("## HMM recovery\n\n"
+            "`bench/bench_hmm.py --recovery` (issue 9, targets): default `ParallelHMM(M, N, random_state=seed)` "
+            "fits on the planted generators of `tests/planted_hmm.py` (training "
+            f"{' + '.join(map(str, lengths))} frames, {held_out} held out), matched branch agreement "
+            "(`analysis.evaluation.recovery.matched_agreement`). Target: >= 0.95 for >= 9 of 10 seeds.\n\n"
+            f"Machine: {machine()}.\n"
+            f"Command: `.venv/bin/python bench/bench_hmm.py {' '.join(argv if argv is not None else sys.argv[1:])}`\n\n"
+            + "\n".join(lines) + "\n\n" + "\n".join(summary) + "\n")
 
 
 def run_hmmlearn(problem: Problem, max_iter: int, implementation: str = "scaling"):
@@ -236,7 +278,20 @@ def main(argv=None) -> int:
                         help="hmmlearn's forward-backward: 'scaling' (its faster one) or 'log'")
     parser.add_argument("--smoke", action="store_true", help="tiny sizes, to check the script")
     parser.add_argument("--write-readme", action="store_true", help="write the table to bench/README.md")
+    parser.add_argument("--recovery", type=int, default=0, metavar="SEEDS",
+                        help="also run the planted-recovery targets for this many seeds per generator")
+    parser.add_argument("--recovery-only", action="store_true", help="only the recovery targets")
     args = parser.parse_args(argv)
+
+    if args.recovery or args.recovery_only:
+        lengths, held = ((2000, 2000), 2000) if args.smoke else ((7000, 7000, 7000), 7000)
+        rec = run_recovery(args.recovery or 1, lengths, held)
+        section = recovery_section(rec, argv, lengths, held)
+        print("\n" + section)
+        if args.write_readme:
+            write_readme_section("HMM recovery", section)
+        if args.recovery_only:
+            return 0
 
     rng = np.random.default_rng(SEED)
     rows, checks = [], []
@@ -317,7 +372,7 @@ def main(argv=None) -> int:
         f"{args.repeats} runs after a warm-up (pomegranate: {args.pomegranate_repeats} runs of one "
         f"iteration, {args.pomegranate_fit_repeats} of the full fit, n/a = not run); full fit = "
         f"{args.fit_iter} EM "
-        "iterations (ParallelHMM EM driven from the given parameters, see `run_parallel`). hmmlearn has no end state, so its LL/frame counts every state as a "
+        "iterations (ParallelHMM EM from the given parameters: `ParallelHMM.from_params(...)` then `fit(X, init=\"given\")`, see `run_parallel`; its \"1 EM iter\" is one M-step between two E-steps). hmmlearn has no end state, so its LL/frame counts every state as a "
         "possible end with weight 1 (its LL after the fit is the E-step before its last M-step); "
         f"hmmlearn implementation={args.hmmlearn_implementation!r}. The parallel HMM ends only in a branch's last state with weight "
         "exit_m. The checks compare like with like. \"1 EM iter\" is a whole one-iteration fit from "
