@@ -172,3 +172,20 @@ def test_planted_recovery_paper_size(name):
         train, held = _recover(name, seed, (7000, 7000, 7000), 7000)
         ok += train >= 0.95 and held >= 0.95
     assert ok >= 9
+
+
+def test_optimum_hits_and_restart_plot(small):
+    """optimum_hits counts restarts within max(1 nat, 1e-5 rel.) of the best final value (oracle:
+    hand-made records); the plot draws one marker per restart."""
+    _, X, *_ = small
+    model = ParallelHMM(3, 4, n_init=3, max_iter=10, random_state=0, moves=()).fit(X)
+    model.restarts_ = [{"seed": 1, "ll_after_screen": -10.0, "ll_final": -1000.0, "n_iter": 3, "kept": True},
+                       {"seed": 2, "ll_after_screen": -10.0, "ll_final": -1000.5, "n_iter": 3, "kept": False},
+                       {"seed": 3, "ll_after_screen": -10.0, "ll_final": -1002.0, "n_iter": 3, "kept": False},
+                       {"seed": 4, "ll_after_screen": -990.0, "ll_final": None, "n_iter": 3, "kept": False}]
+    assert model.optimum_hits() == 2
+    from analysis import plots
+    fig = plots.restart_log_likelihoods({"Λ": model})
+    ax = fig.axes[0]
+    ys = sorted(float(y) for line in ax.lines for y in line.get_ydata())
+    assert -990.0 in ys and -1002.0 in ys and len(fig.axes) == 1

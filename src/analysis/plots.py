@@ -217,6 +217,32 @@ def log_likelihood_curves(models: dict) -> Figure:
     return fig
 
 
+def restart_log_likelihoods(models: dict) -> Figure:
+    """Each restart's log-likelihood per named model (its ``restarts_``), one panel per model.
+
+    Restarts run to the end show their final log-likelihood (filled), screened-out ones their
+    value after screening (open); the kept restart is ringed; split-and-merge candidates of
+    ``moves_`` that ran to the end are drawn as crosses, to the right of the restarts."""
+    fig = Figure(figsize=(3.2 * max(1, len(models)), 3.0), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, max(1, len(models))))
+    for ax, (name, model) in zip(axes, models.items()):
+        rec = list(getattr(model, "restarts_", []))
+        for i, r in enumerate(rec):
+            full = r["ll_final"] is not None
+            ll = r["ll_final"] if full else r["ll_after_screen"]
+            ax.plot(i, ll, "o", color=_colour(0), fillstyle="full" if full else "none")
+            if r.get("kept"):
+                ax.plot(i, ll, "o", ms=13, fillstyle="none", color="k")
+        finals = [m["ll_final"] for m in getattr(model, "moves_", []) if m.get("ll_final") is not None]
+        ax.plot(len(rec) + np.arange(len(finals)), finals, "x", color=_colour(1), label="split-and-merge")
+        ax.set_xlabel("restart")
+        ax.set_ylabel("total log-likelihood")
+        ax.set_title(f"{name}: {len(rec)} restarts")
+        if finals:
+            ax.legend(fontsize="small")
+    return fig
+
+
 def segmentation(values, labels, rate: float = 30.0, title: str = "", names=_ANGLES,
                  ylabel: str = "angle (deg)") -> Figure:
     """A stream (n_frames, d) over time, shaded by a frame-label stream (eq. 6 segments).

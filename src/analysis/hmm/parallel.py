@@ -730,6 +730,15 @@ class ParallelHMM:
         self._fitted = True
         return self
 
+    def optimum_hits(self) -> int:
+        """How many restarts (run to the end) ended at the best final log-likelihood among them,
+        within max(1 nat, 1e-5 relative): 1 means the optimum was found once only."""
+        finals = [r["ll_final"] for r in getattr(self, "restarts_", []) if r.get("ll_final") is not None]
+        if not finals:
+            return 0
+        best = max(finals)
+        return int(sum(best - v <= max(1.0, 1e-5 * abs(best)) for v in finals))
+
     def restart_seeds(self) -> list[int]:
         """The seeds of the ``n_init`` restarts that :meth:`fit` draws from ``random_state``.
 
