@@ -30,7 +30,7 @@ from .features.gesture import gesture_features
 from .features.prosody import to_gesture_rate
 from .hmm.iohmm import IOHMM
 from .hmm.parallel import ParallelHMM
-from .synthesis.segments import runs_to_segments
+from .labels import runs_to_segments
 
 __all__ = [
     "GESTURE_DEFAULTS", "PROSODY_DEFAULTS", "JOINT_DEFAULTS", "IOHMM_DEFAULTS",

@@ -11,45 +11,10 @@ import heapq
 import numpy as np
 
 from ..errors import ParameterError
+from ..labels import as_labels as _as_labels
+from ..labels import runs_to_segments  # re-export: the helper lives below synthesis (issue 9)
 
 __all__ = ["runs_to_segments", "segments_to_labels", "merge_short_runs"]
-
-
-def _as_labels(labels) -> np.ndarray:
-    lab = np.asarray(labels)
-    if lab.ndim != 1:
-        raise ParameterError(f"labels must be a 1-D array of frame labels, got shape {lab.shape}")
-    if lab.size and not np.issubdtype(lab.dtype, np.integer):
-        if not np.all(np.isfinite(lab)) or not np.all(lab == np.round(lab)):
-            raise ParameterError("labels must be integers (branch indices), got non-integer values")
-        lab = lab.astype(np.int64)
-    return lab.astype(np.int64, copy=False)
-
-
-def runs_to_segments(labels) -> list[tuple[int, int, int]]:
-    """Merge equal consecutive labels into segments.
-
-    Parameters
-    ----------
-    labels : array_like of int, shape (n_frames,)
-        One label per frame (e.g. the gesture branch ℓ^g_k of eq. 6).
-
-    Returns
-    -------
-    list of (start, stop, label)
-        In frame order, ``stop`` exclusive; empty for an empty label stream.
-
-    Examples
-    --------
-    >>> runs_to_segments([2, 2, 0, 0, 0, 2])
-    [(0, 2, 2), (2, 5, 0), (5, 6, 2)]
-    """
-    lab = _as_labels(labels)
-    if lab.size == 0:
-        return []
-    starts = np.concatenate([[0], np.flatnonzero(lab[1:] != lab[:-1]) + 1])
-    stops = np.concatenate([starts[1:], [lab.size]])
-    return [(int(a), int(b), int(lab[a])) for a, b in zip(starts, stops)]
 
 
 def segments_to_labels(segments, n_frames: int) -> np.ndarray:
