@@ -19,6 +19,8 @@ Distribution metrics
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.linalg import solve_triangular
@@ -30,6 +32,11 @@ __all__ = [
     "euclidean",
     "mahalanobis",
     "cca",
+    "CanonicalWeights",
+    "fit_canonical_weights",
+    "fit_motion_cca",
+    "fixed_cca",
+    "jerk_per_frame",
     "mean_jerk",
     "angular_speed",
     "velocity_hellinger",
@@ -213,7 +220,114 @@ def cca(prosody, motion, motion_feature: str = "velocity", reg: float = 0.0,
     return rho if return_all else float(rho[0])
 
 
+@dataclass
+class CanonicalWeights:
+    """First canonical pair fitted once: project ``X @ a`` and ``Y @ b``.
+
+    Attributes
+    ----------
+    a : ndarray, shape (d_x,) ; b : ndarray, shape (d_y,)
+        Canonical weights (unit variance projections on the fitting data).
+    mean_x, mean_y : ndarray
+        Means of the fitting data.
+    rho : float
+        First canonical correlation on the fitting data (in-sample).
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    mean_x: np.ndarray
+    mean_y: np.ndarray
+    rho: float
+
+    def score(self, X, Y) -> float:
+        """Pearson correlation of ``X @ a`` and ``Y @ b`` (the weights stay fixed)."""
+        u = (np.asarray(X, dtype=float) - self.mean_x) @ self.a
+        v = (np.asarray(Y, dtype=float) - self.mean_y) @ self.b
+        u, v = u - u.mean(), v - v.mean()
+        d = np.sqrt((u @ u) * (v @ v))
+        return float(u @ v / d) if d > 0 else 0.0
+
+
+def fit_canonical_weights(X, Y, reg: float = 1e-3, rtol: float = 1e-10) -> CanonicalWeights:
+    """Weights of the first canonical correlation of X (n, d_x) and Y (n, d_y).
+
+    Same estimator as :func:`cca` (ridge ``reg · tr(C)/dim · I`` on each covariance, degenerate
+    directions dropped), returning the weights so that other data can be scored with them.
+    A degenerate side (no variance) gives zero weights and ``rho = 0``.
+    """
+    X, Y = _one(X, "X", min_frames=3), _one(Y, "Y", min_frames=3)
+    if X.shape[0] != Y.shape[0]:
+        raise ParameterError(f"X has {X.shape[0]} rows but Y has {Y.shape[0]}")
+    if not reg >= 0:
+        raise ParameterError(f"reg={reg!r} must be >= 0")
+    mx, my = X.mean(axis=0), Y.mean(axis=0)
+    Xc, Yc = X - mx, Y - my
+    Wx, Wy = _whitener(Xc, X, rtol, reg), _whitener(Yc, Y, rtol, reg)
+    if Wx.shape[1] == 0 or Wy.shape[1] == 0:
+        return CanonicalWeights(np.zeros(X.shape[1]), np.zeros(Y.shape[1]), mx, my, 0.0)
+    M = (Xc @ Wx).T @ (Yc @ Wy) / X.shape[0]
+    U, sv, Vt = np.linalg.svd(M)
+    return CanonicalWeights(Wx @ U[:, 0], Wy @ Vt[0], mx, my, float(np.clip(sv[0], 0, 1)))
+
+
+def _velocity_pairs(prosody, motion, active=None):
+    X0, Y0 = _one(prosody, "prosody"), _one(motion, "motion")
+    if X0.shape[0] != Y0.shape[0]:
+        raise ParameterError(f"prosody has {X0.shape[0]} frames but motion has {Y0.shape[0]}; "
+                             "resample prosody to the gesture rate (30 fps) and trim both")
+    m = np.ones(X0.shape[0], bool) if active is None else np.asarray(active, bool)
+    if m.shape != (X0.shape[0],):
+        raise ParameterError(f"active has shape {m.shape}, expected ({X0.shape[0]},)")
+    return X0[1:], np.diff(Y0, axis=0), m[1:]
+
+
+def fit_motion_cca(prosody: list, motion: list, active: list | None = None,
+                   reg: float = 1e-3) -> CanonicalWeights:
+    """Fixed CCA weights for Table 1, fitted once on the training split's *true* motion.
+
+    Parameters
+    ----------
+    prosody : list of ndarray, shape (n_frames_r, 3)
+        f^p of each training recording at 30 fps.
+    motion : list of ndarray, shape (n_frames_r, 3), degrees
+        The training recordings' true angles; paired as in :func:`cca` (angular velocity
+        ``θ_k − θ_{k−1}`` with prosody frame k).
+    active : list of ndarray (n_frames_r,) bool, optional
+        Active-utterance masks at 30 fps: only active frames are used (the N(0, 1) gap fill of
+        §2.2 carries no information about the speech, and a system that follows it must not
+        score).
+    """
+    active = [None] * len(prosody) if active is None else active
+    triples = [_velocity_pairs(p, m, a) for p, m, a in zip(prosody, motion, active)]
+    if not triples:
+        raise ParameterError("fit_motion_cca needs at least one training recording")
+    X = np.concatenate([x[m] for x, _, m in triples])
+    Y = np.concatenate([y[m] for _, y, m in triples])
+    return fit_canonical_weights(X, Y, reg=reg)
+
+
+def fixed_cca(weights: CanonicalWeights, prosody, motion, active=None) -> float:
+    """Correlation of prosody and motion under weights fitted elsewhere (:func:`fit_motion_cca`).
+
+    Unlike :func:`cca` the projection is not re-optimised for the motion being scored, so a
+    system cannot raise its score by following whatever direction of the prosody it happens
+    to track; compare a system's value with the original motion's (the gap ``|cca − cca_orig|``
+    is what Table 1 ranks). Active frames only. Can be negative. A frozen head scores 0.
+    """
+    X, Y, m = _velocity_pairs(prosody, motion, active)
+    if m.sum() < 3:
+        raise ParameterError("fixed_cca needs at least 3 active frames")
+    return weights.score(X[m], Y[m])
+
+
 # ---------------------------------------------------------------------------- jerk and speed
+
+
+def jerk_per_frame(angles, fps: float = 30.0) -> np.ndarray:
+    """``‖Δ³θ_k‖₂ · fps³`` for k = 0..n−4 (deg/s³); :func:`mean_jerk` is its mean."""
+    a = _one(angles, "angles", min_frames=4)
+    return np.linalg.norm(np.diff(a, n=3, axis=0), axis=1) * _fps(fps) ** 3
 
 
 def mean_jerk(angles, fps: float = 30.0) -> float:

@@ -1,0 +1,387 @@
+"""Does prosody drive this head? Coupling diagnostics between the speech and the head motion.
+
+Stage II (§3.2) can only learn a gesture–prosody relation that is in the data. These
+diagnostics measure it *before* Stage II, from the Stage-I labels and the features alone (they
+never look inside a model), each against a circular-shift null that keeps every statistic of
+both streams and breaks only their timing.
+
+Label coupling (:func:`label_coupling`)
+    Frame-aligned mutual information I(ℓ^g; ℓ^p) in nats, plug-in estimate from the joint label
+    counts at 30 fps: ``I = Σ_ij p_ij log(p_ij / (p_i· p_·j))``. The null statistic is the same
+    MI with the prosody labels circularly shifted by ``s`` frames, ``s`` drawn uniformly from
+    ``[min_shift_s, T − min_shift_s]`` (default 2 s: longer than a gesture, so a shift breaks
+    the alignment of every gesture with its own speech), ``n_shifts`` draws (default 500 ≥ 200),
+    seeded. ``p_value = (1 + #{null ≥ mi}) / (1 + n_shifts)`` (one-sided, never 0).
+    Pooled over recordings, the joint counts of all recordings are summed at the same shift in
+    frames (shift taken modulo each recording's length). The plug-in MI is biased upwards by
+    about ``(K_g − 1)(K_p − 1) / (2T)`` nats; the shift null has the same bias, so the test is
+    fair and ``mi − null_mean`` is the bias-corrected excess.
+Lag profile
+    The MI at lags −1 s..+1 s: ``mi[lag]`` pairs gesture frame t with prosody frame t − lag, so a
+    positive lag means *gestures follow speech*. Computed circularly (the ≤ 1 s that wraps
+    round is a negligible share of a recording of minutes; with 10 s smoke recordings up to
+    10 %). ``best_lag_s`` maximises it; its significance is tested against the null of the
+    maximum over the same window of lags around each null shift (``max_null_q95``,
+    ``max_p_value``), so the look-elsewhere effect of choosing the lag is paid for.
+    All shifts are computed at once: the joint counts at every circular shift are the circular
+    cross-correlations of the label indicator sequences (FFT, O(K_g K_p T log T)).
+Continuous coupling (:func:`continuous_coupling`)
+    First canonical correlation between windowed prosody and gesture features, with weights
+    fitted once on the training recordings and scored on the test recordings (so the value is
+    an out-of-sample correlation, not the optimistic in-sample ρ₁). Choices (the issue is
+    silent): prosody f^p is brought to 30 fps; per frame t, ``X_t`` = mean and standard
+    deviation of [P, ΔP, I] over the *active* frames of a centred window of ``window_s``
+    (default 0.5 s; gap frames, filled with N(0, 1) noise by §2.2, never enter); frames whose
+    own prosody is inactive, or whose window has fewer than 3 active frames, are dropped.
+    ``Y_t`` = the gesture features f^g (§2.1: angles and their first differences) plus the mean
+    angular speed per axis over the same window. Weights: ridge-regularised CCA
+    (:func:`analysis.evaluation.metrics.fit_canonical_weights`). The null shifts the test
+    recordings' prosody (features and active mask) circularly by ≥ ``min_shift_s`` and scores
+    again with the same weights (``n_shifts`` draws, seeded); one-sided p-value as above.
+
+What a non-significant result means: the speech and the head of this speaker are no more
+aligned than the same speech played at another time. Stage II can then only learn the
+marginal gesture statistics, and a prosody-driven system cannot be expected to beat its
+shifted-prosody control (:mod:`analysis.evaluation.systems`).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..features.gesture import gesture_features
+from ..features.prosody import to_gesture_rate
+from .metrics import fit_canonical_weights
+
+__all__ = ["mutual_information", "entropy", "shifted_counts", "label_coupling",
+           "continuous_coupling", "coupling_diagnostic"]
+
+
+# ---------------------------------------------------------------------------- plug-in MI
+
+
+def _labels(x, name: str) -> np.ndarray:
+    a = np.asarray(x)
+    if a.ndim != 1 or a.size == 0:
+        raise ParameterError(f"{name} must be a non-empty 1-D label stream, got shape {a.shape}")
+    if not np.issubdtype(a.dtype, np.integer):
+        if not np.all(np.isfinite(a)) or not np.all(a == np.round(a)):
+            raise ParameterError(f"{name} must hold integer labels")
+        a = a.astype(np.int64)
+    if a.min() < 0:
+        raise ParameterError(f"{name} has negative labels; labels are 0..K-1")
+    return a.astype(np.int64)
+
+
+def _mi_from_counts(counts: np.ndarray) -> np.ndarray:
+    """Plug-in MI (nats) of joint count tables ``counts[..., i, j]``."""
+    c = np.asarray(counts, dtype=np.float64)
+    n = c.sum(axis=(-2, -1), keepdims=True)
+    p = c / n
+    pi = p.sum(axis=-1, keepdims=True)
+    pj = p.sum(axis=-2, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(p > 0, p * np.log(p / (pi * pj)), 0.0)
+    return np.maximum(terms.sum(axis=(-2, -1)), 0.0)
+
+
+def entropy(labels) -> float:
+    """Plug-in entropy H(ℓ) in nats of a label stream."""
+    a = _labels(labels, "labels")
+    p = np.bincount(a) / a.size
+    p = p[p > 0]
+    return float(-(p * np.log(p)).sum())
+
+
+def mutual_information(a, b) -> float:
+    """Plug-in mutual information I(a; b) in nats of two equally long label streams.
+
+    >>> x = np.array([0, 1, 0, 1])
+    >>> round(mutual_information(x, x), 6) == round(np.log(2), 6)
+    True
+    """
+    a, b = _labels(a, "a"), _labels(b, "b")
+    if a.size != b.size:
+        raise ParameterError(f"label streams have {a.size} and {b.size} frames; bring both to "
+                             "the gesture rate (30 fps) and the same length")
+    c = np.zeros((a.max() + 1, b.max() + 1))
+    np.add.at(c, (a, b), 1)
+    return float(_mi_from_counts(c))
+
+
+def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.ndarray:
+    """Joint label counts at every circular shift.
+
+    Returns
+    -------
+    ndarray, shape (T, n_g, n_p)
+        ``out[s, i, j] = #{t : g_t = i, p_{(t − s) mod T} = j}`` (rounded FFT cross-correlations).
+    """
+    g, p = _labels(g, "gesture labels"), _labels(p, "prosody labels")
+    if g.size != p.size:
+        raise ParameterError(f"gesture labels have {g.size} frames but prosody labels {p.size}")
+    n_g = int(g.max() + 1 if n_g is None else n_g)
+    n_p = int(p.max() + 1 if n_p is None else n_p)
+    T = g.size
+    G = np.fft.rfft(np.eye(n_g)[g].T, axis=1)          # (n_g, F)
+    P = np.fft.rfft(np.eye(n_p)[p].T, axis=1)          # (n_p, F)
+    cc = np.fft.irfft(G[:, None, :] * np.conj(P[None, :, :]), n=T, axis=2)  # (n_g, n_p, T)
+    return np.rint(np.moveaxis(cc, 2, 0)).clip(min=0.0)
+
+
+def _null_shifts(n_frames_min: int, fps: float, n_shifts: int, min_shift_s: float,
+                 rng: np.random.Generator) -> np.ndarray:
+    lo = int(np.ceil(min_shift_s * fps))
+    hi = n_frames_min - lo
+    if hi < lo:
+        raise ParameterError(
+            f"min_shift_s={min_shift_s} needs recordings of at least {2 * min_shift_s:g} s; the "
+            f"shortest has {n_frames_min / fps:.1f} s: lower min_shift_s or use longer recordings")
+    return rng.integers(lo, hi + 1, size=n_shifts)
+
+
+def _summary(mi: float, null: np.ndarray) -> dict:
+    return {"mi": float(mi), "null_mean": float(null.mean()),
+            "null_q95": float(np.quantile(null, 0.95)),
+            "p_value": float((1 + np.sum(null >= mi - 1e-12)) / (1 + null.size)),
+            "null": null.round(8).tolist()}
+
+
+def _check_common(n_shifts, min_shift_s, fps):
+    if not isinstance(n_shifts, (int, np.integer)) or n_shifts < 200:
+        raise ParameterError(f"n_shifts={n_shifts!r}: the shift null needs at least 200 shifts")
+    if not min_shift_s > 0:
+        raise ParameterError(f"min_shift_s={min_shift_s!r} must be > 0 (seconds)")
+    if not fps > 0:
+        raise ParameterError(f"fps={fps!r} must be a positive frame rate")
+
+
+def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=None,
+                   fps: float = 30.0, n_shifts: int = 500, min_shift_s: float = 2.0,
+                   max_lag_s: float = 1.0, n_gesture: int | None = None,
+                   n_prosody: int | None = None, rng=None) -> dict:
+    """Mutual information of ℓ^g and ℓ^p per recording and pooled, with its shift null.
+
+    Parameters
+    ----------
+    gesture_labels, prosody_labels : list of ndarray, shape (n_frames_r,), int
+        Stage-I labels of each recording at the gesture rate (same length per recording).
+    ids : list of str, optional
+        Recording ids (default ``"0", "1", ...``).
+    fps : float
+        Frame rate of the label streams.
+    n_shifts : int, >= 200
+    min_shift_s : float
+        Smallest circular shift of the null, seconds.
+    max_lag_s : float
+        Half-width of the lag profile, seconds.
+    rng : np.random.Generator or int
+        Draws the null shifts (default ``default_rng(0)``).
+
+    Returns
+    -------
+    dict
+        ``per_recording[id]`` and ``pooled``, each ``{mi, null_mean, null_q95, p_value, null,
+        entropy_gesture, entropy_prosody, n_frames, lag_profile}``; ``lag_profile`` =
+        ``{lags_s, mi, best_lag_s, best_mi, max_null_q95, max_p_value}``; plus ``n_shifts``,
+        ``min_shift_s``, ``fps``, ``units: "nats"``.
+    """
+    _check_common(n_shifts, min_shift_s, fps)
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(
+        0 if rng is None else rng)
+    g_list = [_labels(g, f"gesture labels[{i}]") for i, g in enumerate(gesture_labels)]
+    p_list = [_labels(p, f"prosody labels[{i}]") for i, p in enumerate(prosody_labels)]
+    if not g_list or len(g_list) != len(p_list):
+        raise ParameterError(f"got {len(g_list)} gesture and {len(p_list)} prosody label streams; "
+                             "pass one of each per recording")
+    ids = [str(i) for i in range(len(g_list))] if ids is None else [str(i) for i in ids]
+    n_g = int(max(g.max() for g in g_list) + 1 if n_gesture is None else n_gesture)
+    n_p = int(max(p.max() for p in p_list) + 1 if n_prosody is None else n_prosody)
+    counts = [shifted_counts(g, p, n_g, n_p) for g, p in zip(g_list, p_list)]
+    T = np.array([g.size for g in g_list])
+    shifts = _null_shifts(int(T.min()), fps, n_shifts, min_shift_s, rng)
+    L = int(round(max_lag_s * fps))
+    lags = np.arange(-L, L + 1)
+
+    def one(count_fn, g_all, p_all, n_frames):
+        mi_all = lambda s: _mi_from_counts(count_fn(s))  # noqa: E731  (s: int array)
+        mi0 = float(mi_all(np.array([0]))[0])
+        null = mi_all(shifts)
+        prof = mi_all(lags)
+        # maximum over the lag window around every null shift: the null of choosing the lag
+        win = mi_all((shifts[:, None] + lags[None, :]).ravel()).reshape(shifts.size, lags.size)
+        max_null = win.max(axis=1)
+        best = int(np.argmax(prof))
+        out = _summary(mi0, null)
+        out.update(entropy_gesture=entropy(g_all), entropy_prosody=entropy(p_all),
+                   n_frames=int(n_frames),
+                   lag_profile={"lags_s": (lags / fps).round(6).tolist(),
+                                "mi": prof.round(8).tolist(),
+                                "best_lag_s": float(lags[best] / fps), "best_mi": float(prof[best]),
+                                "max_null_q95": float(np.quantile(max_null, 0.95)),
+                                "max_p_value": float((1 + np.sum(max_null >= prof[best] - 1e-12))
+                                                     / (1 + max_null.size))})
+        return out
+
+    per = {}
+    for rid, c, g, p in zip(ids, counts, g_list, p_list):
+        per[rid] = one(lambda s, c=c: c[np.mod(s, c.shape[0])], g, p, g.size)
+    pooled = one(lambda s: sum(c[np.mod(s, c.shape[0])] for c in counts),
+                 np.concatenate(g_list), np.concatenate(p_list), T.sum())
+    return {"per_recording": per, "pooled": pooled, "n_shifts": int(n_shifts),
+            "min_shift_s": float(min_shift_s), "fps": float(fps), "units": "nats"}
+
+
+# ---------------------------------------------------------------------------- continuous CCA
+
+
+def _window_mean(x: np.ndarray, w: np.ndarray, half: int) -> tuple[np.ndarray, np.ndarray]:
+    """Circular centred window sums of w·x and of w (w: weights (T,), x: (T, d))."""
+    T = x.shape[0]
+    k = np.zeros(T)
+    k[:half + 1] = 1.0
+    if half:
+        k[-half:] = 1.0
+    K = np.fft.rfft(k)
+    sw = np.fft.irfft(np.fft.rfft(w) * K, n=T)
+    sx = np.fft.irfft(np.fft.rfft(x * w[:, None], axis=0) * K[:, None], n=T, axis=0)
+    return sx, sw
+
+
+def _prosody_windows(pros30: np.ndarray, active30: np.ndarray, half: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """X_t = [mean, std] of prosody over the active frames of the window; valid-frame mask."""
+    a = active30.astype(np.float64)
+    s1, n = _window_mean(pros30, a, half)
+    s2, _ = _window_mean(pros30 ** 2, a, half)
+    n = np.rint(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean = s1 / n[:, None]
+        var = np.maximum(s2 / n[:, None] - mean ** 2, 0.0)
+    valid = active30 & (n >= 3)
+    X = np.concatenate([mean, np.sqrt(var)], axis=1)
+    X[~valid] = 0.0
+    return X, valid
+
+
+def _gesture_windows(angles: np.ndarray, half: int, fps: float) -> np.ndarray:
+    f = gesture_features(angles)
+    speed = np.abs(f[:, 3:]) * fps
+    s, n = _window_mean(speed, np.ones(speed.shape[0]), half)
+    return np.concatenate([f, s / n[:, None]], axis=1)
+
+
+def _to30(features100, active100, n_frames, prosody_rate, fps):
+    pros = to_gesture_rate(np.asarray(features100, dtype=np.float64), n_frames=n_frames,
+                           src_rate=prosody_rate, dst_rate=fps, kind="features")
+    act = to_gesture_rate(np.asarray(active100, dtype=bool), n_frames=n_frames,
+                          src_rate=prosody_rate, dst_rate=fps, kind="labels").astype(bool)
+    return pros, act
+
+
+def _corr(u, v) -> float:
+    u, v = u - u.mean(), v - v.mean()
+    d = np.sqrt((u @ u) * (v @ v))
+    return float(u @ v / d) if d > 0 else 0.0
+
+
+def continuous_coupling(train: Sequence, test: Sequence, *, fps: float = 30.0,
+                        prosody_rate: float = 100.0, window_s: float = 0.5, reg: float = 1e-3,
+                        n_shifts: int = 500, min_shift_s: float = 2.0, rng=None) -> dict:
+    """Out-of-sample first canonical correlation of windowed prosody and gesture features.
+
+    Parameters
+    ----------
+    train, test : list of (angles, prosody, active)
+        ``angles`` (n_frames, 3) degrees at ``fps``; ``prosody`` f^p (n, 3) at ``prosody_rate``;
+        ``active`` (n,) bool, the active-utterance mask of §2.2.
+    window_s : float
+        Window length (centred) in seconds.
+    reg : float
+        Ridge of the canonical weights (:func:`fit_canonical_weights`).
+
+    Returns
+    -------
+    dict
+        ``{rho_train, rho_test, null_mean, null_q95, p_value, null, per_recording: {i: rho},
+        n_train_frames, n_test_frames, window_s}``.
+    """
+    _check_common(n_shifts, min_shift_s, fps)
+    if not window_s > 0:
+        raise ParameterError(f"window_s={window_s!r} must be > 0 seconds")
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(
+        0 if rng is None else rng)
+    half = max(1, int(round(window_s * fps / 2)))
+
+    def prep(items, what):
+        out = []
+        for i, (ang, pros, act) in enumerate(items):
+            ang = np.asarray(ang, dtype=np.float64)
+            p30, a30 = _to30(pros, act, ang.shape[0], prosody_rate, fps)
+            X, valid = _prosody_windows(p30, a30, half)
+            if not valid.any():
+                raise ParameterError(f"{what} recording {i} has no active prosody frames")
+            out.append((X, valid, _gesture_windows(ang, half, fps)))
+        if not out:
+            raise ParameterError(f"continuous_coupling needs at least one {what} recording")
+        return out
+
+    tr, te = prep(train, "train"), prep(test, "test")
+    Xtr = np.concatenate([X[v] for X, v, _ in tr])
+    Ytr = np.concatenate([Y[v] for _, v, Y in tr])
+    w = fit_canonical_weights(Xtr, Ytr, reg=reg)
+    v_all = np.concatenate([Y for _, _, Y in te]) @ w.b   # gesture projection is fixed
+    u_parts = [X @ w.a for X, _, _ in te]
+    valid_parts = [v for _, v, _ in te]
+    u_all, valid_all = np.concatenate(u_parts), np.concatenate(valid_parts)
+    rho_test = _corr(u_all[valid_all], v_all[valid_all])
+    per, off = {}, 0
+    for i, (u, m) in enumerate(zip(u_parts, valid_parts)):
+        per[str(i)] = _corr(u[m], v_all[off:off + u.size][m])
+        off += u.size
+    T_min = min(u.size for u in u_parts)
+    shifts = _null_shifts(T_min, fps, n_shifts, min_shift_s, rng)
+    null = np.empty(shifts.size)
+    for k, s in enumerate(shifts):
+        u = np.concatenate([np.roll(u_, s) for u_ in u_parts])
+        m = np.concatenate([np.roll(m_, s) for m_ in valid_parts])
+        null[k] = _corr(u[m], v_all[m])
+    out = _summary(rho_test, null)
+    out["rho_test"] = out.pop("mi")
+    out.update(rho_train=float(w.rho), per_recording=per, n_train_frames=int(Xtr.shape[0]),
+               n_test_frames=int(valid_all.sum()), window_s=float(window_s))
+    return out
+
+
+def coupling_diagnostic(train: Sequence, test: Sequence, *, fps: float = 30.0,
+                        prosody_rate: float = 100.0, n_shifts: int = 500,
+                        min_shift_s: float = 2.0, seed: int = 0, n_gesture=None,
+                        n_prosody=None) -> dict:
+    """Everything of this module for ``metrics.json["coupling"]``.
+
+    Parameters
+    ----------
+    train, test : list of dict
+        Each ``{"id", "gesture_labels", "prosody_labels", "angles", "prosody", "active"}`` (labels
+        at ``fps``; the features as in :func:`continuous_coupling`).
+
+    Returns
+    -------
+    dict
+        ``{"labels": label_coupling(train), "continuous": continuous_coupling(train → test)}``.
+        The label MI is computed on the training split (what Stage II learns from).
+    """
+    ss = np.random.SeedSequence([int(seed), 8])
+    r1, r2 = (np.random.default_rng(s) for s in ss.spawn(2))
+    lab = label_coupling([r["gesture_labels"] for r in train], [r["prosody_labels"] for r in train],
+                         ids=[r["id"] for r in train], fps=fps, n_shifts=n_shifts,
+                         min_shift_s=min_shift_s, n_gesture=n_gesture, n_prosody=n_prosody, rng=r1)
+    cont = continuous_coupling([(r["angles"], r["prosody"], r["active"]) for r in train],
+                               [(r["angles"], r["prosody"], r["active"]) for r in test], fps=fps,
+                               prosody_rate=prosody_rate, n_shifts=n_shifts,
+                               min_shift_s=min_shift_s, rng=r2)
+    cont["per_recording"] = {r["id"]: v for r, v in zip(test, cont["per_recording"].values())}
+    return {"labels": lab, "continuous": cont}

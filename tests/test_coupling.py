@@ -1,0 +1,171 @@
+"""Coupling diagnostics (issue 8 item 1) and the block bootstrap (item 3), against oracles:
+closed-form entropies, brute-force shifted counts, planted lags and planted coupling, and the
+coverage of the bootstrap interval on series with a known mean difference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.errors import ParameterError
+from analysis.evaluation.coupling import (continuous_coupling, entropy, label_coupling,
+                                          mutual_information, shifted_counts)
+from analysis.evaluation.metrics import fit_canonical_weights, fit_motion_cca, fixed_cca
+from analysis.evaluation.stats import difference_summary, moving_block_bootstrap
+
+
+def markov_labels(n, k, stay, rng):
+    """Label stream with runs (serially correlated, like Stage-I labels)."""
+    out = np.empty(n, dtype=np.int64)
+    out[0] = rng.integers(k)
+    for t in range(1, n):
+        out[t] = out[t - 1] if rng.random() < stay else rng.integers(k)
+    return out
+
+
+def test_mi_of_identical_streams_is_the_entropy():
+    x = np.array([0] * 5 + [1] * 3 + [2] * 2)
+    h = -(0.5 * np.log(0.5) + 0.3 * np.log(0.3) + 0.2 * np.log(0.2))
+    assert entropy(x) == pytest.approx(h, abs=1e-12)
+    assert mutual_information(x, x) == pytest.approx(h, abs=1e-12)
+    # a relabelling is still a bijection: same MI
+    assert mutual_information(x, (x + 1) % 3) == pytest.approx(h, abs=1e-12)
+    # independent by construction (product table): exactly 0
+    a = np.repeat([0, 1], 6)
+    b = np.tile([0, 1, 1], 4)
+    assert mutual_information(a, b) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_shifted_counts_match_brute_force(rng):
+    g, p = rng.integers(0, 3, 37), rng.integers(0, 4, 37)
+    c = shifted_counts(g, p, 3, 4)
+    for s in (0, 1, 5, 36):
+        brute = np.zeros((3, 4))
+        for t in range(37):
+            brute[g[t], p[(t - s) % 37]] += 1
+        np.testing.assert_array_equal(c[s], brute)
+
+
+def test_independent_streams_sit_in_their_null():
+    pvals, excess = [], []
+    for seed in range(8):
+        r = np.random.default_rng(seed)
+        gs = [markov_labels(1800, 5, 0.95, r) for _ in range(2)]
+        ps = [markov_labels(1800, 5, 0.9, r) for _ in range(2)]
+        res = label_coupling(gs, ps, n_shifts=200, rng=seed)
+        pvals.append(res["pooled"]["p_value"])
+        excess.append(res["pooled"]["mi"] - res["pooled"]["null_mean"])
+    assert sum(p > 0.05 for p in pvals) >= 6, pvals
+    assert abs(np.mean(excess)) < 0.01
+
+
+def test_planted_lag_is_recovered_and_significant(rng):
+    g = markov_labels(3000, 5, 0.93, rng)
+    lag = 9  # gestures follow speech by 0.3 s: p_{t - 9} determines g_t
+    p = np.roll(g, -lag)
+    noisy = rng.random(p.size) < 0.4
+    p[noisy] = rng.integers(0, 5, noisy.sum())
+    res = label_coupling([g], [p], ids=["a"], n_shifts=300, rng=1)
+    prof = res["per_recording"]["a"]["lag_profile"]
+    assert prof["best_lag_s"] == pytest.approx(0.3)
+    assert prof["max_p_value"] < 0.01 and prof["best_mi"] > prof["max_null_q95"]
+    assert res["pooled"]["lag_profile"]["best_lag_s"] == pytest.approx(0.3)
+    # the lag-0 MI is the plain MI
+    assert res["per_recording"]["a"]["mi"] == pytest.approx(mutual_information(g, p), abs=1e-12)
+
+
+def test_label_coupling_is_seeded_and_checks_input(rng):
+    g, p = markov_labels(900, 4, 0.9, rng), markov_labels(900, 4, 0.9, rng)
+    a, b = label_coupling([g], [p], rng=3), label_coupling([g], [p], rng=3)
+    assert a == b
+    with pytest.raises(ParameterError, match="at least 200"):
+        label_coupling([g], [p], n_shifts=50)
+    with pytest.raises(ParameterError, match="min_shift_s"):
+        label_coupling([g[:90]], [p[:90]])
+    with pytest.raises(ParameterError, match="frames"):
+        label_coupling([g], [p[:-1]])
+
+
+def _coupled_recording(n, rng, coupled=True, fps=30.0):
+    """Prosody at 100 Hz with gaps; head pitch follows intensity (delayed) when coupled."""
+    n100 = int(n * 100 / fps)
+    base = np.convolve(rng.standard_normal(n100 + 200), np.ones(25) / 5, "same")[:n100]
+    feats = np.stack([base, np.gradient(base), np.roll(base, 7)], axis=1)
+    active = np.convolve(rng.random(n100) < 0.02, np.ones(120), "same") == 0
+    feats[~active] = rng.standard_normal(((~active).sum(), 3))
+    drive = np.interp(np.arange(n) * 100 / fps, np.arange(n100), np.where(active, base, 0.0))
+    if not coupled:
+        drive = np.roll(drive, n // 2)
+    pitch = np.cumsum(drive) * 0.5
+    pitch -= np.convolve(pitch, np.ones(31) / 31, "same")
+    angles = np.stack([pitch, 0.3 * rng.standard_normal(n), 0.3 * rng.standard_normal(n)], 1)
+    return angles, feats, active
+
+
+def test_continuous_coupling_detects_planted_and_not_shifted():
+    r = np.random.default_rng(0)
+    train = [_coupled_recording(1800, r) for _ in range(2)]
+    test = [_coupled_recording(1800, r)]
+    res = continuous_coupling(train, test, n_shifts=200, rng=0)
+    assert res["p_value"] < 0.01 and res["rho_test"] > res["null_q95"]
+    ind = continuous_coupling(train, [_coupled_recording(1800, r, coupled=False)],
+                              n_shifts=200, rng=0)
+    assert ind["rho_test"] < res["rho_test"] and ind["p_value"] > 0.01
+
+
+def test_fixed_cca_cannot_be_gamed(rng):
+    """Weights fitted on the true motion: a motion following a prosody direction the real head
+    ignores scores ~0, while plain CCA (re-fitted per motion) rewards it."""
+    from analysis.evaluation.metrics import cca
+    n = 3000
+    pros = rng.standard_normal((n, 3))
+    true = np.cumsum(np.stack([pros[:, 0], rng.standard_normal(n), rng.standard_normal(n)], 1), 0)
+    gamed = np.cumsum(np.stack([pros[:, 2] * 3, np.zeros(n), np.zeros(n)], 1), 0)
+    w = fit_motion_cca([pros[:2000]], [true[:2000]])
+    assert fixed_cca(w, pros[2000:], true[2000:]) > 0.5
+    assert abs(fixed_cca(w, pros[2000:], gamed[2000:])) < 0.1
+    assert cca(pros[2000:], gamed[2000:]) > 0.9
+    # active mask: frames outside are ignored (gap noise cannot score)
+    act = np.ones(n, bool)
+    act[::2] = False
+    assert np.isfinite(fixed_cca(w, pros, true, act))
+    # the weights maximise correlation on the fit data: equal to the plain first canonical corr.
+    X, Y = rng.standard_normal((500, 3)), rng.standard_normal((500, 2))
+    Y[:, 0] += X[:, 1]
+    cw = fit_canonical_weights(X, Y, reg=0.0)
+    assert cw.score(X, Y) == pytest.approx(cw.rho, abs=1e-9)
+    np.testing.assert_allclose(cw.rho, cca(X, Y, motion_feature="angles"), atol=1e-9)
+
+
+def test_block_bootstrap_interval_covers_the_true_difference_at_its_nominal_rate():
+    """AR(1) recordings (φ = 0.9, like smoothed motion errors) shared by every draw plus
+    independent draw noise, true mean difference 0.3, two recordings of 100 s (40 blocks of 5 s):
+    the 95 % interval covers 0.3 in about 95 % of 200 replications (binomial sd ≈ 1.5 %)."""
+    from scipy.signal import lfilter
+    rng = np.random.default_rng(2024)
+    mu, phi, n, D = 0.3, 0.9, 6000, 5
+    covered = 0
+    for _ in range(200):
+        x = lfilter([1.0], [1.0, -phi], rng.standard_normal(n + 200))[200:] * np.sqrt(1 - phi ** 2)
+        d = mu + x[None, :] + 0.5 * rng.standard_normal((D, n))
+        point, reps = moving_block_bootstrap([d[:, :3000, None], d[:, 3000:, None]], block=150,
+                                             n_boot=400, rng=rng)
+        s = difference_summary(point[0], reps[:, 0])
+        covered += s["ci_low"] <= mu <= s["ci_high"]
+    assert 0.90 <= covered / 200 <= 0.99, covered
+
+
+def test_block_bootstrap_point_and_checks(rng):
+    a = [rng.standard_normal((3, 400, 2)), rng.standard_normal((3, 200, 2))]
+    point, reps = moving_block_bootstrap(a, block=50, n_boot=200, rng=0)
+    np.testing.assert_allclose(point, np.concatenate([x.reshape(-1, 2) for x in a]).mean(0))
+    again = moving_block_bootstrap(a, block=50, n_boot=200, rng=0)[1]
+    np.testing.assert_array_equal(reps, again)
+    # a constant series has no spread; its p-value for a non-zero mean is tiny
+    s = difference_summary(*[v[0] for v in moving_block_bootstrap(
+        [np.ones((2, 300, 1))], block=30, n_boot=200, rng=0)][:1], reps=np.ones(200))
+    assert s["ci_low"] == s["ci_high"] == 1.0 and s["p_value"] < 0.01
+    with pytest.raises(ParameterError, match="n_boot"):
+        moving_block_bootstrap(a, n_boot=10)
+    with pytest.raises(ParameterError, match="shape"):
+        moving_block_bootstrap([a[0], rng.standard_normal((2, 100, 2))], n_boot=100)
