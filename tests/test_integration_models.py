@@ -10,10 +10,10 @@ import pytest
 from analysis import stages
 from analysis.corpus.demo import build_demo_corpus
 from analysis.corpus.manifest import load_manifest
-from analysis.errors import ModelError, ParameterError
+from analysis.errors import AnalysisWarning, ModelError, ParameterError
 from analysis.evaluation.recovery import matched_agreement
-from analysis.evaluation.systems import (SYSTEMS, HeldOutRecording, evaluate_systems,
-                                         format_table1)
+from analysis.evaluation.systems import (METRICS, SYSTEMS, HeldOutRecording,
+                                         evaluate_systems, format_table1)
 from analysis.export import read_bvh
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import extract_prosody
@@ -119,31 +119,75 @@ def test_random_labels_follow_training_durations(trained):
     np.testing.assert_array_equal(lab, [0] * 3 + [1] * 5 + [0] * 3 + [1] * 5 + [0] * 3 + [1])
 
 
+def _held_out(trained, recs):
+    return [HeldOutRecording(r.id, trained["angles"][r.id], trained["prosody"][r.id].features,
+                             active=trained["prosody"][r.id].active) for r in recs]
+
+
 def test_evaluate_systems_schema_and_controls(trained):
     b, corpus = trained["bundle"], trained["corpus"]
-    tests = [HeldOutRecording(r.id, trained["angles"][r.id], trained["prosody"][r.id].features)
-             for r in corpus.test]
-    res = evaluate_systems(b, tests, n_draws=2, seed=0)
+    tests, train = _held_out(trained, corpus.test), _held_out(trained, corpus.train)
+    with pytest.warns(AnalysisWarning, match="shifted controls"):
+        res = evaluate_systems(b, tests, train=train, n_draws=2, seed=0, n_boot=200,
+                               keep_motions=True)
     assert set(res["systems"]) == set(SYSTEMS)
     for s, metrics in res["systems"].items():
-        assert set(metrics) == {"euclidean", "mahalanobis", "cca", "jerk", "velocity_hellinger",
-                                "frechet"}
+        assert set(metrics) == set(METRICS)
         assert all(np.isfinite(v["mean"]) and v["std"] >= 0 for v in metrics.values())
     mp = res["systems"]["mean_pose"]
     assert mp["euclidean"]["std"] == 0 and mp["jerk"]["mean"] == 0 and mp["cca"]["mean"] == 0
-    again = evaluate_systems(b, tests, n_draws=2, seed=0)
+    # the gap is |cca − cca_original| with the original scored under the same fixed weights
+    assert mp["cca_gap"]["mean"] == pytest.approx(abs(res["reference"]["original"]["cca"]))
+    # ε_e of mean_pose, computed independently
+    rec = corpus.test[0]
+    want = np.linalg.norm(trained["angles"][rec.id] - np.asarray(b.mean_pose), axis=1).mean()
+    assert mp["euclidean"]["mean"] == pytest.approx(want)
+    # the difference table's point estimate equals the difference of the Table 1 means
+    d = res["differences"]["mean_pose"]["euclidean"]
+    assert d["mean"] == pytest.approx(res["systems"]["joint_hmm"]["euclidean"]["mean"] - want)
+    assert d["ci_low"] <= d["mean"] <= d["ci_high"] and 0 < d["p_value"] <= 1
+    assert set(res["differences"]) == set(SYSTEMS) - {"joint_hmm"}
+    assert set(res["differences_vs_shifted"]) == {"joint_hmm", "iohmm"}
+    # the smoothed original is far smoother than the raw (noisy) one
+    assert res["reference"]["original"]["jerk_smoothed"] < res["reference"]["original"]["jerk"]
+    with pytest.warns(AnalysisWarning):
+        again = evaluate_systems(b, tests, train=train, n_draws=2, seed=0, n_boot=200)
+    res.pop("motions")
     assert json.dumps(res, sort_keys=True) == json.dumps(again, sort_keys=True)
     table = format_table1(res, corpus.name)
-    assert "12.518" in table and "mean_pose" in table and "oracle_labels" in table
+    assert f"{res['systems']['joint_hmm']['euclidean']['mean']:.3f}" in table
+    assert "shifted_prosody" in table and "iohmm_shifted" in table
+
+
+def test_table1_motion_is_the_motion_notebook_04_exports(trained):
+    """Draw 0 of joint_hmm for test recording 0 is synthesize(audio, rng=default_rng([seed, 0])):
+    the gap noise is redrawn per draw exactly as extract_prosody draws it."""
+    b, corpus = trained["bundle"], trained["corpus"]
+    tests, train = _held_out(trained, corpus.test), _held_out(trained, corpus.train)
+    with pytest.warns(AnalysisWarning):
+        res = evaluate_systems(b, tests, train=train, n_draws=2, seed=7, n_boot=200,
+                               systems=("joint_hmm", "random_labels"), keep_motions=True)
+    rec = corpus.test[0]
+    exported = synthesize(rec.audio_path, b, rng=np.random.default_rng([7, 0]))
+    np.testing.assert_array_equal(res["motions"]["joint_hmm"][rec.id][0], exported.angles)
+    exported_random = synthesize(rec.audio_path, b, rng=np.random.default_rng([7, 0]),
+                                 system="random_labels")
+    np.testing.assert_array_equal(res["motions"]["random_labels"][rec.id][0],
+                                  exported_random.angles)
+    # a new gap fill per draw: draws differ
+    assert not np.allclose(res["motions"]["joint_hmm"][rec.id][0],
+                           res["motions"]["joint_hmm"][rec.id][1])
 
 
 def test_evaluate_systems_bad_input(trained):
+    train = _held_out(trained, trained["corpus"].train)
     with pytest.raises(ParameterError, match="no test recordings"):
-        evaluate_systems(trained["bundle"], [], n_draws=1)
-    rec = trained["corpus"].test[0]
-    t = [HeldOutRecording(rec.id, trained["angles"][rec.id], trained["prosody"][rec.id].features)]
+        evaluate_systems(trained["bundle"], [], train=train, n_draws=1)
+    t = _held_out(trained, trained["corpus"].test)
     with pytest.raises(ParameterError, match="unknown systems"):
-        evaluate_systems(trained["bundle"], t, systems=("best",))
+        evaluate_systems(trained["bundle"], t, train=train, systems=("best",))
+    with pytest.raises(ParameterError, match="train= is empty"):
+        evaluate_systems(trained["bundle"], t, train=[])
 
 
 def test_head_motion_exports(trained, tmp_path):
@@ -153,3 +197,29 @@ def test_head_motion_exports(trained, tmp_path):
     angles, fps = read_bvh(tmp_path / "m.bvh")
     assert fps == pytest.approx(30.0) and angles.shape == m.angles.shape
     np.testing.assert_allclose(angles, m.angles, atol=1e-5)
+
+
+def test_registering_a_prosody_driven_system_adds_its_shifted_control(trained):
+    from analysis.evaluation import systems as S
+    b, corpus = trained["bundle"], trained["corpus"]
+    seen = []
+
+    def labels(inp):
+        seen.append(inp.shift_frames)
+        return inp.prosody_labels % b.lambda_g.n_branches
+
+    try:
+        S.register_system("echo", S.label_system(labels), prosody_driven=True)
+        assert S.REGISTRY["echo_shifted"].shifted_of == "echo"
+        with pytest.raises(ParameterError, match="already registered"):
+            S.register_system("echo", S.label_system(labels), prosody_driven=True)
+        with pytest.warns(AnalysisWarning):
+            res = evaluate_systems(b, _held_out(trained, corpus.test),
+                                   train=_held_out(trained, corpus.train), n_draws=2, n_boot=200,
+                                   systems=("joint_hmm", "echo", "echo_shifted"))
+        assert set(res["differences_vs_shifted"]) == {"joint_hmm", "echo"}
+        # the real system sees the real timing, its control a shift of 1/3..2/3 of 10 s
+        assert seen[0] == 0 and 333 <= seen[1] <= 667
+    finally:
+        S.REGISTRY.pop("echo", None)
+        S.REGISTRY.pop("echo_shifted", None)
