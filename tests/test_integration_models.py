@@ -217,7 +217,8 @@ def test_registering_a_prosody_driven_system_adds_its_shifted_control(trained):
             res = evaluate_systems(b, _held_out(trained, corpus.test),
                                    train=_held_out(trained, corpus.train), n_draws=2, n_boot=200,
                                    systems=("joint_hmm", "echo", "echo_shifted"))
-        assert set(res["differences_vs_shifted"]) == {"joint_hmm", "echo"}
+        assert set(res["differences_vs_shifted"]) == {"echo"}  # shifted_prosody not asked for
+        assert set(res["differences"]) == {"echo", "echo_shifted"}
         # the real system sees the real timing, its control a shift of 1/3..2/3 of 10 s
         assert seen[0] == 0 and 333 <= seen[1] <= 667
     finally:
