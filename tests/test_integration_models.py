@@ -224,3 +224,45 @@ def test_registering_a_prosody_driven_system_adds_its_shifted_control(trained):
     finally:
         S.REGISTRY.pop("echo", None)
         S.REGISTRY.pop("echo_shifted", None)
+
+
+def test_fold_splits_hold_every_recording_out_once():
+    from analysis.crossval import fold_splits
+    ids = [f"r{i}" for i in range(7)]
+    for folds in (2, 3, 7, -1):
+        splits = fold_splits(ids, folds, seed=3)
+        held = [i for _, te in splits for i in te]
+        assert sorted(held) == sorted(ids) and len(held) == len(ids)
+        for tr, te in splits:
+            assert set(tr).isdisjoint(te) and set(tr) | set(te) == set(ids) and tr
+    assert len(fold_splits(ids, -1)) == 7
+    assert fold_splits(ids, 0, train=["r0"], test=["r1"]) == [(["r0"], ["r1"])]
+    assert fold_splits(ids, 3, seed=1) == fold_splits(ids, 3, seed=1)
+    for bad in (1, 8, -2, True):
+        with pytest.raises(ParameterError, match="folds"):
+            fold_splits(ids, bad)
+
+
+def test_two_fold_cross_validation_trains_per_fold_and_pools(trained):
+    """Each fold's models are trained on its own recordings only: the held-out recording's
+    labels never reach Γ_gp; Table 1 pools all four recordings."""
+    from analysis.crossval import make_folds
+    from analysis.evaluation.systems import evaluate_folds
+    corpus = trained["corpus"]
+    recs = _held_out(trained, corpus.train + corpus.test)
+    quick = dict(n_init=1, max_iter=15)
+    folds = make_folds(recs, 2, stage1=quick, stage2=quick, seed=0)
+    assert len(folds) == 2 and all(len(f.train) == 2 and len(f.test) == 2 for f in folds)
+    # fold 0's mean pose is the mean of its own training angles
+    want = np.concatenate([r.angles for r in folds[0].train]).mean(0)
+    np.testing.assert_allclose(folds[0].models.mean_pose, want)
+    assert folds[0].models.mean_pose != folds[1].models.mean_pose
+    with pytest.warns(AnalysisWarning):
+        res = evaluate_folds(folds, n_draws=2, n_boot=200, systems=("joint_hmm", "mean_pose",
+                                                                    "shifted_prosody"))
+    assert sorted(res["test"]) == sorted(r.id for r in recs)
+    assert [f["test"] for f in res["per_fold"]] == [[r.id for r in f.test] for f in folds]
+    # pooled ε_e of mean_pose = frame-weighted mean of the per-fold values (equal lengths here)
+    per = [f["systems"]["mean_pose"]["euclidean"]["mean"] for f in res["per_fold"]]
+    assert res["systems"]["mean_pose"]["euclidean"]["mean"] == pytest.approx(np.mean(per))
+    assert set(res["differences_vs_shifted"]) == {"joint_hmm"}
