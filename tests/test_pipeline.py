@@ -40,8 +40,30 @@ def test_metrics_schema(smoke_runs):
         for metric in METRICS:
             entry = m["systems"][system][metric]
             assert set(entry) == {"mean", "std"} and np.isfinite(entry["mean"])
+    # computed values reach the table (not constants the code always prints)
     table = (smoke_runs / "runs" / "a" / "table1.md").read_text()
-    assert "12.518" in table and "random_labels" in table and "mean_pose" in table
+    for system in ("joint_hmm", "shifted_prosody", "mean_pose"):
+        assert f"{m['systems'][system]['euclidean']['mean']:.3f} ± " in table
+    d = m["differences"]["shifted_prosody"]["euclidean"]
+    assert f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]" in table
+    # the differences: joint_hmm − every other system, V − V_shifted
+    assert set(m["differences"]) == set(SYSTEMS) - {"joint_hmm"}
+    assert set(m["differences_vs_shifted"]) == {"joint_hmm", "iohmm"}
+    for block in (m["differences"], m["differences_vs_shifted"]):
+        for row in block.values():
+            for e in row.values():
+                assert e["ci_low"] <= e["ci_high"] and 0 < e["p_value"] <= 1
+    # joint_hmm − mean_pose = the difference of the two systems' Table 1 means
+    dm = m["differences"]["mean_pose"]["euclidean"]["mean"]
+    assert dm == pytest.approx(m["systems"]["joint_hmm"]["euclidean"]["mean"]
+                               - m["systems"]["mean_pose"]["euclidean"]["mean"])
+    # the coupling diagnostic of notebook 03
+    c = m["coupling"]["labels"]
+    assert set(c["per_recording"]) == {"story1", "story2", "story3"}
+    for r in (*c["per_recording"].values(), c["pooled"]):
+        assert len(r["null"]) == 500 and 0 < r["p_value"] <= 1
+        assert r["mi"] <= min(r["entropy_gesture"], r["entropy_prosody"]) + 1e-9
+    assert m["folds"] == 0 and len(m["per_fold"]) == 1
 
 
 def test_run_directory_contents(smoke_runs):
