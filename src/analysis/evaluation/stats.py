@@ -16,8 +16,12 @@ One bootstrap replicate
     independent synthesis draws); (2) each recording's time axis is rebuilt from
     ``round(T_r / block)`` blocks of ``block`` consecutive frames (default 150 = 5 s at 30 fps:
     longer than a gesture and than the serial correlation of the smoothed motion), with start
-    frames drawn uniformly from ``0..T_r − block`` (Künsch 1989's moving blocks); the same
-    blocks and draw weights are used for every column, so paired systems stay paired.
+    frames drawn uniformly from ``0..T_r − 1`` and blocks wrapping round the end of the
+    recording: the *circular* variant (Politis & Romano 1992) of Künsch's (1989) moving blocks,
+    chosen because every frame is then equally likely to be drawn (plain moving blocks
+    under-sample the first and last ``block`` frames, which biased the bootstrap mean of a
+    10 s smoke recording — two blocks — by more than the interval's width). The same blocks and
+    draw weights are used for every column, so paired systems stay paired.
     The replicate value is the column mean pooled over recordings, frames and draws.
 Statistic
     ``mean`` is the statistic on the full data; ``ci_low``/``ci_high`` the 2.5 % / 97.5 %
@@ -27,11 +31,11 @@ Statistic
     up to the percentile rounding.
 Coverage (measured)
     On AR(1) series (φ = 0.9) with a known mean, 5 draws, blocks of 150 frames, 200
-    replications, 400 bootstrap replicates: the 95 % interval covered the true mean in 90 % of
-    them at 3000 frames (20 blocks), 94 % at 6000 (40 blocks), 95.5 % at 12600 (84 blocks, one
-    7 min recording). With fewer than ~40 blocks (less than ~3 min of test speech) the interval
-    is somewhat too narrow, as moving-block intervals are known to be; the smoke corpus
-    (10 s, 2 blocks) gives intervals for the schema only.
+    replications, 400 bootstrap replicates: the 95 % interval covered the true mean in 92.5 %
+    of them at 3000 frames (20 blocks) and at 6000 (40 blocks), 94.5 % at 12600 (84 blocks,
+    one 7 min recording; binomial sd of these rates ≈ 1.5 %). Below ~40 blocks (~3 min of test
+    speech) the interval is slightly too narrow, as block-bootstrap intervals are known to be;
+    the smoke corpus (10 s, 2 blocks) gives intervals for the schema only.
 """
 
 from __future__ import annotations
@@ -95,13 +99,13 @@ def moving_block_bootstrap(series: Sequence[np.ndarray], *, block: int = 150, n_
         L = min(block, T)
         nb = max(1, int(round(T / L)))
         frames += nb * L
-        C = np.concatenate([np.zeros((D, 1, k)), np.cumsum(a, axis=1)], axis=1)
-        BS = (C[:, L:] - C[:, :-L])                       # (D, T − L + 1, k) block sums
-        starts = rng.integers(0, T - L + 1, size=(n_boot, nb))
+        wrapped = np.concatenate([a, a[:, :L - 1]], axis=1)   # circular blocks
+        C = np.concatenate([np.zeros((D, 1, k)), np.cumsum(wrapped, axis=1)], axis=1)
+        BS = (C[:, L:] - C[:, :-L])                       # (D, T, k) block sums, start 0..T−1
+        starts = rng.integers(0, T, size=(n_boot, nb))
         counts = sparse.csr_matrix((np.ones(n_boot * nb), (np.repeat(np.arange(n_boot), nb),
-                                                           starts.ravel())),
-                                   shape=(n_boot, T - L + 1))
-        R = counts @ BS.transpose(1, 0, 2).reshape(T - L + 1, D * k)  # (n_boot, D·k)
+                                                           starts.ravel())), shape=(n_boot, T))
+        R = counts @ BS.transpose(1, 0, 2).reshape(T, D * k)  # (n_boot, D·k)
         sums += np.einsum("bd,bdk->bk", w, np.asarray(R).reshape(n_boot, D, k))
     return point, sums / (D * frames)
 
