@@ -64,13 +64,44 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     bundle = stages.ModelBundle(
         lg, lp, gg, io, {}, 30.0, np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
         stages.label_statistics([lab[r.id][0] for r in corpus.train], 5))
+    held = {r.id: HeldOutRecording(r.id, ang[r.id], pf[r.id].features, pf[r.id].rate,
+                                   pf[r.id].active) for r in corpus.train + corpus.test}
+    train, tests = [held[r.id] for r in corpus.train], [held[r.id] for r in corpus.test]
     t0 = time.perf_counter()
-    tests = [HeldOutRecording(r.id, ang[r.id], pf[r.id].features) for r in corpus.test]
-    evaluate_systems(bundle, tests, n_draws=n_draws, seed=seed)
-    t[f"evaluation (5 systems × {n_draws} draws)"] = time.perf_counter() - t0
+    res = evaluate_systems(bundle, tests, train=train, n_draws=n_draws, seed=seed)
+    t[f"evaluation ({len(res['systems'])} systems × {n_draws} draws, with bootstrap)"] = (
+        time.perf_counter() - t0)
     t["total"] = sum(t.values())
+    t.update(coupling_and_bootstrap(bundle, lab, held, corpus, seed, n_draws))
     t["_bundle"] = bundle  # type: ignore[assignment]
     t["_prosody"] = pf     # type: ignore[assignment]
+    return t
+
+
+def coupling_and_bootstrap(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
+    """Issue 8's speed row: the coupling diagnostic (500 shifts) and the bootstrap of the paired
+    differences (1000 replicates, every system), timed apart from the synthesis they follow."""
+    from analysis.evaluation import systems as S
+    from analysis.evaluation.coupling import coupling_diagnostic
+
+    def inp(r):
+        h = held[r.id]
+        return {"id": r.id, "gesture_labels": lab[r.id][0], "prosody_labels": lab[r.id][1],
+                "angles": h.angles, "prosody": h.prosody, "active": h.active}
+
+    t = {}
+    t0 = time.perf_counter()
+    coupling_diagnostic([inp(r) for r in corpus.train], [inp(r) for r in corpus.test],
+                        n_shifts=500, seed=seed)
+    t["coupling diagnostic (500 shifts)"] = time.perf_counter() - t0
+    systems = S.system_names()
+    weights = S._weights([held[r.id] for r in corpus.train])
+    collected = [S._collect(bundle, held[r.id], i, weights, systems, n_draws, seed, "sample",
+                            10.0, False) for i, r in enumerate(corpus.test)]
+    t0 = time.perf_counter()
+    S.differences(collected, systems, n_boot=1000, seed=seed)
+    t["bootstrap of the paired differences (1000 replicates)"] = time.perf_counter() - t0
+    t["coupling diagnostic + bootstrap (issue 8 target < 5 s)"] = sum(t.values())
     return t
 
 

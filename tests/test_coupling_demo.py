@@ -1,0 +1,96 @@
+"""Issue 8's acceptance on a reduced demo speaker (planted coupling) and on mismatched pairs.
+
+Planted: the demo speaker's gestures follow its prosody, so the coupling diagnostic must find it
+(p < 0.01) and ``joint_hmm`` must beat ``shifted_prosody`` and ``random_labels`` on ε_e and ε_m
+with 95 % intervals that exclude 0. Mismatched: the same corpus with every pose paired with
+*another* recording's audio has no coupling by construction: the diagnostic must not find any
+(p > 0.05 for most pairings) and no difference against ``shifted_prosody`` may be significant.
+
+Size (measured on 2026-12-16, scripts as in this file): recordings of 40 s (3 train + 1 test),
+one EM start per model, 5 draws, about 12 s of CPU for the whole module. Planted, over demo
+seeds 0–7 at 40 s, all four intervals excluded 0 for 7 of 8 seeds (seed 5: the
+``joint_hmm − random_labels`` intervals reached 0); at 30 s for 4 of 5 seeds; at 60 s for 4 of 6
+(seeds 2 and 5 failed, again against ``random_labels``): the comparison with ``random_labels``
+is the fragile one, since it depends on how well one EM start recovers the planted gestures,
+and longer recordings do not remove that. Label MI p < 0.01 and continuous p < 0.01 on every
+planted run. Mismatched, 40 s, seeds 0–3 × 3 pairings: label-MI p > 0.05 in 12 of 12, no
+``joint_hmm − shifted_prosody`` interval on ε_e or ε_m excluded 0 (12 of 12); the continuous
+CCA's p was < 0.01 once (seed 3, pairing 1), so it is not asserted here.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from analysis import stages
+from analysis.corpus.demo import build_demo_corpus
+from analysis.corpus.manifest import load_manifest
+from analysis.crossval import train_bundle
+from analysis.evaluation.coupling import coupling_diagnostic
+from analysis.evaluation.systems import HeldOutRecording, evaluate_systems
+from analysis.features.gesture import gesture_features
+from analysis.features.prosody import extract_prosody
+
+DURATION_S, SEED = 40.0, 0
+QUICK = dict(n_init=1, max_iter=50)
+SYSTEMS = ("joint_hmm", "shifted_prosody", "random_labels")
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    root = tmp_path_factory.mktemp("demo40")
+    corpus = load_manifest(build_demo_corpus(seed=SEED, duration_s=DURATION_S, root=root / "c"))
+    recs = corpus.train + corpus.test
+    pf = [extract_prosody(r.audio_path, rng=np.random.default_rng([SEED, i]))
+          for i, r in enumerate(recs)]
+    return [r.id for r in recs], [r.load_pose()[0] for r in recs], pf
+
+
+def analyse(ids, angles, pf):
+    """Train on the first three recordings, diagnose and evaluate on the fourth."""
+    held = [HeldOutRecording(i, a, p.features, p.rate, p.active) for i, a, p in zip(ids, angles, pf)]
+    b = train_bundle({h.id: h.angles for h in held}, {h.id: h.prosody for h in held}, ids[:3],
+                     stage1=QUICK, stage2=dict(n_init=1, max_iter=100), seed=SEED)
+
+    def inp(h):
+        return {"id": h.id, "gesture_labels": b.lambda_g.branch_labels(gesture_features(h.angles)),
+                "prosody_labels": stages.prosody_labels_at_gesture_rate(
+                    b.lambda_p, h.prosody, h.angles.shape[0]),
+                "angles": h.angles, "prosody": h.prosody, "active": h.active}
+
+    coupling = coupling_diagnostic([inp(h) for h in held[:3]], [inp(h) for h in held[3:]],
+                                   n_shifts=300, seed=SEED)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = evaluate_systems(b, held[3:], train=held[:3], n_draws=5, seed=SEED,
+                               systems=SYSTEMS)
+    return coupling, res
+
+
+def test_planted_coupling_is_found_and_used(demo):
+    coupling, res = analyse(*demo)
+    assert coupling["labels"]["pooled"]["p_value"] < 0.01
+    assert coupling["labels"]["pooled"]["mi"] > coupling["labels"]["pooled"]["null_q95"]
+    assert coupling["continuous"]["p_value"] < 0.01
+    # the planted gesture boundaries lead or lag prosody by at most 0.1 s
+    assert abs(coupling["labels"]["pooled"]["lag_profile"]["best_lag_s"]) <= 0.2
+    for control in ("shifted_prosody", "random_labels"):
+        for metric in ("euclidean", "mahalanobis"):
+            d = res["differences"][control][metric]
+            assert d["ci_high"] < 0 and d["mean"] < 0, (control, metric, d)
+    d = res["differences_vs_shifted"]["joint_hmm"]["euclidean"]
+    assert d == res["differences"]["shifted_prosody"]["euclidean"]
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_mismatched_pairs_show_no_coupling(demo, k):
+    """Pose of recording i with the audio of recording i + k (mod 4)."""
+    ids, angles, pf = demo
+    coupling, res = analyse(ids, angles, pf[k:] + pf[:k])
+    assert coupling["labels"]["pooled"]["p_value"] > 0.05
+    for metric in ("euclidean", "mahalanobis"):
+        d = res["differences"]["shifted_prosody"][metric]
+        assert d["ci_low"] <= 0 <= d["ci_high"], (metric, d)
