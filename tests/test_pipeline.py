@@ -174,3 +174,30 @@ def test_failed_notebook_stops_the_run_and_keeps_it(smoke_runs, capsys):
     partial = out / "notebooks" / "02_stage1_patterns.ipynb"
     assert partial.is_file() and not (out / "notebooks" / "03_stage2_joint.ipynb").exists()
     assert (out / "features").is_dir()  # the notebooks before the failure wrote their results
+
+
+def test_notebook_05_leave_one_out(smoke_runs, tmp_path):
+    """folds=-1 on the smoke corpus: every recording with pose is held out once, by a fold whose
+    models never saw it; per-fold rows in metrics.json, Table 1 pooled over the folds."""
+    import shutil
+
+    from analysis.notebook_runner import execute_notebook
+
+    run = tmp_path / "loo"
+    shutil.copytree(smoke_runs / "runs" / "a", run)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ANALYSIS_DATA_DIR", str(smoke_runs / "data"))
+        execute_notebook("05_evaluation", run / "notebooks",
+                         {"manifest": "demo", "run_dir": str(run), "seed": 0, "smoke": True,
+                          "folds": -1, "n_draws": 2, "n_boot": 200}, progress_bar=False)
+    m = json.loads((run / "metrics.json").read_text())
+    ids = {"story1", "story2", "story3", "story4"}
+    assert m["folds"] == -1 and sorted(m["test"]) == sorted(ids)
+    assert [len(f["test"]) for f in m["per_fold"]] == [1, 1, 1, 1]
+    for f in m["per_fold"]:
+        assert set(f["train"]) == ids - set(f["test"])
+    # the pooled mean_pose ε_e is the mean of the folds' (equal-length recordings)
+    per = [f["systems"]["mean_pose"]["euclidean"]["mean"] for f in m["per_fold"]]
+    assert m["systems"]["mean_pose"]["euclidean"]["mean"] == pytest.approx(np.mean(per))
+    # each fold has its own mean pose: the folds' mean_pose errors differ
+    assert len({round(v, 9) for v in per}) == 4
