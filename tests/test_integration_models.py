@@ -13,7 +13,7 @@ from analysis.corpus.manifest import load_manifest
 from analysis.errors import AnalysisWarning, ModelError, ParameterError
 from analysis.evaluation.recovery import matched_agreement
 from analysis.evaluation.systems import (METRICS, SYSTEMS, HeldOutRecording,
-                                         evaluate_systems, format_table1)
+                                         evaluate_systems, format_table1, verdicts)
 from analysis.export import read_bvh
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import extract_prosody
@@ -157,6 +157,10 @@ def test_evaluate_systems_schema_and_controls(trained):
     table = format_table1(res, corpus.name)
     assert f"{res['systems']['joint_hmm']['euclidean']['mean']:.3f}" in table
     assert "shifted_prosody" in table and "iohmm_shifted" in table
+    # the sentence follows the interval: mean_pose's ε_e difference decides "beats"/"LOSES to"
+    d = res["differences"]["mean_pose"]["euclidean"]
+    word = "beats" if d["ci_high"] < 0 else "LOSES to" if d["ci_low"] > 0 else "does NOT beat"
+    assert f"joint_hmm {word}" in next(v for v in verdicts(res) if "mean_pose on ε_e" in v)
 
 
 def test_table1_motion_is_the_motion_notebook_04_exports(trained):

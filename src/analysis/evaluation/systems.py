@@ -90,7 +90,7 @@ from .stats import bootstrap_statistic, moving_block_bootstrap
 
 __all__ = ["System", "SystemInput", "REGISTRY", "SYSTEMS", "METRICS", "DIFFERENCE_METRICS",
            "register_system", "label_system", "system_names", "draw_rng", "redraw_gap_fill",
-           "HeldOutRecording", "Fold", "evaluate_systems", "evaluate_folds", "format_table1",
+           "HeldOutRecording", "Fold", "evaluate_systems", "evaluate_folds", "format_table1", "verdicts",
            "PAPER_TABLE1"]
 
 METRICS = ("euclidean", "mahalanobis", "cca", "cca_gap", "jerk", "velocity_hellinger", "frechet")
@@ -541,6 +541,28 @@ def _excludes_zero(d: dict) -> bool:
     return bool(np.isfinite(d["ci_low"]) and (d["ci_low"] > 0 or d["ci_high"] < 0))
 
 
+def verdicts(result: dict, metrics=("euclidean", "mahalanobis")) -> list[str]:
+    """One plain sentence per comparison of the paper's distances: does ``joint_hmm`` (or V)
+    beat the control, lose to it, or neither, judged by the 95 % interval."""
+    out = []
+    names = {"euclidean": "ε_e", "mahalanobis": "ε_m", "cca_gap": "the CCA gap"}
+    pairs = [("joint_hmm", c, d) for c, d in result.get("differences", {}).items()]
+    pairs += [(v, f"{v}'s shifted control", d)
+              for v, d in result.get("differences_vs_shifted", {}).items() if v != "joint_hmm"]
+    for a, c, row in pairs:
+        for m in metrics:
+            d = row[m]
+            if d["ci_high"] < 0:
+                verdict = "beats"
+            elif d["ci_low"] > 0:
+                verdict = "LOSES to"
+            else:
+                verdict = "does NOT beat (interval includes 0)"
+            out.append(f"{a} {verdict} {c} on {names[m]}: {d['mean']:+.3f} "
+                       f"[{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]")
+    return out
+
+
 def format_table1(result: dict, corpus_name: str = "") -> str:
     """Markdown: the paper's Table 1 beside ours (mean ± std over draws), the originals, and
     the paired differences with their 95 % intervals. ``*`` after a control's value: the
@@ -590,6 +612,9 @@ def format_table1(result: dict, corpus_name: str = "") -> str:
                              f"p={d['p_value']:.3f}{mark}")
             lines.append(f"| {s} | " + " | ".join(cells) + " |")
         lines.append("")
+    words = verdicts(result)
+    if words:
+        lines += ["## In words", ""] + [f"- {w}" for w in words] + [""]
     b = result.get("bootstrap", {})
     lines += [f"Intervals: moving-block bootstrap over time (blocks of {b.get('block_s', 5):g} s) "
               f"and draws, {b.get('n_boot', '?')} replicates. Negative is better for ε_e, ε_m "
