@@ -99,13 +99,17 @@ def moving_block_bootstrap(series: Sequence[np.ndarray], *, block: int = 150, n_
         L = min(block, T)
         nb = max(1, int(round(T / L)))
         frames += nb * L
-        wrapped = np.concatenate([a, a[:, :L - 1]], axis=1)   # circular blocks
-        C = np.concatenate([np.zeros((D, 1, k)), np.cumsum(wrapped, axis=1)], axis=1)
-        BS = (C[:, L:] - C[:, :-L])                       # (D, T, k) block sums, start 0..T−1
+        # frames × (draw, column), contiguous, with the first L − 1 frames appended (circular)
+        A = np.empty((T + L, D * k))
+        A[0] = 0.0
+        A[1:T + 1] = a.transpose(1, 0, 2).reshape(T, D * k)
+        A[T + 1:] = A[1:L]
+        np.cumsum(A, axis=0, out=A)
+        BS = A[L:] - A[:T]                                 # (T, D·k) block sums, start 0..T−1
         starts = rng.integers(0, T, size=(n_boot, nb))
         counts = sparse.csr_matrix((np.ones(n_boot * nb), (np.repeat(np.arange(n_boot), nb),
                                                            starts.ravel())), shape=(n_boot, T))
-        R = counts @ BS.transpose(1, 0, 2).reshape(T, D * k)  # (n_boot, D·k)
+        R = counts @ BS                                    # (n_boot, D·k)
         sums += np.einsum("bd,bdk->bk", w, np.asarray(R).reshape(n_boot, D, k))
     return point, sums / (D * frames)
 
