@@ -40,8 +40,30 @@ def test_metrics_schema(smoke_runs):
         for metric in METRICS:
             entry = m["systems"][system][metric]
             assert set(entry) == {"mean", "std"} and np.isfinite(entry["mean"])
+    # computed values reach the table (not constants the code always prints)
     table = (smoke_runs / "runs" / "a" / "table1.md").read_text()
-    assert "12.518" in table and "random_labels" in table and "mean_pose" in table
+    for system in ("joint_hmm", "shifted_prosody", "mean_pose"):
+        assert f"{m['systems'][system]['euclidean']['mean']:.3f} ± " in table
+    d = m["differences"]["shifted_prosody"]["euclidean"]
+    assert f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]" in table
+    # the differences: joint_hmm − every other system, V − V_shifted
+    assert set(m["differences"]) == set(SYSTEMS) - {"joint_hmm"}
+    assert set(m["differences_vs_shifted"]) == {"joint_hmm", "iohmm"}
+    for block in (m["differences"], m["differences_vs_shifted"]):
+        for row in block.values():
+            for e in row.values():
+                assert e["ci_low"] <= e["ci_high"] and 0 < e["p_value"] <= 1
+    # joint_hmm − mean_pose = the difference of the two systems' Table 1 means
+    dm = m["differences"]["mean_pose"]["euclidean"]["mean"]
+    assert dm == pytest.approx(m["systems"]["joint_hmm"]["euclidean"]["mean"]
+                               - m["systems"]["mean_pose"]["euclidean"]["mean"])
+    # the coupling diagnostic of notebook 03
+    c = m["coupling"]["labels"]
+    assert set(c["per_recording"]) == {"story1", "story2", "story3"}
+    for r in (*c["per_recording"].values(), c["pooled"]):
+        assert len(r["null"]) == 500 and 0 < r["p_value"] <= 1
+        assert r["mi"] <= min(r["entropy_gesture"], r["entropy_prosody"]) + 1e-9
+    assert m["folds"] == 0 and len(m["per_fold"]) == 1
 
 
 def test_run_directory_contents(smoke_runs):
@@ -155,3 +177,30 @@ def test_failed_notebook_stops_the_run_and_keeps_it(smoke_runs, capsys):
     partial = out / "notebooks" / "02_stage1_patterns.ipynb"
     assert partial.is_file() and not (out / "notebooks" / "03_stage2_joint.ipynb").exists()
     assert (out / "features").is_dir()  # the notebooks before the failure wrote their results
+
+
+def test_notebook_05_leave_one_out(smoke_runs, tmp_path):
+    """folds=-1 on the smoke corpus: every recording with pose is held out once, by a fold whose
+    models never saw it; per-fold rows in metrics.json, Table 1 pooled over the folds."""
+    import shutil
+
+    from analysis.notebook_runner import execute_notebook
+
+    run = tmp_path / "loo"
+    shutil.copytree(smoke_runs / "runs" / "a", run)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ANALYSIS_DATA_DIR", str(smoke_runs / "data"))
+        execute_notebook("05_evaluation", run / "notebooks",
+                         {"manifest": "demo", "run_dir": str(run), "seed": 0, "smoke": True,
+                          "folds": -1, "n_draws": 2, "n_boot": 200}, progress_bar=False)
+    m = json.loads((run / "metrics.json").read_text())
+    ids = {"story1", "story2", "story3", "story4"}
+    assert m["folds"] == -1 and sorted(m["test"]) == sorted(ids)
+    assert [len(f["test"]) for f in m["per_fold"]] == [1, 1, 1, 1]
+    for f in m["per_fold"]:
+        assert set(f["train"]) == ids - set(f["test"])
+    # the pooled mean_pose ε_e is the mean of the folds' (equal-length recordings)
+    per = [f["systems"]["mean_pose"]["euclidean"]["mean"] for f in m["per_fold"]]
+    assert m["systems"]["mean_pose"]["euclidean"]["mean"] == pytest.approx(np.mean(per))
+    # each fold has its own mean pose: the folds' mean_pose errors differ
+    assert len({round(v, 9) for v in per}) == 4
