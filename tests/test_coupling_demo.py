@@ -53,12 +53,12 @@ def analyse(ids, angles, pf):
     """Train on the first three recordings, diagnose and evaluate on the fourth."""
     held = [HeldOutRecording(i, a, p.features, p.rate, p.active) for i, a, p in zip(ids, angles, pf)]
     b = train_bundle({h.id: h.angles for h in held}, {h.id: h.prosody for h in held}, ids[:3],
-                     stage1=QUICK, stage2=dict(n_init=1, max_iter=100), seed=SEED)
+                     stage1=QUICK, stage2=dict(n_init=1, max_iter=100), seed=SEED, fps=30.0)
 
     def inp(h):
         return {"id": h.id, "gesture_labels": b.lambda_g.branch_labels(gesture_features(h.angles)),
                 "prosody_labels": stages.prosody_labels_at_gesture_rate(
-                    b.lambda_p, h.prosody, h.angles.shape[0]),
+                    b.lambda_p, h.prosody, h.angles.shape[0], fps=b.fps),
                 "angles": h.angles, "prosody": h.prosody, "active": h.active}
 
     coupling = coupling_diagnostic([inp(h) for h in held[:3]], [inp(h) for h in held[3:]],

@@ -301,7 +301,7 @@ def test_two_fold_cross_validation_trains_per_fold_and_pools(trained):
     corpus = trained["corpus"]
     recs = _held_out(trained, corpus.train + corpus.test)
     quick = dict(n_init=1, max_iter=15)
-    folds = make_folds(recs, 2, stage1=quick, stage2=quick, seed=0)
+    folds = make_folds(recs, 2, stage1=quick, stage2=quick, seed=0, fps=30.0)
     assert len(folds) == 2 and all(len(f.train) == 2 and len(f.test) == 2 for f in folds)
     # fold 0's mean pose is the mean of its own training angles
     want = np.concatenate([r.angles for r in folds[0].train]).mean(0)

@@ -66,7 +66,7 @@ def fold_splits(ids: Sequence[str], folds: int, *, train: Sequence[str] = (),
 
 def train_bundle(angles: Mapping[str, np.ndarray], prosody: Mapping[str, np.ndarray],
                  train_ids: Sequence[str], *, stage1: Mapping, stage2: Mapping, seed: int = 0,
-                 fps: float = 30.0, prosody_params: Mapping | None = None) -> stages.ModelBundle:
+                 fps: float, prosody_params: Mapping | None = None) -> stages.ModelBundle:
     """Notebooks 02 and 03 on ``train_ids``: Λ_g, Λ_p, labels, Γ_gp, IOHMM, controls' statistics.
 
     Parameters
@@ -85,7 +85,8 @@ def train_bundle(angles: Mapping[str, np.ndarray], prosody: Mapping[str, np.ndar
     if not train_ids:
         raise ParameterError("a fold needs at least one training recording")
     fit1 = dict(n_init=s1["n_init"], max_iter=s1["max_iter"], tol=s1["tol"], backend=s1["backend"])
-    lg = stages.train_gesture_model([angles[i] for i in train_ids], n_branches=s1["gesture_branches"],
+    lg = stages.train_gesture_model([angles[i] for i in train_ids], fps=fps,
+                                    n_branches=s1["gesture_branches"],
                                     n_states=s1["gesture_states"], covariance=s1["covariance"],
                                     random_state=seed, **fit1)
     lp = stages.train_prosody_model([prosody[i] for i in train_ids],
@@ -108,7 +109,7 @@ def train_bundle(angles: Mapping[str, np.ndarray], prosody: Mapping[str, np.ndar
 
 
 def make_folds(recordings: Sequence[HeldOutRecording], folds: int, *, stage1: Mapping,
-               stage2: Mapping, seed: int = 0, fps: float = 30.0, train_ids: Sequence[str] = (),
+               stage2: Mapping, seed: int = 0, fps: float, train_ids: Sequence[str] = (),
                test_ids: Sequence[str] = (), models: stages.ModelBundle | None = None,
                prosody_params: Mapping | None = None) -> list[Fold]:
     """The :class:`~analysis.evaluation.systems.Fold` list for ``folds``, each with its models.

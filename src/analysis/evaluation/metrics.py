@@ -242,9 +242,14 @@ class CanonicalWeights:
 
     def score(self, X, Y) -> float:
         """Pearson correlation of ``X @ a`` and ``Y @ b`` (the weights stay fixed)."""
-        u = (np.asarray(X, dtype=float) - self.mean_x) @ self.a
-        v = (np.asarray(Y, dtype=float) - self.mean_y) @ self.b
-        u, v = u - u.mean(), v - v.mean()
+        u0 = (np.asarray(X, dtype=float) - self.mean_x) @ self.a
+        v0 = (np.asarray(Y, dtype=float) - self.mean_y) @ self.b
+        u, v = u0 - u0.mean(), v0 - v0.mean()
+        # a constant projection (a frozen head) centred in floating point leaves ~1e-16·|x| of
+        # noise, whose "correlation" is arbitrary: such a side has no variance and scores 0
+        if (np.abs(u).max(initial=0.0) <= 1e-9 * max(np.abs(u0).max(initial=0.0), 1e-300)
+                or np.abs(v).max(initial=0.0) <= 1e-9 * max(np.abs(v0).max(initial=0.0), 1e-300)):
+            return 0.0
         d = np.sqrt((u @ u) * (v @ v))
         return float(u @ v / d) if d > 0 else 0.0
 

@@ -136,7 +136,7 @@ class SystemInput:
         if self._lp is None:
             self._lp = prosody_labels_at_gesture_rate(self.models.lambda_p, self.prosody,
                                                       self.n_frames, self.prosody_rate,
-                                                      self.models.fps)
+                                                      fps=self.models.fps)
         return self._lp
 
 
