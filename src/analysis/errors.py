@@ -27,6 +27,10 @@ class FeatureError(AnalysisError, ValueError):
     """Feature extraction got parameters or data it cannot work with."""
 
 
+class RenderError(AnalysisError, ValueError):
+    """Rendering or video writing got bad angles, a bad camera, audio or output path."""
+
+
 class ModelError(AnalysisError, ValueError):
     """An HMM got bad data or parameters, or a saved model is invalid."""
 

@@ -1,0 +1,206 @@
+"""Offscreen rendering of head motion: angles in, RGB frames out.
+
+One :class:`HeadRenderer` holds one pyvista ``Plotter(off_screen=True)``; each frame only
+updates the head actor's transform and re-renders, so the mesh is uploaded once.
+
+Choices (where the issue is silent)
+-----------------------------------
+* Multisample anti-aliasing is off: on the Mesa (llvmpipe) software renderer it costs ~6×
+  (measured 124 ms vs 21 ms per 640×480 frame of a 28k-triangle mesh); the mesh is fine enough
+  that the small aliasing at the silhouette does not matter for previews or for tracking.
+* Lights are fixed in the world (a key light above-left-front, a fill light right, a dim back
+  light), not attached to the camera, so the two views of a stereo pair see the same shading
+  (brightness constancy for stereo matching). Specular highlights are weak for the same reason.
+* The background is a flat mid grey (a tracker segments the head by motion, not by colour).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import RenderError
+from ..features.gesture import euler_to_matrix
+from .camera import CameraSpec, resolve_camera
+from .head import build_head
+
+__all__ = ["HeadRenderer", "render_frames", "check_angles", "BACKGROUND"]
+
+#: background colour (RGB, 0–255)
+BACKGROUND = (128, 128, 128)
+
+
+def check_angles(angles, name: str = "angles") -> np.ndarray:
+    """Validate a motion: shape (T, 3) degrees, finite, T ≥ 1.
+
+    Raises
+    ------
+    RenderError
+        Naming the parameter, the first bad frame and the fix.
+    """
+    try:
+        a = np.asarray(angles, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise RenderError(f"{name} must be a numeric array of shape (n_frames, 3) "
+                          "[pitch, yaw, roll] in degrees") from None
+    if a.ndim == 1 and a.shape == (3,):
+        a = a[None]
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise RenderError(f"{name} must have shape (n_frames, 3) [pitch, yaw, roll] in degrees, "
+                          f"got {a.shape}")
+    if a.shape[0] == 0:
+        raise RenderError(f"{name} has no frames; pass at least one pose")
+    finite = np.isfinite(a).all(axis=1)
+    if not finite.all():
+        bad = int(np.flatnonzero(~finite)[0])
+        raise RenderError(f"{name} contains NaN or inf (first at frame {bad}, "
+                          f"{int((~finite).sum())} frames in all); interpolate or drop "
+                          "missing frames before rendering")
+    return a
+
+
+class HeadRenderer:
+    """A reusable offscreen renderer of the procedural head.
+
+    Parameters
+    ----------
+    size : (width, height), optional
+        Image size in pixels; default 640×480 for a preset camera, the camera's own size for a
+        :class:`CameraSpec`.
+    camera : "front", "three_quarter" or CameraSpec
+    seed : int
+        Seed of the skin texture (:func:`analysis.render.head.build_head`).
+    markers : bool
+        Also draw small unlit spheres of pure colour at the landmarks of
+        :data:`analysis.render.head.MARKER_COLOURS` (for tests and tracker checks).
+
+    Use as a context manager, or call :meth:`close`.
+    """
+
+    def __init__(self, size=None, camera="front", *, seed: int = 0, markers: bool = False):
+        import pyvista as pv
+
+        self.camera: CameraSpec = resolve_camera(camera, size)
+        model = build_head(seed)
+        w, h = self.camera.size
+        self._pl = pv.Plotter(off_screen=True, window_size=(w, h), lighting="none")
+        self._pl.ren_win.SetMultiSamples(0)
+        self._pl.set_background(np.asarray(BACKGROUND) / 255.0)
+        common = dict(scalars="rgb", rgb=True, smooth_shading=True, show_scalar_bar=False)
+        self._head = self._pl.add_mesh(model.head, specular=0.08, specular_power=12,
+                                       diffuse=0.8, ambient=0.22, **common)
+        self._pl.add_mesh(model.body, specular=0.03, diffuse=0.8, ambient=0.22, **common)
+        self._actors = [self._head]
+        if markers:
+            m = self._pl.add_mesh(model.markers, scalars="rgb", rgb=True, lighting=False,
+                                  show_scalar_bar=False)
+            m.prop.ambient, m.prop.diffuse = 1.0, 0.0
+            self._actors.append(m)
+        for pos, intensity in (((-0.8, 0.9, 1.2), 0.75), ((1.0, 0.2, 0.8), 0.35),
+                               ((0.0, 0.5, -1.5), 0.25)):
+            self._pl.add_light(pv.Light(position=pos, focal_point=(0, 0.05, 0),
+                                        intensity=intensity, light_type="scene light"))
+        self._set_camera()
+        import vtk  # noqa: F401  (vtkUnsignedCharArray)
+        from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
+
+        self._buf = vtkUnsignedCharArray()
+        self._closed = False
+
+    def _set_camera(self) -> None:
+        from vtkmodules.vtkCommonMath import vtkMatrix4x4
+
+        cam = self.camera
+        C = np.asarray(cam.position)
+        R = cam.R
+        vc = self._pl.renderer.GetActiveCamera()
+        vc.SetPosition(*C)
+        vc.SetFocalPoint(*(C + R[2]))
+        vc.SetViewUp(*(-R[1]))
+        M = vtkMatrix4x4()
+        P = cam.opengl_projection()
+        for i in range(4):
+            for j in range(4):
+                M.SetElement(i, j, P[i, j])
+        vc.SetExplicitProjectionTransformMatrix(M)
+        vc.SetUseExplicitProjectionTransformMatrix(True)
+        vc.SetClippingRange(0.05, 20.0)
+        self._pl.renderer.ResetCameraClippingRange = lambda *a, **k: None  # keep our near/far
+
+    def render(self, pose) -> np.ndarray:
+        """One frame, shape (H, W, 3) uint8, for one pose ``[pitch, yaw, roll]`` (degrees)."""
+        if self._closed:
+            raise RenderError("this HeadRenderer is closed; create a new one")
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+
+        M = np.eye(4)
+        M[:3, :3] = euler_to_matrix(np.asarray(pose, dtype=np.float64))
+        for a in self._actors:
+            a.user_matrix = M
+        rw = self._pl.ren_win
+        rw.Render()
+        w, h = self.camera.size
+        rw.GetPixelData(0, 0, w - 1, h - 1, 0, self._buf, 0)
+        return vtk_to_numpy(self._buf).reshape(h, w, 3)[::-1].copy()
+
+    def iter_frames(self, angles):
+        """Frames of a motion one by one (for streaming long clips into a video)."""
+        a = check_angles(angles)
+        for pose in a:
+            yield self.render(pose)
+
+    def close(self) -> None:
+        if not self._closed:
+            self._pl.close()
+            self._closed = True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def render_frames(angles, *, size=None, camera="front", fps: float = 30.0, seed: int = 0,
+                  markers: bool = False) -> np.ndarray:
+    """Render a head motion offscreen.
+
+    Parameters
+    ----------
+    angles : array_like, shape (T, 3), degrees
+        ``[pitch, yaw, roll]`` per frame in the project's convention
+        (``R = Rz(roll) · Ry(yaw) · Rx(pitch)`` about the pivot near the top of the neck;
+        +pitch nose down, +yaw nose to the viewer's right, +roll top of head to the viewer's
+        left).
+    size : (width, height), optional
+        Pixels; default 640×480 for a preset camera, the camera's own size for a CameraSpec
+        (a CameraSpec of another size is rescaled, keeping its field of view).
+    camera : "front", "three_quarter" or CameraSpec
+        See :mod:`analysis.render.camera`; ``CameraSpec.project`` predicts image positions.
+    fps : float
+        Frame rate of ``angles`` (one image is rendered per row; kept for the API's symmetry
+        with :func:`analysis.render.to_video`, and validated).
+    seed : int
+        Seed of the head's skin texture.
+    markers : bool
+        Draw pure-colour landmark markers (see :class:`HeadRenderer`).
+
+    Returns
+    -------
+    ndarray, shape (T, H, W, 3), uint8
+        Deterministic: identical inputs give identical frames.
+    """
+    a = check_angles(angles)
+    if not np.isfinite(fps) or fps <= 0:
+        raise RenderError(f"fps must be a positive frame rate, got {fps!r}")
+    with HeadRenderer(size, camera, seed=seed, markers=markers) as r:
+        w, h = r.camera.size
+        out = np.empty((a.shape[0], h, w, 3), dtype=np.uint8)
+        for k, pose in enumerate(a):
+            out[k] = r.render(pose)
+    return out
