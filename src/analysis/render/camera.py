@@ -32,12 +32,12 @@ from ..errors import RenderError
 __all__ = ["CameraSpec", "resolve_camera", "CAMERA_PRESETS"]
 
 #: what the preset cameras look at: between the chin and the eyes, in front of the pivot (m)
-_TARGET = (0.0, 0.04, 0.02)
+_TARGET = (0.0, 0.035, 0.02)
 #: distance of the preset cameras from the target (m)
 _DISTANCE = 1.0
-#: focal length of the preset cameras in units of the image height: the frame shows ~0.42 m
-#: vertically at the head (shoulders to above the crown)
-_FOCAL_PER_HEIGHT = 2.4
+#: focal length of the preset cameras in units of the image height: the frame shows ~0.34 m
+#: vertically at the head (the top of the shoulders to above the crown)
+_FOCAL_PER_HEIGHT = 2.9
 #: azimuth of the three-quarter camera, degrees towards +x (the speaker's left)
 _THREE_QUARTER_AZIMUTH = 35.0
 #: the three-quarter camera looks slightly down from above eye level, degrees
@@ -128,7 +128,7 @@ class CameraSpec:
         up : 3 floats
             World direction that appears up in the image (must not be parallel to the axis).
         fx, fy : float, optional
-            Focal lengths in pixels; default ``2.4 · height`` (the preset framing), ``fy = fx``.
+            Focal lengths in pixels; default ``2.9 · height`` (the preset framing), ``fy = fx``.
         cx, cy : float, optional
             Principal point; default the image centre.
         """

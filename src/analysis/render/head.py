@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..errors import RenderError
 from ..features.gesture import euler_to_matrix
@@ -36,18 +37,27 @@ __all__ = ["HeadModel", "build_head", "LANDMARKS", "MARKER_COLOURS", "head_to_wo
 
 #: named points of the head in head coordinates (metres, origin at the pivot); "left"/"right"
 #: are the speaker's own (the speaker's left eye is at +x, on the viewer's right)
-LANDMARKS: dict[str, tuple[float, float, float]] = {
-    "pivot": (0.0, 0.0, 0.0),
+#: the head geometry below is drawn with the pivot 2.5 cm above the chin line; this offset
+#: moves it so that the pivot sits at the level of the jaw angles / ear lobes, behind the jaw
+#: (about where the atlanto-occipital joint is), at the origin
+_OFFSET = np.array([0.0, -0.025, 0.0])
+
+_RAW_LANDMARKS = {
+    "pivot": (0.0, 0.025, 0.0),
     "nose_tip": (0.0, 0.058, 0.1215),
-    "eye_left": (0.032, 0.100, 0.0945),     # front of the speaker's left pupil
-    "eye_right": (-0.032, 0.100, 0.0945),   # front of the speaker's right pupil
-    "forehead": (0.0, 0.150, 0.0875),
-    "chin": (0.0, -0.012, 0.088),
-    "mouth": (0.0, 0.025, 0.1055),
-    "ear_left": (0.0865, 0.085, -0.005),
-    "ear_right": (-0.0865, 0.085, -0.005),
-    "crown": (0.0, 0.200, -0.01),
+    "eye_left": (0.032, 0.100, 0.0905),     # front of the speaker's left pupil
+    "eye_right": (-0.032, 0.100, 0.0905),   # front of the speaker's right pupil
+    "forehead": (0.0, 0.150, 0.0905),
+    "chin": (0.0, -0.017, 0.084),
+    "mouth": (0.0, 0.025, 0.104),
+    "ear_left": (0.0855, 0.085, -0.005),
+    "ear_right": (-0.0855, 0.085, -0.005),
+    "crown": (0.0, 0.203, -0.012),
 }
+#: named points of the head in head coordinates (metres, origin at the pivot); "left"/"right"
+#: are the speaker's own (the speaker's left eye is at +x, on the viewer's right)
+LANDMARKS: dict[str, tuple[float, float, float]] = {
+    k: tuple(float(x) for x in np.asarray(v) + _OFFSET) for k, v in _RAW_LANDMARKS.items()}
 
 #: pure, unlit colours of the optional landmark markers (``markers=True`` when rendering):
 #: found in an image by colour, they give the landmark's rendered image position
@@ -127,63 +137,91 @@ def _solid_texture(points: np.ndarray, seed: int) -> np.ndarray:
     """Multiplicative albedo texture in [0.55, 1.35] at head-frame points (seeded)."""
     rng = np.random.default_rng(seed)
     tex = np.zeros(points.shape[0])
-    for wavelength, amp in ((0.007, 0.55), (0.012, 0.6), (0.022, 0.5), (0.045, 0.4)):
+    for wavelength, amp in ((0.006, 0.6), (0.010, 0.6), (0.018, 0.45), (0.040, 0.3)):
         for _ in range(5):
             d = rng.normal(size=3)
             d /= np.linalg.norm(d)
             tex += amp * np.sin(2 * np.pi * (points @ d) / wavelength + rng.uniform(0, 2 * np.pi))
-    tex *= 0.16 / np.sqrt(np.mean(tex ** 2))
-    centres = rng.uniform([-0.09, -0.02, -0.1], [0.09, 0.22, 0.13], size=(220, 3))
-    radii = rng.uniform(0.003, 0.009, size=220)
-    d2 = ((points[:, None, :] - centres[None]) ** 2).sum(-1)
-    blotch = np.exp(-d2 / (2 * radii ** 2)).max(axis=1)
-    return np.clip(1.0 + tex - 0.35 * blotch, 0.55, 1.35)
+    tex *= 0.11 / np.sqrt(np.mean(tex ** 2))
+    centres = rng.uniform([-0.09, -0.25, -0.12], [0.09, 0.2, 0.13], size=(400, 3))
+    radii = rng.uniform(0.0025, 0.006, size=400)
+    blotch = np.zeros(points.shape[0])
+    tree = cKDTree(points)
+    for c, r in zip(centres, radii):  # only the points within 3 radii of each blotch
+        idx = np.asarray(tree.query_ball_point(c, 3 * r), dtype=int)
+        if idx.size:
+            d2 = ((points[idx] - c) ** 2).sum(-1)
+            blotch[idx] = np.maximum(blotch[idx], np.exp(-d2 / (2 * r ** 2)))
+    return np.clip(1.0 + tex - 0.2 * blotch, 0.6, 1.3)
+
+
+# the big ellipsoids of the head: (centre, radii), raw (un-offset) coordinates
+_CRANIUM = ((0.0, 0.105, -0.012), (0.076, 0.098, 0.099))
+_BROW_RIDGE = ((0.0, 0.114, 0.020), (0.066, 0.050, 0.075))
+_FACE = ((0.0, 0.048, 0.030), (0.058, 0.070, 0.074))
+
+
+def _front_z(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """z of the face's front surface at (x, y) (the largest of the big ellipsoids')."""
+    z = np.full(np.shape(x), -np.inf)
+    for (cx, cy, cz), (rx, ry, rz) in (_CRANIUM, _BROW_RIDGE, _FACE):
+        q = 1.0 - ((x - cx) / rx) ** 2 - ((y - cy) / ry) ** 2
+        z = np.where(q > 0, np.maximum(z, cz + rz * np.sqrt(np.clip(q, 0, None))), z)
+    return z
+
+
+def _conformed(center, radii, res, colour, lift: float, rot=None):
+    """A flattened ellipsoid laid on the face surface (eyebrows, lips): its back follows the
+    face's curvature instead of sticking out straight at the sides."""
+    m = _ellipsoid((0.0, 0.0, 0.0), radii, res=res, colour=colour, rot=rot)
+    p = np.asarray(m.points).copy()
+    x, y = p[:, 0] + center[0], p[:, 1] + center[1]
+    p[:, 0], p[:, 1] = x, y
+    p[:, 2] = _front_z(x, y) + lift + p[:, 2]
+    m.points = p
+    return m
 
 
 def _parts(seed: int):
-    """Head parts: (mesh, textured?)."""
+    """The parts of the head that turn with it: (name, mesh), raw coordinates."""
     parts = []
-    # cranium (with hair colouring applied below)
-    cran = _ellipsoid((0.0, 0.105, -0.012), (0.076, 0.098, 0.099), res=(120, 90))
+    cran = _ellipsoid(*_CRANIUM, res=(120, 90))
     cran.points = _deform_cranium(np.asarray(cran.points))
     parts.append(("cranium", cran))
-    # lower face / jaw: a narrower ellipsoid, and a wider one at the back for the jaw angles
-    parts.append(("face", _ellipsoid((0.0, 0.048, 0.030), (0.058, 0.070, 0.074), res=(96, 72))))
+    parts.append(("ridge", _ellipsoid(*_BROW_RIDGE, res=(72, 54))))
+    # lower face, and a wider, flatter jaw behind it for the jaw angles
+    parts.append(("face", _ellipsoid(*_FACE, res=(96, 72))))
     parts.append(("jaw", _ellipsoid((0.0, 0.040, 0.000), (0.064, 0.058, 0.072), res=(72, 54))))
-    parts.append(("chin", _ellipsoid((0.0, 0.002, 0.068), (0.028, 0.022, 0.022), res=(40, 30))))
-    # cheeks
+    parts.append(("chin", _ellipsoid((0.0, 0.000, 0.066), (0.027, 0.021, 0.022), res=(40, 30))))
+    # nose: bridge (tilted), tip, wings
+    parts.append(("nose", _ellipsoid((0.0, 0.080, 0.096), (0.0095, 0.030, 0.015), res=(40, 40),
+                                     rot=_rot("x", -24.0))))
+    parts.append(("nose", _ellipsoid((0.0, 0.060, 0.1105), (0.011, 0.0095, 0.011), res=(36, 30))))
     for sx in (1, -1):
-        parts.append(("cheek", _ellipsoid((sx * 0.036, 0.066, 0.070), (0.024, 0.020, 0.022),
-                                          res=(40, 30))))
-    # nose: bridge (tilted ellipsoid), tip, wings
-    parts.append(("nose", _ellipsoid((0.0, 0.078, 0.098), (0.010, 0.030, 0.015), res=(40, 40),
-                                     rot=_rot("x", -22.0))))
-    parts.append(("nose", _ellipsoid((0.0, 0.060, 0.1105), (0.0115, 0.010, 0.011), res=(36, 30))))
-    for sx in (1, -1):
-        parts.append(("nose", _ellipsoid((sx * 0.010, 0.058, 0.1005), (0.008, 0.0075, 0.009),
+        parts.append(("nose", _ellipsoid((sx * 0.0100, 0.0575, 0.1010), (0.0068, 0.0060, 0.0075),
                                          res=(28, 24))))
-    # eyes: sclera, iris, pupil
     for sx in (1, -1):
-        parts.append(("eye", _ellipsoid((sx * 0.032, 0.100, 0.0795), (0.0125,) * 3, res=(32, 24),
+        # eye: sclera, iris, pupil, set into the socket under the brow ridge
+        parts.append(("eye", _ellipsoid((sx * 0.032, 0.100, 0.0755), (0.0125,) * 3, res=(32, 24),
                                         colour=_SCLERA)))
-        parts.append(("eye", _ellipsoid((sx * 0.032, 0.100, 0.0895), (0.0062, 0.0062, 0.0035),
+        parts.append(("eye", _ellipsoid((sx * 0.032, 0.100, 0.0855), (0.0062, 0.0062, 0.0035),
                                         res=(24, 16), colour=_IRIS)))
-        parts.append(("eye", _ellipsoid((sx * 0.032, 0.100, 0.0925), (0.003, 0.003, 0.002),
+        parts.append(("eye", _ellipsoid((sx * 0.032, 0.100, 0.0885), (0.003, 0.003, 0.002),
                                         res=(16, 12), colour=_PUPIL)))
         # upper eyelid: a skin shell over the top of the eyeball
-        parts.append(("lid", _ellipsoid((sx * 0.032, 0.1035, 0.0795), (0.0135, 0.0105, 0.0132),
+        parts.append(("lid", _ellipsoid((sx * 0.032, 0.1040, 0.0755), (0.0134, 0.0100, 0.0131),
                                         res=(32, 24))))
-        # eyebrow: a flattened, slightly arched bar
-        parts.append(("brow", _ellipsoid((sx * 0.034, 0.1215, 0.0905), (0.019, 0.0042, 0.007),
-                                         res=(32, 16), rot=_rot("z", sx * -8.0), colour=_BROW)))
-        # ear: a flattened ellipsoid, tilted back, with a rim
+        # eyebrow: a flattened, slightly slanted bar laid on the brow ridge
+        parts.append(("brow", _conformed((sx * 0.034, 0.1205), (0.019, 0.0040, 0.0035),
+                                         (32, 16), _BROW, 0.0005, rot=_rot("z", sx * -7.0))))
+        # ear: a flattened ellipsoid, tilted back
         parts.append(("ear", _ellipsoid((sx * 0.078, 0.085, -0.005), (0.0085, 0.030, 0.018),
                                         res=(36, 30), rot=_rot("x", -12.0))))
-    # lips
-    parts.append(("lip", _ellipsoid((0.0, 0.0285, 0.0965), (0.022, 0.0052, 0.0085), res=(36, 20),
-                                    colour=_LIP)))
-    parts.append(("lip", _ellipsoid((0.0, 0.0205, 0.0945), (0.019, 0.0055, 0.0085), res=(36, 20),
-                                    colour=_LIP)))
+    # lips, laid on the face
+    parts.append(("lip", _conformed((0.0, 0.0285), (0.021, 0.0050, 0.0045), (36, 20), _LIP,
+                                    0.0012)))
+    parts.append(("lip", _conformed((0.0, 0.0200), (0.018, 0.0055, 0.0045), (36, 20), _LIP,
+                                    0.0008)))
     return parts
 
 
@@ -209,12 +247,13 @@ def build_head(seed: int = 0) -> HeadModel:
         raise RenderError(f"head texture seed must be an integer, got {seed!r}")
     pieces = []
     for name, mesh in _parts(int(seed)):
+        mesh.points = np.asarray(mesh.points) + _OFFSET
         mesh = mesh.compute_normals(cell_normals=False, auto_orient_normals=True,
                                     split_vertices=False)
         rgb = mesh.point_data["rgb"].astype(np.float64)
         pts = np.asarray(mesh.points)
         if name == "cranium":
-            hair = _hair_mask(pts)
+            hair = _hair_mask(pts - _OFFSET)
             rgb[hair] = _HAIR
         if name not in ("eye",):
             rgb *= _solid_texture(pts, seed)[:, None]
@@ -222,8 +261,8 @@ def build_head(seed: int = 0) -> HeadModel:
         pieces.append(mesh)
     head = pieces[0].merge(pieces[1:])
     body = [
-        _ellipsoid((0.0, -0.055, -0.020), (0.052, 0.095, 0.050), res=(48, 36)),
-        _ellipsoid((0.0, -0.205, -0.030), (0.200, 0.075, 0.110), res=(60, 40), colour=_SHIRT),
+        _ellipsoid((0.0, -0.075, -0.018), (0.050, 0.110, 0.048), res=(64, 48)),
+        _ellipsoid((0.0, -0.195, -0.030), (0.200, 0.072, 0.110), res=(72, 48), colour=_SHIRT),
     ]
     for b in body:
         b.point_data["rgb"] = np.clip(b.point_data["rgb"] * _solid_texture(np.asarray(b.points),
