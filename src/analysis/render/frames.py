@@ -100,7 +100,6 @@ class HeadRenderer:
             self._pl.add_light(pv.Light(position=pos, focal_point=(0, 0.05, 0),
                                         intensity=intensity, light_type="scene light"))
         self._set_camera()
-        import vtk  # noqa: F401  (vtkUnsignedCharArray)
         from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
 
         self._buf = vtkUnsignedCharArray()

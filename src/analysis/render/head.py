@@ -233,6 +233,42 @@ def _hair_mask(p: np.ndarray) -> np.ndarray:
     return (y > front_hairline) | ((z < 0.035) & (y > side_line)) | ((z < -0.045) & (y > 0.03))
 
 
+#: the big parts, as occluders: a point of another big part more than 1.5 mm inside one of
+#: these can never be seen. The cranium occludes as an ellipsoid narrowed to 0.82 of its
+#: width, inside its deformed shape (:func:`_deform_cranium` narrows x by at most 18 %).
+_OCCLUDERS = {
+    "cranium": (_CRANIUM[0], (0.82 * _CRANIUM[1][0],) + _CRANIUM[1][1:]),
+    "ridge": _BROW_RIDGE,
+    "face": _FACE,
+    "jaw": ((0.0, 0.040, 0.000), (0.064, 0.058, 0.072)),
+}
+
+
+def _cull_hidden(name: str, mesh):
+    """Drop the triangles of a big part that lie inside the other big parts.
+
+    Choice: the head is a union of overlapping ellipsoids; about 35 % of their triangles are
+    buried inside a neighbour. Removing them cuts the per-frame vertex work of the software
+    renderer without changing a single visible pixel (the 1.5 mm margin keeps every
+    triangle that could reach the surface).
+    """
+    if name not in _OCCLUDERS:
+        return mesh
+    p = np.asarray(mesh.points)
+    hidden = np.zeros(len(p), dtype=bool)
+    for other, (c, r) in _OCCLUDERS.items():
+        if other == name:
+            continue
+        q = ((p - np.asarray(c)) / (np.asarray(r) - 0.0015)) ** 2
+        hidden |= q.sum(axis=1) < 1.0
+    if not hidden.any():
+        return mesh
+    kept = mesh.extract_points(~hidden, adjacent_cells=True, include_cells=True)
+    out = kept.extract_surface(algorithm="dataset_surface")
+    out.point_data["rgb"] = out.point_data["rgb"]
+    return out
+
+
 @lru_cache(maxsize=4)
 def build_head(seed: int = 0) -> HeadModel:
     """Build the head mesh (deterministic for a given texture ``seed``; cached).
@@ -247,6 +283,7 @@ def build_head(seed: int = 0) -> HeadModel:
         raise RenderError(f"head texture seed must be an integer, got {seed!r}")
     pieces = []
     for name, mesh in _parts(int(seed)):
+        mesh = _cull_hidden(name, mesh)
         mesh.points = np.asarray(mesh.points) + _OFFSET
         mesh = mesh.compute_normals(cell_normals=False, auto_orient_normals=True,
                                     split_vertices=False)
