@@ -164,3 +164,42 @@ def test_missing_ffmpeg_is_a_clear_error(tmp_path, motion, monkeypatch):
     monkeypatch.setattr("imageio_ffmpeg.get_ffmpeg_exe", lambda: str(tmp_path / "no-ffmpeg"))
     with pytest.raises(RenderError, match="ffmpeg"):
         to_video(motion, tmp_path / "x.mp4", size=SIZE)
+
+
+def test_preview_strip_key_frames_match_render_frames(motion):
+    from analysis.render.previews import key_frames, preview
+
+    fig = preview(motion, fps=30, n_key=4, size=SIZE, interactive=False)
+    idx = key_frames(len(motion), 4)
+    assert idx.tolist() == [0, 12, 23, 35]
+    axes = fig.axes
+    assert len(axes) == 4
+    expected_frames = render_frames(motion[idx], size=SIZE)
+    for ax, want, k in zip(axes, expected_frames, idx):
+        np.testing.assert_array_equal(ax.images[0].get_array(), want)
+        assert ax.get_title().startswith(f"{k / 30:.2f} s")
+    two = preview(motion, n_key=3, size=SIZE, side_by_side=-motion, interactive=False)
+    assert len(two.axes) == 6 and two.axes[0].get_ylabel() == "A"
+
+
+def test_preview_falls_back_to_the_strip_with_a_note(motion, capsys, monkeypatch):
+    from analysis.render import preview as mod_preview
+    import analysis.render.previews as pv_mod
+
+    monkeypatch.setattr(pv_mod, "trame_available", lambda: False)
+    fig = mod_preview(motion[:5], n_key=2, size=SIZE)
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1 and "trame" in out and len(fig.axes) == 2
+
+
+def test_interactive_slider_poses_the_head(motion):
+    from analysis.features.gesture import euler_to_matrix
+    from analysis.render import interactive_plotter
+
+    pl, set_time = interactive_plotter(motion, fps=30, size=SIZE)
+    try:
+        set_time(0.4)  # frame 12
+        head = [a for a in pl.renderer.actors.values() if hasattr(a, "user_matrix")][0]
+        np.testing.assert_allclose(np.asarray(head.user_matrix)[:3, :3], euler_to_matrix(motion[12]))
+    finally:
+        pl.close()

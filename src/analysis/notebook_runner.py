@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any, Mapping
@@ -62,6 +63,10 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / src.name
+    # kernels started here inherit ANALYSIS_BATCH=1: interactive views (analysis.render.previews)
+    # know that nobody is watching and keep to static figures
+    batch_before = os.environ.get("ANALYSIS_BATCH")
+    os.environ["ANALYSIS_BATCH"] = "1"
     try:
         pm.execute_notebook(str(src), str(out), parameters=dict(parameters),
                             kernel_name=ensure_kernel(), progress_bar=progress_bar,
@@ -70,4 +75,9 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
         raise RunError(
             f"notebook {src.name} failed in cell {exc.exec_count}: {exc.ename}: {exc.evalue} "
             f"(the partially executed notebook is kept at {out})") from None
+    finally:
+        if batch_before is None:
+            os.environ.pop("ANALYSIS_BATCH", None)
+        else:
+            os.environ["ANALYSIS_BATCH"] = batch_before
     return out

@@ -5,13 +5,15 @@ Low and pure: angles in, pixels/video out; nothing numerical imports this packag
 * :func:`render_frames` — ``(T, 3)`` degrees → ``(T, H, W, 3)`` uint8 (pyvista, offscreen)
 * :class:`CameraSpec` — pinhole intrinsics + pose; ``project`` predicts image positions
 * :func:`to_video` — H.264 mp4 with the speech muxed in, optionally two motions side by side
+* :func:`preview` — key-frame strip (+ interactive 3-D view with a time slider in JupyterLab)
 * :mod:`analysis.render.head` — the mesh and its landmarks in head coordinates
 """
 
 from .camera import CameraSpec, resolve_camera
 from .frames import HeadRenderer, render_frames
+from .previews import interactive_plotter, preview
 from .video import audio_duration, probe_video, to_video
 from .head import LANDMARKS, MARKER_COLOURS, build_head, head_to_world, landmarks_world
 
 __all__ = ["CameraSpec", "resolve_camera", "HeadRenderer", "render_frames", "LANDMARKS",
-           "MARKER_COLOURS", "build_head", "head_to_world", "landmarks_world", "to_video", "probe_video", "audio_duration"]
+           "MARKER_COLOURS", "build_head", "head_to_world", "landmarks_world", "to_video", "probe_video", "audio_duration", "preview", "interactive_plotter"]
