@@ -152,3 +152,19 @@ def test_failed_notebook_stops_the_run_and_keeps_it(smoke_runs, capsys):
     partial = out / "notebooks" / "02_stage1_patterns.ipynb"
     assert partial.is_file() and not (out / "notebooks" / "03_stage2_joint.ipynb").exists()
     assert (out / "features").is_dir()  # the notebooks before the failure wrote their results
+
+
+def test_synthesize_cli_writes_mp4_with_the_speech(smoke_runs, tmp_path):
+    from analysis.render import probe_video
+
+    run = smoke_runs / "runs" / "a"
+    audio = next((smoke_runs / "data").rglob("synth1.wav"))
+    out, mp4 = tmp_path / "motion.csv", tmp_path / "motion.mp4"
+    assert main(["synthesize", "--models", str(run / "models"), "--audio", str(audio),
+                 "--out", str(out), "--mp4", str(mp4), "--seed", "3"]) == 0
+    angles, fps, _ = read_pose_csv(out)
+    info = probe_video(mp4)
+    with wave.open(str(audio)) as w:
+        duration = w.getnframes() / w.getframerate()
+    assert info["has_audio"] and abs(info["audio_duration"] - duration) <= 1 / 30 + 0.03
+    assert abs(info["n_frames"] - angles.shape[0]) <= 1 and info["fps"] == 30.0

@@ -203,3 +203,22 @@ def test_interactive_slider_poses_the_head(motion):
         np.testing.assert_allclose(np.asarray(head.user_matrix)[:3, :3], euler_to_matrix(motion[12]))
     finally:
         pl.close()
+
+
+def test_render_cli_pose_csv_to_mp4(tmp_path, motion, capsys):
+    from analysis.__main__ import main
+    from analysis.corpus.io import write_pose_csv
+
+    csv = tmp_path / "motion.csv"
+    write_pose_csv(csv, motion, 30.0)
+    wav = _wav(tmp_path / "speech.wav", len(motion) / 30)
+    out = tmp_path / "motion.mp4"
+    args = ["render", "--pose", str(csv), "--audio", str(wav), "--out", str(out),
+            "--size", "160x120"]
+    assert main(args) == 0
+    info = probe_video(out)
+    assert info["n_frames"] == len(motion) and info["has_audio"]
+    assert main(args) == 2 and "--force" in capsys.readouterr().err  # no silent overwrite
+    assert main(args[:-2] + ["--size", "160x120", "--side-by-side", str(csv), "--force"]) == 0
+    assert probe_video(out)["width"] == 320
+    assert main(["render", "--pose", str(csv), "--out", str(out), "--size", "big"]) == 2

@@ -9,7 +9,11 @@ Run the whole analysis on the demo speaker (smoke size) into runs/try1::
 Animate new speech with the models of that run::
 
     python -m analysis synthesize --models runs/try1/models --audio new.wav --out motion.csv \\
-        --bvh motion.bvh --seed 3
+        --bvh motion.bvh --mp4 motion.mp4 --seed 3
+
+Render a pose csv as an mp4 of the 3-D head with the speech::
+
+    python -m analysis render --pose motion.csv --audio new.wav --out motion.mp4
 """
 
 from __future__ import annotations
@@ -46,7 +50,52 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--method", choices=("sample", "mlpg"), default="sample")
     s.add_argument("--system", choices=("joint_hmm", "iohmm", "random_labels"), default="joint_hmm")
     s.add_argument("--force", action="store_true", help="overwrite existing output files")
+    s.add_argument("--mp4", help="also render the motion with the speech as an H.264 mp4 here")
+    _add_render_parser(sub)
     return p
+
+
+def _add_render_parser(sub) -> None:
+    """``python -m analysis render``: a pose csv (and its speech) → mp4 of the 3-D head."""
+    v = sub.add_parser("render", help="render a pose csv as an mp4 of the 3-D head with its speech")
+    v.add_argument("--pose", required=True, help="pose csv (time,pitch,yaw,roll; degrees)")
+    v.add_argument("--audio", help="speech wav to mux in (must match the motion within one frame)")
+    v.add_argument("--out", required=True, help="output .mp4")
+    v.add_argument("--side-by-side", dest="side_by_side", metavar="POSE_CSV",
+                   help="a second pose csv of the same speech, shown to the right")
+    v.add_argument("--labels", help="panel captions, comma-separated (default A,B side by side)")
+    v.add_argument("--camera", choices=("front", "three_quarter"), default="front")
+    v.add_argument("--size", default="640x480", help="panel size WIDTHxHEIGHT (default 640x480)")
+    v.add_argument("--pad", choices=("hold",), help="hold the last pose / pad silence when "
+                   "motion and audio differ by more than one frame")
+    v.add_argument("--force", action="store_true", help="overwrite an existing --out")
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise ParameterError(f"--size {text!r}: give WIDTHxHEIGHT in pixels, e.g. 640x480") from None
+    return w, h
+
+
+def _render(args) -> int:
+    from .corpus.io import read_pose_csv
+    from .render import to_video
+
+    angles, fps, _ = read_pose_csv(args.pose)
+    other = None
+    if args.side_by_side:
+        other, fps2, _ = read_pose_csv(args.side_by_side)
+        if abs(fps2 - fps) > 1e-6:
+            raise ParameterError(f"{args.side_by_side} is at {fps2:g} fps but {args.pose} at "
+                                 f"{fps:g} fps; resample one of them first")
+    labels = tuple(args.labels.split(",")) if args.labels else None
+    out = to_video(angles, args.out, audio=args.audio, fps=fps, side_by_side=other,
+                   labels=labels, size=_parse_size(args.size), camera=args.camera,
+                   pad=args.pad, overwrite=args.force)
+    print(f"{angles.shape[0]} frames at {fps:g} fps written to {out}")
+    return 0
 
 
 def _run(args) -> int:
@@ -64,7 +113,7 @@ def _synthesize(args) -> int:
     from .stages import ModelBundle
     from .synthesis.generate import synthesize
 
-    outs = [Path(args.out)] + ([Path(args.bvh)] if args.bvh else [])
+    outs = [Path(args.out)] + [Path(o) for o in (args.bvh, args.mp4) if o]
     for o in outs:
         if o.exists() and not args.force:
             raise ParameterError(f"{o} exists: choose another path or pass --force to overwrite it")
@@ -74,6 +123,13 @@ def _synthesize(args) -> int:
     motion.to_csv(args.out, overwrite=args.force)
     if args.bvh:
         motion.to_bvh(args.bvh, overwrite=args.force)
+    if args.mp4:
+        from .render import to_video
+
+        # the motion was made from this speech: its length differs from the audio's only by the
+        # prosody analysis' frame rounding, so a shorter/longer end is held/padded
+        to_video(motion.angles, args.mp4, audio=audio, fps=motion.fps, overwrite=args.force,
+                 pad="hold")
     print(f"{motion.angles.shape[0]} frames at {motion.fps:g} fps written to "
           + " and ".join(str(o) for o in outs))
     return 0
@@ -82,7 +138,8 @@ def _synthesize(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return _run(args) if args.command == "run" else _synthesize(args)
+        handlers = {"run": _run, "synthesize": _synthesize, "render": _render}
+        return handlers[args.command](args)
     except AnalysisError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
