@@ -1,6 +1,8 @@
 # Two commands on a fresh machine:
 #   make demo   — bootstrap .venv, build the demo corpus, run the main job into runs/demo/
 #   make test   — bootstrap .venv, run the test suite
+#   make lab    — bootstrap .venv, open the notebooks in JupyterLab (pyvista's trame backend
+#                 gives the interactive 3-D head views)
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -9,7 +11,7 @@ PIP_ARGS ?=
 STAMP := $(VENV)/.bootstrapped
 PYTEST_ARGS ?=
 
-.PHONY: demo test bootstrap bench clean-venv
+.PHONY: demo test lab bootstrap bench clean-venv
 
 bootstrap: $(STAMP)
 
@@ -25,10 +27,15 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)
 
+lab: $(STAMP)
+	$(PY) -c "from analysis.notebook_runner import ensure_kernel; ensure_kernel()"
+	$(VENV)/bin/jupyter lab notebooks/
+
 bench: $(STAMP)
 	$(PY) bench/bench_prosody.py
 	$(PY) bench/bench_hmm.py
 	$(PY) bench/bench_pipeline.py
+	$(PY) bench/bench_render.py
 
 clean-venv:
 	rm -rf $(VENV)

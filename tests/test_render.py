@@ -222,3 +222,21 @@ def test_render_cli_pose_csv_to_mp4(tmp_path, motion, capsys):
     assert main(args[:-2] + ["--size", "160x120", "--side-by-side", str(csv), "--force"]) == 0
     assert probe_video(out)["width"] == 320
     assert main(["render", "--pose", str(csv), "--out", str(out), "--size", "big"]) == 2
+
+
+def test_make_lab_runs_jupyterlab_from_the_venv():
+    """README's `make lab` exists and the environment has JupyterLab and the trame backend."""
+    import re
+    import sys
+    from pathlib import Path
+
+    from analysis import config
+    from analysis.render.previews import trame_available
+
+    make = (config.project_root() / "Makefile").read_text()
+    m = re.search(r"^lab: \$\(STAMP\)\n((?:\t.*\n)+)", make, re.M)
+    assert m and "jupyter lab notebooks/" in m.group(1)
+    assert "make lab" in (config.project_root() / "README.md").read_text()
+    import jupyterlab  # noqa: F401
+
+    assert (Path(sys.executable).parent / "jupyter-lab").exists() and trame_available()
