@@ -194,3 +194,100 @@ def preview(angles, *, fps: float = 30.0, n_key: int = 6, size=(240, 180), camer
         print("not a live Jupyter kernel (batch run): key frames only; open the notebook in "
               "JupyterLab (`make lab`) for the interactive 3-D view")
     return fig
+
+
+def pattern_strip(patterns, *, names=None, n_key: int = 5, size=(160, 120), camera="front",
+                  fps: float = 30.0, title: str | None = None, seed: int = 0):
+    """One strip row per short motion pattern (e.g. each Λ_g branch's state means as angles).
+
+    Parameters
+    ----------
+    patterns : sequence of array_like, each shape (n_i, 3), degrees
+        The motions; each row shows ``n_key`` key frames of its own pattern.
+    names : sequence of str, optional
+        Row captions (default ``"pattern 0"``, …).
+    n_key, size, camera, fps, title, seed
+        As in :func:`preview`; a pattern shorter than ``n_key`` frames shows all its frames
+        and leaves the rest of its row blank.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.figure import Figure
+
+    pats = [check_angles(p, f"patterns[{i}]") for i, p in enumerate(patterns)]
+    if not pats:
+        raise RenderError("patterns is empty; pass at least one (n_frames, 3) motion")
+    names = [f"pattern {i}" for i in range(len(pats))] if names is None else list(names)
+    if len(names) != len(pats):
+        raise RenderError(f"names has {len(names)} entries for {len(pats)} patterns")
+    w, h = size
+    n_cols = max(len(key_frames(len(p), n_key)) for p in pats)
+    fig = Figure(figsize=(1.7 * n_cols, len(pats) * (1.7 * h / w + 0.4) + 0.3),
+                 layout="constrained")
+    axes = fig.subplots(len(pats), n_cols, squeeze=False)
+    for r, p in enumerate(pats):
+        idx = key_frames(len(p), n_key)
+        frames = render_frames(p[idx], size=size, camera=camera, seed=seed)
+        for c in range(n_cols):
+            ax = axes[r, c]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if c >= len(idx):
+                ax.axis("off")
+                continue
+            ax.imshow(frames[c])
+            pi, ya, ro = p[idx[c]]
+            ax.set_title(f"{idx[c] / fps:.2f} s  p{pi:+.0f} y{ya:+.0f} r{ro:+.0f}", fontsize=6.5)
+        axes[r, 0].set_ylabel(names[r], fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+#: the poses of :func:`conventions_figure`: rest, then each angle alone
+CONVENTION_POSES = (("rest", (0.0, 0.0, 0.0)), ("pitch +20°", (20.0, 0.0, 0.0)),
+                    ("yaw +30°", (0.0, 30.0, 0.0)), ("roll +20°", (0.0, 0.0, 20.0)))
+
+
+def conventions_figure(size=(320, 240), seed: int = 0):
+    """The pose convention on the head: axes at rest, and where +pitch, +yaw, +roll move it.
+
+    Rows: the front and the three-quarter camera. Columns: rest, pitch +20°, yaw +30°,
+    roll +20°. The rest column draws the head frame's axes from the pivot (x red, y green,
+    z blue, 8 cm, projected with :meth:`CameraSpec.project`); the other columns draw an arrow
+    from the nose tip's (pitch, yaw) or the forehead's (roll) rest position to its posed one.
+    """
+    from matplotlib.figure import Figure
+
+    from .camera import resolve_camera
+    from .head import landmarks_world
+
+    fig = Figure(figsize=(4 * 2.6, 2 * 2.6 * size[1] / size[0] + 0.9), layout="constrained")
+    axes = fig.subplots(2, 4)
+    for r, cam_name in enumerate(("front", "three_quarter")):
+        cam = resolve_camera(cam_name, size)
+        frames = render_frames([p for _, p in CONVENTION_POSES], camera=cam, seed=seed)
+        for c, (label, pose) in enumerate(CONVENTION_POSES):
+            ax = axes[r, c]
+            ax.imshow(frames[c])
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if c == 0:
+                o = cam.project(np.zeros(3))
+                for k, colour, name in ((0, "red", "x"), (1, "lime", "y"), (2, "blue", "z")):
+                    e = np.zeros(3)
+                    e[k] = 0.08
+                    tip = cam.project(e)
+                    ax.annotate("", tip, o, arrowprops=dict(arrowstyle="->", color=colour, lw=1.5))
+                    ax.text(*tip, name, color=colour, fontsize=9, fontweight="bold")
+            else:
+                lm = "forehead" if "roll" in label else "nose_tip"
+                a0 = cam.project(landmarks_world((0, 0, 0), [lm])[0])
+                a1 = cam.project(landmarks_world(pose, [lm])[0])
+                ax.annotate("", a1, a0, arrowprops=dict(arrowstyle="->", color="yellow", lw=1.5))
+            ax.set_title(f"{label} ({cam_name.replace('_', '-')})", fontsize=8)
+    fig.suptitle("R = Rz(roll)·Ry(yaw)·Rx(pitch) about the pivot at the top of the neck; "
+                 "x → viewer's right, y up, z towards the front camera", fontsize=8.5)
+    return fig
