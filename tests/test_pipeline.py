@@ -168,3 +168,36 @@ def test_synthesize_cli_writes_mp4_with_the_speech(smoke_runs, tmp_path):
         duration = w.getnframes() / w.getframerate()
     assert info["has_audio"] and abs(info["audio_duration"] - duration) <= 1 / 30 + 0.03
     assert abs(info["n_frames"] - angles.shape[0]) <= 1 and info["fps"] == 30.0
+
+
+def test_every_saved_figure_is_displayed(smoke_runs):
+    """Each notebook cell that saves a figure shows it too: the executed notebooks of a run
+    hold an image wherever a PNG was written (issue 10: 14 were saved and none shown)."""
+    import nbformat
+
+    run = smoke_runs / "runs" / "a"
+    n_images = 0
+    for path in sorted((run / "notebooks").glob("*.ipynb")):
+        for c in nbformat.read(path, 4).cells:
+            if c.cell_type != "code":
+                continue
+            saves = c.source.count(".savefig(") + c.source.count("save_figure(")
+            images = sum("image/png" in o.get("data", {}) for o in c.get("outputs", []))
+            assert images >= saves, f"{path.name}: a cell saves {saves} figure(s) and shows " \
+                                    f"{images}:\n{c.source[:300]}"
+            n_images += images
+    assert n_images >= len(list((run / "figures").glob("*.png"))) >= 19
+
+
+def test_run_writes_side_by_side_videos_with_the_speech(smoke_runs):
+    from analysis.render import probe_video
+
+    run = smoke_runs / "runs" / "a"
+    videos = sorted((run / "videos").glob("*.mp4"))
+    assert [v.name for v in videos] == ["story4.mp4"]
+    audio = next((smoke_runs / "data").rglob("story4.wav"))
+    with wave.open(str(audio)) as w:
+        duration = w.getnframes() / w.getframerate()
+    info = probe_video(videos[0])
+    assert info["has_audio"] and abs(info["audio_duration"] - duration) <= 1 / 30 + 0.03
+    assert abs(info["n_frames"] - 30 * duration) <= 1 and info["width"] == 2 * info["height"] * 4 / 3

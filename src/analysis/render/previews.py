@@ -197,7 +197,8 @@ def preview(angles, *, fps: float = 30.0, n_key: int = 6, size=(240, 180), camer
 
 
 def pattern_strip(patterns, *, names=None, n_key: int = 5, size=(160, 120), camera="front",
-                  fps: float = 30.0, title: str | None = None, seed: int = 0):
+                  fps: float = 30.0, index_name: str | None = None, title: str | None = None,
+                  seed: int = 0):
     """One strip row per short motion pattern (e.g. each Λ_g branch's state means as angles).
 
     Parameters
@@ -209,6 +210,9 @@ def pattern_strip(patterns, *, names=None, n_key: int = 5, size=(160, 120), came
     n_key, size, camera, fps, title, seed
         As in :func:`preview`; a pattern shorter than ``n_key`` frames shows all its frames
         and leaves the rest of its row blank.
+    index_name : str, optional
+        Caption key frames ``"<index_name> k"`` (e.g. ``"state"`` for a branch's state means)
+        instead of their time at ``fps``.
 
     Returns
     -------
@@ -239,7 +243,8 @@ def pattern_strip(patterns, *, names=None, n_key: int = 5, size=(160, 120), came
                 continue
             ax.imshow(frames[c])
             pi, ya, ro = p[idx[c]]
-            ax.set_title(f"{idx[c] / fps:.2f} s  p{pi:+.0f} y{ya:+.0f} r{ro:+.0f}", fontsize=6.5)
+            when = f"{index_name} {idx[c]}" if index_name else f"{idx[c] / fps:.2f} s"
+            ax.set_title(f"{when}\np{pi:+.0f} y{ya:+.0f} r{ro:+.0f}", fontsize=6.5)
         axes[r, 0].set_ylabel(names[r], fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
