@@ -69,10 +69,11 @@ def test_three_quarter_and_custom_intrinsics_agree_with_projection():
 
 
 def test_stereo_pair_disparity_matches_depth():
-    left, right = CameraSpec.front(SIZE).stereo_pair(0.1)
+    from analysis.render import render_stereo
+
     pose = (0, 0, 0)
-    ims = [render_frames([pose], camera=c, markers=True)[0] for c in (left, right)]
-    ul, ur = (marker_centroid(im, "nose_tip") for im in ims)
+    L, Rr, (left, right) = render_stereo([pose], baseline=0.1, size=SIZE, markers=True)
+    ul, ur = marker_centroid(L[0], "nose_tip"), marker_centroid(Rr[0], "nose_tip")
     z = left.to_camera(landmarks_world(pose, ["nose_tip"])[0])[2]
     assert abs(ul[1] - ur[1]) < 0.5                       # rectified: same row
     assert abs((ul[0] - ur[0]) - left.fx * 0.1 / z) < 1.0  # d = f B / Z

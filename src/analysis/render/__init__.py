@@ -10,11 +10,11 @@ Low and pure: angles in, pixels/video out; nothing numerical imports this packag
 """
 
 from .camera import CameraSpec, resolve_camera
-from .frames import HeadRenderer, render_frames
+from .frames import HeadRenderer, render_frames, render_stereo
 from .previews import conventions_figure, interactive_plotter, pattern_strip, preview
 from .video import audio_duration, probe_video, to_video
 from .head import LANDMARKS, MARKER_COLOURS, build_head, head_to_world, landmarks_world
 
-__all__ = ["CameraSpec", "resolve_camera", "HeadRenderer", "render_frames", "LANDMARKS",
+__all__ = ["CameraSpec", "resolve_camera", "HeadRenderer", "render_frames", "render_stereo", "LANDMARKS",
            "MARKER_COLOURS", "build_head", "head_to_world", "landmarks_world", "to_video", "probe_video", "audio_duration", "preview", "interactive_plotter", "pattern_strip",
            "conventions_figure"]

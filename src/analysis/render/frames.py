@@ -23,7 +23,7 @@ from ..features.gesture import euler_to_matrix
 from .camera import CameraSpec, resolve_camera
 from .head import build_head
 
-__all__ = ["HeadRenderer", "render_frames", "check_angles", "BACKGROUND"]
+__all__ = ["HeadRenderer", "render_frames", "render_stereo", "check_angles", "BACKGROUND"]
 
 #: background colour (RGB, 0–255)
 BACKGROUND = (128, 128, 128)
@@ -203,3 +203,28 @@ def render_frames(angles, *, size=None, camera="front", fps: float = 30.0, seed:
         for k, pose in enumerate(a):
             out[k] = r.render(pose)
     return out
+
+
+def render_stereo(angles, *, baseline: float = 0.12, size=None, camera="front", seed: int = 0,
+                  markers: bool = False):
+    """Render a rectified stereo pair of a head motion (the paper's capture, §2.1 / §5).
+
+    Parameters
+    ----------
+    angles : array_like, shape (T, 3), degrees
+    baseline : float
+        Distance between the two camera centres along the (left) camera's x axis, metres.
+        Default 0.12 m (a typical desktop stereo rig).
+    size, camera, seed, markers
+        As in :func:`render_frames`; ``camera`` is the LEFT camera.
+
+    Returns
+    -------
+    left, right : ndarray, shape (T, H, W, 3), uint8
+    cameras : (CameraSpec, CameraSpec)
+        The left and right cameras (same rotation and intrinsics; disparity ``fx · baseline / z``).
+    """
+    left_cam, right_cam = resolve_camera(camera, size).stereo_pair(baseline)
+    left = render_frames(angles, camera=left_cam, seed=seed, markers=markers)
+    right = render_frames(angles, camera=right_cam, seed=seed, markers=markers)
+    return left, right, (left_cam, right_cam)
