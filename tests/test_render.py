@@ -241,3 +241,26 @@ def test_make_lab_runs_jupyterlab_from_the_venv():
     import jupyterlab  # noqa: F401
 
     assert (Path(sys.executable).parent / "jupyter-lab").exists() and trame_available()
+
+
+def test_skin_texture_is_trackable_and_seeded():
+    """The texture gives optical flow something to hold on to: many good corners on the head,
+    and pyramidal Lucas–Kanade tracks them through a 3° turn with sub-pixel forward–backward
+    error; the texture is a function of its seed."""
+    import cv2
+
+    a = render_frames([(0, 0, 0), (1, 3, 0)], size=(320, 240))
+    g0, g1 = (cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in a)
+    head = np.zeros_like(g0)
+    head[20:170, 100:220] = 255  # the face and skull in the preset front view
+    pts = cv2.goodFeaturesToTrack(g0, 400, 0.01, 3, mask=head)
+    assert pts is not None and len(pts) >= 250  # the same head untextured: 141
+    fwd, st1, _ = cv2.calcOpticalFlowPyrLK(g0, g1, pts, None)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(g1, g0, fwd, None)
+    ok = (st1[:, 0] == 1) & (st2[:, 0] == 1)
+    fb = np.linalg.norm((back - pts)[:, 0], axis=1)[ok]
+    assert ok.mean() > 0.9 and np.median(fb) < 0.2
+    assert np.median(np.linalg.norm((fwd - pts)[:, 0], axis=1)[ok]) > 1.0  # it did move
+    other = render_frames([(0, 0, 0)], size=(320, 240), seed=1)[0]
+    assert not np.array_equal(other, a[0])
+    np.testing.assert_array_equal(render_frames([(0, 0, 0)], size=(320, 240), seed=1)[0], other)
