@@ -122,8 +122,7 @@ class HeadRenderer:
                 M.SetElement(i, j, P[i, j])
         vc.SetExplicitProjectionTransformMatrix(M)
         vc.SetUseExplicitProjectionTransformMatrix(True)
-        vc.SetClippingRange(0.05, 20.0)
-        self._pl.renderer.ResetCameraClippingRange = lambda *a, **k: None  # keep our near/far
+        vc.SetClippingRange(0.05, 20.0)  # as in the explicit matrix (which VTK uses as is)
 
     def render(self, pose) -> np.ndarray:
         """One frame, shape (H, W, 3) uint8, for one pose ``[pitch, yaw, roll]`` (degrees)."""

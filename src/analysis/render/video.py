@@ -96,11 +96,11 @@ def label_frame(frame: np.ndarray, text: str) -> np.ndarray:
 def _check_output(path: Path, overwrite: bool) -> None:
     if path.suffix.lower() != ".mp4":
         raise RenderError(f"output {path} must end in .mp4 (H.264 video)")
+    if path.is_dir():
+        raise RenderError(f"{path} is a directory; give a file name ending in .mp4")
     if path.exists() and not overwrite:
         raise RenderError(f"{path} exists: choose another path or pass overwrite=True "
                           "(--force on the command line) to replace it")
-    if path.is_dir():
-        raise RenderError(f"{path} is a directory; give a file name ending in .mp4")
     parent = path.parent
     if not parent.is_dir():
         raise RenderError(f"cannot write {path}: its folder {parent} does not exist; create it first")
@@ -220,6 +220,7 @@ def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, 
         tmp = Path(tmp)
         errf = tempfile.TemporaryFile()
         ok = False
+        proc = None
         try:
             proc = subprocess.Popen(cmd + [str(tmp)], stdin=subprocess.PIPE, stderr=errf)
             frame = np.empty((H2, W2, 3), dtype=np.uint8)
@@ -260,6 +261,9 @@ def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, 
                     os.replace(tmp, path)
             ok = True
         finally:
+            if proc is not None and proc.poll() is None:  # interrupted while rendering
+                proc.kill()
+                proc.wait()
             errf.close()
             if tmp.exists() and (not ok or tmp != path):
                 tmp.unlink(missing_ok=True)
