@@ -58,6 +58,14 @@ def check_angles(angles, name: str = "angles") -> np.ndarray:
     return a
 
 
+def _quiet_vtk() -> None:
+    """Keep VTK's stderr to errors: offscreen, VTK first tries an X display and warns
+    "bad X server connection" before it falls back to EGL — noise in every notebook and CLI run."""
+    from vtkmodules.vtkCommonCore import vtkLogger
+
+    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_ERROR)
+
+
 class HeadRenderer:
     """A reusable offscreen renderer of the procedural head.
 
@@ -81,6 +89,7 @@ class HeadRenderer:
 
         self.camera: CameraSpec = resolve_camera(camera, size)
         model = build_head(seed)
+        _quiet_vtk()
         w, h = self.camera.size
         self._pl = pv.Plotter(off_screen=True, window_size=(w, h), lighting="none")
         self._pl.ren_win.SetMultiSamples(0)

@@ -33,6 +33,12 @@ def key_frames(n_frames: int, n_key: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n_frames - 1, min(n_key, n_frames))).astype(int))
 
 
+def _angle_caption(pose) -> str:
+    """``"p+8 y-3 r+0"``: pitch, yaw, roll rounded to whole degrees (no "-0")."""
+    p, y, r = (int(round(float(v))) + 0 for v in pose)
+    return f"p{p:+d} y{y:+d} r{r:+d}"
+
+
 def strip_figure(frames: np.ndarray, times, angles, *, title: str | None = None,
                  row_labels=None):
     """A matplotlib strip of frames: one row per motion, ``times`` (s) and angles as captions.
@@ -58,8 +64,7 @@ def strip_figure(frames: np.ndarray, times, angles, *, title: str | None = None,
             ax.imshow(frames[r, k])
             ax.set_xticks([])
             ax.set_yticks([])
-            p, y, ro = angles[r][k]
-            ax.set_title(f"{times[k]:.2f} s\np{p:+.0f} y{y:+.0f} r{ro:+.0f}", fontsize=7)
+            ax.set_title(f"{times[k]:.2f} s\n{_angle_caption(angles[r][k])}", fontsize=7)
         if row_labels is not None:
             axes[r, 0].set_ylabel(row_labels[r], fontsize=9)
     if title:
@@ -242,9 +247,8 @@ def pattern_strip(patterns, *, names=None, n_key: int = 5, size=(160, 120), came
                 ax.axis("off")
                 continue
             ax.imshow(frames[c])
-            pi, ya, ro = p[idx[c]]
             when = f"{index_name} {idx[c]}" if index_name else f"{idx[c] / fps:.2f} s"
-            ax.set_title(f"{when}\np{pi:+.0f} y{ya:+.0f} r{ro:+.0f}", fontsize=6.5)
+            ax.set_title(f"{when}\n{_angle_caption(p[idx[c]])}", fontsize=6.5)
         axes[r, 0].set_ylabel(names[r], fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
