@@ -276,8 +276,8 @@ def test_unknown_split(corpus_dir):
 
 def test_unknown_pose_format(corpus_dir):
     folder, recs = corpus_dir
-    recs[0]["pose"]["format"] = "bvh"
-    expect_error(folder, recs, "recording 'story1'.*unknown pose format 'bvh'.*format: csv")
+    recs[0]["pose"]["format"] = "c3d"
+    expect_error(folder, recs, "recording 'story1'.*unknown pose format 'c3d'.*format: csv")
 
 
 def test_duplicate_ids(corpus_dir):
@@ -391,9 +391,9 @@ def test_all_problems_reported_together(corpus_dir):
     folder, recs = corpus_dir
     recs[0]["audio"] = "audio/gone.wav"
     recs[1]["split"] = "dev"
-    recs[2]["pose"]["format"] = "bvh"
+    recs[2]["pose"]["format"] = "c3d"
     expect_error(folder, recs, "3 problems", "'story1'.*gone.wav", "'story2'.*split 'dev'",
-                 "'story3'.*format 'bvh'")
+                 "'story3'.*format 'c3d'")
 
 
 def test_errors_are_analysis_errors():

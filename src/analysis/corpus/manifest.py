@@ -34,20 +34,22 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from analysis.corpus import formats as pformats
 from analysis.corpus import io as cio
 from analysis.errors import AnalysisError, ManifestError
 
 #: Allowed values of ``split``.
 SPLITS = ("train", "test", "synth")
-#: Allowed values of ``pose.format``.
-POSE_FORMATS = ("csv",)
+#: Allowed values of ``pose.format`` (readers in :mod:`analysis.corpus.formats`).
+POSE_FORMATS = pformats.POSE_FORMATS
 #: Largest allowed difference between pose and audio durations (seconds).
 MAX_DURATION_MISMATCH_S = 1.0
 
 TOP_KEYS = {"name": True, "description": False, "license": True, "recordings": True}
 RECORDING_KEYS = ("id", "split", "audio", "pose", "labels")
 FILE_KEYS = ("path", "sha256")
-POSE_KEYS = ("path", "format", "sha256")
+#: ``pose`` keys: the file, then every format's options (each format checks its own).
+POSE_KEYS = ("path", "format", "sha256") + pformats.OPTION_KEYS
 
 _ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _SHA_RE = re.compile(r"^[0-9a-fA-F]{64}$")
@@ -74,7 +76,8 @@ class Recording:
     audio_sha256 : str or None
         Lower-case hex, as given in the manifest (verified by :func:`load_manifest`).
     pose_path : Path or None
-    pose_format : {"csv"} or None
+    pose_format : str or None
+        One of :data:`POSE_FORMATS`.
     pose_sha256 : str or None
     labels_path : Path or None
         ``.npz`` of planted / ground-truth frame labels (the demo speaker writes them).
@@ -86,6 +89,8 @@ class Recording:
     notes : list of str
         Facts recorded while loading (mixed down, resampled, clipped).
     manifest_path : Path
+    pose_options : dict
+        The format's options given in the manifest's pose entry (e.g. ``joint`` for bvh).
     """
 
     id: str
@@ -102,6 +107,7 @@ class Recording:
     pose_fps: float | None
     manifest_path: Path
     notes: list[str] = field(default_factory=list)
+    pose_options: dict[str, Any] = field(default_factory=dict)
 
     @property
     def sample_rate(self) -> int:
@@ -150,7 +156,12 @@ class Recording:
         angles : ndarray, shape (n_frames, 3), float64, degrees
             [pitch, yaw, roll] = rotations about x (nod), y (shake), z (tilt).
         fps : float
-            Frame rate read from the ``time`` column.
+            Frame rate read from the file (or the format's default / manifest ``fps``).
+
+        Notes
+        -----
+        Any format other than ``csv`` is converted by its reader in
+        :mod:`analysis.corpus.formats`; failed frames it filled are reported in ``notes``.
 
         Raises
         ------
@@ -162,10 +173,11 @@ class Recording:
                                 f"(split {self.split}) has no pose; add a pose: entry "
                                 "or do not ask for its pose")
         try:
-            angles, fps, _ = cio.read_pose_csv(self.pose_path)
+            data = pformats.read_pose(self.pose_path, self.pose_format, **self.pose_options)
         except AnalysisError as exc:
             raise ManifestError(f"{self.manifest_path}: recording {self.id!r}: {exc}") from exc
-        return angles, fps
+        self._note(data.notes)
+        return data.angles, data.fps
 
     def load_labels(self) -> dict[str, np.ndarray] | None:
         """Ground-truth labels from the ``.npz`` at :attr:`labels_path`, or None if absent.
@@ -466,6 +478,7 @@ def _parse_recording(raw: Any, index: int, root: Path, mpath: Path, problems: _P
 
     # pose: required for train/test
     pose, pose_path, pose_format, n_frames, fps = None, None, None, None, None
+    pose_options: dict[str, Any] = {}
     if raw.get("pose") is None:
         if split in ("train", "test"):
             problems.add(rid, f"split {split} needs a pose (pose: {{path: ..., format: csv}}); "
@@ -475,18 +488,20 @@ def _parse_recording(raw: Any, index: int, root: Path, mpath: Path, problems: _P
     if pose:
         pose_path = _resolve(root, pose["path"])
         pose_format = pose.get("format")
-        if pose_format is None and pose_path.suffix.lower() == ".csv":
-            pose_format = "csv"
+        if pose_format is None:
+            pose_format = pformats.infer_format(pose_path)
+        pose_options = {k: v for k, v in pose.items() if k not in ("path", "format", "sha256")}
         if pose_format not in POSE_FORMATS:
             problems.add(rid, f"unknown pose format {pose_format!r}; supported formats: "
                               f"{', '.join(POSE_FORMATS)} (write format: csv)")
         elif _check_file(pose_path, pose.get("sha256"), "pose", rid, problems):
             try:
-                angles, fps, _ = cio.read_pose_csv(pose_path)
+                data = pformats.read_pose(pose_path, pose_format, **pose_options)
             except AnalysisError as exc:
                 problems.add(rid, str(exc))
             else:
-                n_frames = angles.shape[0]
+                n_frames, fps = data.angles.shape[0], data.fps
+                notes.extend(data.notes)
 
     # labels: optional
     labels = None
@@ -515,4 +530,4 @@ def _parse_recording(raw: Any, index: int, root: Path, mpath: Path, problems: _P
         labels_path=labels_path,
         labels_sha256=labels["sha256"].lower() if labels and labels.get("sha256") else None,
         audio_info=info, pose_n_frames=n_frames, pose_fps=fps,
-        manifest_path=mpath, notes=notes)
+        manifest_path=mpath, notes=notes, pose_options=pose_options)
