@@ -30,6 +30,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="run directory (a bare name goes under runs/)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--smoke", action="store_true", help="small sizes for a quick check")
+    r.add_argument("--gesture-source", choices=("csv", "video"), default="csv",
+                   help="demo speaker: head angles from the pose csv (default) or tracked from "
+                        "its rendered stereo video")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a notebook parameter (repeatable)")
     g = r.add_mutually_exclusive_group()
@@ -55,7 +58,8 @@ def _run(args) -> int:
     overrides = parse_overrides(args.overrides)
     out = run_pipeline(args.manifest, args.out, seed=args.seed, smoke=args.smoke,
                        overrides=overrides, force=args.force,
-                       archive_existing=args.archive_existing, progress_bar=not args.no_progress)
+                       archive_existing=args.archive_existing, progress_bar=not args.no_progress,
+                       gesture_source=args.gesture_source)
     print(f"run written to {out} (metrics: {out / 'metrics.json'}, table: {out / 'table1.md'})")
     return 0
 

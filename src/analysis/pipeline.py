@@ -82,8 +82,12 @@ def parse_overrides(pairs: list[str] | None, notebooks=NOTEBOOKS) -> dict[str, A
 def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke: bool = False,
                  overrides: Mapping[str, Any] | None = None, force: bool = False,
                  archive_existing: bool = False, progress_bar: bool = True,
-                 notebooks=NOTEBOOKS) -> Path:
+                 notebooks=NOTEBOOKS, gesture_source: str = "csv") -> Path:
     """Execute the notebook chain; returns the run directory.
+
+    ``gesture_source="video"`` (demo speaker only) takes the head angles from the demo's
+    rendered stereo video, tracked by :func:`analysis.features.tracking.track_head`, instead
+    of its pose csv files (:func:`analysis.corpus.demo.resolve_manifest`).
 
     Raises
     ------
@@ -95,7 +99,8 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
         The run directory exists (without ``force``/``archive_existing``) or a notebook failed.
     """
     overrides = dict(overrides or {})
-    manifest_path = resolve_manifest(manifest, seed=seed, smoke=smoke)
+    manifest_path = resolve_manifest(manifest, seed=seed, smoke=smoke,
+                                     gesture_source=gesture_source)
     corpus = load_manifest(manifest_path)  # validate before writing anything
     per_nb = {nb: notebook_parameters(nb) for nb in notebooks}
     declared = {k for p in per_nb.values() for k in p}
@@ -103,7 +108,8 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
     if unknown:
         raise ParameterError(f"unknown parameters {unknown}: the notebooks take {sorted(declared)}")
     params = {"manifest": str(manifest_path), "seed": int(seed), "smoke": bool(smoke), **overrides}
-    run = new_run(out, {**params, "corpus": corpus.name}, seed=seed, exist_ok=force,
+    run = new_run(out, {**params, "corpus": corpus.name, "gesture_source": gesture_source},
+                  seed=seed, exist_ok=force,
                   archive_existing=archive_existing)
     params["run_dir"] = str(run.path)
     nb_dir = run.subdir("notebooks")

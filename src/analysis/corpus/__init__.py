@@ -4,7 +4,9 @@ Public names (imported lazily so that each submodule stays independent):
 
 - :func:`load_manifest`, :class:`Corpus`, :class:`Recording` — :mod:`analysis.corpus.manifest`
 - :func:`read_wav`, :func:`read_pose_csv`, :func:`write_pose_csv` — :mod:`analysis.corpus.io`
-- :func:`build_demo_corpus`, :func:`resolve_manifest` — :mod:`analysis.corpus.demo`
+- :func:`build_demo_corpus`, :func:`build_demo_stereo`, :func:`resolve_manifest` —
+  :mod:`analysis.corpus.demo`
+- :func:`read_pose`, :data:`POSE_FORMATS` — :mod:`analysis.corpus.formats` (pose importers)
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ import importlib
 _EXPORTS = {
     "load_manifest": "manifest", "Corpus": "manifest", "Recording": "manifest",
     "read_wav": "io", "read_pose_csv": "io", "write_pose_csv": "io",
-    "build_demo_corpus": "demo", "resolve_manifest": "demo",
+    "build_demo_corpus": "demo", "resolve_manifest": "demo", "build_demo_stereo": "demo",
+    "read_pose": "formats", "POSE_FORMATS": "formats",
 }
 
 __all__ = sorted(_EXPORTS)

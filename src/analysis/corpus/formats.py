@@ -21,6 +21,9 @@ format             file                                        options (default)
 ``smplx-npz``      BEAT2 / AMASS-style SMPL-X ``.npz``          ``joints`` ([neck, head]),
                                                                ``fps`` (from the file)
 ``deep3dface-mat`` Deep3DFaceRecon ``.mat`` (``coeff`` T×257)   ``fps`` (30)
+``stereo-video``   rectified stereo pair, tracked (§2.1)        ``left`` (= path), ``right``,
+                                                               ``calibration``, ``ellipse``,
+                                                               ``fps`` (the video's)
 =================  ==========================================  ==============================
 
 The conversions (axes of each format and the matrix algebra) are documented on each reader
@@ -50,7 +53,7 @@ import numpy as np
 from analysis.errors import PoseError
 
 __all__ = [
-    "PoseData", "PoseFormat", "FORMATS", "POSE_FORMATS", "OPTION_KEYS", "read_pose",
+    "PoseData", "PoseFormat", "FORMATS", "POSE_FORMATS", "OPTION_KEYS", "read_pose", "probe_pose",
     "infer_format", "check_options", "SMPLX_JOINTS", "OPENCV_TO_PROJECT",
 ]
 
@@ -179,9 +182,16 @@ class PoseFormat:
     name: ClassVar[str] = ""
     options: ClassVar[dict[str, Any]] = {}
     suffixes: ClassVar[tuple[str, ...]] = ()
+    #: options that name files (resolved against the manifest's folder like ``path``)
+    path_options: ClassVar[tuple[str, ...]] = ()
 
     def read(self, path: Path, **options) -> PoseData:  # pragma: no cover - interface
         raise NotImplementedError
+
+    def probe(self, path: Path, **options) -> tuple[int, float, list[str]]:
+        """``(n_frames, fps, notes)`` for manifest validation; by default a full :meth:`read`."""
+        d = self.read(path, **options)
+        return len(d.angles), d.fps, list(d.notes)
 
 
 class CsvFormat(PoseFormat):
@@ -611,11 +621,90 @@ class Deep3dFaceMatFormat(PoseFormat):
         return PoseData(_to_euler(R), fps, np.ones(len(rad), bool))
 
 
+# --------------------------------------------------------------------------- stereo video
+
+class StereoVideoFormat(PoseFormat):
+    """Rectified stereo video, tracked by :func:`analysis.features.tracking.track_head` (§2.1).
+
+    Manifest entry: ``pose: {format: stereo-video, left: L.mkv, right: R.mkv, calibration:
+    cal.yaml}`` (``left`` stands for ``path``; the calibration YAML has exactly ``fx, fy, cx,
+    cy, baseline``); optional ``ellipse: [cx, cy, half_w, half_h]`` (pixels of the left
+    reference frame, for heads the face detector misses) and ``fps`` (default: the video's).
+    Loading the manifest only probes the files (both readable, same frame count and size,
+    calibration valid); :meth:`read` runs the tracker (seeded, so the same videos give the
+    same angles) and marks frames it could not track as invalid in :class:`PoseData`.
+
+    Layering: the corpus layer sits below ``features``; this reader imports the tracker
+    lazily, inside :meth:`read`, so that importing :mod:`analysis.corpus` never pulls in the
+    feature code (the one place where a pose format needs a higher layer's algorithm).
+    """
+
+    name = "stereo-video"
+    options = {"right": None, "calibration": None, "ellipse": None, "fps": None}
+    path_options = ("right", "calibration")
+
+    @staticmethod
+    def _probe_video(path: Path) -> tuple[int, tuple[int, int], float]:
+        import cv2
+        cap = cv2.VideoCapture(str(path))
+        try:
+            if not cap.isOpened() or not cap.read()[0]:
+                raise PoseError(f"stereo video {path} cannot be read by OpenCV; re-encode it "
+                                "(e.g. ffmpeg -i IN -c:v ffv1 OUT.mkv)")
+            n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+            size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+            fps = float(cap.get(cv2.CAP_PROP_FPS))
+        finally:
+            cap.release()
+        return n, size, fps
+
+    def _check(self, path, right, calibration, fps):
+        for what, v in (("right", right), ("calibration", calibration)):
+            if v is None:
+                raise PoseError(f"stereo-video pose {path}: the manifest's pose entry needs "
+                                f"`{what}:` (the right video and the calibration YAML)")
+            if not Path(v).is_file():
+                raise PoseError(f"stereo-video pose: {what} file {v} does not exist; fix the "
+                                "path (relative paths resolve against the manifest's folder)")
+        nl, sl, fl = self._probe_video(path)
+        nr, sr, _ = self._probe_video(Path(right))
+        if sl != sr:
+            raise PoseError(f"stereo videos {path} and {right} differ in size ({sl} vs {sr}); "
+                            "a rectified pair has equal image sizes")
+        if nl != nr:
+            raise PoseError(f"stereo videos {path} and {right} differ in length ({nl} vs {nr} "
+                            "frames); cut both to the same synchronised span")
+        from analysis.features.tracking import StereoCalibration  # lazy: see class docstring
+        from analysis.errors import FeatureError
+        try:
+            calib = StereoCalibration.load(calibration)
+        except FeatureError as exc:
+            raise PoseError(str(exc)) from None
+        rate = _positive_fps(fps if fps is not None else fl, path,
+                             "pose option fps" if fps is not None else "the video's frame rate")
+        return nl, rate, calib
+
+    def probe(self, path, *, right=None, calibration=None, ellipse=None, fps=None):
+        n, rate, _ = self._check(path, right, calibration, fps)
+        return n, rate, []
+
+    def read(self, path, *, right=None, calibration=None, ellipse=None, fps=None) -> PoseData:
+        from analysis.errors import FeatureError
+        from analysis.features.tracking import track_head  # lazy: see class docstring
+        n, rate, calib = self._check(path, right, calibration, fps)
+        try:
+            tr = track_head(path, right, calib, ellipse=ellipse, rng=np.random.default_rng(0))
+        except FeatureError as exc:
+            raise PoseError(f"stereo-video pose {path}: {exc}") from None
+        return PoseData(tr.angles, rate, tr.valid, [f"{path.name}: {m}" for m in tr.notes])
+
+
 # --------------------------------------------------------------------------- registry
 
 #: Readers by ``pose.format`` name, in documentation order.
 FORMATS: dict[str, PoseFormat] = {f.name: f for f in (
-    CsvFormat(), OpenFaceFormat(), BvhFormat(), SmplxNpzFormat(), Deep3dFaceMatFormat())}
+    CsvFormat(), OpenFaceFormat(), BvhFormat(), SmplxNpzFormat(), Deep3dFaceMatFormat(),
+    StereoVideoFormat())}
 #: The names ``pose.format`` may take.
 POSE_FORMATS = tuple(FORMATS)
 #: Every format-specific option key (the manifest accepts these beside path/format/sha256).
@@ -641,6 +730,19 @@ def check_options(fmt: str, options: dict[str, Any]) -> None:
         allowed = ", ".join(FORMATS[fmt].options) or "none"
         raise PoseError(f"pose option(s) {', '.join(map(repr, bad))} do not apply to format "
                         f"{fmt!r}; its options are: {allowed}")
+
+
+def probe_pose(path: str | os.PathLike, format: str = "csv", **options
+               ) -> tuple[int, float, list[str]]:
+    """``(n_frames, fps, notes)`` of a pose file, as cheaply as the format allows (the
+    manifest's validation); raises :class:`PoseError` like :func:`read_pose`."""
+    path = Path(path)
+    check_options(format, options)
+    if not path.is_file():
+        raise PoseError(f"pose file {path} does not exist; check the path (relative paths "
+                        "resolve against the manifest's folder)")
+    reader = FORMATS[format]
+    return reader.probe(path, **{**reader.options, **options})
 
 
 def read_pose(path: str | os.PathLike, format: str = "csv", **options) -> PoseData:

@@ -484,24 +484,31 @@ def _parse_recording(raw: Any, index: int, root: Path, mpath: Path, problems: _P
             problems.add(rid, f"split {split} needs a pose (pose: {{path: ..., format: csv}}); "
                               "only synth recordings may omit it")
     else:
-        pose = _file_entry(raw["pose"], "pose", POSE_KEYS, rid, problems)
+        raw_pose = raw["pose"]
+        if isinstance(raw_pose, dict) and "left" in raw_pose and "path" not in raw_pose:
+            raw_pose = {("path" if k == "left" else k): v for k, v in raw_pose.items()}
+        pose = _file_entry(raw_pose, "pose", POSE_KEYS, rid, problems)
     if pose:
         pose_path = _resolve(root, pose["path"])
         pose_format = pose.get("format")
         if pose_format is None:
             pose_format = pformats.infer_format(pose_path)
         pose_options = {k: v for k, v in pose.items() if k not in ("path", "format", "sha256")}
+        if pose_format in POSE_FORMATS:
+            for k in pformats.FORMATS[pose_format].path_options:
+                if isinstance(pose_options.get(k), str):
+                    pose_options[k] = str(_resolve(root, pose_options[k]))
         if pose_format not in POSE_FORMATS:
             problems.add(rid, f"unknown pose format {pose_format!r}; supported formats: "
                               f"{', '.join(POSE_FORMATS)} (write format: csv)")
         elif _check_file(pose_path, pose.get("sha256"), "pose", rid, problems):
             try:
-                data = pformats.read_pose(pose_path, pose_format, **pose_options)
+                n_frames, fps, pnotes = pformats.probe_pose(pose_path, pose_format,
+                                                            **pose_options)
             except AnalysisError as exc:
                 problems.add(rid, str(exc))
             else:
-                n_frames, fps = data.angles.shape[0], data.fps
-                notes.extend(data.notes)
+                notes.extend(pnotes)
 
     # labels: optional
     labels = None

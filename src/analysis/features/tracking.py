@@ -475,19 +475,28 @@ def _open_frames(src, name: str) -> tuple[Iterator[np.ndarray], int | None, tupl
     return gen_arr(), a.shape[0], a.shape[1:3], None
 
 
-def detect_head_ellipse(gray: np.ndarray) -> tuple[float, float, float, float] | None:
-    """Head ellipse ``(cx, cy, half_w, half_h)`` from OpenCV's frontal-face Haar cascade.
+#: OpenCV-shipped cascades tried in order. Choice: ``alt2`` first — on the rendered demo head
+#: (analysis.render, 640×480 front view) it finds the face where ``default`` does not; both
+#: find the real StyleTalk faces.
+HAAR_CASCADES = ("haarcascade_frontalface_alt2.xml", "haarcascade_frontalface_default.xml")
 
-    The largest detection is taken. Choice: the ellipse is centred on the face box, with
+
+def detect_head_ellipse(gray: np.ndarray) -> tuple[float, float, float, float] | None:
+    """Head ellipse ``(cx, cy, half_w, half_h)`` from OpenCV's frontal-face Haar cascades.
+
+    The largest detection of the first cascade in :data:`HAAR_CASCADES` that finds one. Choice: the ellipse is centred on the face box, with
     half-width 0.5× the box width and half-height 0.65× the box height — the Haar box spans
     brows to chin, and the ellipse reaches up over the forehead, where texture helps the
     flow, while staying off the background at the sides. Returns None if no face is found.
     """
     import cv2
-    cascade = cv2.CascadeClassifier(os.path.join(cv2.data.haarcascades,
-                                                 "haarcascade_frontalface_default.xml"))
-    faces = cascade.detectMultiScale(cv2.equalizeHist(gray), scaleFactor=1.1, minNeighbors=5,
-                                     minSize=(max(24, gray.shape[1] // 16),) * 2)
+    faces = ()
+    for name in HAAR_CASCADES:
+        cascade = cv2.CascadeClassifier(os.path.join(cv2.data.haarcascades, name))
+        faces = cascade.detectMultiScale(gray, scaleFactor=1.1, minNeighbors=5,
+                                         minSize=(max(24, gray.shape[1] // 16),) * 2)
+        if len(faces):
+            break
     if len(faces) == 0:
         return None
     x, y, w, h = max(faces, key=lambda f: f[2] * f[3])
@@ -590,12 +599,32 @@ def _corners(cv2, gray, mask, max_points):
 
 
 def _initial_disparities(cv2, L, R, uv, max_dy, fb_max):
-    """Disparities with no prior: LK from d = 0, then again from the median of those found."""
-    d, ok = _stereo(cv2, L, R, uv, np.zeros(len(uv)), max_dy, fb_max)
-    if ok.sum() >= 3:
-        d2, ok2 = _stereo(cv2, L, R, uv, np.full(len(uv), np.median(d[ok])), max_dy, fb_max)
-        d, ok = np.where(ok2, d2, d), ok | ok2
-    return d, ok
+    """Disparities with no prior: OpenCV semi-global matching (StereoSGBM) for the coarse
+    value at each point, refined to sub-pixel by LK along the row (checked back).
+
+    Choice: SGBM with 5×5 blocks over ``16·⌈W/32⌉`` disparity levels (up to half the image
+    width, so any head in front of the rig is covered); the coarse value is the median of
+    the valid SGBM disparities in a 7×7 neighbourhood of the point. Points whose SGBM
+    neighbourhood is invalid fall back to the median of the others.
+    """
+    h, w = L.shape
+    nd = 16 * max(1, int(math.ceil(w / 32)))
+    sgbm = cv2.StereoSGBM_create(minDisparity=0, numDisparities=nd, blockSize=5,
+                                 P1=8 * 25, P2=32 * 25, uniquenessRatio=10,
+                                 speckleWindowSize=50, speckleRange=2,
+                                 mode=cv2.STEREO_SGBM_MODE_SGBM)
+    disp = sgbm.compute(L, R).astype(np.float32) / 16.0
+    guess = np.full(len(uv), np.nan)
+    for i, (u, v) in enumerate(np.round(uv).astype(int)):
+        patch = disp[max(0, v - 3):v + 4, max(0, u - 3):u + 4]
+        good = patch[patch > 0]
+        if good.size:
+            guess[i] = float(np.median(good))
+    if np.isfinite(guess).sum() == 0:
+        return np.zeros(len(uv)), np.zeros(len(uv), bool)
+    guess[~np.isfinite(guess)] = np.nanmedian(guess)
+    d, ok = _stereo(cv2, L, R, uv, guess, max_dy, fb_max)
+    return d, ok & (np.abs(d - guess) <= 3.0)
 
 
 class _Model:
