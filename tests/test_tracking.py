@@ -219,3 +219,16 @@ def test_haar_detector_finds_a_real_face(shared_data):
     cx, cy, hw, hh = e
     h, w = frame.shape[:2]                                 # a 256×256 face crop
     assert abs(cx - w / 2) < 0.2 * w and abs(cy - h / 2) < 0.25 * h and hw > 0.15 * w
+
+
+def test_tracking_accuracy_on_planted_errors():
+    from analysis.features.tracking import tracking_accuracy
+    k = np.arange(300)
+    truth = np.column_stack([5 * np.sin(k / 10), 3 * np.cos(k / 7), np.linspace(-2, 2, 300)])
+    est = truth + [0.5, -0.25, 0.0]
+    acc = tracking_accuracy(est, truth, rng=np.random.default_rng(0), n_boot=200)
+    assert acc["pitch"]["mae"] == pytest.approx(0.5) and acc["yaw"]["mae"] == pytest.approx(0.25)
+    assert acc["roll"]["mae"] == 0.0 and acc["pitch"]["corr"] == pytest.approx(1.0)
+    assert acc["yaw"]["control_mae"] == pytest.approx(np.abs(truth[:, 1]).mean())
+    lo, hi = acc["pitch"]["mae_ci"]
+    assert lo == pytest.approx(0.5) and hi == pytest.approx(0.5)   # constant error: no spread

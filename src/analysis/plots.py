@@ -25,7 +25,8 @@ from .features.prosody import FEATURE_NAMES, ProsodyFeatures
 __all__ = ["shade_labels", "plot_waveform", "plot_pose_angles", "label_runs", "log_likelihood_curves",
            "segmentation", "branch_means", "joint_patterns", "motion_comparison", "variations",
            "system_comparison", "plot_waveform_envelope",
-           "plot_pitch_activity", "plot_prosody_features", "prosody_figure", "save_figure"]
+           "plot_pitch_activity", "plot_prosody_features", "prosody_figure", "save_figure",
+           "tracking_reference", "tracking_error", "tracking_diagnostics"]
 
 #: Colours of label values 0, 1, 2, … (cycled), from matplotlib's qualitative ``tab10``.
 LABEL_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
@@ -401,3 +402,65 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     return path
+
+
+# --------------------------------------------------------------------------- head tracking (01b)
+
+def tracking_reference(image, ellipse, points=None, title: str = "") -> Figure:
+    """The left reference frame with the head ellipse (and the tracked points, if given)."""
+    from matplotlib.patches import Ellipse
+    fig = Figure(figsize=(5.5, 4.2), layout="constrained")
+    ax = fig.subplots()
+    ax.imshow(np.asarray(image), cmap="gray" if np.ndim(image) == 2 else None)
+    cx, cy, hw, hh = ellipse
+    ax.add_patch(Ellipse((cx, cy), 2 * hw, 2 * hh, fill=False, color="yellow", lw=1.5))
+    if points is not None:
+        pts = np.asarray(points)
+        ax.plot(pts[:, 0], pts[:, 1], ".", color="cyan", ms=3)
+    ax.set_title(title or "reference frame k_r: head ellipse")
+    ax.set_axis_off()
+    return fig
+
+
+def tracking_error(tracked, truth=None, fps: float = 30.0, valid=None, title: str = "") -> Figure:
+    """Tracked angles (and the truth and their difference, when known), one panel per axis."""
+    tracked = np.asarray(tracked)
+    t = np.arange(len(tracked)) / fps
+    rows = 3 if truth is None else 4
+    fig = Figure(figsize=(10, 1.9 * rows), layout="constrained")
+    axes = fig.subplots(rows, 1, sharex=True)
+    for d in range(3):
+        ax = axes[d]
+        if truth is not None:
+            ax.plot(t, np.asarray(truth)[:, d], color="k", lw=1, label="true")
+        ax.plot(t, tracked[:, d], color=_colour(1), lw=1, label="tracked (stereo)")
+        if valid is not None and not np.all(valid):
+            bad = ~np.asarray(valid, bool)
+            ax.plot(t[bad], tracked[bad, d], "x", color=_colour(3), ms=4, label="invalid, bridged")
+        ax.set_ylabel(f"{_ANGLES[d]} (deg)")
+    axes[0].legend(fontsize="small", loc="upper right")
+    if truth is not None:
+        err = tracked - np.asarray(truth)
+        for d in range(3):
+            axes[3].plot(t, err[:, d], lw=0.8, color=_colour(d), label=_ANGLES[d])
+        axes[3].axhline(0, color="k", lw=0.5)
+        axes[3].set_ylabel("error (deg)")
+        axes[3].legend(fontsize="small", loc="upper right", ncol=3)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+def tracking_diagnostics(track, fps: float = 30.0) -> Figure:
+    """Per-frame diagnostics of a :class:`~analysis.features.tracking.HeadPoseTrack`."""
+    t = np.arange(len(track.valid)) / fps
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    ax1.plot(t, track.n_tracked, color=_colour(0), lw=1, label="points tracked")
+    ax1.plot(t, track.n_inliers, color=_colour(2), lw=1, label="RANSAC inliers")
+    ax1.set_ylabel("points")
+    ax1.legend(fontsize="small", loc="lower left")
+    ax2.plot(t, track.reprojection_error, color=_colour(3), lw=1)
+    ax2.set_ylabel("reprojection\nRMS (px)")
+    ax2.set_xlabel("time (s)")
+    return fig

@@ -46,7 +46,7 @@ from .gesture import gesture_features, matrix_to_euler
 
 __all__ = [
     "StereoCalibration", "HeadPoseTrack", "track_head", "detect_head_ellipse", "triangulate",
-    "project", "kabsch", "ransac_rigid", "kalman_smooth", "CV_TO_PROJECT",
+    "project", "kabsch", "ransac_rigid", "kalman_smooth", "CV_TO_PROJECT", "tracking_accuracy",
 ]
 
 #: diag(1, −1, −1): OpenCV camera axes ↔ project axes (its own inverse).
@@ -863,3 +863,56 @@ def track_head(left, right, calibration: StereoCalibration | str | os.PathLike, 
         n_inliers=np.array([r["n_inliers"] for r in rows]),
         reprojection_error=np.array([r["rms"] for r in rows], float), ellipse=ellipse,
         ref_frame=ref_frame, n_reference_points=len(X_ref), fps=fps_l, notes=notes)
+
+
+# --------------------------------------------------------------------------- accuracy
+
+def tracking_accuracy(est, truth, *, rng: np.random.Generator, n_boot: int = 1000,
+                      block: int = 30) -> dict:
+    """Per-axis accuracy of tracked angles against known ones, with a control and 95 % CIs.
+
+    Parameters
+    ----------
+    est, truth : array_like, shape (T, 3), degrees
+        Tracked and true angles, both relative to the same reference frame.
+    rng : numpy.random.Generator
+        Draws the bootstrap blocks.
+    n_boot : int
+    block : int
+        Moving-block bootstrap block length in frames (1 s at 30 fps). Choice: errors of
+        neighbouring frames are correlated (smoother, shared features), so frames are
+        resampled in blocks; the CI of an i.i.d. bootstrap would be too narrow.
+
+    Returns
+    -------
+    dict
+        Per axis name: ``mae`` and ``mae_ci`` (degrees), ``corr`` and ``corr_ci``,
+        ``control_mae`` — the MAE of the *still-head control* (angles ≡ 0, the reference
+        pose), which any useful tracker must beat — and ``rmse``.
+    """
+    est, truth = np.asarray(est, float), np.asarray(truth, float)
+    if est.shape != truth.shape or est.ndim != 2 or est.shape[1] != 3 or len(est) < 2 * block:
+        raise FeatureError(f"tracking_accuracy needs two (T >= {2 * block}, 3) arrays of the "
+                           f"same shape, got {est.shape} and {truth.shape}")
+    T = len(est)
+    starts = rng.integers(0, T - block + 1, size=(n_boot, int(np.ceil(T / block))))
+    idx = (starts[:, :, None] + np.arange(block)).reshape(n_boot, -1)[:, :T]
+    out = {}
+    for j, name in enumerate(("pitch", "yaw", "roll")):
+        e, t = est[:, j], truth[:, j]
+        err = np.abs(e - t)
+        boot_mae = err[idx].mean(axis=1)
+        eb, tb = e[idx], t[idx]
+        eb = eb - eb.mean(axis=1, keepdims=True)
+        tb = tb - tb.mean(axis=1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            boot_r = (eb * tb).sum(1) / np.sqrt((eb ** 2).sum(1) * (tb ** 2).sum(1))
+        out[name] = {
+            "mae": float(err.mean()),
+            "mae_ci": [float(v) for v in np.percentile(boot_mae, [2.5, 97.5])],
+            "rmse": float(np.sqrt(np.mean((e - t) ** 2))),
+            "corr": float(np.corrcoef(e, t)[0, 1]),
+            "corr_ci": [float(v) for v in np.nanpercentile(boot_r, [2.5, 97.5])],
+            "control_mae": float(np.abs(t).mean()),
+        }
+    return out
