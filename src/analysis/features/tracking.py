@@ -879,9 +879,10 @@ def tracking_accuracy(est, truth, *, rng: np.random.Generator, n_boot: int = 100
         Draws the bootstrap blocks.
     n_boot : int
     block : int
-        Moving-block bootstrap block length in frames (1 s at 30 fps). Choice: errors of
-        neighbouring frames are correlated (smoother, shared features), so frames are
-        resampled in blocks; the CI of an i.i.d. bootstrap would be too narrow.
+        Circular moving-block bootstrap block length in frames (1 s at 30 fps). Choice:
+        errors of neighbouring frames are correlated (smoother, shared features), so frames
+        are resampled in blocks (the CI of an i.i.d. bootstrap would be too narrow), wrapped
+        around the end so that every frame is drawn equally often.
 
     Returns
     -------
@@ -895,8 +896,8 @@ def tracking_accuracy(est, truth, *, rng: np.random.Generator, n_boot: int = 100
         raise FeatureError(f"tracking_accuracy needs two (T >= {2 * block}, 3) arrays of the "
                            f"same shape, got {est.shape} and {truth.shape}")
     T = len(est)
-    starts = rng.integers(0, T - block + 1, size=(n_boot, int(np.ceil(T / block))))
-    idx = (starts[:, :, None] + np.arange(block)).reshape(n_boot, -1)[:, :T]
+    starts = rng.integers(0, T, size=(n_boot, int(np.ceil(T / block))))
+    idx = ((starts[:, :, None] + np.arange(block)) % T).reshape(n_boot, -1)[:, :T]
     out = {}
     for j, name in enumerate(("pitch", "yaw", "roll")):
         e, t = est[:, j], truth[:, j]
