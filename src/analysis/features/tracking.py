@@ -364,8 +364,8 @@ def ransac_rigid(X_ref, uv, u_right, calib: StereoCalibration, *, rng: np.random
 
 # --------------------------------------------------------------------------- Kalman
 
-def kalman_smooth(z, valid=None, *, measurement_std: float = 0.3,
-                  acceleration_std: float = 0.3) -> np.ndarray:
+def kalman_smooth(z, valid=None, *, measurement_std: float = 0.15,
+                  acceleration_std: float = 1.0) -> np.ndarray:
     """Constant-velocity Kalman filter + Rauch–Tung–Striebel smoother, per column.
 
     Model per angle (one frame = one time step): state ``[θ, θ']``, ``θ_k = θ_{k−1} +
@@ -380,10 +380,13 @@ def kalman_smooth(z, valid=None, *, measurement_std: float = 0.3,
         Measurements (e.g. degrees).
     valid : array_like of bool, shape (n_frames,), optional
     measurement_std, acceleration_std : float
-        Degrees and degrees per frame². Choice for head tracking (defaults): 0.3° measurement
-        noise, the per-frame scatter of the raw angles measured on rendered stereo video of
-        the demo speaker; 0.3°/frame² acceleration keeps nods of ~4 frames' rise (the
-        demo's fastest gestures) within a few tenths of a degree.
+        Degrees and degrees per frame². Choice for head tracking (defaults 0.15°, 1.0°/frame²),
+        from measurements on the demo speaker's smoke test recording rendered at 640×480
+        (notebook 01b): the raw per-frame tracking error had std 0.17° (pitch), 0.10° (yaw),
+        0.03° (roll), hence 0.15°; the demo's fastest gestures (an 11° shake in ≈ 1 s) reach
+        ≈ 2°/frame², hence 1.0. MAE against the truth was 0.19/0.14/0.11° with these values
+        and 0.25/0.20/0.17° with 0.3°, 0.3°/frame² (over-smoothing; the truth carries 0.3°
+        white jitter, which a smoother necessarily removes).
 
     Returns
     -------
@@ -717,7 +720,7 @@ def track_head(left, right, calibration: StereoCalibration | str | os.PathLike, 
                ellipse=None, rng: np.random.Generator | None = None, ref_frame: int = 0,
                max_points: int = 300, min_inliers: int = 12, threshold_px: float = 2.0,
                fb_max_px: float = 1.0, max_dy_px: float = 1.0, replenish: float = 0.7,
-               measurement_std: float = 0.3, acceleration_std: float = 0.3) -> HeadPoseTrack:
+               measurement_std: float = 0.15, acceleration_std: float = 1.0) -> HeadPoseTrack:
     """Track the head's rotation in a rectified stereo video (§2.1).
 
     Parameters
