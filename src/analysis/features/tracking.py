@@ -246,7 +246,7 @@ def kabsch(P, Q, weights=None) -> tuple[np.ndarray, np.ndarray]:
 
 def _reproj_residuals(R, t, X_ref, uv, u_right, calib) -> np.ndarray:
     """Per-point reprojection residuals (n, 3): du_left, dv, du_right (pixels); batch over R."""
-    X = np.einsum("...ij,nj->...ni", R, X_ref) + t[..., None, :]
+    X = X_ref @ np.swapaxes(R, -1, -2) + t[..., None, :]
     Z = np.where(X[..., 2] > 1e-9, X[..., 2], 1e-9)
     u = calib.fx * X[..., 0] / Z + calib.cx
     v = calib.fy * X[..., 1] / Z + calib.cy
@@ -283,6 +283,10 @@ def _refine(R, t, X_ref, uv, u_right, calib, iters: int = 3):
     return R, t
 
 
+#: hypotheses scored per batch in :func:`ransac_rigid`
+RANSAC_CHUNK = 25
+
+
 @dataclass(frozen=True)
 class RigidFit:
     """Result of :func:`ransac_rigid`: ``X_k ≈ R·X_ref + t``."""
@@ -317,8 +321,9 @@ def ransac_rigid(X_ref, uv, u_right, calib: StereoCalibration, *, rng: np.random
     rng : numpy.random.Generator
         Draws the minimal samples (same seed → same result).
     n_iter : int, default 200
-        Hypotheses; 200 samples of 3 find an all-inlier sample with probability
-        > 1 − 1e-9 at 50 % inliers.
+        Most hypotheses; 200 samples of 3 find an all-inlier sample with probability
+        > 1 − 1e-9 at 50 % inliers. Scoring stops early (in batches of 25) once the best
+        inlier fraction w gives ``(1 − w³)^drawn < 1e-3`` — one batch when w ≥ 0.6.
     threshold_px : float, default 2.0
 
     Returns
@@ -341,12 +346,23 @@ def ransac_rigid(X_ref, uv, u_right, calib: StereoCalibration, *, rng: np.random
     draw = rng.integers(0, len(idx_ok), size=(3 * n_iter, 3))
     distinct = (draw[:, 0] != draw[:, 1]) & (draw[:, 0] != draw[:, 2]) & (draw[:, 1] != draw[:, 2])
     samples = idx_ok[draw[distinct][:n_iter]]
-    R, t = kabsch(X_ref[samples], Xk[samples])
-    res = _reproj_residuals(R, t, X_ref, uv, u_right, calib)
-    err = np.sqrt((res ** 2).max(axis=-1))          # worst of the 3 coordinates, per point
-    inl = err <= threshold_px
-    best = int(np.argmax(inl.sum(axis=1)))
-    inliers = inl[best] & good
+    # Hypotheses in chunks, stopping once the best inlier fraction w makes a missed all-inlier
+    # sample unlikely: (1 − w³)^drawn < 1e-3 (adaptive RANSAC, Hartley & Zisserman §4.7).
+    best_count, inliers, drawn = -1, None, 0
+    for c0 in range(0, len(samples), RANSAC_CHUNK):
+        chunk = samples[c0:c0 + RANSAC_CHUNK]
+        R, t = kabsch(X_ref[chunk], Xk[chunk])
+        res = _reproj_residuals(R, t, X_ref, uv, u_right, calib)
+        inl = (res ** 2).max(axis=-1) <= threshold_px ** 2   # worst of the 3 coordinates
+        counts = inl.sum(axis=1)
+        b = int(np.argmax(counts))
+        if counts[b] > best_count:
+            best_count, inliers = int(counts[b]), inl[b]
+        drawn += len(chunk)
+        w = best_count / len(idx_ok)
+        if w >= 1.0 or (w > 0 and drawn * math.log1p(-min(w ** 3, 1 - 1e-12)) < math.log(1e-3)):
+            break
+    inliers = inliers & good
     if inliers.sum() < 3:
         return None
     for _ in range(2):
