@@ -95,6 +95,7 @@ def main(argv=None) -> int:
     acc = tracking_accuracy(track.angles, relative_to_reference(truth, 0),
                             rng=np.random.default_rng(1), n_boot=1000)
     h, w = left.shape[1:3]
+    load = os.getloadavg()[0]
     lines = [
         "## Tracking",
         "",
@@ -103,7 +104,10 @@ def main(argv=None) -> int:
         f"{calib.baseline:g} m). Machine: {cpu_model()}, {os.cpu_count()} cores, shared by "
         f"several engineers and loaded during the runs; Python {platform.python_version()}, "
         f"OpenCV {cv2.__version__} ({cv2.getNumThreads()} threads). Median of {repeats} runs "
-        f"after a warm-up. Target ≥ {TARGET_FPS:g} fps.",
+        f"after a warm-up; 1-min load average {load:.1f} at the end. Target ≥ "
+        f"{TARGET_FPS:g} fps. CPU time per frame is the machine's cost of the tracker "
+        f"(1000 / ms = fps an idle core would give); wall-clock fps counts other processes' "
+        f"turns too.",
         "",
         "| input | fps (wall) | CPU s per frame | runs (s) |",
         "|---|---|---|---|",
