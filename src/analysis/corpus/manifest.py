@@ -11,8 +11,8 @@ The format (documented for users in ``data_manifests/README.md``)::
         audio: audio/story1.wav # a path, or {path: ..., sha256: ...}
         pose:                   # required for train/test, optional for synth
           path: pose/story1.csv
-          format: csv
-          sha256: <optional>
+          format: csv           # or openface, bvh, smplx-npz, deep3dface-mat, stereo-video
+          sha256: <optional>    # (+ the format's options: analysis.corpus.formats)
         labels: labels/story1.npz   # optional ground truth, a path or {path, sha256}
 
 :func:`load_manifest` checks everything it can without decoding audio (files
@@ -297,7 +297,8 @@ def load_manifest(path: str | os.PathLike) -> Corpus:
         fix: YAML that does not parse or is not a mapping; unknown, missing or
         ill-typed keys; bad or duplicate ids; unknown split or pose format; missing
         files; sha256 mismatch (expected and actual); unreadable or empty wav; pose
-        csv with a wrong header, NaN, non-monotonic time or non-constant rate; pose
+        csv with a wrong header, NaN, non-monotonic time or non-constant rate (other pose
+        formats: whatever their reader in :mod:`analysis.corpus.formats` rejects); pose
         missing for a train/test recording; pose and audio durations differing by
         more than 1 s; no train or no test recording.
 
