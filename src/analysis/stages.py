@@ -173,6 +173,8 @@ class ModelBundle:
         Mean training angles (the ``mean_pose`` control).
     label_stats : dict
         :func:`label_statistics` of the training gesture labels (the ``random_labels`` control).
+    step3 : analysis.step3.Step3Models or None
+        The step-iii variants of issue 11 (``models/step3/``), when trained.
     """
 
     lambda_g: ParallelHMM
@@ -183,6 +185,7 @@ class ModelBundle:
     fps: float = 30.0
     mean_pose: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
     label_stats: dict = field(default_factory=dict)
+    step3: object = None
 
     _FILES = ("lambda_g", "lambda_p", "gamma_gp", "iohmm")
 
@@ -197,6 +200,8 @@ class ModelBundle:
         meta = {"version": BUNDLE_VERSION, "fps": self.fps, "mean_pose": list(map(float, self.mean_pose)),
                 "prosody_params": _plain(self.prosody_params), "label_stats": self.label_stats,
                 "has_iohmm": self.iohmm is not None}
+        if self.step3 is not None:
+            self.step3.save(d / "step3")
         (d / "bundle.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         return d
 
@@ -225,8 +230,13 @@ class ModelBundle:
             if not (base.with_suffix(".npz").is_file() or Path(str(base) + ".npz").is_file()):
                 raise ModelError(f"model file {base}.npz is missing from {d}: rerun training")
             models[name] = loader.load(base)
+        step3 = None
+        if (d / "step3").is_dir():
+            from .step3 import Step3Models  # same layer; imported lazily (it imports stages)
+            step3 = Step3Models.load(d / "step3")
         return cls(prosody_params=meta["prosody_params"], fps=float(meta["fps"]),
-                   mean_pose=meta["mean_pose"], label_stats=meta["label_stats"], **models)
+                   mean_pose=meta["mean_pose"], label_stats=meta["label_stats"], step3=step3,
+                   **models)
 
 
 def _plain(obj):
