@@ -556,7 +556,8 @@ def _write_corpus(folder: Path, seed: int, duration_s: float, n_train: int, n_te
     splits = ["train"] * n_train + ["test"] * n_test + ["synth"]
     records = []
     for i, (rid, split) in enumerate(zip(ids, splits)):
-        rec = generate_recording(duration_s, np.random.default_rng([seed, i]), gesture_lag_frames)
+        lag_kw = {"gesture_lag_frames": gesture_lag_frames} if gesture_lag_frames else {}
+        rec = generate_recording(duration_s, np.random.default_rng([seed, i]), **lag_kw)
         entry: dict = {"id": rid, "split": split}
         _write_wav(folder / "audio" / f"{rid}.wav", rec["audio"])
         entry["audio"] = {"path": f"audio/{rid}.wav"}
@@ -570,7 +571,7 @@ def _write_corpus(folder: Path, seed: int, duration_s: float, n_train: int, n_te
                 entry[key]["sha256"] = _sha256(folder / entry[key]["path"])
         records.append(entry)
     manifest = {
-        "name": f"demo-speaker-seed{seed}",
+        "name": f"demo-speaker-seed{seed}" + (f"-lag{gesture_lag_frames}" if gesture_lag_frames else ""),
         "description": (
             f"Synthetic demo speaker with planted prosody-gesture structure (generator "
             f"version {GENERATOR_VERSION}, seed {seed}, {duration_s:g} s per recording): "
