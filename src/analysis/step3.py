@@ -133,6 +133,17 @@ def _blocked_folds(n: int, n_folds: int):
     return KFold(n_splits=n_folds, shuffle=False)
 
 
+def _one_blas_thread():
+    """BLAS on the calling thread only while scikit-learn fits (threadpoolctl).
+
+    Choice: measured on the shared 2-core box, the cross-validated fits took 14× more CPU time with
+    multi-threaded OpenBLAS (98 s vs 7 s for the classifier at paper scale) — its workers spin
+    against each other and every other process; one thread loses nothing on these small products.
+    """
+    from .hmm.parallel import _blas_one_thread
+    return _blas_one_thread()
+
+
 def _standardiser(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     mean = X.mean(axis=0)
     scale = X.std(axis=0)
@@ -244,7 +255,8 @@ class ProsodyRegression:
         self.x_mean_, self.x_scale_ = _standardiser(X)
         Xs = (X - self.x_mean_) / self.x_scale_
         model = RidgeCV(alphas=np.asarray(self.alphas), cv=_blocked_folds(len(X), self.n_folds))
-        model.fit(Xs, Y)
+        with _one_blas_thread():
+            model.fit(Xs, Y)
         self.coef_ = np.atleast_2d(model.coef_)
         self.intercept_ = np.atleast_1d(model.intercept_)
         self.alpha_ = float(model.alpha_)
@@ -303,14 +315,17 @@ class ProsodyClassifier:
     n_folds : int
         Choice: 3 contiguous blocks (autocorrelated frames; see :class:`ProsodyRegression`).
     train_stride : int
-        Fit on every ``train_stride``-th training frame. Choice: 2 — adjacent 30 fps frames of a
-        low-passed prosody window are nearly duplicates, so this halves the cost of the 18 CV fits
-        at a negligible loss of information; the prior is counted on all frames.
+        Fit on every ``train_stride``-th training frame. Choice: 3 (one frame per 100 ms, the
+        window's tap spacing) — adjacent 30 fps frames of a low-passed prosody window are nearly
+        duplicates, so this cuts the cost of the 18 CV fits 3× (paper scale, 3 × 7 min: 2.8 s CPU
+        with stride 2 on the shared 2-core box) at a negligible loss of information; the prior is
+        counted on all frames.
 
     Attributes
     ----------
     coef_ : ndarray, shape (n_labels, n_features); intercept_ : (n_labels,)
-        Rows of labels absent from training are zero with intercept −inf handled as posterior 0.
+        On standardised inputs. Rows of labels absent from training are zero, and their
+        posterior is exactly 0 (``present_``).
     present_ : ndarray of bool, shape (n_labels,)
     prior_ : ndarray, shape (n_labels,)
         Training frequency of every label (the P(ℓ) that turns posteriors into scaled likelihoods).
@@ -323,7 +338,7 @@ class ProsodyClassifier:
     lag: int = 0
     Cs: tuple = tuple(np.logspace(-3, 2, 6).tolist())
     n_folds: int = 3
-    train_stride: int = 2
+    train_stride: int = 3
     coef_: np.ndarray | None = None
     intercept_: np.ndarray | None = None
     x_mean_: np.ndarray | None = None
@@ -360,7 +375,7 @@ class ProsodyClassifier:
         if classes.size < 2:
             raise ParameterError("ProsodyClassifier.fit: the training gesture labels hold a single "
                                  "label; there is nothing to classify")
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _one_blas_thread():
             warnings.simplefilter("ignore", category=FutureWarning)
             from sklearn.exceptions import ConvergenceWarning
             warnings.simplefilter("ignore", category=ConvergenceWarning)

@@ -1,0 +1,75 @@
+"""The step-iii variants of issue 11 as Table-1 systems, each with its shifted-prosody control.
+
+Importing this module registers, in :data:`analysis.evaluation.systems.REGISTRY`:
+
+``joint_hmm_lag`` (+ ``joint_hmm_lag_shifted``)
+    Γ_gp_lag on ℓ^p delayed by the training lag (:func:`analysis.synthesis.variants.lagged_joint_labels`).
+``prosody_classifier`` (+ ``prosody_classifier_shifted``)
+    Windowed-prosody posteriors through the hybrid Viterbi of Λ_g (:func:`~analysis.synthesis.variants.classifier_labels`).
+``prosody_regression`` (+ ``prosody_regression_shifted``)
+    Ridge regression to f^g, MLPG, step v (:func:`~analysis.synthesis.variants.regression_angles`).
+
+Every one of them reads the prosody of :class:`~analysis.evaluation.systems.SystemInput` — the
+draw's gap fill, shifted for the ``*_shifted`` control exactly as for ``shifted_prosody`` — so
+``V − V_shifted`` in ``metrics.json["differences_vs_shifted"]`` is the effect of the prosody's
+timing on V. The paper's systems and controls are untouched; these systems need a bundle with
+``models/step3`` (:func:`analysis.step3.train_step3`) and are not in the evaluation's default
+systems of notebook 05: notebook 05b selects them (:data:`DEFAULT_VARIANTS`,
+:func:`beyond_systems`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..features.prosody import to_gesture_rate
+from ..step3 import VARIANTS
+from ..synthesis.variants import classifier_labels, lagged_joint_labels, regression_angles
+from .systems import REGISTRY, SystemInput, label_system, register_system
+
+__all__ = ["VARIANTS", "DEFAULT_VARIANTS", "prosody30", "beyond_systems"]
+
+#: Variants selected by default in notebook 05b: those that beat their own shifted control
+#: (interval excluding 0 on ε_e and ε_m) on the demo speaker (tests/test_step3_systems.py).
+#: Choice: ``prosody_regression`` is left out — it beats its shifted control on ε_e on the demo,
+#: but its conditional-mean motion is small and smooth (a near-frozen head between predictions)
+#: and loses on the distribution metrics; it stays selectable.
+DEFAULT_VARIANTS = ("joint_hmm_lag", "prosody_classifier")
+
+
+def prosody30(inp: SystemInput) -> np.ndarray:
+    """The input's f^p (100 Hz) at the gesture rate, ``(n_frames, 3)`` (linear interpolation)."""
+    return to_gesture_rate(inp.prosody, n_frames=inp.n_frames, src_rate=inp.prosody_rate,
+                           dst_rate=inp.models.fps, kind="features")
+
+
+def _regression_motion(inp: SystemInput, rng: np.random.Generator) -> np.ndarray:
+    return regression_angles(inp.models, prosody30(inp), rng, method=inp.method)
+
+
+_SPECS = {
+    "joint_hmm_lag": (label_system(lambda inp: lagged_joint_labels(inp.models, inp.prosody_labels)),
+                      "Γ_gp trained and decoded on ℓ^p delayed by the training split's lag"),
+    "prosody_classifier": (label_system(lambda inp: classifier_labels(inp.models, prosody30(inp))),
+                           "windowed-prosody label posteriors through a hybrid Viterbi of Λ_g"),
+    "prosody_regression": (_regression_motion,
+                           "ridge regression from windowed prosody to f^g, MLPG, step v"),
+}
+for _name, (_motion, _desc) in _SPECS.items():
+    if _name not in REGISTRY:  # re-import (importlib.reload) must not register twice
+        register_system(_name, _motion, prosody_driven=True, description=_desc)
+
+
+def beyond_systems(variants=DEFAULT_VARIANTS, *, paper: bool = True) -> tuple[str, ...]:
+    """Systems for Table 1 with the variants: the paper's systems and controls (when ``paper``),
+    then every variant followed by its ``*_shifted`` control."""
+    from .systems import SYSTEMS
+
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        from ..errors import ParameterError
+        raise ParameterError(f"unknown step-iii variants {unknown}: choose from {list(VARIANTS)}")
+    out = list(SYSTEMS) if paper else []
+    for v in variants:
+        out += [v, f"{v}_shifted"]
+    return tuple(out)
