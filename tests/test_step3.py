@@ -228,3 +228,15 @@ def test_demo_lag_corpus_has_its_own_cache_folder(tmp_runs):
     d0, d6 = (yaml.safe_load(m.read_text()) for m in (m0, m6))
     assert d6["name"] == "demo-speaker-seed0-lag6" and d0["name"] == "demo-speaker-seed0"
     assert "by 6 frames (planted lag)" in d6["description"] and "lag" not in d0["description"]
+
+
+def test_label_lag_profile_agrees_with_the_coupling_diagnostic(rng):
+    """Second implementation: analysis.evaluation.coupling's (circular, FFT) lag profile."""
+    from analysis.evaluation.coupling import label_coupling
+
+    p = [np.repeat(rng.integers(0, 5, 80), rng.integers(10, 40, 80))[:1500] for _ in range(2)]
+    g = [np.where(rng.random(1500) < 0.7, delayed(x, -4), rng.integers(0, 5, 1500)) for x in p]
+    lags, mi = label_lag_profile(g, p, 5, 5, max_lag=30)
+    ref = label_coupling(g, p, n_shifts=200, n_gesture=5, n_prosody=5)["pooled"]["lag_profile"]
+    assert lags[np.argmax(mi)] == round(ref["best_lag_s"] * 30) == -4
+    np.testing.assert_allclose(mi, ref["mi"], atol=0.01)  # circular vs dropped edges

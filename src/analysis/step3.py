@@ -530,11 +530,18 @@ def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[n
     gesture_features : list of ndarray, shape (T_r, 6)
         f^g of the same recordings.
     lag : int, optional
-        Fix the lag; default the argmax of :func:`label_lag_profile` over ±``max_lag`` frames.
+        Fix the lag (notebook 05b passes the best lag of
+        :func:`analysis.evaluation.coupling.label_coupling`'s pooled lag profile, the coupling
+        diagnostic of the training split). Default: the argmax of :func:`label_lag_profile`
+        over ±``max_lag`` frames — the same statistic computed non-circularly, here so that
+        this layer does not import the evaluation layer above it.
     positions : bool
-        Prosody symbols carry their segment position in Γ_gp_lag. Choice: off by default —
-        measured on the demo speaker (seed 0, 3 × 60 s train) it did not lower held-out ε_e
-        (see :data:`analysis.synthesis.variants` docstring and bench/README.md).
+        Prosody symbols carry their segment position (start / middle / end,
+        :func:`positional_symbols`) in Γ_gp_lag. Choice: off by default — it does not help
+        consistently on held-out data. Measured on the demo speaker with a planted 6-frame lag
+        (3 × 60 s train, 1 × 60 s test, EM 3 restarts × 30 iterations, 5 draws), held-out ε_e
+        of ``joint_hmm_lag`` without → with positions: seed 0 3.37 → 3.53 (worse), seed 1
+        3.30 → 2.97 (better); ε_m 1.17 → 1.23 and 1.30 → 1.10.
     joint_branches, joint_states, n_init, max_iter, tol, random_state
         Γ_gp_lag's topology and EM settings: those of Γ_gp (§3.2) unless told otherwise.
     """
