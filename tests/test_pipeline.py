@@ -69,11 +69,29 @@ def test_metrics_schema(smoke_runs):
 def test_run_directory_contents(smoke_runs):
     run = smoke_runs / "runs" / "a"
     for nb in ("00_corpus", "01_prosody_features", "02_stage1_patterns", "03_stage2_joint",
-               "04_synthesis", "05_evaluation"):
+               "04_synthesis", "05_evaluation", "05b_beyond"):
         assert (run / "notebooks" / f"{nb}.ipynb").is_file()
     for f in ("params.yaml", "environment.json", "models/bundle.json", "figures/evaluation_systems.png",
               "synthesis/story4.csv", "synthesis/synth1.bvh"):
         assert (run / f).is_file(), f
+
+
+def test_notebook_05b_adds_the_variants_with_their_shifted_controls(smoke_runs):
+    run = smoke_runs / "runs" / "a"
+    m = json.loads((run / "metrics.json").read_text())
+    beyond = json.loads((run / "beyond.json").read_text())
+    for v in ("joint_hmm_lag", "prosody_classifier", "prosody_regression"):
+        assert {v, f"{v}_shifted"} <= set(m["systems"])
+        e = m["differences_vs_shifted"][v]["euclidean"]
+        # V − V_shifted is the difference of the two systems' Table 1 means
+        assert e["mean"] == pytest.approx(m["systems"][v]["euclidean"]["mean"]
+                                          - m["systems"][f"{v}_shifted"]["euclidean"]["mean"])
+        assert e["ci_low"] <= e["ci_high"]
+        assert ("NOT" in beyond["verdicts"][v]) == (e["ci_high"] >= 0 and
+                                                    m["differences_vs_shifted"][v]["mahalanobis"]["ci_high"] >= 0)
+    assert (run / "models" / "step3" / "step3.json").is_file()
+    assert m["beyond"]["lag_frames"] == beyond["lag_frames"]
+    assert "prosody_classifier_shifted" in (run / "table1_beyond.md").read_text()
 
 
 def test_same_seed_gives_byte_identical_metrics(smoke_runs):

@@ -24,7 +24,7 @@ from .runs import new_run
 __all__ = ["NOTEBOOKS", "COMMON_PARAMETERS", "notebook_parameters", "parse_overrides", "run_pipeline"]
 
 NOTEBOOKS = ("00_corpus", "01_prosody_features", "02_stage1_patterns", "03_stage2_joint",
-             "04_synthesis", "05_evaluation")
+             "04_synthesis", "05_evaluation", "05b_beyond")
 COMMON_PARAMETERS = ("manifest", "run_dir", "seed", "smoke")
 
 _TYPES = {"int": int, "float": (int, float), "bool": bool, "str": str}
