@@ -73,8 +73,42 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
         time.perf_counter() - t0)
     t["total"] = sum(t.values())
     t.update(coupling_and_bootstrap(bundle, lab, held, corpus, seed, n_draws))
+    t.update(step3_variants(bundle, lab, held, corpus, seed, n_draws))
     t["_bundle"] = bundle  # type: ignore[assignment]
     t["_prosody"] = pf     # type: ignore[assignment]
+    return t
+
+
+def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
+    """Issue 11's speed rows: what each step-iii variant adds to the analysis — its training on
+    the training split, plus its evaluation (the variant and its shifted control × ``n_draws``,
+    with the bootstrap of V − V_shifted). Target: each < 10 % of the paper-scale total."""
+    from analysis.evaluation.systems import evaluate_systems
+    from analysis.evaluation.variants import beyond_systems
+    from analysis.features.gesture import gesture_features
+    from analysis.features.prosody import to_gesture_rate
+    from analysis.step3 import VARIANTS, train_step3
+
+    tr = [r.id for r in corpus.train]
+    p30 = [to_gesture_rate(held[k].prosody, n_frames=held[k].angles.shape[0], kind="features")
+           for k in tr]
+    fg = [gesture_features(held[k].angles) for k in tr]
+    t, parts = {}, {}
+    for v in VARIANTS:
+        t0 = time.perf_counter()
+        parts[v] = train_step3([lab[k][0] for k in tr], [lab[k][1] for k in tr], p30, fg,
+                               n_gesture=5, n_prosody=5, variants=(v,), random_state=seed)
+        train_s = time.perf_counter() - t0
+        bundle.step3 = parts[v]
+        t0 = time.perf_counter()
+        evaluate_systems(bundle, [held[r.id] for r in corpus.test],
+                         train=[held[k] for k in tr], n_draws=n_draws, seed=seed,
+                         systems=beyond_systems((v,), paper=False))
+        eval_s = time.perf_counter() - t0
+        t[f"{v}: training"] = train_s
+        t[f"{v}: evaluation (+ shifted, × {n_draws} draws)"] = eval_s
+        t[f"{v}: **added in all** (target < 10 % of total)"] = train_s + eval_s
+    bundle.step3 = None
     return t
 
 
@@ -94,7 +128,7 @@ def coupling_and_bootstrap(bundle, lab, held, corpus, seed: int, n_draws: int) -
     coupling_diagnostic([inp(r) for r in corpus.train], [inp(r) for r in corpus.test],
                         n_shifts=500, seed=seed)
     t["coupling diagnostic (500 shifts)"] = time.perf_counter() - t0
-    systems = S.system_names()
+    systems = S.system_names(default_only=True)
     weights = S._weights([held[r.id] for r in corpus.train])
     collected = [S._collect(bundle, held[r.id], i, weights, systems, n_draws, seed, "sample",
                             10.0, False) for i, r in enumerate(corpus.test)]

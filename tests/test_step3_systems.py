@@ -128,6 +128,10 @@ def test_variant_systems_need_step3_and_are_selectable(lagged):
     with pytest.raises(ModelError, match="no step-iii variants"):
         lagged_joint_labels(plain, np.zeros(30, dtype=int))
     assert all(REGISTRY[f"{v}_shifted"].shifted_of == v for v in VARIANTS)
+    # registered, but never evaluated by systems=None (notebook 05, other callers)
+    from analysis.evaluation.systems import SYSTEMS, system_names
+    assert system_names(default_only=True) == SYSTEMS
+    assert {*VARIANTS, *(f"{v}_shifted" for v in VARIANTS)} <= set(system_names())
     assert set(DEFAULT_VARIANTS) <= set(VARIANTS)
     assert beyond_systems(("prosody_regression",), paper=False) == (
         "prosody_regression", "prosody_regression_shifted")

@@ -149,6 +149,7 @@ class System:
     prosody_driven: bool = False
     description: str = ""
     shifted_of: str | None = None    # the system whose shifted control this is
+    default: bool = True             # evaluated when ``systems=None`` (False: selectable only)
 
 
 REGISTRY: dict[str, System] = {}
@@ -164,11 +165,16 @@ def label_system(labels: Callable[[SystemInput], np.ndarray]
 
 
 def register_system(name: str, motion, *, prosody_driven: bool, description: str = "",
-                    shifted_name: str | None = None) -> System:
-    """Add a system (and, when ``prosody_driven``, its shifted control) to :data:`REGISTRY`."""
+                    shifted_name: str | None = None, default: bool = True) -> System:
+    """Add a system (and, when ``prosody_driven``, its shifted control) to :data:`REGISTRY`.
+
+    ``default=False``: the system (and its shifted control) is evaluated only when named in
+    ``systems=`` — registering it never changes what ``systems=None`` evaluates (issue 11's
+    variants, :mod:`analysis.evaluation.variants`, need models the paper's bundle lacks).
+    """
     if name in REGISTRY:
         raise ParameterError(f"system {name!r} is already registered")
-    sys_ = System(name, motion, prosody_driven, description)
+    sys_ = System(name, motion, prosody_driven, description, default=default)
     REGISTRY[name] = sys_
     if prosody_driven:
         sname = shifted_name or f"{name}_shifted"
@@ -176,13 +182,14 @@ def register_system(name: str, motion, *, prosody_driven: bool, description: str
             raise ParameterError(f"system {sname!r} is already registered")
         REGISTRY[sname] = System(sname, motion, False,
                                  f"{name} fed its own prosody circularly shifted by >= 10 s",
-                                 shifted_of=name)
+                                 shifted_of=name, default=default)
     return sys_
 
 
-def system_names() -> tuple[str, ...]:
-    """Every registered system, in registration order."""
-    return tuple(REGISTRY)
+def system_names(default_only: bool = False) -> tuple[str, ...]:
+    """Every registered system (``default_only``: those registered with ``default=True``), in
+    registration order."""
+    return tuple(k for k, v in REGISTRY.items() if v.default or not default_only)
 
 
 def _mean_pose(inp: SystemInput, rng) -> np.ndarray:
@@ -488,7 +495,7 @@ def evaluate_folds(folds: list, *, n_draws: int = 10, seed: int = 0, method: str
         with its ``test`` ids), ``n_draws``, ``method``, ``test``; ``motions`` with
         ``keep_motions`` ({system: {id: [angles per draw]}}, not json).
     """
-    systems = tuple(system_names() if systems is None else systems)
+    systems = tuple(system_names(default_only=True) if systems is None else systems)
     if not folds:
         raise ParameterError("no folds to evaluate")
     for f in folds:

@@ -57,7 +57,7 @@ _SPECS = {
 }
 for _name, (_motion, _desc) in _SPECS.items():
     if _name not in REGISTRY:  # re-import (importlib.reload) must not register twice
-        register_system(_name, _motion, prosody_driven=True, description=_desc)
+        register_system(_name, _motion, prosody_driven=True, description=_desc, default=False)
 
 
 def beyond_systems(variants=DEFAULT_VARIANTS, *, paper: bool = True) -> tuple[str, ...]:
