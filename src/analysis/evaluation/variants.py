@@ -14,8 +14,8 @@ draw's gap fill, shifted for the ``*_shifted`` control exactly as for ``shifted_
 ``V − V_shifted`` in ``metrics.json["differences_vs_shifted"]`` is the effect of the prosody's
 timing on V. The paper's systems and controls are untouched; these systems need a bundle with
 ``models/step3`` (:func:`analysis.step3.train_step3`) and are not in the evaluation's default
-systems of notebook 05: notebook 05b selects them (:data:`DEFAULT_VARIANTS`,
-:func:`beyond_systems`).
+systems: they are registered with ``default=False``, so ``systems=None`` (notebook 05) never
+evaluates them; notebook 05b names them (:data:`DEFAULT_VARIANTS`, :func:`beyond_systems`).
 """
 
 from __future__ import annotations
@@ -29,11 +29,14 @@ from .systems import REGISTRY, SystemInput, label_system, register_system
 
 __all__ = ["VARIANTS", "DEFAULT_VARIANTS", "prosody30", "beyond_systems"]
 
-#: Variants selected by default in notebook 05b: those that beat their own shifted control
-#: (interval excluding 0 on ε_e and ε_m) on the demo speaker (tests/test_step3_systems.py).
-#: Choice: ``prosody_regression`` is left out — it beats its shifted control on ε_e on the demo,
-#: but its conditional-mean motion is small and smooth (a near-frozen head between predictions)
-#: and loses on the distribution metrics; it stays selectable.
+#: The variants :func:`beyond_systems` selects by default: those that beat their own shifted
+#: control (95 % interval of V − V_shifted below 0 on ε_e and ε_m) on the demo speaker with a
+#: planted lag (tests/test_step3_systems.py) *and* keep the motion's distribution. Choice:
+#: ``prosody_regression`` is left out although it beats its shifted control there (4 × 30 s
+#: demo, lag 6 frames, 5 draws: ε_e 3.71 vs 4.42, difference −0.71 [−0.88, −0.50]): it is the
+#: continuous *baseline* — its conditional-mean motion is small and smooth, and it loses on the
+#: distribution metrics (velocity Hellinger 0.82 vs 0.65 for ``joint_hmm``, CCA gap 0.33 vs
+#: 0.06). It stays selectable (notebook 05b evaluates all three by default: ``variants="all"``).
 DEFAULT_VARIANTS = ("joint_hmm_lag", "prosody_classifier")
 
 
