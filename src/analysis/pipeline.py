@@ -1,4 +1,4 @@
-"""The main job: the notebook chain 00 → 05 executed with papermill into one run directory.
+"""The main job: the notebook chain 00 → 05, 05b executed with papermill into one run directory.
 
 ``run_pipeline(manifest, out)`` validates the corpus up front, creates the run (never over an
 existing one unless told to), executes each notebook into ``<out>/notebooks/`` with the shared
