@@ -34,7 +34,9 @@ def test_metrics_schema(smoke_runs):
     m = json.loads((smoke_runs / "runs" / "a" / "metrics.json").read_text())
     assert m["corpus"].startswith("demo") and m["seed"] == 0 and m["n_draws"] == 10
     assert m["test"] == ["story4"]
-    assert set(m["systems"]) == set(SYSTEMS)
+    # notebook 05's systems, then notebook 05b's step-iii variants with their shifted controls
+    assert set(m["systems"]) == set(SYSTEMS) | {f"{v}{x}" for v in ("joint_hmm_lag",
+        "prosody_classifier", "prosody_regression") for x in ("", "_shifted")}
     for system in SYSTEMS:
         assert set(m["systems"][system]) == set(METRICS)
         for metric in METRICS:
@@ -48,7 +50,8 @@ def test_metrics_schema(smoke_runs):
     assert f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]" in table
     # the differences: joint_hmm − every other system, V − V_shifted
     assert set(m["differences"]) == set(SYSTEMS) - {"joint_hmm"}
-    assert set(m["differences_vs_shifted"]) == {"joint_hmm", "iohmm"}
+    assert set(m["differences_vs_shifted"]) == {"joint_hmm", "iohmm", "joint_hmm_lag",
+                                                "prosody_classifier", "prosody_regression"}
     for block in (m["differences"], m["differences_vs_shifted"]):
         for row in block.values():
             for e in row.values():
