@@ -90,8 +90,8 @@ def test_notebook_05b_adds_the_variants_with_their_shifted_controls(smoke_runs):
         assert e["mean"] == pytest.approx(m["systems"][v]["euclidean"]["mean"]
                                           - m["systems"][f"{v}_shifted"]["euclidean"]["mean"])
         assert e["ci_low"] <= e["ci_high"]
-        assert ("NOT" in beyond["verdicts"][v]) == (e["ci_high"] >= 0 and
-                                                    m["differences_vs_shifted"][v]["mahalanobis"]["ci_high"] >= 0)
+        assert beyond["beats_its_shifted_control"][v] == (
+            e["ci_high"] < 0 or m["differences_vs_shifted"][v]["mahalanobis"]["ci_high"] < 0)
     assert (run / "models" / "step3" / "step3.json").is_file()
     assert m["beyond"]["lag_frames"] == beyond["lag_frames"]
     assert "prosody_classifier_shifted" in (run / "table1_beyond.md").read_text()
