@@ -119,6 +119,9 @@ def test_bundle_with_variants_round_trips(lagged, tmp_path):
     np.testing.assert_array_equal(labels, classifier_labels(b, p30))
     runs = np.diff(np.flatnonzero(np.diff(np.r_[-1, labels, -1]) != 0))
     assert runs.min() >= b.lambda_g.n_states   # gesture-length runs from the hybrid Viterbi
+    (tmp_path / "models" / "step3" / "gamma_gp_lag.npz").write_bytes(b"PK\x03\x04 cut")
+    with pytest.raises(ModelError, match="gamma_gp_lag.npz is truncated or corrupt"):
+        stages.ModelBundle.load(tmp_path / "models")
 
 
 def test_variant_systems_need_step3_and_are_selectable(lagged):

@@ -507,9 +507,20 @@ class Step3Models:
         have = set(meta.get("variants", []))
         return cls(lag=int(meta["lag"]), lag_profile=meta.get("lag_profile", {}),
                    positions=bool(meta.get("positions", False)),
-                   gamma_gp_lag=ParallelHMM.load(d / "gamma_gp_lag") if "joint_hmm_lag" in have else None,
+                   gamma_gp_lag=_load_hmm(d / "gamma_gp_lag") if "joint_hmm_lag" in have else None,
                    classifier=ProsodyClassifier.load(d / "classifier") if "prosody_classifier" in have else None,
                    regression=ProsodyRegression.load(d / "regression") if "prosody_regression" in have else None)
+
+
+def _load_hmm(base: Path) -> ParallelHMM:
+    try:
+        return ParallelHMM.load(base)
+    except ModelError:
+        raise
+    except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError, KeyError ...
+        raise ModelError(f"{base}.npz is truncated or corrupt ({type(exc).__name__}): retrain the "
+                         "step-iii variants of this run (delete models/step3, rerun notebook 05b)"
+                         ) from None
 
 
 def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[np.ndarray],
