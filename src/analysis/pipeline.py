@@ -1,4 +1,4 @@
-"""The main job: the notebook chain 00 → 05 executed with papermill into one run directory.
+"""The main job: the notebook chain 00 → 05, 05b executed with papermill into one run directory.
 
 ``run_pipeline(manifest, out)`` validates the corpus up front, creates the run (never over an
 existing one unless told to), executes each notebook into ``<out>/notebooks/`` with the shared
@@ -25,7 +25,7 @@ from .runs import new_run, replacing_run
 __all__ = ["NOTEBOOKS", "COMMON_PARAMETERS", "notebook_parameters", "parse_overrides", "run_pipeline"]
 
 NOTEBOOKS = ("00_corpus", "01_prosody_features", "02_stage1_patterns", "03_stage2_joint",
-             "04_synthesis", "05_evaluation")
+             "04_synthesis", "05_evaluation", "05b_beyond")
 COMMON_PARAMETERS = ("manifest", "run_dir", "seed", "smoke")
 
 _TYPES = {"int": int, "float": (int, float), "bool": bool, "str": str}
