@@ -1,4 +1,4 @@
-"""Command line: ``python -m analysis run ...`` and ``python -m analysis synthesize ...``.
+"""Command line: ``python -m analysis run ...``, ``synthesize ...`` and ``abtest build|analyse ...``.
 
 Examples
 --------
@@ -10,6 +10,12 @@ Animate new speech with the models of that run::
 
     python -m analysis synthesize --models runs/try1/models --audio new.wav --out motion.csv \\
         --bvh motion.bvh --seed 3
+
+Build the subjective A-B test of §5 for 15 subjects, then analyse the collected answers::
+
+    python -m analysis abtest build --run runs/try1 --subjects 15
+    python -m analysis abtest analyse --key runs/try1/abtest/answer_key.csv \\
+        --responses responses.csv --out table2.md
 """
 
 from __future__ import annotations
@@ -46,7 +52,32 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--method", choices=("sample", "mlpg"), default="sample")
     s.add_argument("--system", choices=("joint_hmm", "iohmm", "random_labels"), default="joint_hmm")
     s.add_argument("--force", action="store_true", help="overwrite existing output files")
+    _abtest_parser(sub)
     return p
+
+
+def _abtest_parser(sub) -> None:
+    """``abtest build`` (stimuli, sheets, browser page) and ``abtest analyse`` (Table 2)."""
+    a = sub.add_parser("abtest", help="subjective A-B test (§5): build it, analyse its answers")
+    asub = a.add_subparsers(dest="abtest_command", required=True)
+    b = asub.add_parser("build", help="stimuli, answer key, sheets and index.html from a run")
+    b.add_argument("--run", required=True, help="a finished run directory (notebooks 00→04)")
+    b.add_argument("--subjects", type=int, required=True, help="number of subjects (15 in §5)")
+    b.add_argument("--out", help="output folder (default <run>/abtest); never overwritten")
+    b.add_argument("--seed", type=int, default=0, help="seed of the sheets and the IOHMM motion")
+    b.add_argument("--segments", help="hand-made segment list (csv: recording,start_s,stop_s)")
+    b.add_argument("--n-segments", type=int, default=15, help="segments cut at pauses")
+    b.add_argument("--segment-s", type=float, default=12.0, help="target segment length (s)")
+    b.add_argument("--n-drawn", type=int, default=8, help="segments drawn per subject")
+    b.add_argument("--n-startup", type=int, default=3, help="start-up pairs (answers dropped)")
+    b.add_argument("--n-identical", type=int, default=3, help="identical-algorithm pairs")
+    b.add_argument("--size", default="640x480", help="video size WxH")
+    n = asub.add_parser("analyse", help="Table 2 from an answer key and responses")
+    n.add_argument("--key", required=True, help="answer_key.csv")
+    n.add_argument("--responses", required=True, help="subject,pair,score csv (or the page's json)")
+    n.add_argument("--out", required=True, help="table2.md (table2.json is written beside it)")
+    n.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    n.add_argument("--n-boot", type=int, default=10_000, help="bootstrap resamples")
 
 
 def _run(args) -> int:
@@ -79,10 +110,28 @@ def _synthesize(args) -> int:
     return 0
 
 
+def _abtest(args) -> int:
+    if args.abtest_command == "analyse":
+        from .abtest.analysis import write_table2
+        md, js = write_table2(args.key, args.responses, args.out, seed=args.seed,
+                              n_boot=args.n_boot)
+        print(f"Table 2 written to {md} and {js}")
+        return 0
+    from .abtest.build import build_abtest, parse_size
+    out = build_abtest(args.run, args.subjects, out=args.out, seed=args.seed,
+                       segments=args.segments, n_segments=args.n_segments,
+                       segment_s=args.segment_s, n_drawn=args.n_drawn, n_startup=args.n_startup,
+                       n_identical=args.n_identical, size=parse_size(args.size))
+    print(f"A-B test written to {out}: open {out / 'index.html'} in a browser; keep "
+          f"{out / 'answer_key.csv'} away from the subjects")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    handlers = {"run": _run, "synthesize": _synthesize, "abtest": _abtest}
     try:
-        return _run(args) if args.command == "run" else _synthesize(args)
+        return handlers[args.command](args)
     except AnalysisError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

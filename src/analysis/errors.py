@@ -39,5 +39,9 @@ class ParameterError(AnalysisError, ValueError):
     """An unknown or ill-typed parameter was given (e.g. ``--set key=value``)."""
 
 
+class ABTestError(AnalysisError, ValueError):
+    """A subjective A-B test input is inconsistent: segment list, answer key or responses."""
+
+
 class AnalysisWarning(UserWarning):
     """Something looks off but analysis can continue (e.g. clipped audio)."""
