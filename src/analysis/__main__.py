@@ -64,7 +64,7 @@ def _abtest_parser(sub) -> None:
     b.add_argument("--run", required=True, help="a finished run directory (notebooks 00→04)")
     b.add_argument("--subjects", type=int, required=True, help="number of subjects (15 in §5)")
     b.add_argument("--out", help="output folder (default <run>/abtest); never overwritten")
-    b.add_argument("--seed", type=int, default=0, help="seed of the sheets and the IOHMM motion")
+    b.add_argument("--seed", type=int, default=0, help="seed of the sheets (the IOHMM motion uses the run's seed)")
     b.add_argument("--segments", help="hand-made segment list (csv: recording,start_s,stop_s)")
     b.add_argument("--n-segments", type=int, default=15, help="segments cut at pauses")
     b.add_argument("--segment-s", type=float, default=12.0, help="target segment length (s)")

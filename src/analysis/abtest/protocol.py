@@ -47,6 +47,7 @@ from ..errors import ABTestError, ParameterError
 
 __all__ = ["SYSTEMS", "COMPARISONS", "STARTUP", "IDENTICAL", "KEY_COLUMNS", "SCALE",
            "Segment", "Pair", "cut_at_pauses", "select_segments", "segments_from_utterances",
+           "equal_segments",
            "read_segment_table", "make_sheet", "make_answer_key", "subject_ids"]
 
 #: Systems shown in the test: the test recording's own angles, Γ_gp (§3.2) and the IOHMM.
@@ -196,6 +197,25 @@ def segments_from_utterances(recordings: Iterable[tuple[str, np.ndarray, float]]
         utt = np.asarray(utt, dtype=np.float64).reshape(-1, 2)
         pauses = 0.5 * (utt[:-1, 1] + utt[1:, 0]) if len(utt) > 1 else np.zeros(0)
         pieces += [(rid, a, b) for a, b in cut_at_pauses(pauses, dur, segment_s=segment_s, fps=fps)]
+    return select_segments(pieces, n_segments)
+
+
+def equal_segments(recordings: Iterable[tuple[str, float]], *, n_segments: int = 15,
+                   segment_s: float = 12.0, fps: float = 30.0) -> list[Segment]:
+    """Back-to-back pieces of exactly ``segment_s`` (on the frame grid), ignoring pauses.
+
+    For recordings without usable pauses (the 10 s smoke demo has one) or quick checks; the
+    test proper cuts at pauses (:func:`segments_from_utterances`) or takes a hand-made list.
+
+    Parameters
+    ----------
+    recordings : iterable of (recording id, duration_s)
+    """
+    step = round(segment_s * fps) / fps
+    if not step > 0:
+        raise ParameterError(f"segment_s={segment_s!r}: give a positive length of at least a frame")
+    pieces = [(rid, k * step, (k + 1) * step) for rid, dur in recordings
+              for k in range(int(np.floor(dur / step + 1e-9)))]
     return select_segments(pieces, n_segments)
 
 

@@ -1,0 +1,248 @@
+"""The A-B test folder from a smoke run: stimuli, answer key, sheets, page — and the page
+driven end to end in real headless Chromium (answer every pair, export, compare with the clicks).
+
+The video writer here is a stand-in (ffmpeg through imageio-ffmpeg, a 32×32 colour per frame)
+so that these tests do not depend on the 3-D head; the package's default writer is
+:func:`analysis.render.to_video`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.__main__ import main
+from analysis.abtest import stimuli as stimuli_mod
+from analysis.abtest.analysis import analyse
+from analysis.abtest.build import build_abtest, load_run_systems
+from analysis.abtest.protocol import equal_segments
+from analysis.abtest.sheets import read_answer_key, read_responses
+from analysis.errors import ABTestError
+
+CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
+COUNTS = {"n_drawn": 3, "n_startup": 1, "n_identical": 3}
+
+
+class StandInWriter:
+    """Writes a tiny real mp4 (one flat colour per frame from the angles) and records calls."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, angles, path, audio=None, fps=30):
+        import imageio_ffmpeg
+        from analysis.corpus.io import read_wav
+
+        x, sr = read_wav(audio)[:2]
+        self.calls.append({"angles": np.array(angles), "path": Path(path), "audio": x, "sr": sr})
+        gen = imageio_ffmpeg.write_frames(str(path), (32, 32), fps=fps, codec="libx264",
+                                          pix_fmt_out="yuv420p", audio_path=str(audio),
+                                          audio_codec="aac", macro_block_size=16,
+                                          ffmpeg_log_level="error")
+        gen.send(None)
+        for a in angles:
+            gen.send(np.full((32, 32, 3), np.clip(128 + 4 * np.asarray(a), 0, 255), np.uint8))
+        gen.close()
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("abtest")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ANALYSIS_DATA_DIR", str(root / "data"))
+        mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
+        assert main(["run", "--manifest", "demo", "--out", str(root / "runs" / "smoke"),
+                     "--smoke", "--seed", "0", "--no-progress"]) == 0
+    return root / "runs" / "smoke"
+
+
+@pytest.fixture(scope="module")
+def systems(smoke_run):
+    return load_run_systems(smoke_run)
+
+
+@pytest.fixture(scope="module")
+def built(smoke_run, systems, tmp_path_factory):
+    writer = StandInWriter()
+    segs = equal_segments([("story4", systems["durations"]["story4"])], n_segments=5, segment_s=2.0)
+    out = build_abtest(smoke_run, 3, out=tmp_path_factory.mktemp("built") / "abtest", seed=7,
+                       segments=segs, writer=writer, systems=systems, **COUNTS)
+    return out, writer, segs
+
+
+def test_folder_contents(built):
+    out, writer, segs = built
+    for f in ("index.html", "answer_key.csv", "stimuli_key.csv", "segments.csv", "build.json",
+              "sheets/s01.html", "sheets/s03.csv"):
+        assert (out / f).is_file(), f
+    key = read_answer_key(out / "answer_key.csv")
+    assert len(key) == 3 * (3 * 3 + 1 + 3)
+    assert not list(out.parent.glob(".abtest.partial-*"))
+
+
+def test_stimuli_rendered_once_and_match_the_systems(built, systems):
+    out, writer, segs = built
+    key = read_answer_key(out / "answer_key.csv")
+    needed = {(p.segment, s) for p in key for s in (p.system_a, p.system_b)}
+    assert len(writer.calls) == len(needed) == len(list((out / "stimuli").glob("*.mp4")))
+    with (out / "stimuli_key.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    by_file = {Path(r["file"]).name: r for r in rows}
+    x, sr = systems["audio"]["story4"]
+    seg = {s.id: s for s in segs}
+    for call in writer.calls:
+        r = by_file[call["path"].name]
+        f0, f1 = seg[r["segment"]].frames(30.0)
+        truth = systems["angles"][r["system"]]["story4"][f0:f1]
+        np.testing.assert_array_equal(call["angles"], truth)  # the right system's frames
+        a0 = int(round(f0 * sr / 30))
+        assert call["audio"].size == (f1 - f0) * sr // 30  # picture and sound the same length
+        np.testing.assert_allclose(call["audio"], x[a0:a0 + call["audio"].size], atol=2 / 32767)
+    # original is the recording's own pose; the two synthesised systems differ
+    a = systems["angles"]
+    assert not np.allclose(a["joint_hmm"]["story4"][:290], a["iohmm"]["story4"][:290])
+
+
+def test_iohmm_motion_shares_notebook_04_draws(smoke_run, systems):
+    """Same seed as notebook 04's joint_hmm motion: with joint_hmm labels it reproduces the csv."""
+    from analysis.corpus.io import read_pose_csv
+    from analysis.corpus.manifest import load_manifest
+    from analysis.stages import ModelBundle
+    from analysis.synthesis.generate import synthesize
+    import yaml
+
+    params = yaml.safe_load((smoke_run / "params.yaml").read_text())
+    rec = load_manifest(params["manifest"])["story4"]
+    m = synthesize(rec.audio_path, ModelBundle.load(smoke_run / "models"),
+                   rng=np.random.default_rng([0, 0]), system="joint_hmm")
+    np.testing.assert_allclose(m.angles, read_pose_csv(smoke_run / "synthesis" / "story4.csv")[0],
+                               atol=1e-3)
+
+
+def test_page_and_sheets_reveal_no_system(built):
+    out, _, _ = built
+    for f in [out / "index.html", *(out / "sheets").iterdir()]:
+        text = f.read_text()
+        for secret in ("original", "joint_hmm", "iohmm", "seg0", "identical"):
+            assert secret not in text, (f, secret)
+
+
+def test_never_overwrites(built, smoke_run, systems):
+    out, _, segs = built
+    before = (out / "answer_key.csv").read_bytes()
+    with pytest.raises(ABTestError, match="exists"):
+        build_abtest(smoke_run, 3, out=out, segments=segs, writer=StandInWriter(),
+                     systems=systems, **COUNTS)
+    assert (out / "answer_key.csv").read_bytes() == before
+
+
+def test_failed_build_leaves_nothing(smoke_run, systems, tmp_path):
+    def broken(angles, path, audio=None, fps=30):
+        raise RuntimeError("encoder crashed")
+    segs = equal_segments([("story4", 10.0)], n_segments=5, segment_s=2.0)
+    with pytest.raises(RuntimeError):
+        build_abtest(smoke_run, 1, out=tmp_path / "ab", segments=segs, writer=broken,
+                     systems=systems, **COUNTS)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_build_with_pause_segments_and_hand_made_list(smoke_run, tmp_path, monkeypatch, capsys):
+    writer = StandInWriter()
+    monkeypatch.setattr(stimuli_mod, "default_writer", lambda: writer)
+    # the smoke test recording has one detected pause: 2 pieces of ≈ 5 s
+    assert main(["abtest", "build", "--run", str(smoke_run), "--subjects", "2", "--out",
+                 str(tmp_path / "p"), "--n-segments", "2", "--segment-s", "5", "--n-drawn", "2",
+                 "--n-startup", "0", "--n-identical", "1"]) == 0
+    segs = (tmp_path / "p" / "segments.csv").read_text().splitlines()
+    assert len(segs) == 3 and segs[1].startswith("seg01,story4,0.0000,")
+    table = tmp_path / "segs.csv"
+    table.write_text("recording,start_s,stop_s\n" + "".join(
+        f"story4,{2 * k},{2 * k + 2}\n" for k in range(4)))
+    assert main(["abtest", "build", "--run", str(smoke_run), "--subjects", "1", "--out",
+                 str(tmp_path / "h"), "--segments", str(table), "--n-drawn", "3",
+                 "--n-startup", "1"]) == 0
+    assert len(read_answer_key(tmp_path / "h" / "answer_key.csv")) == 13
+    assert main(["abtest", "build", "--run", str(smoke_run), "--subjects", "1", "--out",
+                 str(tmp_path / "x"), "--n-segments", "15"]) == 2
+    assert "n_segments=15" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------
+# the page in real headless Chromium
+
+
+@pytest.fixture(scope="module")
+def chrome():
+    if not (CHROMIUM.is_file() and CHROMEDRIVER.is_file()):
+        pytest.skip("Chromium is not installed (apt-get install chromium chromium-driver; "
+                    ".ci/run does this)")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    profile, downloads = tempfile.mkdtemp(), tempfile.mkdtemp()
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = str(CHROMIUM)
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run",
+                 "--autoplay-policy=no-user-gesture-required", f"--user-data-dir={profile}"):
+        opts.add_argument(flag)
+    opts.add_experimental_option("prefs", {"download.default_directory": downloads,
+                                           "download.prompt_for_download": False})
+    driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)
+    driver.downloads = Path(downloads)
+    yield driver
+    driver.quit()
+    shutil.rmtree(profile, ignore_errors=True)
+    shutil.rmtree(downloads, ignore_errors=True)
+
+
+def _wait_for(path: Path, timeout: float = 10.0) -> Path:
+    t = time.monotonic()
+    while not path.is_file() or path.stat().st_size == 0:
+        if time.monotonic() - t > timeout:
+            raise AssertionError(f"{path.name} was not downloaded")
+        time.sleep(0.1)
+    return path
+
+
+def test_chromium_end_to_end(chrome, built):
+    from selenium.webdriver.common.by import By
+
+    out, _, _ = built
+    key = read_answer_key(out / "answer_key.csv")
+    mine = [p for p in key if p.subject == "s02"]
+    files = {Path(r["file"]).name: r for r in csv.DictReader((out / "stimuli_key.csv").open())}
+    clicks = {p.pair: int(s) for p, s in zip(mine, np.random.default_rng(3).integers(-2, 3, len(mine)))}
+    chrome.get((out / "index.html").resolve().as_uri() + "#s02")
+    chrome.find_element(By.ID, "begin").click()
+    for n, p in enumerate(mine):
+        if n == 5:  # a reload keeps the answers and resumes at the first unanswered pair
+            chrome.refresh()
+            chrome.find_element(By.ID, "begin").click()
+        assert chrome.find_element(By.ID, "progress").text.startswith(f"Pair {p.pair} of {len(mine)}")
+        # the page shows this pair's stimuli, A and B as the key says
+        srcs = [chrome.find_element(By.ID, f"video{w}").get_attribute("src") for w in "AB"]
+        shown = [(files[s.rsplit("/", 1)[1]]["segment"], files[s.rsplit("/", 1)[1]]["system"])
+                 for s in srcs]
+        assert shown == [(p.segment, p.system_a), (p.segment, p.system_b)]
+        chrome.find_element(By.ID, f"score{clicks[p.pair]}").click()
+        chrome.find_element(By.ID, "next").click()
+    assert "all pairs answered" in chrome.find_element(By.ID, "done").text
+    ready = chrome.execute_script("return document.getElementById('videoA').readyState")
+    chrome.find_element(By.ID, "exportCsv").click()
+    chrome.find_element(By.ID, "exportJson").click()
+    got_csv = read_responses(_wait_for(chrome.downloads / "responses_s02.csv"))
+    got_json = read_responses(_wait_for(chrome.downloads / "responses_s02.json"))
+    expected = [("s02", n, s) for n, s in sorted(clicks.items())]
+    assert [(r.subject, r.pair, r.score) for r in got_csv] == expected
+    assert [(r.subject, r.pair, r.score) for r in got_json] == expected
+    res = analyse(got_csv, key, n_boot=200)  # the export is what the analysis reads
+    assert res["subjects"] == ["s02"] and ready >= 1  # the stand-in mp4 loaded in Chromium
