@@ -90,9 +90,33 @@ def test_bootstrap_against_scipy_and_seeded():
     assert lo2 == -1 and hi2 == 1
 
 
-def test_wilcoxon_against_scipy():
-    x = [1, -1, 2, 2, 1, 0, 1, 2, -2, 1, 1]
-    assert wilcoxon_p(x) == pytest.approx(stats.wilcoxon(x).pvalue)
+def _exact_p_brute_force(x):
+    """Two-sided exact p: all 2^n sign assignments of the ranks (no ties)."""
+    import itertools
+    ranks = stats.rankdata(np.abs(x))
+    t_obs = ranks[np.asarray(x) > 0].sum()
+    ts = np.array([sum(r for r, s in zip(ranks, signs) if s)
+                   for signs in itertools.product([0, 1], repeat=len(x))])
+    mid = ranks.sum() / 2
+    return np.mean(np.abs(ts - mid) >= abs(t_obs - mid) - 1e-12)
+
+
+def _approx_p_by_hand(x):
+    """Normal approximation with the tie correction, zeros dropped."""
+    x = np.asarray([v for v in x if v != 0], float)
+    n, ranks = x.size, stats.rankdata(np.abs(x))
+    t = ranks[x > 0].sum()
+    _, counts = np.unique(np.abs(x), return_counts=True)
+    var = n * (n + 1) * (2 * n + 1) / 24 - np.sum(counts ** 3 - counts) / 48
+    return 2 * stats.norm.sf(abs(t - n * (n + 1) / 4) / np.sqrt(var))
+
+
+def test_wilcoxon_against_independent_oracles():
+    x = [0.5, -1.25, 2.0, 3.5, 1.0, 4.0, -0.25, 5.0]  # no ties: exact
+    assert wilcoxon_p(x) == pytest.approx(_exact_p_brute_force(x))
+    y = [1, -1, 2, 2, 1, 0, 1, 2, -2, 1, 1]  # 5-point answers: ties and a zero
+    assert wilcoxon_p(y) == pytest.approx(_approx_p_by_hand(y))
+    assert wilcoxon_p(y) == wilcoxon_p(y)  # deterministic
     assert wilcoxon_p([0, 0, 0]) == 1.0 and np.isnan(wilcoxon_p([]))
 
 

@@ -246,3 +246,34 @@ def test_chromium_end_to_end(chrome, built):
     assert [(r.subject, r.pair, r.score) for r in got_json] == expected
     res = analyse(got_csv, key, n_boot=200)  # the export is what the analysis reads
     assert res["subjects"] == ["s02"] and ready >= 1  # the stand-in mp4 loaded in Chromium
+
+
+# --------------------------------------------------------------------------------------------
+# notebook 06 in smoke mode, with the real 3-D head (analysis.render.to_video)
+
+
+def test_notebook_06_smoke(smoke_run, tmp_path):
+    pytest.importorskip("analysis.render", reason="notebook 06 renders with analysis.render")
+    from analysis.notebook_runner import execute_notebook
+    from analysis.render import probe_video
+
+    nb = execute_notebook("06_ab_test", tmp_path, {"run_dir": str(smoke_run), "smoke": True,
+                                                   "seed": 1}, progress_bar=False)
+    out = smoke_run / "abtest"
+    key = read_answer_key(out / "answer_key.csv")
+    assert len(key) == 3 * (3 * 2 + 1 + 1) and (out / "index.html").is_file()
+    rows = list(csv.DictReader((out / "stimuli_key.csv").open()))
+    assert len(rows) == len({(p.segment, s) for p in key for s in (p.system_a, p.system_b)})
+    for r in rows:  # every stimulus: the segment's frames with its speech muxed in
+        info = probe_video(out / r["file"])
+        assert info["n_frames"] == int(r["n_frames"]) == 30 and info["has_audio"]
+        assert info["audio_duration"] == pytest.approx(1.0, abs=1 / 30 + 0.03)
+    rec = json.loads((smoke_run / "abtest_simulated.json").read_text())
+    assert rec["simulated"] is True and rec["folder"] == "abtest"
+    assert set(rec["table2"]["pooled"]) == {"original-joint_hmm", "original-iohmm",
+                                            "joint_hmm-iohmm", "identical"}
+    assert rec["table2"]["pooled"]["original-iohmm"]["n"] == 3 * 2
+    assert "SIMULATED" in (smoke_run / "table2_simulated.md").read_text()
+    cells = json.loads(nb.read_text())["cells"]
+    assert any("image/png" in o.get("data", {}) for c in cells for o in c.get("outputs", []))
+    assert (smoke_run / "figures" / "abtest_simulated_scores.png").is_file()

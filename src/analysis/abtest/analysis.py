@@ -14,8 +14,8 @@ Choices where the paper is silent (it reports bare means, 15 subjects):
   to resampling answers. Per subject, answers are resampled.
 * **Test**: Wilcoxon signed-rank test of the oriented scores against 0
   (:func:`scipy.stats.wilcoxon`, two-sided, ``zero_method="wilcox"``: "no preference" answers
-  carry no sign and are dropped, the standard treatment; scipy's normal approximation with tie
-  correction applies whenever ties or zeros occur). ``p_value`` is over all pooled answers (as
+  carry no sign and are dropped, the standard treatment; exact null distribution without ties,
+  else the normal approximation with the tie correction — see :func:`wilcoxon_p`). ``p_value`` is over all pooled answers (as
   the paper pooled its answers); ``p_value_subject_means`` repeats the test on the per-subject
   means (subjects as the unit, the conservative reading). When every answer is 0 there is no
   evidence of a preference and ``p = 1``.
@@ -140,15 +140,25 @@ def bootstrap_ci(groups: Sequence[Sequence[float]], rng: np.random.Generator, n_
 
 
 def wilcoxon_p(x: Sequence[float]) -> float:
-    """Two-sided Wilcoxon signed-rank p-value against 0 (``nan`` without data, 1 if all zero)."""
+    """Two-sided Wilcoxon signed-rank p-value against 0 (``nan`` without data, 1 if all zero).
+
+    Zeros are dropped (``zero_method="wilcox"``). Without ties among the remaining values and
+    for at most 50 of them the exact null distribution is used; otherwise (the usual case on a
+    5-point scale) the normal approximation with the tie correction (``method="approx"``, no
+    continuity correction). scipy's own ``method="auto"`` would fall back on a random-permutation
+    test for small tied samples: unseeded, and ~0.2 s per call.
+    """
     from scipy.stats import wilcoxon
 
     x = np.asarray(x, dtype=np.float64)
     if x.size == 0:
         return float("nan")
-    if not np.any(x != 0):
+    nz = x[x != 0]
+    if nz.size == 0:
         return 1.0
-    return float(wilcoxon(x, zero_method="wilcox", alternative="two-sided").pvalue)
+    exact = nz.size <= 50 and np.unique(np.abs(nz)).size == nz.size
+    return float(wilcoxon(nz, zero_method="wilcox", alternative="two-sided",
+                          method="exact" if exact else "approx").pvalue)
 
 
 def _summary(groups: dict[str, list[int]], rng, n_boot: int) -> dict:

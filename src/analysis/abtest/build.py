@@ -21,6 +21,7 @@ an interrupted build leaves no half-written test; an existing ``out`` is never t
 
 from __future__ import annotations
 
+import datetime as _dt
 import json
 import shutil
 import tempfile
@@ -131,7 +132,8 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
                  seed: int = 0, segments=None, n_segments: int = 15, segment_s: float = 12.0,
                  n_drawn: int = 8, n_startup: int = 3, n_identical: int = 3,
                  size: tuple[int, int] = (640, 480), writer: Callable | None = None,
-                 systems: Mapping | None = None, progress: bool = False) -> Path:
+                 systems: Mapping | None = None, archive_existing: bool = False,
+                 progress: bool = False) -> Path:
     """Build the A-B test folder (module docstring) and return its path.
 
     Parameters
@@ -155,15 +157,25 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
         Video writer; default :func:`analysis.render.to_video`.
     systems : dict, optional
         What :func:`load_run_systems` returns (to reuse it across builds).
+    archive_existing : bool
+        Rename an existing ``out`` to ``<out>.<UTC timestamp>`` first (nothing is lost);
+        otherwise an existing ``out`` is an error.
     """
     run = Path(run_dir)
     if not run.is_dir():
         raise RunError(f"run directory {run} does not exist")
     out = Path(out) if out is not None else run / "abtest"
-    if out.exists():
+    if out.exists() and not archive_existing:
         raise ABTestError(f"{out} exists: choose another --out (an A-B test folder is never "
-                          "overwritten: its answer key may already be in use)")
+                          "overwritten: its answer key may already be in use), or "
+                          "archive_existing=True to keep it under a timestamped name")
     data = systems if systems is not None else load_run_systems(run, progress=progress)
+    if out.exists():
+        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        target, n = out.with_name(f"{out.name}.{stamp}"), 1
+        while target.exists():
+            target, n = out.with_name(f"{out.name}.{stamp}-{n}"), n + 1
+        out.rename(target)
     fps = data["fps"]
     if segments is None:
         segs = segments_from_utterances(
