@@ -181,3 +181,25 @@ def test_answer_key_errors_name_the_line(tmp_path):
     p.write_text("subject,pair,segment\ns01,1,seg01\n")
     with pytest.raises(ABTestError, match="missing column"):
         read_answer_key(p)
+
+
+def test_segments_of_real_speech_cut_in_pauses(shared_data):
+    """Real talking-head speech (4 clips, 96 s): every cut falls where the speech is quiet."""
+    from analysis.features.prosody import extract_prosody
+
+    recs, feats = [], {}
+    for wav in sorted((shared_data / "styletalk-samples" / "wav").glob("*.wav")):
+        pf = extract_prosody(wav, rng=np.random.default_rng(0))
+        feats[wav.stem] = pf
+        recs.append((wav.stem, pf.utterances, pf.n_frames / pf.rate))
+    # few pauses in two of the clips (one 17.6 s utterance): 11 pieces of ≈ 6 s, 10 kept
+    segs = segments_from_utterances(recs, n_segments=10, segment_s=6.0)
+    assert len(segs) == 10 and len({s.recording for s in segs}) == 4
+    for s in segs:
+        pf = feats[s.recording]
+        assert 2.0 < s.duration_s < 18.0
+        for t in (s.start_s, s.stop_s):
+            k = int(round(t * pf.rate))
+            if 0 < k < pf.n_frames - 1:  # an inner cut: not inside an active utterance
+                assert not pf.active[k]
+                assert pf.intensity_db[k] < pf.params["intensity_threshold_db"] + 1e-9

@@ -22,6 +22,7 @@ an interrupted build leaves no half-written test; an existing ``out`` is never t
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import json
 import shutil
 import tempfile
@@ -206,7 +207,10 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
         for s, pairs in subjects.items():
             write_sheet_html(tmp / "sheets" / f"{s}.html", s, len(pairs))
             write_sheet_csv(tmp / "sheets" / f"{s}.csv", s, len(pairs))
-        write_page(tmp / "index.html", subjects, test_id=salt, n_startup=n_startup)
+        # the page's storage id changes with the sheets: answers kept in a browser from another
+        # build (other counts, other seed) are never offered for this one
+        key_hash = hashlib.sha256((tmp / "answer_key.csv").read_bytes()).hexdigest()[:10]
+        write_page(tmp / "index.html", subjects, test_id=f"{salt}:{key_hash}", n_startup=n_startup)
         from ..runs import environment_info
         info = {"run": str(run.resolve()), "seed": int(seed), "n_subjects": int(n_subjects),
                 "n_segments": len(segs), "segment_s": float(segment_s),
