@@ -11,7 +11,6 @@ from __future__ import annotations
 import csv
 import json
 import shutil
-import subprocess
 import tempfile
 import time
 from pathlib import Path
