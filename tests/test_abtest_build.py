@@ -153,6 +153,21 @@ def test_failed_build_leaves_nothing(smoke_run, systems, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_incomplete_runs_are_clear_errors(smoke_run, tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    args = ["abtest", "build", "--run", str(run), "--subjects", "2"]
+    assert main(args) == 2 and "params.yaml missing" in capsys.readouterr().err
+    shutil.copy(smoke_run / "params.yaml", run / "params.yaml")
+    assert main(args) == 2 and "models" in capsys.readouterr().err
+    for sub in ("models", "features"):
+        shutil.copytree(smoke_run / sub, run / sub)
+    assert main(args) == 2
+    assert "synthesis/story4.csv is missing: run notebook 04" in capsys.readouterr().err
+    assert main(["abtest", "build", "--run", str(tmp_path / "nope"), "--subjects", "2"]) == 2
+    assert not (run / "abtest").exists()
+
+
 def test_cli_build_with_pause_segments_and_hand_made_list(smoke_run, tmp_path, monkeypatch, capsys):
     writer = StandInWriter()
     monkeypatch.setattr(stimuli_mod, "default_writer", lambda: writer)
