@@ -59,6 +59,7 @@ def _parser() -> argparse.ArgumentParser:
 def _abtest_parser(sub) -> None:
     """``abtest build`` (stimuli, sheets, browser page) and ``abtest analyse`` (Table 2)."""
     a = sub.add_parser("abtest", help="subjective A-B test (§5): build it, analyse its answers")
+    a.set_defaults(handler=_abtest)
     asub = a.add_subparsers(dest="abtest_command", required=True)
     b = asub.add_parser("build", help="stimuli, answer key, sheets and index.html from a run")
     b.add_argument("--run", required=True, help="a finished run directory (notebooks 00→04)")
@@ -129,9 +130,10 @@ def _abtest(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    handlers = {"run": _run, "synthesize": _synthesize, "abtest": _abtest}
     try:
-        return handlers[args.command](args)
+        if hasattr(args, "handler"):
+            return args.handler(args)
+        return _run(args) if args.command == "run" else _synthesize(args)
     except AnalysisError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
