@@ -166,6 +166,7 @@ def test_cli_analyse(tmp_path, capsys):
     md = out.read_text()
     assert "−0.83" in md or "-0.83" in md
     js = json.loads((tmp_path / "table2.json").read_text())
+    assert (tmp_path / "table2_scores.png").read_bytes()[:4] == b"\x89PNG"
     for c in ("original-joint_hmm", "original-iohmm", "joint_hmm-iohmm", "identical"):
         assert set(js["pooled"][c]) >= {"mean", "ci_low", "ci_high", "p_value", "n"}
         assert js["pooled"][c]["n"] == (24 if c != "identical" else 9)

@@ -116,7 +116,7 @@ def _abtest(args) -> int:
         from .abtest.analysis import write_table2
         md, js = write_table2(args.key, args.responses, args.out, seed=args.seed,
                               n_boot=args.n_boot)
-        print(f"Table 2 written to {md} and {js}")
+        print(f"Table 2 written to {md}, {js} and {md.with_name(md.stem + '_scores.png')}")
         return 0
     from .abtest.build import build_abtest, parse_size
     out = build_abtest(args.run, args.subjects, out=args.out, seed=args.seed,

@@ -263,13 +263,15 @@ def table2_json(result: dict) -> dict:
 
 def write_table2(key_path, responses_path, out, *, seed: int = 0, n_boot: int = 10_000,
                  title: str = "", note: str = ""):
-    """Read an answer key and responses, write ``table2.md`` and ``table2.json`` beside it.
+    """Read an answer key and responses, write ``table2.md``, ``table2.json`` and the score
+    distributions ``table2_scores.png`` (:func:`analysis.plots.abtest_scores`) beside it.
 
     Never replaces an existing file (:class:`ABTestError` naming it).
 
     Returns
     -------
     (Path, Path)
+        The markdown and json files.
     """
     import json
     from pathlib import Path
@@ -278,7 +280,8 @@ def write_table2(key_path, responses_path, out, *, seed: int = 0, n_boot: int = 
 
     out = Path(out)
     js = out.with_suffix(".json")
-    for p in (out, js):
+    png = out.with_name(out.stem + "_scores.png")
+    for p in (out, js, png):
         if p.exists():
             raise ABTestError(f"{p} exists: choose another --out; nothing already written is "
                               "replaced")
@@ -289,4 +292,6 @@ def write_table2(key_path, responses_path, out, *, seed: int = 0, n_boot: int = 
         fh.write(format_table2(result, title=title, note=note))
     with js.open("x", encoding="utf-8") as fh:
         fh.write(json.dumps(table2_json(result), indent=2, sort_keys=True) + "\n")
+    from ..plots import abtest_scores
+    abtest_scores(result, title=title).savefig(png, dpi=100)
     return out, js
