@@ -182,3 +182,19 @@ def test_cli_analyse(tmp_path, capsys):
     assert main(["abtest", "analyse", "--key", str(kp), "--responses", str(bad),
                  "--out", str(tmp_path / "t.md")]) == 2
     assert "line 2" in capsys.readouterr().err
+
+
+def test_json_responses_in_every_documented_shape(tmp_path):
+    one = {"subject": "s1", "responses": [{"pair": n, "score": 0} for n in range(1, 7)]}
+    for data in (one, [one], [{"subject": "s1", "pair": n, "score": 0} for n in range(1, 7)]):
+        p = tmp_path / "r.json"
+        p.write_text(json.dumps(data))
+        got = read_responses(p)
+        assert [(r.subject, r.pair, r.score) for r in got] == [("s1", n, 0) for n in range(1, 7)]
+        assert analyse(got, KEY, n_boot=200)["pooled"]["original-joint_hmm"]["n"] == 2
+    p.write_text('{"subject": "s1", "responses": [{"pair": 1}]}')
+    with pytest.raises(ABTestError, match="entry 0 response 0: needs subject, pair and score"):
+        read_responses(p)
+    p.write_text("{not json")
+    with pytest.raises(ABTestError, match="not valid json"):
+        read_responses(p)
