@@ -29,7 +29,7 @@ _TEMPLATE = """<!DOCTYPE html>
 body { font-family: sans-serif; max-width: 1100px; margin: 1em auto; padding: 0 1em; }
 .clips { display: flex; gap: 1em; }
 .clip { flex: 1; text-align: center; }
-.clip video { width: 100%; background: #222; }
+.clip video { width: 100%; max-height: 50vh; object-fit: contain; background: #222; }
 .clip.playing h3 { color: #c00; }
 .scale { display: flex; gap: .5em; margin: 1em 0; }
 .scale button { flex: 1; padding: .8em .2em; font-size: 1em; border: 2px solid #888;
