@@ -237,6 +237,12 @@ def test_chromium_end_to_end(chrome, built):
     clicks = {p.pair: int(s) for p, s in zip(mine, np.random.default_rng(3).integers(-2, 3, len(mine)))}
     chrome.get((out / "index.html").resolve().as_uri() + "#s02")
     chrome.find_element(By.ID, "begin").click()
+    # the pair plays A, then B: B starts once A has ended
+    t0 = time.monotonic()
+    state = "return [videoA.ended, videoB.currentTime, videoB.paused, videoA.duration]"
+    while not (chrome.execute_script(state)[0] and chrome.execute_script(state)[1] > 0):
+        assert time.monotonic() - t0 < 20, chrome.execute_script(state)
+        time.sleep(0.2)
     for n, p in enumerate(mine):
         if n == 5:  # a reload keeps the answers and resumes at the first unanswered pair
             chrome.refresh()
@@ -250,7 +256,6 @@ def test_chromium_end_to_end(chrome, built):
         chrome.find_element(By.ID, f"score{clicks[p.pair]}").click()
         chrome.find_element(By.ID, "next").click()
     assert "all pairs answered" in chrome.find_element(By.ID, "done").text
-    ready = chrome.execute_script("return document.getElementById('videoA').readyState")
     chrome.find_element(By.ID, "exportCsv").click()
     chrome.find_element(By.ID, "exportJson").click()
     got_csv = read_responses(_wait_for(chrome.downloads / "responses_s02.csv"))
@@ -259,7 +264,7 @@ def test_chromium_end_to_end(chrome, built):
     assert [(r.subject, r.pair, r.score) for r in got_csv] == expected
     assert [(r.subject, r.pair, r.score) for r in got_json] == expected
     res = analyse(got_csv, key, n_boot=200)  # the export is what the analysis reads
-    assert res["subjects"] == ["s02"] and ready >= 1  # the stand-in mp4 loaded in Chromium
+    assert res["subjects"] == ["s02"]
 
 
 # --------------------------------------------------------------------------------------------
