@@ -44,9 +44,15 @@ def write_wav(path: Path, seconds: float, sr: int = 16000) -> Path:
 
 
 def manifest_with(folder: Path, pose: dict, seconds: float) -> Path:
+    """r1 (train) has the pose under test; r2 (test) its own speech and a still csv pose, since
+    a test recording may not reuse a train recording's files (manifest validation)."""
     write_wav(folder / "a.wav", seconds)
+    write_wav(folder / "b.wav", seconds, sr=22050)  # other content: another sha256
+    n = int(round(seconds * 30))
+    np.savetxt(folder / "r2.csv", np.column_stack([np.arange(n) / 30, np.zeros((n, 3))]),
+               delimiter=",", fmt="%.6f", header="time,pitch,yaw,roll", comments="")
     recs = [{"id": "r1", "split": "train", "audio": "a.wav", "pose": pose},
-            {"id": "r2", "split": "test", "audio": "a.wav", "pose": pose}]
+            {"id": "r2", "split": "test", "audio": "b.wav", "pose": "r2.csv"}]
     path = folder / "m.yaml"
     path.write_text(yaml.safe_dump({"name": "t", "license": "CC0", "recordings": recs}))
     return path

@@ -37,15 +37,16 @@ def test_notebook_01b_own_stereo_manifest(tmp_runs):
     _write_video(folder / "l.mkv", left, 30.0)
     _write_video(folder / "r.mkv", right, 30.0)
     (folder / "cal.yaml").write_text(yaml.safe_dump(cal.to_dict()))
-    with wave.open(str(folder / "a.wav"), "wb") as w:
-        w.setnchannels(1), w.setsampwidth(2), w.setframerate(16000)
-        w.writeframes(np.zeros(24000, "<i2").tobytes())
+    for name, sr in (("a.wav", 16000), ("b.wav", 22050)):  # a test recording has its own speech
+        with wave.open(str(folder / name), "wb") as w:
+            w.setnchannels(1), w.setsampwidth(2), w.setframerate(sr)
+            w.writeframes(np.zeros(int(1.5 * sr), "<i2").tobytes())
     np.savetxt(folder / "p.csv", np.column_stack([k / 30, truth]), delimiter=",", fmt="%.6f",
                header="time,pitch,yaw,roll", comments="")
     pose = {"format": "stereo-video", "left": "l.mkv", "right": "r.mkv",
             "calibration": "cal.yaml", "ellipse": [float(v) for v in scene.head_ellipse(cal)]}
     recs = [{"id": "s1", "split": "train", "audio": "a.wav", "pose": "p.csv"},
-            {"id": "s2", "split": "test", "audio": "a.wav", "pose": pose}]
+            {"id": "s2", "split": "test", "audio": "b.wav", "pose": pose}]
     (folder / "m.yaml").write_text(yaml.safe_dump({"name": "rig", "license": "CC0",
                                                    "recordings": recs}))
     run_dir = tmp_runs / "runs" / "nb01b"

@@ -31,7 +31,7 @@ EVAL = dict(n_draws=5, n_boot=500)
 def _train_upper(lg, lp, ang, pros, train, seed=0):
     """Stage-I labels with given Λ_g / Λ_p, then Γ_gp, the IOHMM and the step-iii variants."""
     lab = {k: (lg.branch_labels(gesture_features(ang[k])),
-               stages.prosody_labels_at_gesture_rate(lp, pros[k].features, ang[k].shape[0]))
+               stages.prosody_labels_at_gesture_rate(lp, pros[k].features, ang[k].shape[0], fps=30.0))
            for k in ang}
     gg = stages.train_joint_model([stages.joint_label_stream(*lab[k]) for k in train],
                                   n_gesture=5, n_prosody=5, random_state=seed, **FIT)
@@ -61,7 +61,7 @@ def lagged(tmp_path_factory):
           for i, r in enumerate(corpus.recordings)}
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
     train, test = [r.id for r in corpus.train], [r.id for r in corpus.test]
-    lg = stages.train_gesture_model([ang[k] for k in train], random_state=0, **FIT)
+    lg = stages.train_gesture_model([ang[k] for k in train], fps=30.0, random_state=0, **FIT)
     lp = stages.train_prosody_model([pf[k].features for k in train], random_state=0, **FIT)
     bundle, lab = _train_upper(lg, lp, ang, pf, train)
     return dict(corpus=corpus, pf=pf, ang=ang, train=train, test=test, lg=lg, lp=lp,
