@@ -78,6 +78,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import AnalysisWarning, ModelError
+from .emissions import dirichlet_map
 
 __all__ = ["IOHMM"]
 
@@ -355,15 +356,6 @@ def _as_sequence_list(x, name: str) -> list:
                      f"got {type(x).__name__}")
 
 
-def _normalise(counts: np.ndarray) -> np.ndarray:
-    s = counts.sum(axis=-1, keepdims=True)
-    out = np.empty_like(counts)
-    np.divide(counts, s, out=out, where=s > 0)
-    k = counts.shape[-1]
-    np.copyto(out, 1.0 / k, where=np.broadcast_to(s <= 0, counts.shape))
-    return out
-
-
 def _resolve_rng(random_state) -> np.random.Generator:
     if isinstance(random_state, np.random.Generator):
         return random_state
@@ -543,8 +535,8 @@ class IOHMM:
         return ll, start_c, trans_c, emis_c.reshape(emis.shape)
 
     def _m_step(self, start_c, trans_c, emis_c):
-        a = self.pseudocount
-        return _normalise(start_c + a), _normalise(trans_c + a), _normalise(emis_c + a)
+        a = self.pseudocount  # the categorical MAP M-step shared with ParallelHMM's Γ_gp emissions
+        return dirichlet_map(start_c, a), dirichlet_map(trans_c, a), dirichlet_map(emis_c, a)
 
     def _em_start(self, pairs, params):
         """A restart's EM state after the E-step of its initial tables."""

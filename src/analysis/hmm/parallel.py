@@ -22,8 +22,10 @@ import numpy as np
 from numba import njit
 from scipy.cluster.vq import kmeans2
 
-from ..errors import AnalysisWarning, ModelError
+from ..errors import ModelError
 from .backends import get_backend
+from .emissions import blas_one_thread as _blas_one_thread
+from .emissions import make_emission
 from .backends.numba_backend import ScratchOverwritten
 from .topology import ParallelTopology
 
@@ -34,7 +36,6 @@ _LOADABLE_VERSIONS = (1, 2)
 _END_RULES = ("censored", "final")
 _MIN_INIT_STAY = 0.2  # floor of the initial self-loops (see _init_params)
 _MOVE_ROUNDS = 6  # rounds of split-and-merge moves after convergence (each stops at the first winner)
-_LOG_2PI = np.log(2.0 * np.pi)
 _DEAD = 1e-3  # a state whose expected occupancy falls below this many frames is re-initialised
 _KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-cluster SSE is kept)
 
@@ -75,79 +76,6 @@ def _sample_branch_states(la, L, u):
             n += 1
         r -= 1
     return out
-
-
-@njit(cache=True, fastmath=False, nogil=True)
-def _gauss_logpdf_chol(Xs, muT, LT, inv_diagT, const, out):
-    """out[t, k] = const[k] − ½ |L_k⁻¹ (x_t − μ_k)|² by forward substitution.
-
-    Xs (T, D); state-last layouts so that the innermost loops run over the states (contiguous, SIMD):
-    muT (D, K) = μᵀ, LT (D, D, K) with LT[i, j, k] = L_k[i, j] (lower Cholesky factors),
-    inv_diagT (D, K) = 1 / L_k[i, i]; const (K,); out (T, K) written in place.
-    """
-    T, D = Xs.shape
-    K = muT.shape[1]
-    z = np.empty((D, K))
-    q = np.empty(K)
-    for t in range(T):
-        for k in range(K):
-            q[k] = 0.0
-        for i in range(D):
-            x = Xs[t, i]
-            for k in range(K):
-                z[i, k] = x - muT[i, k]
-            for j in range(i):
-                for k in range(K):
-                    z[i, k] -= LT[i, j, k] * z[j, k]
-            for k in range(K):
-                z[i, k] *= inv_diagT[i, k]
-                q[k] += z[i, k] * z[i, k]
-        for k in range(K):
-            out[t, k] = const[k] - 0.5 * q[k]
-
-
-@njit(cache=True, nogil=True)
-def _standardise(X, mean, scale, full):
-    """(Xs, Z): Xs = (X − mean) / scale, shape (T, D); Z = [1, Xs, Xs ⊗ Xs] per row, shape
-    (T, 1 + D + D²) (``full``) or [1, Xs, Xs²], shape (T, 1 + 2D): the design of the Gaussian
-    M-step's single matrix product R.T @ Z (counts, first and second moments)."""
-    T, D = X.shape
-    W = 1 + D + (D * D if full else D)
-    Xs = np.empty((T, D))
-    Z = np.empty((T, W))
-    for t in range(T):
-        Z[t, 0] = 1.0
-        for i in range(D):
-            v = (X[t, i] - mean[i]) / scale[i]
-            Xs[t, i] = v
-            Z[t, 1 + i] = v
-        if full:
-            for i in range(D):
-                for j in range(D):
-                    Z[t, 1 + D + i * D + j] = Xs[t, i] * Xs[t, j]
-        else:
-            for i in range(D):
-                Z[t, 1 + D + i] = Xs[t, i] * Xs[t, i]
-    return Xs, Z
-
-
-_BLAS = []  # lazily: [threadpoolctl controller] or [None] when threadpoolctl is not installed
-
-
-def _blas_one_thread():
-    """Context in which BLAS runs on the calling thread only (threadpoolctl; a no-op without it).
-
-    Choice: the M-step's products run single-threaded. Multi-threaded OpenBLAS leaves its worker
-    threads spinning for a while after each call, and on a small machine they then compete with the
-    E-step's own threads (measured on 2 cores: ~25% slower EM iterations); the products lose ~1 ms.
-    """
-    if not _BLAS:
-        try:
-            from threadpoolctl import ThreadpoolController
-            _BLAS.append(ThreadpoolController())
-        except ImportError:  # pragma: no cover - optional
-            _BLAS.append(None)
-    return contextlib.nullcontext() if _BLAS[0] is None else _BLAS[0].limit(limits=1, user_api="blas")
 
 
 def _as_rng(random_state) -> np.random.Generator:
@@ -364,6 +292,10 @@ class ParallelHMM:
         self.backend = backend
         self.random_state = random_state
         self._backend = get_backend(backend)
+        # the emission family's component (analysis.hmm.emissions): densities, M-step, sampling, arrays
+        self._emission = make_emission(emission, covariance=covariance, covar_floor=self.covar_floor,
+                                       n_symbols=self.n_symbols, stream_weights=self.stream_weights,
+                                       pseudocount=self.pseudocount)
         self._fitted = False
 
     # ================================================================== public dense views
@@ -402,13 +334,25 @@ class ParallelHMM:
     @property
     def means_(self) -> np.ndarray:
         self._check_fitted("gaussian")
-        return self._mu * self.feature_scale_ + self.feature_mean_
+        return self._emission.means
 
     @property
     def covars_(self) -> np.ndarray:
         self._check_fitted("gaussian")
-        s = self.feature_scale_
-        return self._cov * s[None, :, None] * s[None, None, :]
+        return self._emission.covars
+
+    # the emission component's state under the attribute names of the fitted model
+    emissionprob_ = property(lambda self: self._emission.B,
+                             lambda self, v: setattr(self._emission, "B", v),
+                             doc="list of (K, V_s) categorical emission tables")
+    feature_mean_ = property(lambda self: self._emission.mean, lambda self, v: setattr(self._emission, "mean", v),
+                             doc="(D,) feature means of the standardisation (Gaussian)")
+    feature_scale_ = property(lambda self: self._emission.scale, lambda self, v: setattr(self._emission, "scale", v),
+                              doc="(D,) feature standard deviations of the standardisation (Gaussian)")
+    _mu = property(lambda self: self._emission.mu, lambda self, v: setattr(self._emission, "mu", v))
+    _cov = property(lambda self: self._emission.cov, lambda self, v: setattr(self._emission, "cov", v))
+    _kappa = property(lambda self: self._emission.kappa, lambda self, v: setattr(self._emission, "kappa", v))
+    _V = property(lambda self: self._emission.V, lambda self, v: setattr(self._emission, "V", v))
 
     @property
     def n_features(self) -> int:
@@ -519,23 +463,7 @@ class ParallelHMM:
             raise ModelError(
                 f"sequence {i} has {X.shape[1]} columns but the model expects {' or '.join(map(str, sorted(set(n_cols))))}"
             )
-        if self.emission == "gaussian":
-            if not np.issubdtype(X.dtype, np.number) or np.iscomplexobj(X):
-                raise ModelError(f"sequence {i} must hold real numbers, got dtype {X.dtype}")
-            X = X.astype(np.float64)
-            if not np.isfinite(X).all():
-                bad = np.argwhere(~np.isfinite(X))[0]
-                raise ModelError(f"sequence {i} has NaN or inf (first at frame {bad[0]}, column {bad[1]}): "
-                                 "interpolate or drop those frames")
-        else:
-            if X.dtype.kind == "f":
-                if not np.isfinite(X).all() or (X != np.round(X)).any():
-                    raise ModelError(f"sequence {i} must hold integer labels, got non-integer values")
-            elif X.dtype.kind not in "iu":
-                raise ModelError(f"sequence {i} must hold integer labels, got dtype {X.dtype}")
-            X = X.astype(np.int64)
-            if (X < 0).any():
-                raise ModelError(f"sequence {i} has negative labels: labels must be 0..n_symbols-1")
+        X = self._emission.check_values(X, i)
         return X
 
     def _validate_one(self, X, streams=None):
@@ -567,65 +495,25 @@ class ParallelHMM:
 
     # ================================================================== emissions
     def _log_b(self, X, cols=None, data=None) -> np.ndarray:
-        """log P(x_t | k), shape (T, K); ``data`` = fit-time precomputations of the same X.
-
-        With ``data`` (Gaussian), the result is written into the fit's buffer ``data["_log_b"]``,
-        so it is valid until the next such call."""
-        if self.emission == "gaussian":
-            if data is None:
-                Xs, out = (X - self.feature_mean_) / self.feature_scale_, None
-            else:  # fit time: one (T, K) buffer per fit (log_b is dead after each E-step)
-                Xs, out = data["Xs"], data.get("_log_b")
-                if out is None:
-                    out = data["_log_b"] = np.empty((Xs.shape[0], self.n_total))
-            return self._gauss_logpdf(Xs, shift=np.log(self.feature_scale_).sum(), out=out)
-        cols = list(range(len(self.emissionprob_))) if cols is None else cols
-        out = np.zeros((X.shape[0], self.n_total))
-        with np.errstate(divide="ignore"):
-            for j, s in enumerate(cols):
-                out += self._kappa[s] * np.log(self.emissionprob_[s]).T[X[:, j]]
-        return out
+        """log P(x_t | k), shape (T, K), from the emission component; ``data`` = fit-time
+        precomputations of the same X (Gaussian: the result is written into the fit's buffer
+        ``data["_log_b"]``, valid until the next such call)."""
+        return self._emission.log_density(X, cols, data, mapper=self._row_mapper())
 
     def _log_b_rows(self, data, a, b) -> np.ndarray:
         """log P(x_t | k) of the fit's frames a..b−1 under the current parameters, a fresh array."""
-        if self.emission == "gaussian":
-            return self._gauss_logpdf(data["Xs"][a:b], shift=np.log(self.feature_scale_).sum())
-        return self._log_b(data["X"][a:b])
+        return self._emission.rows(data, a, b)
 
-    def _gauss_logpdf(self, Xs, shift=0.0, out=None) -> np.ndarray:
-        """log N(x; μ_k, Σ_k) − ``shift`` in standardised coordinates, shape (T, K).
-
-        Each state's Cholesky factor Σ_k = L_k L_kᵀ is computed once (numpy); a numba kernel then
-        solves L_k z = x_t − μ_k by forward substitution for every frame and state and writes
-        −½ D log 2π − Σ_i log L_k,ii − ½ zᵀz − shift straight into the (T, K) output (no (T, K, D)
-        temporaries). ``shift`` = Σ_d log σ_d turns the density into data units. ``out`` (T, K),
-        C-contiguous float64: where to write (default: a new array).
-        """
-        if self.covariance == "diag":
-            L = np.zeros_like(self._cov)
-            idx = np.arange(self._cov.shape[1])
-            L[:, idx, idx] = np.sqrt(np.diagonal(self._cov, axis1=1, axis2=2))
-        else:
-            try:
-                L = np.linalg.cholesky(self._cov)
-            except np.linalg.LinAlgError as exc:  # pragma: no cover - the floor keeps Σ positive definite
-                raise ModelError("a covariance is not positive definite: raise covar_floor") from exc
-        diag = np.diagonal(L, axis1=1, axis2=2)
-        D = L.shape[1]
-        const = -0.5 * D * _LOG_2PI - np.log(diag).sum(1) - float(shift)
-        T = Xs.shape[0]
-        out = np.empty((T, L.shape[0])) if out is None else out
-        args = (np.ascontiguousarray(self._mu.T), np.ascontiguousarray(L.transpose(1, 2, 0)),
-                np.ascontiguousarray((1.0 / diag).T), const)
-        Xs = np.ascontiguousarray(Xs, dtype=np.float64)
+    def _row_mapper(self):
+        """``mapper(fn, T)`` running ``fn((a, b))`` over ``n_jobs`` contiguous row blocks, or None."""
         jobs = self._threads()
-        if jobs == 1 or T < 4096:
-            _gauss_logpdf_chol(Xs, *args, out)
-            return out
-        cuts = np.linspace(0, T, jobs + 1).astype(np.int64)  # row blocks of out are contiguous
-        self._map(lambda ab: _gauss_logpdf_chol(Xs[ab[0]:ab[1]], *args, out[ab[0]:ab[1]]),
-                  list(zip(cuts[:-1], cuts[1:])), jobs)
-        return out
+        if jobs == 1:
+            return None
+
+        def mapper(fn, T):
+            cuts = np.linspace(0, T, jobs + 1).astype(np.int64)  # row blocks of out are contiguous
+            self._map(fn, list(zip(cuts[:-1], cuts[1:])), jobs)
+        return mapper
 
     def _map(self, fn, items, jobs):
         """``[fn(i) for i in items]`` on ``jobs`` threads (the fit's pool when there is one), in order."""
@@ -645,7 +533,7 @@ class ParallelHMM:
         Gaussian: each backward task also forms its sequence's share γᵀ Z of the M-step product
         (single-threaded BLAS, while the other threads still run passes); results are
         ``(log_lik, gamma, xi, moments or None)``."""
-        Z = data.get("Z") if self.emission == "gaussian" else None
+        Z = data.get("Z")  # the Gaussian M-step design (absent for categorical data)
 
         def backward(state, ab):
             ll, g, x = self._backend.backward_pass(state)
@@ -761,9 +649,8 @@ class ParallelHMM:
     def _start_key(self, params):
         """A permutation-invariant fingerprint of an initial model (its branches' parameters, sorted)."""
         M, N = self.n_branches, self.n_states
-        blocks = [params["mu"].reshape(M, -1)] if self.emission == "gaussian" else [
-            b.reshape(M, -1) for b in params["B"]]
-        rows = np.round(np.concatenate(blocks + [params["selfloop"].reshape(M, N)], axis=1), 8)
+        rows = np.round(np.concatenate([self._emission.blocks(params, M), params["selfloop"].reshape(M, N)],
+                                       axis=1), 8)
         return tuple(sorted(r.tobytes() for r in rows))
 
     def _fit_restarts(self, X, data, bounds):
@@ -832,9 +719,7 @@ class ParallelHMM:
         """One EM run from given parameters (data units → this fit's standardised coordinates)."""
         params = {"selfloop": given["selfloop"], "entry": given["entry"]}
         if self.emission == "gaussian":
-            m, s = self.feature_mean_, self.feature_scale_
-            params["mu"] = (given["means"] - m) / s
-            params["cov"] = given["covars"] / s[None, :, None] / s[None, None, :]
+            params.update(self._emission.from_data_units(given["means"], given["covars"]))
         else:
             if [b.shape[1] for b in given["B"]] != list(self._V):
                 raise ModelError(f"fit(init='given'): the given tables have {[b.shape[1] for b in given['B']]} "
@@ -852,54 +737,17 @@ class ParallelHMM:
     # ---- per-fit data preparation --------------------------------------------------------
     def _setup_emission_data(self, X):
         self._n_features = X.shape[1]
-        if self.emission == "gaussian":
-            Xt = np.ascontiguousarray(X.T)  # row reductions: ~2x faster than axis-0 on (T, few)
-            mean = Xt.mean(1)
-            std = Xt.std(1)
-            const = ~(std > 1e-12 * np.maximum(1.0, np.abs(mean)))
-            if const.any():
-                warnings.warn(
-                    f"feature column(s) {np.flatnonzero(const).tolist()} are constant: their variance is "
-                    f"floored at covar_floor={self.covar_floor} (scale 1 data unit); consider dropping them",
-                    AnalysisWarning, stacklevel=3)
-                std = np.where(const, 1.0, std)
-            self.feature_mean_, self.feature_scale_ = mean, std
-            return
-        S = X.shape[1]
-        if self.n_symbols is None:
-            V = [int(X[:, s].max()) + 1 for s in range(S)]
-        elif isinstance(self.n_symbols, int):
-            V = [self.n_symbols] * S
-        else:
-            V = list(self.n_symbols)
-            if len(V) != S:
-                raise ModelError(f"n_symbols has {len(V)} entries but the data has {S} streams")
-        for s in range(S):
-            if V[s] < 1 or X[:, s].max() >= V[s]:
-                raise ModelError(f"stream {s} has label {int(X[:, s].max())}, outside 0..{V[s] - 1} (n_symbols={V[s]})")
-        self._V = V
-        kappa = [1.0] * S if self.stream_weights is None else list(self.stream_weights)
-        if len(kappa) != S or min(kappa) < 0:
-            raise ModelError(f"stream_weights must be {S} non-negative numbers, got {self.stream_weights!r}")
-        self._kappa = np.array(kappa)
+        self._emission.setup(X)
 
     def _prepare(self, X):
         """Fit-time data in the form the M-step wants (standardised features or one-hot labels)."""
-        if self.emission == "gaussian":
-            Xs, Z = _standardise(np.ascontiguousarray(X, dtype=np.float64), self.feature_mean_,
-                                 self.feature_scale_, self.covariance == "full")
-            return {"X": X, "Xs": Xs, "Z": Z}
-        onehot = [np.eye(V)[X[:, s]] for s, V in enumerate(self._V)]
-        return {"X": X, "onehot": onehot}
+        return self._emission.prepare(X)
 
     # ---- parameter packing -----------------------------------------------------------------
     def _set_params(self, p):
         self.selfloop_ = p["selfloop"]
         self.branch_entry_ = p["entry"]
-        if self.emission == "gaussian":
-            self._mu, self._cov = p["mu"], p["cov"]
-        else:
-            self.emissionprob_ = p["B"]
+        self._emission.set_params(p)
 
     # ---- initialisation ----------------------------------------------------------------------
     def _chunks(self, bounds, rng, length):
@@ -920,18 +768,10 @@ class ParallelHMM:
         ``pieces`` (C, N + 1) holds each chunk's piece boundaries (frame indices, increasing, every
         piece non-empty, chunk c ending where chunk c + 1 starts, together tiling all frames).
         Gaussian: the N piece means of the standardised features, concatenated; categorical: the
-        chunk's per-stream symbol histograms (fractions). Computed with ``np.add.reduceat`` in one
-        pass over the data; equal to ``Xs[a:b].mean(0)`` per piece up to the summation order
-        (a last-bit difference at most, on long pieces).
+        chunk's per-stream symbol histograms (fractions) (``summaries`` of the emission component,
+        ``np.add.reduceat`` in one pass over the data).
         """
-        N = pieces.shape[1] - 1
-        if self.emission == "gaussian":
-            sizes = np.diff(pieces, axis=1)  # (C, N)
-            sums = np.add.reduceat(data["Xs"], pieces[:, :N].ravel(), axis=0)  # (C·N, D)
-            return (sums / sizes.reshape(-1, 1)).reshape(len(pieces), -1)
-        starts, stops = pieces[:, 0], pieces[:, N]
-        return np.concatenate([np.add.reduceat(oh, starts, axis=0) / (stops - starts)[:, None]
-                               for oh in data["onehot"]], axis=1)
+        return self._emission.summaries(data, pieces)
 
     def _init_params(self, X, data, bounds, rng):
         """Topology-aware start: k-means on chunk summaries, uniform state alignment in each chunk.
@@ -1096,11 +936,7 @@ class ParallelHMM:
 
     def _chunk_summaries_any(self, data, pieces):
         """:meth:`_chunk_summaries` for pieces that need not tile the data."""
-        N = pieces.shape[1] - 1
-        if self.emission == "gaussian":
-            Xs = data["Xs"]
-            return np.stack([np.concatenate([Xs[p[n]:p[n + 1]].mean(0) for n in range(N)]) for p in pieces])
-        return np.stack([np.concatenate([oh[p[0]:p[N]].mean(0) for oh in data["onehot"]]) for p in pieces])
+        return self._emission.loose_summaries(data, pieces)
 
     def _move_candidates(self, params, gamma, segs, path, data, bounds, rng):
         """Candidate restarts from the converged model's segmentation, most promising first."""
@@ -1218,55 +1054,10 @@ class ParallelHMM:
         return selfloop, entry
 
     def _m_step_emission(self, R, data, shrink=False, stats=None):
-        """Emission M-step from responsibilities R (T, K); ``shrink`` blends in pooled statistics (init).
-
-        Gaussian: the counts N_k and the first and second moments come from one matrix product
-        ``R.T @ Z`` (``data["Z"]``, see :func:`_standardise`), or from ``stats["moments"]`` when the
-        E-step formed it already (R is then that E-step's γ). ``stats``, when given, receives
-        ``stats["Nk"]`` (for :meth:`_reinit_dead`).
-        """
-        if self.emission == "gaussian":
-            moments = None if stats is None else stats.get("moments")
-            if moments is None:
-                with _blas_one_thread():
-                    moments = R.T @ data["Z"]
-            Nk = moments[:, 0].copy()
-        else:
-            Nk = R.sum(0)
-        if stats is not None:
-            stats["Nk"] = Nk
-        if self.emission == "categorical":
-            B = []
-            for oh in data["onehot"]:
-                c = R.T @ oh + self.pseudocount + (1.0 if shrink else 0.0)
-                B.append(c / c.sum(1, keepdims=True))
-            return {"B": B}
-        D = data["Xs"].shape[1]
-        safe = np.maximum(Nk, 1e-300)[:, None]
-        mu = moments[:, 1:1 + D] / safe
-        if self.covariance == "full":
-            S = moments[:, 1 + D:].reshape(-1, D, D) - Nk[:, None, None] * mu[:, :, None] * mu[:, None, :]
-            if shrink:
-                pooled = S.sum(0) / Nk.sum()
-                nu = D + 2.0
-                cov = (S + nu * pooled) / (Nk + nu)[:, None, None]
-            else:
-                cov = S / safe[:, :, None]
-            cov = 0.5 * (cov + cov.transpose(0, 2, 1))
-            w, v = np.linalg.eigh(cov)
-            w = np.maximum(w, self.covar_floor)
-            cov = np.einsum("kij,kj,klj->kil", v, w, v)
-        else:
-            S = moments[:, 1 + D:] - Nk[:, None] * mu ** 2
-            if shrink:
-                nu = 2.0
-                var = (S + nu * S.sum(0) / Nk.sum()) / (Nk + nu)[:, None]
-            else:
-                var = S / safe
-            var = np.maximum(var, self.covar_floor)
-            cov = np.zeros((len(Nk), D, D))
-            cov[:, np.arange(D), np.arange(D)] = var
-        return {"mu": mu, "cov": cov}
+        """Emission M-step from responsibilities R (T, K) (the component's ``m_step``); ``shrink``
+        blends in pooled statistics (first fit from a hard assignment). ``stats``, when given,
+        supplies the E-step's Gaussian moments and receives ``stats["Nk"]`` (for :meth:`_reinit_dead`)."""
+        return self._emission.m_step(R, data, shrink=shrink, stats=stats)
 
     def _reinit_dead(self, params, stats, data, rng):
         """Re-seed states with < _DEAD expected frames from the worst-explained frames; returns count."""
@@ -1281,13 +1072,7 @@ class ParallelHMM:
         init_stay = float(np.median(params["selfloop"]))
         for k, t in zip(dead, picks):
             params["selfloop"][k] = init_stay
-            if self.emission == "gaussian":
-                params["mu"][k] = data["Xs"][t]
-                params["cov"][k] = np.eye(params["mu"].shape[1]) * max(0.5, self.covar_floor)
-            else:
-                for s, oh in enumerate(data["onehot"]):
-                    p = oh.mean(0) + self.pseudocount + oh[t] + rng.uniform(0, 0.1, oh.shape[1])
-                    params["B"][s][k] = p / p.sum()
+            self._emission.reseed(params, k, t, data, rng)
         # a branch blocked by a self-loop of exactly 1 would keep the states behind it dead
         params["selfloop"] = np.minimum(params["selfloop"], 1.0 - 1e-6)
         return len(dead)
@@ -1392,16 +1177,7 @@ class ParallelHMM:
 
     # ================================================================== sampling
     def _emit(self, states, rng):
-        if self.emission == "gaussian":
-            L = np.linalg.cholesky(self.covars_)
-            z = rng.standard_normal((len(states), self._n_features))
-            return self.means_[states] + np.einsum("tij,tj->ti", L[states], z)
-        out = np.empty((len(states), len(self.emissionprob_)), dtype=np.int64)
-        for s, B in enumerate(self.emissionprob_):
-            cdf = np.cumsum(B[states], axis=1)
-            u = rng.random(len(states))[:, None]
-            out[:, s] = np.minimum((u > cdf).sum(1), B.shape[1] - 1)
-        return out
+        return self._emission.sample(states, rng)
 
     def sample_branch(self, m: int, n_frames: int, rng: np.random.Generator):
         """A path through branch m with exactly ``n_frames`` frames, and emissions along it (§4 iv).
@@ -1477,12 +1253,7 @@ class ParallelHMM:
         path = Path(path)
         arrays = {"selfloop": self.selfloop_, "branch_entry": self.branch_entry_,
                   "monitor": np.asarray(self.monitor_, dtype=np.float64)}
-        if self.emission == "gaussian":
-            arrays.update(mu=self._mu, cov=self._cov, feature_mean=self.feature_mean_,
-                          feature_scale=self.feature_scale_)
-        else:
-            arrays.update({f"emissionprob_{s}": B for s, B in enumerate(self.emissionprob_)})
-            arrays["kappa"] = self._kappa
+        arrays.update(self._emission.to_arrays())
         meta = {
             "class": "ParallelHMM", "version": FORMAT_VERSION, "hyper_parameters": self._hyper(),
             "n_features": int(self._n_features), "converged": bool(self.converged_),
@@ -1522,27 +1293,13 @@ class ParallelHMM:
         if set(shapes) != set(arrays) or any(list(arrays[k].shape) != shapes[k] for k in arrays):
             raise ModelError(f"{npath} does not match the shapes recorded in {jpath}: the files are out of step")
         K, M, D = model.n_total, model.n_branches, int(meta["n_features"])
-        expect = {"selfloop": (K,), "branch_entry": (M,)}
-        if model.emission == "gaussian":
-            expect.update(mu=(K, D), cov=(K, D, D), feature_mean=(D,), feature_scale=(D,))
-        else:
-            expect["kappa"] = (D,)
-        for k, shp in expect.items():
+        for k, shp in {"selfloop": (K,), "branch_entry": (M,)}.items():
             if k not in arrays or arrays[k].shape != shp:
                 raise ModelError(f"{npath}: array {k!r} should have shape {shp}, "
                                  f"got {None if k not in arrays else arrays[k].shape}")
         model._n_features = D
         params = {"selfloop": arrays["selfloop"], "entry": arrays["branch_entry"]}
-        if model.emission == "gaussian":
-            model.feature_mean_, model.feature_scale_ = arrays["feature_mean"], arrays["feature_scale"]
-            params.update(mu=arrays["mu"], cov=arrays["cov"])
-        else:
-            B = [arrays[f"emissionprob_{s}"] for s in range(D)]
-            if any(b.ndim != 2 or b.shape[0] != K for b in B):
-                raise ModelError(f"{npath}: emission tables must have {K} rows")
-            model._kappa = arrays["kappa"]
-            model._V = [b.shape[1] for b in B]
-            params["B"] = B
+        params.update(model._emission.from_arrays(arrays, K, D, npath))
         model._set_params(params)
         model.monitor_ = arrays["monitor"].tolist()
         model.converged_ = bool(meta.get("converged", False))

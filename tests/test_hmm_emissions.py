@@ -1,0 +1,75 @@
+"""Emission components (issue 9 structure): one interface, closed-form M-steps, plain-data arrays."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.errors import ModelError
+from analysis.hmm.emissions import CategoricalEmission, GaussianEmission, dirichlet_map, make_emission
+
+INTERFACE = ("check_values", "setup", "prepare", "set_params", "params", "log_density", "rows", "m_step",
+             "first_fit", "reseed", "summaries", "loose_summaries", "blocks", "sample", "to_arrays",
+             "from_arrays")
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "categorical"])
+def test_one_interface(kind):
+    comp = make_emission(kind)
+    assert comp.kind == kind and all(callable(getattr(comp, name)) for name in INTERFACE)
+    with pytest.raises(ModelError, match="emission must be"):
+        make_emission("poisson")
+
+
+@pytest.mark.parametrize("covariance", ["full", "diag"])
+def test_gaussian_hard_m_step_is_per_state_mean_and_covariance(rng, covariance):
+    X = rng.normal(0, 2, (400, 3)) + rng.integers(0, 3, (400, 1))
+    state = rng.integers(0, 4, 400)
+    comp = GaussianEmission(covariance, covar_floor=1e-6)
+    comp.setup(X)
+    data = comp.prepare(X)
+    R = np.eye(4)[state]
+    p = comp.m_step(R, data)
+    Xs = (X - X.mean(0)) / X.std(0)
+    for k in range(4):
+        sel = Xs[state == k]
+        np.testing.assert_allclose(p["mu"][k], sel.mean(0), atol=1e-10)
+        cov = np.cov(sel.T, bias=True)
+        np.testing.assert_allclose(p["cov"][k], cov if covariance == "full" else np.diag(np.diag(cov)), atol=1e-10)
+    comp.set_params(p)
+    from scipy.stats import multivariate_normal
+    ld = comp.log_density(X[:5])
+    oracle = [multivariate_normal(comp.means[k], comp.covars[k]).logpdf(X[:5]) for k in range(4)]
+    np.testing.assert_allclose(ld, np.array(oracle).T, atol=1e-9)
+
+
+def test_categorical_m_step_is_dirichlet_map(rng):
+    L = np.column_stack([rng.integers(0, 3, 300), rng.integers(0, 4, 300)])
+    state = rng.integers(0, 2, 300)
+    comp = CategoricalEmission(n_symbols=[3, 4], pseudocount=0.5)
+    comp.setup(L)
+    p = comp.m_step(np.eye(2)[state], comp.prepare(L))
+    for s, V in enumerate((3, 4)):
+        for k in range(2):
+            c = np.bincount(L[state == k, s], minlength=V) + 0.5
+            np.testing.assert_allclose(p["B"][s][k], c / c.sum(), atol=1e-12)
+    np.testing.assert_array_equal(dirichlet_map(np.zeros((2, 3)), 0.0), np.full((2, 3), 1 / 3))
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "categorical"])
+def test_arrays_round_trip_and_bad_shapes(rng, kind):
+    X = rng.normal(size=(200, 2)) if kind == "gaussian" else rng.integers(0, 3, (200, 2))
+    comp = make_emission(kind)
+    comp.setup(X)
+    data = comp.prepare(X)
+    comp.set_params(comp.first_fit(np.eye(3)[rng.integers(0, 3, 200)], data))
+    arrays = comp.to_arrays()
+    other = make_emission(kind)
+    other.set_params(other.from_arrays(arrays, 3, 2, "m.npz"))
+    np.testing.assert_array_equal(other.log_density(X), comp.log_density(X))
+    r1, r2 = np.random.default_rng(1), np.random.default_rng(1)
+    np.testing.assert_array_equal(other.sample(np.array([0, 1, 2, 2]), r1), comp.sample(np.array([0, 1, 2, 2]), r2))
+    bad = dict(arrays)
+    bad.pop("mu" if kind == "gaussian" else "kappa")
+    with pytest.raises(ModelError, match="m.npz"):
+        make_emission(kind).from_arrays(bad, 3, 2, "m.npz")
