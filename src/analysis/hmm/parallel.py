@@ -6,7 +6,14 @@ between a non-emitting start and end state (§3.1), folded exactly into start/en
 :class:`analysis.hmm.topology.ParallelTopology`. Parameters are the per-state self-loop probabilities
 and one shared branch-entry distribution π; every other transition is a structural zero and stays
 exactly zero through EM. Inference (forward–backward, Viterbi) is delegated to a backend
-(:mod:`analysis.hmm.backends`); this module owns the emissions, the initialisation and the M-step.
+(:mod:`analysis.hmm.backends`); the emission family is a component of :mod:`analysis.hmm.emissions`
+(densities, emission M-step, sampling, arrays); this module owns the topology's EM: restarts and
+initialisation, the transition M-step, split-and-merge moves, sampling paths and persistence.
+
+Issue 9 in short: a sequence may end in any state (``end="censored"``, the default; a recording is
+cut wherever the speaker happened to be); restarts draw everything from their own seeds and are
+recorded in ``restarts_``; every restart runs to the end and split-and-merge moves follow
+(``moves_``); ``fit(X, init="given")`` is the public warm start.
 """
 
 from __future__ import annotations
