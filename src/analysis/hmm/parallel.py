@@ -128,7 +128,9 @@ class ParallelHMM:
         restarts converge in 20–56 iterations, so screening saves at most about a third of the work
         and risks the wrong basin: no screening by default (``n_screen = 100 = max_iter``). Default
         ``n_init = 4`` with ``moves = ("merge_split",)``: 9 of 10 random states reached agreement
-        ≥ 0.996 on that data set (with 4 restarts, screening 12, 2 kept: one, 0.715, did not).
+        ≥ 0.996 on that data set (with 4 restarts, screening 12, 2 kept: one, 0.715, did not); over
+        10 generator seeds (each its own truth and data, 3 merge-split candidates) 6 of 10 reached
+        ≥ 0.95, hence ``n_moves = 8`` below.
     max_iter : int
         EM iterations (M-steps) of the kept run in all, screening included.
     tol : float
@@ -195,7 +197,13 @@ class ParallelHMM:
         pose it raised the log-likelihood (above the truth's: that pose's owner is decided by dwell
         times alone) and lowered agreement (0.94 → 0.92), so it is not a default.
     n_moves : int
-        Merge-split candidates per round.
+        Merge-split candidates per round (the two branches with the largest split gain, each with
+        the pairs of highest posterior overlap). Choice: 8, measured on the four seeds of the 5 × 10
+        phase generator (paper size, ``bench_hmm.py --recovery``) where the defaults with 3
+        candidates ended at agreement 0.80–0.84: with 8, three of the four reached 1.0 (with
+        ``n_init`` = 4: seeds 5, 6, 9; with ``n_init`` = 2: seeds 1, 5, 6), at about twice the CPU
+        time (16–25 s of CPU per fit instead of ~10 s; the old default of 3 screened restarts without
+        moves: 3 s).
 
     Attributes
     ----------
@@ -250,7 +258,7 @@ class ParallelHMM:
         end: str = "censored",
         n_keep: int = 1,
         moves=("merge_split",),
-        n_moves: int = 3,
+        n_moves: int = 8,
     ):
         self.topology = ParallelTopology(n_branches, n_states)
         if emission not in ("gaussian", "categorical"):
