@@ -169,3 +169,17 @@ def test_block_bootstrap_point_and_checks(rng):
         moving_block_bootstrap(a, n_boot=10)
     with pytest.raises(ParameterError, match="shape"):
         moving_block_bootstrap([a[0], rng.standard_normal((2, 100, 2))], n_boot=100)
+
+
+def test_all_shift_correlation_matches_rolling(rng):
+    from analysis.evaluation.coupling import _corr, _shifted_corr
+    u = [rng.standard_normal(50), rng.standard_normal(40)]
+    m = [rng.random(50) < 0.7, rng.random(40) < 0.6]
+    v = rng.standard_normal(90)
+    v[:50] += np.roll(u[0], 3)
+    shifts = np.array([0, 3, 7, 20, 39])
+    got = _shifted_corr(u, m, v, shifts)
+    for k, s in enumerate(shifts):
+        uu = np.concatenate([np.roll(x, s) for x in u])
+        mm = np.concatenate([np.roll(x, s) for x in m])
+        assert got[k] == pytest.approx(_corr(uu[mm], v[mm]), abs=1e-9)

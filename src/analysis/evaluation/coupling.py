@@ -77,15 +77,14 @@ def _labels(x, name: str) -> np.ndarray:
 
 
 def _mi_from_counts(counts: np.ndarray) -> np.ndarray:
-    """Plug-in MI (nats) of joint count tables ``counts[..., i, j]``."""
+    """Plug-in MI (nats) of joint count tables ``counts[..., i, j]``:
+    ``(Σ c log c − Σ c_i· log c_i· − Σ c_·j log c_·j) / n + log n``."""
+    from scipy.special import xlogy
     c = np.asarray(counts, dtype=np.float64)
-    n = c.sum(axis=(-2, -1), keepdims=True)
-    p = c / n
-    pi = p.sum(axis=-1, keepdims=True)
-    pj = p.sum(axis=-2, keepdims=True)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = np.where(p > 0, p * np.log(p / (pi * pj)), 0.0)
-    return np.maximum(terms.sum(axis=(-2, -1)), 0.0)
+    n = c.sum(axis=(-2, -1))
+    h = (xlogy(c, c).sum(axis=(-2, -1)) - xlogy(ci := c.sum(axis=-1), ci).sum(axis=-1)
+         - xlogy(cj := c.sum(axis=-2), cj).sum(axis=-1))
+    return np.maximum(h / n + np.log(n), 0.0)
 
 
 def entropy(labels) -> float:
@@ -207,7 +206,10 @@ def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=No
     lags = np.arange(-L, L + 1)
 
     def one(count_fn, g_all, p_all, n_frames):
-        mi_all = lambda s: _mi_from_counts(count_fn(s))  # noqa: E731  (s: int array)
+        # MI at every shift that is looked up below (−L .. T_min + L), computed once
+        grid = np.arange(-L, int(T.min()) + L + 1)
+        table = _mi_from_counts(count_fn(grid))
+        mi_all = lambda s: table[np.asarray(s) + L]  # noqa: E731  (s: int array)
         mi0 = float(mi_all(np.array([0]))[0])
         null = mi_all(shifts)
         prof = mi_all(lags)
@@ -288,6 +290,34 @@ def _corr(u, v) -> float:
     return float(u @ v / d) if d > 0 else 0.0
 
 
+def _shifted_corr(u_parts, valid_parts, v_all, shifts) -> np.ndarray:
+    """corr(u, v) over the valid frames with u and its mask rolled by every shift s at once.
+
+    Per recording the moments at all circular shifts are cross-correlations (FFT):
+    ``Σ_t m[t−s] v[t]``, ``Σ_t m[t−s] v[t]²``, ``Σ_t (m·u)[t−s] v[t]``; the moments of u alone
+    do not depend on s. Identical to ``corr(roll(u, s)[mask], v[mask])`` per shift.
+    """
+    def cc(x, y):  # out[s] = Σ_t x[t] y[t − s]
+        return np.fft.irfft(np.fft.rfft(x) * np.conj(np.fft.rfft(y)), n=x.size)
+
+    n = su = suu = 0.0
+    sv = svv = suv = 0.0
+    off = 0
+    for u, m in zip(u_parts, valid_parts):
+        a = m.astype(np.float64)
+        v = v_all[off:off + u.size]
+        off += u.size
+        idx = np.mod(shifts, u.size)
+        n, su, suu = n + a.sum(), su + (a * u).sum(), suu + (a * u * u).sum()
+        sv = sv + cc(v, a)[idx]
+        svv = svv + cc(v * v, a)[idx]
+        suv = suv + cc(v, a * u)[idx]
+    cov = suv - su * sv / n
+    den = np.sqrt(np.maximum(suu - su * su / n, 0.0) * np.maximum(svv - sv * sv / n, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den > 0, cov / den, 0.0)
+
+
 def continuous_coupling(train: Sequence, test: Sequence, *, fps: float = 30.0,
                         prosody_rate: float = 100.0, window_s: float = 0.5, reg: float = 1e-3,
                         n_shifts: int = 500, min_shift_s: float = 2.0, rng=None) -> dict:
@@ -344,11 +374,7 @@ def continuous_coupling(train: Sequence, test: Sequence, *, fps: float = 30.0,
         off += u.size
     T_min = min(u.size for u in u_parts)
     shifts = _null_shifts(T_min, fps, n_shifts, min_shift_s, rng)
-    null = np.empty(shifts.size)
-    for k, s in enumerate(shifts):
-        u = np.concatenate([np.roll(u_, s) for u_ in u_parts])
-        m = np.concatenate([np.roll(m_, s) for m_ in valid_parts])
-        null[k] = _corr(u[m], v_all[m])
+    null = _shifted_corr(u_parts, valid_parts, v_all, shifts)
     out = _summary(rho_test, null)
     out["rho_test"] = out.pop("mi")
     out.update(rho_train=float(w.rho), per_recording=per, n_train_frames=int(Xtr.shape[0]),
