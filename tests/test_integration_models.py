@@ -30,10 +30,12 @@ def trained(tmp_path_factory):
     pf = {r.id: extract_prosody(r.audio_path, rng=np.random.default_rng([0, i]))
           for i, r in enumerate(corpus.recordings)}
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
-    lg = stages.train_gesture_model([ang[r.id] for r in corpus.train], random_state=0, **FIT)
+    lg = stages.train_gesture_model([ang[r.id] for r in corpus.train], fps=30.0, random_state=0,
+                                   **FIT)
     lp = stages.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=0, **FIT)
     lab = {r.id: (lg.branch_labels(gesture_features(ang[r.id])),
-                  stages.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0]))
+                  stages.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
+                                                       fps=30.0))
            for r in corpus.train + corpus.test}
     gg = stages.train_joint_model([stages.joint_label_stream(*lab[r.id]) for r in corpus.train],
                                   n_gesture=5, n_prosody=5, random_state=0, **FIT)
@@ -203,6 +205,50 @@ def test_head_motion_exports(trained, tmp_path):
     np.testing.assert_allclose(angles, m.angles, atol=1e-5)
 
 
+# --------------------------------------------------------------------------- corrupt models (issue 8)
+
+@pytest.fixture
+def saved_run(trained, tmp_path):
+    """A run folder with params.yaml and the bundle in models/."""
+    run = tmp_path / "myrun"
+    trained["bundle"].save(run / "models")
+    (run / "params.yaml").write_text("manifest: /data/corpus.yaml\nseed: 3\nsmoke: true\n")
+    return run
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty"])
+@pytest.mark.parametrize("name", ["lambda_g", "gamma_gp", "iohmm"])
+def test_corrupt_model_file_names_the_file_and_the_run(saved_run, name, damage):
+    npz = saved_run / "models" / f"{name}.npz"
+    b = npz.read_bytes()
+    npz.write_bytes({"truncate": b[:len(b) // 2], "garbage": b"\0" * 100 + b[100:],
+                     "empty": b""}[damage])
+    with pytest.raises(ModelError) as info:
+        stages.ModelBundle.load(saved_run / "models")
+    msg = str(info.value)
+    assert str(npz) in msg and f"retrain run {saved_run}" in msg, msg
+    assert f"--manifest /data/corpus.yaml --out {saved_run} --force --smoke --seed 3" in msg
+
+
+def test_corrupt_bundle_json(saved_run):
+    (saved_run / "models" / "bundle.json").write_text('{"version": 1, "fps": ')
+    with pytest.raises(ModelError, match=r"bundle.json cannot be read.*retrain run"):
+        stages.ModelBundle.load(saved_run / "models")
+
+
+def test_synthesize_cli_reports_a_truncated_model(saved_run, trained, tmp_path, capsys):
+    from analysis.__main__ import main
+
+    npz = saved_run / "models" / "lambda_p.npz"
+    npz.write_bytes(npz.read_bytes()[:200])
+    audio = trained["corpus"].synth[0].audio_path
+    code = main(["synthesize", "--models", str(saved_run / "models"), "--audio", str(audio),
+                 "--out", str(tmp_path / "o.csv")])
+    err = capsys.readouterr().err
+    assert code == 2 and "lambda_p.npz" in err and "retrain run" in err
+    assert "Traceback" not in err and not (tmp_path / "o.csv").exists()
+
+
 def test_registering_a_prosody_driven_system_adds_its_shifted_control(trained):
     from analysis.evaluation import systems as S
     b, corpus = trained["bundle"], trained["corpus"]
@@ -255,7 +301,7 @@ def test_two_fold_cross_validation_trains_per_fold_and_pools(trained):
     corpus = trained["corpus"]
     recs = _held_out(trained, corpus.train + corpus.test)
     quick = dict(n_init=1, max_iter=15)
-    folds = make_folds(recs, 2, stage1=quick, stage2=quick, seed=0)
+    folds = make_folds(recs, 2, stage1=quick, stage2=quick, seed=0, fps=30.0)
     assert len(folds) == 2 and all(len(f.train) == 2 and len(f.test) == 2 for f in folds)
     # fold 0's mean pose is the mean of its own training angles
     want = np.concatenate([r.angles for r in folds[0].train]).mean(0)

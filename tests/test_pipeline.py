@@ -34,7 +34,9 @@ def test_metrics_schema(smoke_runs):
     m = json.loads((smoke_runs / "runs" / "a" / "metrics.json").read_text())
     assert m["corpus"].startswith("demo") and m["seed"] == 0 and m["n_draws"] == 10
     assert m["test"] == ["story4"]
-    assert set(m["systems"]) == set(SYSTEMS)
+    # notebook 05's systems, then notebook 05b's step-iii variants with their shifted controls
+    assert set(m["systems"]) == set(SYSTEMS) | {f"{v}{x}" for v in ("joint_hmm_lag",
+        "prosody_classifier", "prosody_regression") for x in ("", "_shifted")}
     for system in SYSTEMS:
         assert set(m["systems"][system]) == set(METRICS)
         for metric in METRICS:
@@ -48,7 +50,8 @@ def test_metrics_schema(smoke_runs):
     assert f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]" in table
     # the differences: joint_hmm − every other system, V − V_shifted
     assert set(m["differences"]) == set(SYSTEMS) - {"joint_hmm"}
-    assert set(m["differences_vs_shifted"]) == {"joint_hmm", "iohmm"}
+    assert set(m["differences_vs_shifted"]) == {"joint_hmm", "iohmm", "joint_hmm_lag",
+                                                "prosody_classifier", "prosody_regression"}
     for block in (m["differences"], m["differences_vs_shifted"]):
         for row in block.values():
             for e in row.values():
@@ -69,11 +72,29 @@ def test_metrics_schema(smoke_runs):
 def test_run_directory_contents(smoke_runs):
     run = smoke_runs / "runs" / "a"
     for nb in ("00_corpus", "01_prosody_features", "02_stage1_patterns", "03_stage2_joint",
-               "04_synthesis", "05_evaluation"):
+               "04_synthesis", "05_evaluation", "05b_beyond"):
         assert (run / "notebooks" / f"{nb}.ipynb").is_file()
     for f in ("params.yaml", "environment.json", "models/bundle.json", "figures/evaluation_systems.png",
               "synthesis/story4.csv", "synthesis/synth1.bvh"):
         assert (run / f).is_file(), f
+
+
+def test_notebook_05b_adds_the_variants_with_their_shifted_controls(smoke_runs):
+    run = smoke_runs / "runs" / "a"
+    m = json.loads((run / "metrics.json").read_text())
+    beyond = json.loads((run / "beyond.json").read_text())
+    for v in ("joint_hmm_lag", "prosody_classifier", "prosody_regression"):
+        assert {v, f"{v}_shifted"} <= set(m["systems"])
+        e = m["differences_vs_shifted"][v]["euclidean"]
+        # V − V_shifted is the difference of the two systems' Table 1 means
+        assert e["mean"] == pytest.approx(m["systems"][v]["euclidean"]["mean"]
+                                          - m["systems"][f"{v}_shifted"]["euclidean"]["mean"])
+        assert e["ci_low"] <= e["ci_high"]
+        assert beyond["beats_its_shifted_control"][v] == (
+            e["ci_high"] < 0 or m["differences_vs_shifted"][v]["mahalanobis"]["ci_high"] < 0)
+    assert (run / "models" / "step3" / "step3.json").is_file()
+    assert m["beyond"]["lag_frames"] == beyond["lag_frames"]
+    assert "prosody_classifier_shifted" in (run / "table1_beyond.md").read_text()
 
 
 def test_same_seed_gives_byte_identical_metrics(smoke_runs):
@@ -107,7 +128,10 @@ def test_synthesize_cli_round_trip(smoke_runs, tmp_path):
     manifest.write_text(yaml.safe_dump({
         "name": "round-trip", "license": "CC0", "recordings": [
             {"id": "a", "split": "train", "audio": str(audio), "pose": str(out)},
-            {"id": "b", "split": "test", "audio": str(audio), "pose": str(out)}]}))
+            # a test recording must not reuse the train recording's files (issue 8)
+            {"id": "b", "split": "test",
+             "audio": str(next((smoke_runs / "data").rglob("story4.wav"))),
+             "pose": str(next((smoke_runs / "data").rglob("story4.csv")))}]}))
     loaded, loaded_fps = load_manifest(manifest)["a"].load_pose()
     np.testing.assert_allclose(loaded, angles)
     assert loaded_fps == pytest.approx(30.0)
@@ -201,3 +225,52 @@ def test_notebook_05_leave_one_out(smoke_runs, tmp_path):
     assert m["systems"]["mean_pose"]["euclidean"]["mean"] == pytest.approx(np.mean(per))
     # each fold has its own mean pose: the folds' mean_pose errors differ
     assert len({round(v, 9) for v in per}) == 4
+
+
+def test_synthesize_cli_writes_mp4_with_the_speech(smoke_runs, tmp_path):
+    from analysis.render import probe_video
+
+    run = smoke_runs / "runs" / "a"
+    audio = next((smoke_runs / "data").rglob("synth1.wav"))
+    out, mp4 = tmp_path / "motion.csv", tmp_path / "motion.mp4"
+    assert main(["synthesize", "--models", str(run / "models"), "--audio", str(audio),
+                 "--out", str(out), "--mp4", str(mp4), "--seed", "3"]) == 0
+    angles, fps, _ = read_pose_csv(out)
+    info = probe_video(mp4)
+    with wave.open(str(audio)) as w:
+        duration = w.getnframes() / w.getframerate()
+    assert info["has_audio"] and abs(info["audio_duration"] - duration) <= 1 / 30 + 0.03
+    assert abs(info["n_frames"] - angles.shape[0]) <= 1 and info["fps"] == 30.0
+
+
+def test_every_saved_figure_is_displayed(smoke_runs):
+    """Each notebook cell that saves a figure shows it too: the executed notebooks of a run
+    hold an image wherever a PNG was written (issue 10: 14 were saved and none shown)."""
+    import nbformat
+
+    run = smoke_runs / "runs" / "a"
+    n_images = 0
+    for path in sorted((run / "notebooks").glob("*.ipynb")):
+        for c in nbformat.read(path, 4).cells:
+            if c.cell_type != "code":
+                continue
+            saves = c.source.count(".savefig(") + c.source.count("save_figure(")
+            images = sum("image/png" in o.get("data", {}) for o in c.get("outputs", []))
+            assert images >= saves, f"{path.name}: a cell saves {saves} figure(s) and shows " \
+                                    f"{images}:\n{c.source[:300]}"
+            n_images += images
+    assert n_images >= len(list((run / "figures").glob("*.png"))) >= 19
+
+
+def test_run_writes_side_by_side_videos_with_the_speech(smoke_runs):
+    from analysis.render import probe_video
+
+    run = smoke_runs / "runs" / "a"
+    videos = sorted((run / "videos").glob("*.mp4"))
+    assert [v.name for v in videos] == ["story4.mp4"]
+    audio = next((smoke_runs / "data").rglob("story4.wav"))
+    with wave.open(str(audio)) as w:
+        duration = w.getnframes() / w.getframerate()
+    info = probe_video(videos[0])
+    assert info["has_audio"] and abs(info["audio_duration"] - duration) <= 1 / 30 + 0.03
+    assert abs(info["n_frames"] - 30 * duration) <= 1 and info["width"] == 2 * info["height"] * 4 / 3

@@ -455,3 +455,148 @@ def test_real_speech_is_plausible(shared_data):
         assert 60 < lo < med < hi < 400 and 70 < med < 300, path.name
         assert 40 <= pf.params["pitch_floor"] < pf.params["pitch_ceiling"] <= 700, path.name
         assert abs(pf.n_frames - pf.params["duration_s"] * 100) <= 1
+
+
+# ------------------------------------------------------------------ noisy recordings (issue 8)
+
+@pytest.mark.parametrize("below_db", [18.0, 23.0])
+def test_pause_found_when_the_background_is_close_to_speech(below_db):
+    """White background noise only 18–23 dB below the speech peak (q99 of intensity): the old
+    peak-relative threshold (25 dB below q99) read the whole signal as active; the noise-floor
+    term finds the planted 2 s pause within 30 ms."""
+    t = np.arange(6 * SR) / SR
+    f0 = np.nan_to_num(true_f0(t))
+    peak = np.percentile(intensity_db(glottal_voice(f0, noise_db=-200.0), SR), 99)
+    x = glottal_voice(f0, noise_db=peak - below_db)
+    pf = extract_prosody(x, SR, rng=np.random.default_rng(7))
+    utt = np.asarray(pf.utterances)
+    assert utt.shape == (2, 2)
+    assert abs(utt[0, 1] - 2.0) <= 0.03 and abs(utt[1, 0] - 4.0) <= 0.03
+    floor = np.percentile(pf.intensity_db, DEFAULT_PARAMS["noise_floor_percentile"])
+    q99 = np.percentile(pf.intensity_db, 99)
+    assert pf.params["intensity_threshold_db"] == pytest.approx(min(floor + 6.0, q99 - 15.0))
+
+
+def test_threshold_is_the_larger_of_peak_and_noise_floor_terms():
+    """Closed form on a hand-made intensity track: 70 frames at −20 dB, 30 at −40 dB."""
+    inten = np.r_[np.full(35, -20.0), np.full(30, -40.0), np.full(35, -20.0)]
+    voiced = inten > -30
+    kw = dict(min_pause_s=0.0, min_utterance_s=0.0, min_voiced_s=0.0)
+    # peak rule alone: −20 − 25 = −45 dB, below the −40 dB background: all active
+    act, thr = detect_active(inten, voiced, silence_threshold_db=25.0, **kw)
+    assert thr == pytest.approx(-45.0) and act.all()
+    # noise floor (10th percentile = −40 dB) + 6 dB = −34 dB wins: the 30 quiet frames are a pause
+    act, thr = detect_active(inten, voiced, silence_threshold_db=25.0, noise_floor_percentile=10.0,
+                             noise_margin_db=6.0, speech_range_db=10.0, **kw)
+    assert thr == pytest.approx(-34.0)
+    np.testing.assert_array_equal(act, inten > -30)
+    # ... capped at q99 − speech_range_db: −20 − 15 = −35 dB
+    act, thr = detect_active(inten, voiced, silence_threshold_db=25.0, noise_floor_percentile=10.0,
+                             noise_margin_db=6.0, speech_range_db=15.0, **kw)
+    assert thr == pytest.approx(-35.0)
+    np.testing.assert_array_equal(act, inten > -30)
+    # on clean speech (background 60 dB down) the peak rule is the larger: unchanged
+    clean = np.where(inten < -30, -80.0, inten)
+    act, thr = detect_active(clean, voiced, silence_threshold_db=25.0, noise_floor_percentile=10.0,
+                             noise_margin_db=6.0, **kw)
+    assert thr == pytest.approx(-45.0)
+
+
+def test_noise_floor_parameters_are_checked():
+    x = glottal_voice(np.full(SR, 120.0))
+    with pytest.raises(FeatureError, match="noise_floor_percentile"):
+        extract_prosody(x, SR, noise_floor_percentile=99.5)
+    with pytest.raises(FeatureError, match="noise_margin_db"):
+        extract_prosody(x, SR, noise_margin_db="6")
+    with pytest.raises(FeatureError, match="speech_range_db"):
+        extract_prosody(x, SR, speech_range_db=0)
+
+
+def test_continuous_voicing_stays_active():
+    """No pause at all: the 10th percentile is speech, and the cap keeps it all active."""
+    pf = extract_prosody(glottal_voice(np.full(2 * SR, 120.0), noise_db=-40.0), SR)
+    assert pf.active.mean() > 0.98
+
+
+def _silent_pauses(pf, min_s=0.3):
+    """Oracle pauses independent of intensity: runs of ≥ min_s without a voiced frame."""
+    from analysis.features.prosody import _runs
+    s, e = _runs(~pf.voiced)
+    return [(a, b) for a, b in zip(s, e) if b - a >= min_s * PROSODY_RATE]
+
+
+@pytest.mark.parametrize("name", ["andrew_clip_1", "andrew_clip_2", "KristiNoem", "reagan_clip1"])
+def test_real_recordings_pauses_are_found(shared_data, name):
+    """The andrew_* clips' background sits ~28 dB below their speech peak: they read 98.8 / 99.1 %
+    active before. Now every recording has a sensible active fraction and at least 85 % of the
+    long voiceless stretches (≥ 0.3 s, judged by Praat's voicing alone) are mostly pause."""
+    path = shared_data / "styletalk-samples" / "wav" / f"{name}.wav"
+    if not path.is_file():
+        pytest.skip(f"{path} is absent")
+    pf = extract_prosody(path, rng=np.random.default_rng(0))
+    assert 0.6 < pf.active.mean() < 0.93, pf.active.mean()
+    pauses = _silent_pauses(pf)
+    assert len(pauses) >= 3
+    found = [(~pf.active[a:b]).mean() >= 0.5 for a, b in pauses]
+    assert np.mean(found) >= 0.85, found
+    assert len(pf.utterances) >= 3
+    # voiced speech is kept: at most 12 % of voiced frames fall outside the utterances
+    assert (pf.voiced & ~pf.active).sum() <= 0.12 * pf.voiced.sum()
+
+
+# ------------------------------------------------------------------ speed without scipy.signal (issue 8)
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4, 5, 8])
+@pytest.mark.parametrize("cutoff", [0.5, 5.0, 45.0])
+def test_zero_phase_lowpass_equals_scipy_sosfiltfilt(order, cutoff):
+    """Second implementation as oracle: scipy's butter + sosfiltfilt, same padding rule."""
+    from scipy.signal import butter, sosfiltfilt
+
+    from analysis.features.prosody import butter_lowpass_response, zero_phase_lowpass
+    sos = butter(order, cutoff, btype="low", fs=100.0, output="sos")
+    pad = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+    h, gain, n_sections = butter_lowpass_response(order, cutoff, 100.0)
+    assert n_sections == len(sos) and gain == pytest.approx(1.0, abs=1e-12)
+    assert 3 * (2 * n_sections + 1 - order % 2) == pad
+    r = np.random.default_rng(order)
+    for n in (3, 4, 11, 250, 2000):
+        x = r.standard_normal(n).cumsum() + 3.0
+        p = min(pad, n - 1)
+        want = sosfiltfilt(sos, x, padtype="odd", padlen=p)
+        got = zero_phase_lowpass(x, h, gain, padlen=p)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * np.max(np.abs(want)))
+
+
+def test_kaiser_window_equals_scipy():
+    from scipy.signal.windows import kaiser
+    for sr in (8000, 16000, 22050, 44100):
+        w = kaiser_window(sr)
+        np.testing.assert_allclose(w, kaiser(w.size, 20.0, sym=True), rtol=1e-12, atol=1e-15)
+
+
+def test_strided_energy_equals_brute_force():
+    """Integral hop (16 kHz) takes the strided path; brute-force sum per frame as oracle."""
+    r = np.random.default_rng(3)
+    x = r.standard_normal(SR // 2 + 37)
+    e = windowed_energy(x, SR)
+    w = kaiser_window(SR)
+    half = (w.size - 1) // 2
+    xp = np.concatenate([np.zeros(half), x, np.zeros(half + 200)])
+    brute = np.array([np.sum(w * xp[c:c + w.size] ** 2) for c in range(0, 160 * e.size, 160)])
+    np.testing.assert_allclose(e, brute, rtol=1e-12)
+
+
+def test_first_call_imports_neither_scipy_signal_nor_scipy_io(tmp_path):
+    """The first extraction of a 16 kHz PCM wav paid ~0.85 s of CPU importing scipy.signal (the
+    Kaiser window, the low-pass) and scipy.io (the wav reader); neither is needed now."""
+    import subprocess
+    import sys
+
+    wav = tmp_path / "a.wav"
+    wavfile.write(wav, SR, (glottal_voice(np.full(SR, 120.0)) * 20000).astype(np.int16))
+    code = ("import sys; from analysis.features.prosody import extract_prosody; "
+            f"extract_prosody({str(wav)!r}); "
+            "print(sorted(m for m in ('scipy.signal', 'scipy.io') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"

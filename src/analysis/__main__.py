@@ -1,4 +1,4 @@
-"""Command line: ``python -m analysis run ...`` and ``python -m analysis synthesize ...``.
+"""Command line: ``python -m analysis run ...``, ``synthesize ...`` and ``abtest build|analyse ...``.
 
 Examples
 --------
@@ -9,7 +9,17 @@ Run the whole analysis on the demo speaker (smoke size) into runs/try1::
 Animate new speech with the models of that run::
 
     python -m analysis synthesize --models runs/try1/models --audio new.wav --out motion.csv \\
-        --bvh motion.bvh --seed 3
+        --bvh motion.bvh --mp4 motion.mp4 --seed 3
+
+Render a pose csv as an mp4 of the 3-D head with the speech::
+
+    python -m analysis render --pose motion.csv --audio new.wav --out motion.mp4
+
+Build the subjective A-B test of §5 for 15 subjects, then analyse the collected answers::
+
+    python -m analysis abtest build --run runs/try1 --subjects 15
+    python -m analysis abtest analyse --key runs/try1/abtest/answer_key.csv \\
+        --responses responses.csv --out table2.md
 """
 
 from __future__ import annotations
@@ -30,10 +40,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="run directory (a bare name goes under runs/)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--smoke", action="store_true", help="small sizes for a quick check")
+    r.add_argument("--gesture-source", choices=("csv", "video"), default="csv",
+                   help="demo speaker: head angles from the pose csv (default) or tracked from "
+                        "its rendered stereo video")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a notebook parameter (repeatable)")
     g = r.add_mutually_exclusive_group()
-    g.add_argument("--force", action="store_true", help="write into an existing run directory")
+    g.add_argument("--force", action="store_true", help="replace an existing run directory (the old run is kept until "
+                   "the new one succeeds, and restored if it fails)")
     g.add_argument("--archive-existing", action="store_true",
                    help="rename an existing run directory to <out>.<timestamp> first")
     r.add_argument("--no-progress", action="store_true")
@@ -46,7 +60,78 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--method", choices=("sample", "mlpg"), default="sample")
     s.add_argument("--system", choices=("joint_hmm", "iohmm", "random_labels"), default="joint_hmm")
     s.add_argument("--force", action="store_true", help="overwrite existing output files")
+    s.add_argument("--mp4", help="also render the motion with the speech as an H.264 mp4 here")
+    _add_render_parser(sub)
+    _abtest_parser(sub)
     return p
+
+
+def _add_render_parser(sub) -> None:
+    """``python -m analysis render``: a pose csv (and its speech) → mp4 of the 3-D head."""
+    v = sub.add_parser("render", help="render a pose csv as an mp4 of the 3-D head with its speech")
+    v.add_argument("--pose", required=True, help="pose csv (time,pitch,yaw,roll; degrees)")
+    v.add_argument("--audio", help="speech wav to mux in (must match the motion within one frame)")
+    v.add_argument("--out", required=True, help="output .mp4")
+    v.add_argument("--side-by-side", dest="side_by_side", metavar="POSE_CSV",
+                   help="a second pose csv of the same speech, shown to the right")
+    v.add_argument("--labels", help="panel captions, comma-separated (default A,B side by side)")
+    v.add_argument("--camera", choices=("front", "three_quarter"), default="front")
+    v.add_argument("--size", default="640x480", help="panel size WIDTHxHEIGHT (default 640x480)")
+    v.add_argument("--pad", choices=("hold",), help="hold the last pose / pad silence when "
+                   "motion and audio differ by more than one frame")
+    v.add_argument("--force", action="store_true", help="overwrite an existing --out")
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise ParameterError(f"--size {text!r}: give WIDTHxHEIGHT in pixels, e.g. 640x480") from None
+    return w, h
+
+
+def _render(args) -> int:
+    from .corpus.io import read_pose_csv
+    from .render import to_video
+
+    angles, fps, _ = read_pose_csv(args.pose)
+    other = None
+    if args.side_by_side:
+        other, fps2, _ = read_pose_csv(args.side_by_side)
+        if abs(fps2 - fps) > 1e-6:
+            raise ParameterError(f"{args.side_by_side} is at {fps2:g} fps but {args.pose} at "
+                                 f"{fps:g} fps; resample one of them first")
+    labels = tuple(args.labels.split(",")) if args.labels else None
+    out = to_video(angles, args.out, audio=args.audio, fps=fps, side_by_side=other,
+                   labels=labels, size=_parse_size(args.size), camera=args.camera,
+                   pad=args.pad, overwrite=args.force)
+    print(f"{angles.shape[0]} frames at {fps:g} fps written to {out}")
+    return 0
+
+
+def _abtest_parser(sub) -> None:
+    """``abtest build`` (stimuli, sheets, browser page) and ``abtest analyse`` (Table 2)."""
+    a = sub.add_parser("abtest", help="subjective A-B test (§5): build it, analyse its answers")
+    a.set_defaults(handler=_abtest)
+    asub = a.add_subparsers(dest="abtest_command", required=True)
+    b = asub.add_parser("build", help="stimuli, answer key, sheets and index.html from a run")
+    b.add_argument("--run", required=True, help="a finished run directory (notebooks 00→04)")
+    b.add_argument("--subjects", type=int, required=True, help="number of subjects (15 in §5)")
+    b.add_argument("--out", help="output folder (default <run>/abtest); never overwritten")
+    b.add_argument("--seed", type=int, default=0, help="seed of the sheets (the IOHMM motion uses the run's seed)")
+    b.add_argument("--segments", help="hand-made segment list (csv: recording,start_s,stop_s)")
+    b.add_argument("--n-segments", type=int, default=15, help="segments cut at pauses")
+    b.add_argument("--segment-s", type=float, default=12.0, help="target segment length (s)")
+    b.add_argument("--n-drawn", type=int, default=8, help="segments drawn per subject")
+    b.add_argument("--n-startup", type=int, default=3, help="start-up pairs (answers dropped)")
+    b.add_argument("--n-identical", type=int, default=3, help="identical-algorithm pairs")
+    b.add_argument("--size", default="640x480", help="video size WxH")
+    n = asub.add_parser("analyse", help="Table 2 from an answer key and responses")
+    n.add_argument("--key", required=True, help="answer_key.csv")
+    n.add_argument("--responses", required=True, help="subject,pair,score csv (or the page's json)")
+    n.add_argument("--out", required=True, help="table2.md (table2.json is written beside it)")
+    n.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    n.add_argument("--n-boot", type=int, default=10_000, help="bootstrap resamples")
 
 
 def _run(args) -> int:
@@ -55,7 +140,8 @@ def _run(args) -> int:
     overrides = parse_overrides(args.overrides)
     out = run_pipeline(args.manifest, args.out, seed=args.seed, smoke=args.smoke,
                        overrides=overrides, force=args.force,
-                       archive_existing=args.archive_existing, progress_bar=not args.no_progress)
+                       archive_existing=args.archive_existing, progress_bar=not args.no_progress,
+                       gesture_source=args.gesture_source)
     print(f"run written to {out} (metrics: {out / 'metrics.json'}, table: {out / 'table1.md'})")
     return 0
 
@@ -64,7 +150,7 @@ def _synthesize(args) -> int:
     from .stages import ModelBundle
     from .synthesis.generate import synthesize
 
-    outs = [Path(args.out)] + ([Path(args.bvh)] if args.bvh else [])
+    outs = [Path(args.out)] + [Path(o) for o in (args.bvh, args.mp4) if o]
     for o in outs:
         if o.exists() and not args.force:
             raise ParameterError(f"{o} exists: choose another path or pass --force to overwrite it")
@@ -74,15 +160,42 @@ def _synthesize(args) -> int:
     motion.to_csv(args.out, overwrite=args.force)
     if args.bvh:
         motion.to_bvh(args.bvh, overwrite=args.force)
+    if args.mp4:
+        from .render import to_video
+
+        # the motion was made from this speech: its length differs from the audio's only by the
+        # prosody analysis' frame rounding, so a shorter/longer end is held/padded
+        to_video(motion.angles, args.mp4, audio=audio, fps=motion.fps, overwrite=args.force,
+                 pad="hold")
     print(f"{motion.angles.shape[0]} frames at {motion.fps:g} fps written to "
           + " and ".join(str(o) for o in outs))
+    return 0
+
+
+def _abtest(args) -> int:
+    if args.abtest_command == "analyse":
+        from .abtest.analysis import write_table2
+        md, js = write_table2(args.key, args.responses, args.out, seed=args.seed,
+                              n_boot=args.n_boot)
+        print(f"Table 2 written to {md}, {js} and {md.with_name(md.stem + '_scores.png')}")
+        return 0
+    from .abtest.build import build_abtest, parse_size
+    out = build_abtest(args.run, args.subjects, out=args.out, seed=args.seed,
+                       segments=args.segments, n_segments=args.n_segments,
+                       segment_s=args.segment_s, n_drawn=args.n_drawn, n_startup=args.n_startup,
+                       n_identical=args.n_identical, size=parse_size(args.size))
+    print(f"A-B test written to {out}: open {out / 'index.html'} in a browser; keep "
+          f"{out / 'answer_key.csv'} away from the subjects")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return _run(args) if args.command == "run" else _synthesize(args)
+        if hasattr(args, "handler"):
+            return args.handler(args)
+        handlers = {"run": _run, "synthesize": _synthesize, "render": _render}
+        return handlers[args.command](args)
     except AnalysisError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

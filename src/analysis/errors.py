@@ -27,6 +27,10 @@ class FeatureError(AnalysisError, ValueError):
     """Feature extraction got parameters or data it cannot work with."""
 
 
+class RenderError(AnalysisError, ValueError):
+    """Rendering or video writing got bad angles, a bad camera, audio or output path."""
+
+
 class ModelError(AnalysisError, ValueError):
     """An HMM got bad data or parameters, or a saved model is invalid."""
 
@@ -37,6 +41,10 @@ class RunError(AnalysisError, RuntimeError):
 
 class ParameterError(AnalysisError, ValueError):
     """An unknown or ill-typed parameter was given (e.g. ``--set key=value``)."""
+
+
+class ABTestError(AnalysisError, ValueError):
+    """A subjective A-B test input is inconsistent: segment list, answer key or responses."""
 
 
 class AnalysisWarning(UserWarning):

@@ -25,7 +25,8 @@ from .features.prosody import FEATURE_NAMES, ProsodyFeatures
 __all__ = ["shade_labels", "plot_waveform", "plot_pose_angles", "label_runs", "log_likelihood_curves",
            "segmentation", "branch_means", "joint_patterns", "motion_comparison", "variations",
            "system_comparison", "coupling_nulls", "paired_differences", "plot_waveform_envelope",
-           "plot_pitch_activity", "plot_prosody_features", "prosody_figure", "save_figure"]
+           "plot_pitch_activity", "plot_prosody_features", "prosody_figure", "save_figure",
+           "tracking_reference", "tracking_error", "tracking_diagnostics", "abtest_scores"]
 
 #: Colours of label values 0, 1, 2, … (cycled), from matplotlib's qualitative ``tab10``.
 LABEL_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
@@ -214,6 +215,32 @@ def log_likelihood_curves(models: dict) -> Figure:
     ax.set_ylabel("total log-likelihood")
     ax.set_title("EM log-likelihood")
     ax.legend()
+    return fig
+
+
+def restart_log_likelihoods(models: dict) -> Figure:
+    """Each restart's log-likelihood per named model (its ``restarts_``), one panel per model.
+
+    Restarts run to the end show their final log-likelihood (filled), screened-out ones their
+    value after screening (open); the kept restart is ringed; split-and-merge candidates of
+    ``moves_`` that ran to the end are drawn as crosses, to the right of the restarts."""
+    fig = Figure(figsize=(3.2 * max(1, len(models)), 3.0), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, max(1, len(models))))
+    for ax, (name, model) in zip(axes, models.items()):
+        rec = list(getattr(model, "restarts_", []))
+        for i, r in enumerate(rec):
+            full = r["ll_final"] is not None
+            ll = r["ll_final"] if full else r["ll_after_screen"]
+            ax.plot(i, ll, "o", color=_colour(0), fillstyle="full" if full else "none")
+            if r.get("kept"):
+                ax.plot(i, ll, "o", ms=13, fillstyle="none", color="k")
+        finals = [m["ll_final"] for m in getattr(model, "moves_", []) if m.get("ll_final") is not None]
+        ax.plot(len(rec) + np.arange(len(finals)), finals, "x", color=_colour(1), label="split-and-merge")
+        ax.set_xlabel("restart")
+        ax.set_ylabel("total log-likelihood")
+        ax.set_title(f"{name}: {len(rec)} restarts")
+        if finals:
+            ax.legend(fontsize="small")
     return fig
 
 
@@ -463,3 +490,116 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     return path
+
+
+# --------------------------------------------------------------------------- head tracking (01b)
+
+def tracking_reference(image, ellipse, points=None, title: str = "") -> Figure:
+    """The left reference frame with the head ellipse (and the tracked points, if given)."""
+    from matplotlib.patches import Ellipse
+    fig = Figure(figsize=(5.5, 4.2), layout="constrained")
+    ax = fig.subplots()
+    ax.imshow(np.asarray(image), cmap="gray" if np.ndim(image) == 2 else None)
+    cx, cy, hw, hh = ellipse
+    ax.add_patch(Ellipse((cx, cy), 2 * hw, 2 * hh, fill=False, color="yellow", lw=1.5))
+    if points is not None:
+        pts = np.asarray(points)
+        ax.plot(pts[:, 0], pts[:, 1], ".", color="cyan", ms=3)
+    ax.set_title(title or "reference frame k_r: head ellipse")
+    ax.set_axis_off()
+    return fig
+
+
+def tracking_error(tracked, truth=None, fps: float = 30.0, valid=None, title: str = "") -> Figure:
+    """Tracked angles (and the truth and their difference, when known), one panel per axis."""
+    tracked = np.asarray(tracked)
+    t = np.arange(len(tracked)) / fps
+    rows = 3 if truth is None else 4
+    fig = Figure(figsize=(10, 1.9 * rows), layout="constrained")
+    axes = fig.subplots(rows, 1, sharex=True)
+    for d in range(3):
+        ax = axes[d]
+        if truth is not None:
+            ax.plot(t, np.asarray(truth)[:, d], color="k", lw=1, label="true")
+        ax.plot(t, tracked[:, d], color=_colour(1), lw=1, label="tracked (stereo)")
+        if valid is not None and not np.all(valid):
+            bad = ~np.asarray(valid, bool)
+            ax.plot(t[bad], tracked[bad, d], "x", color=_colour(3), ms=4, label="invalid, bridged")
+        ax.set_ylabel(f"{_ANGLES[d]} (deg)")
+    axes[0].legend(fontsize="small", loc="upper right")
+    if truth is not None:
+        err = tracked - np.asarray(truth)
+        for d in range(3):
+            axes[3].plot(t, err[:, d], lw=0.8, color=_colour(d), label=_ANGLES[d])
+        axes[3].axhline(0, color="k", lw=0.5)
+        axes[3].set_ylabel("error (deg)")
+        axes[3].legend(fontsize="small", loc="upper right", ncol=3)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+def tracking_diagnostics(track, fps: float = 30.0) -> Figure:
+    """Per-frame diagnostics of a :class:`~analysis.features.tracking.HeadPoseTrack`."""
+    t = np.arange(len(track.valid)) / fps
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    ax1.plot(t, track.n_tracked, color=_colour(0), lw=1, label="points tracked")
+    ax1.plot(t, track.n_inliers, color=_colour(2), lw=1, label="RANSAC inliers")
+    ax1.set_ylabel("points")
+    ax1.legend(fontsize="small", loc="lower left")
+    ax2.plot(t, track.reprojection_error, color=_colour(3), lw=1)
+    ax2.set_ylabel("reprojection\nRMS (px)")
+    ax2.set_xlabel("time (s)")
+
+
+# ------------------------------------------------------------------------- A-B test (notebook 06)
+
+
+def abtest_scores(result: dict, title: str = "") -> Figure:
+    """Table 2 as pictures: distribution of the oriented scores per comparison, and the means.
+
+    Left: the share of answers at each score −2..2 per comparison set (oriented: < 0 favours the
+    comparison's first system; identical pairs raw). Right: the pooled means with their 95 %
+    bootstrap CIs beside the paper's Table 2 values (diamonds).
+
+    Parameters
+    ----------
+    result : dict
+        What :func:`analysis.abtest.analysis.analyse` returns.
+    """
+    rows = list(result["pooled"])
+    labels = {"original-joint_hmm": "Original – $\\Gamma_{gp}$", "original-iohmm": "Original – IOHMM",
+              "joint_hmm-iohmm": "$\\Gamma_{gp}$ – IOHMM", "identical": "identical pairs"}
+    fig = Figure(figsize=(11, 0.7 * len(rows) + 1.8), layout="constrained")
+    ax, bx = fig.subplots(1, 2, gridspec_kw={"width_ratios": [3, 2]}, sharey=True)
+    y = np.arange(len(rows))[::-1]
+    cmap = ("#2166ac", "#92c5de", "#dddddd", "#f4a582", "#b2182b")
+    for yi, c in zip(y, rows):
+        h = result["pooled"][c]["histogram"]
+        n = max(1, sum(h.values()))
+        left = 0.0
+        for k, s in enumerate(range(-2, 3)):
+            w = h.get(str(s), 0) / n
+            ax.barh(yi, w, left=left, color=cmap[k], edgecolor="white",
+                    label=f"{s:+d}".replace("+0", "0") if yi == y[0] else None)
+            left += w
+    ax.set_yticks(y, [labels.get(c, c) for c in rows])
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("share of answers")
+    ax.legend(title="score", ncols=5, loc="lower center", bbox_to_anchor=(0.5, 1.0),
+              fontsize="small")
+    for yi, c in zip(y, rows):
+        r = result["pooled"][c]
+        bx.errorbar(r["mean"], yi, xerr=[[r["mean"] - r["ci_low"]], [r["ci_high"] - r["mean"]]],
+                    fmt="o", color="k", capsize=4, label="mean, 95 % CI" if yi == y[0] else None)
+        paper = result.get("paper", {}).get(c)
+        if paper is not None:
+            bx.plot(paper, yi, "D", color="tab:orange", label="paper" if yi == y[0] else None)
+    bx.axvline(0, color="0.5", lw=0.8)
+    bx.set_xlim(-2, 2)
+    bx.set_xlabel("mean preference (< 0: first system)")
+    bx.legend(fontsize="small", loc="lower right")
+    if title:
+        fig.suptitle(title)
+    return fig

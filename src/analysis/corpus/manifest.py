@@ -11,8 +11,8 @@ The format (documented for users in ``data_manifests/README.md``)::
         audio: audio/story1.wav # a path, or {path: ..., sha256: ...}
         pose:                   # required for train/test, optional for synth
           path: pose/story1.csv
-          format: csv
-          sha256: <optional>
+          format: csv           # or openface, bvh, smplx-npz, deep3dface-mat, stereo-video
+          sha256: <optional>    # (+ the format's options: analysis.corpus.formats)
         labels: labels/story1.npz   # optional ground truth, a path or {path, sha256}
 
 :func:`load_manifest` checks everything it can without decoding audio (files
@@ -34,20 +34,22 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from analysis.corpus import formats as pformats
 from analysis.corpus import io as cio
 from analysis.errors import AnalysisError, ManifestError
 
 #: Allowed values of ``split``.
 SPLITS = ("train", "test", "synth")
-#: Allowed values of ``pose.format``.
-POSE_FORMATS = ("csv",)
+#: Allowed values of ``pose.format`` (readers in :mod:`analysis.corpus.formats`).
+POSE_FORMATS = pformats.POSE_FORMATS
 #: Largest allowed difference between pose and audio durations (seconds).
 MAX_DURATION_MISMATCH_S = 1.0
 
 TOP_KEYS = {"name": True, "description": False, "license": True, "recordings": True}
 RECORDING_KEYS = ("id", "split", "audio", "pose", "labels")
 FILE_KEYS = ("path", "sha256")
-POSE_KEYS = ("path", "format", "sha256")
+#: ``pose`` keys: the file, then every format's options (each format checks its own).
+POSE_KEYS = ("path", "format", "sha256") + pformats.OPTION_KEYS
 
 _ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _SHA_RE = re.compile(r"^[0-9a-fA-F]{64}$")
@@ -74,7 +76,8 @@ class Recording:
     audio_sha256 : str or None
         Lower-case hex, as given in the manifest (verified by :func:`load_manifest`).
     pose_path : Path or None
-    pose_format : {"csv"} or None
+    pose_format : str or None
+        One of :data:`POSE_FORMATS`.
     pose_sha256 : str or None
     labels_path : Path or None
         ``.npz`` of planted / ground-truth frame labels (the demo speaker writes them).
@@ -86,6 +89,8 @@ class Recording:
     notes : list of str
         Facts recorded while loading (mixed down, resampled, clipped).
     manifest_path : Path
+    pose_options : dict
+        The format's options given in the manifest's pose entry (e.g. ``joint`` for bvh).
     """
 
     id: str
@@ -102,6 +107,7 @@ class Recording:
     pose_fps: float | None
     manifest_path: Path
     notes: list[str] = field(default_factory=list)
+    pose_options: dict[str, Any] = field(default_factory=dict)
 
     @property
     def sample_rate(self) -> int:
@@ -150,7 +156,12 @@ class Recording:
         angles : ndarray, shape (n_frames, 3), float64, degrees
             [pitch, yaw, roll] = rotations about x (nod), y (shake), z (tilt).
         fps : float
-            Frame rate read from the ``time`` column.
+            Frame rate read from the file (or the format's default / manifest ``fps``).
+
+        Notes
+        -----
+        Any format other than ``csv`` is converted by its reader in
+        :mod:`analysis.corpus.formats`; failed frames it filled are reported in ``notes``.
 
         Raises
         ------
@@ -162,10 +173,11 @@ class Recording:
                                 f"(split {self.split}) has no pose; add a pose: entry "
                                 "or do not ask for its pose")
         try:
-            angles, fps, _ = cio.read_pose_csv(self.pose_path)
+            data = pformats.read_pose(self.pose_path, self.pose_format, **self.pose_options)
         except AnalysisError as exc:
             raise ManifestError(f"{self.manifest_path}: recording {self.id!r}: {exc}") from exc
-        return angles, fps
+        self._note(data.notes)
+        return data.angles, data.fps
 
     def load_labels(self) -> dict[str, np.ndarray] | None:
         """Ground-truth labels from the ``.npz`` at :attr:`labels_path`, or None if absent.
@@ -285,9 +297,13 @@ def load_manifest(path: str | os.PathLike) -> Corpus:
         fix: YAML that does not parse or is not a mapping; unknown, missing or
         ill-typed keys; bad or duplicate ids; unknown split or pose format; missing
         files; sha256 mismatch (expected and actual); unreadable or empty wav; pose
-        csv with a wrong header, NaN, non-monotonic time or non-constant rate; pose
+        csv with a wrong header, NaN, non-monotonic time or non-constant rate (other pose
+        formats: whatever their reader in :mod:`analysis.corpus.formats` rejects); pose
         missing for a train/test recording; pose and audio durations differing by
-        more than 1 s; no train or no test recording.
+        more than 1 s; a pose ``time`` column that does not start at 0 (see
+        :func:`analysis.corpus.io.check_pose_start`); a truncated wav (header longer than its
+        data); a test recording whose audio or pose is the same file, or has the same sha256, as
+        a train recording's; no train or no test recording.
 
     Notes
     -----
@@ -349,6 +365,8 @@ def load_manifest(path: str | os.PathLike) -> Corpus:
         if rec is not None:
             recordings.append(rec)
 
+    _check_train_test_overlap(recordings, problems)
+
     # Count declared splits, valid or not otherwise, so that one broken recording
     # does not also produce a spurious "no train recording".
     splits = {r.get("split") for r in raw_recs if isinstance(r, dict)}
@@ -359,6 +377,49 @@ def load_manifest(path: str | os.PathLike) -> Corpus:
     problems.raise_if_any()
     return Corpus(name=doc["name"].strip(), description=str(doc.get("description", "")),
                   license=doc["license"].strip(), path=mpath, recordings=recordings)
+
+
+def _check_train_test_overlap(recordings: list[Recording], problems: _Problems) -> None:
+    """A test recording must not reuse a training recording's audio or pose.
+
+    Two recordings under different ids whose audio (or pose) is the same file, or has the same
+    sha256, are one recording counted twice: with one in train and one in test the held-out
+    score measures memorisation. Such a pair is a problem; duplicates within one split are left
+    alone (they only weight that recording twice). Files are compared by resolved path and by
+    sha256 (the manifest's, already verified, else computed here: one read of each train/test
+    file).
+    """
+    digests: dict[Path, str | None] = {}
+
+    def digest(path: Path, given: str | None) -> str | None:
+        if path not in digests:
+            try:
+                digests[path] = given or sha256_file(path)
+            except OSError:
+                digests[path] = None
+        return digests[path]
+
+    seen: dict[tuple[str, str], Recording] = {}
+    for rec in [r for r in recordings if r.split == "train"] + \
+            [r for r in recordings if r.split == "test"]:
+        for what, path, given in (("audio", rec.audio_path, rec.audio_sha256),
+                                  ("pose", rec.pose_path, rec.pose_sha256)):
+            if path is None:
+                continue
+            for key in {str(path), digest(path, given)} - {None}:
+                other = seen.setdefault((what, key), rec)
+                if other.split == "train" and rec.split == "test":
+                    same = ("is the same file" if _path_of(other, what) == path
+                            else f"has the same sha256 as {_path_of(other, what)}")
+                    problems.add(rec.id, f"test recording's {what} {path} {same}, the {what} of "
+                                         f"train recording {other.id!r}: a test recording must "
+                                         "be unseen speech and motion; remove one of them or "
+                                         "put both in the same split")
+                    break
+
+
+def _path_of(rec: Recording, what: str) -> Path | None:
+    return rec.audio_path if what == "audio" else rec.pose_path
 
 
 def _file_entry(value: Any, what: str, allowed: tuple[str, ...], rid: str,
@@ -466,27 +527,37 @@ def _parse_recording(raw: Any, index: int, root: Path, mpath: Path, problems: _P
 
     # pose: required for train/test
     pose, pose_path, pose_format, n_frames, fps = None, None, None, None, None
+    pose_options: dict[str, Any] = {}
     if raw.get("pose") is None:
         if split in ("train", "test"):
             problems.add(rid, f"split {split} needs a pose (pose: {{path: ..., format: csv}}); "
                               "only synth recordings may omit it")
     else:
-        pose = _file_entry(raw["pose"], "pose", POSE_KEYS, rid, problems)
+        raw_pose = raw["pose"]
+        if isinstance(raw_pose, dict) and "left" in raw_pose and "path" not in raw_pose:
+            raw_pose = {("path" if k == "left" else k): v for k, v in raw_pose.items()}
+        pose = _file_entry(raw_pose, "pose", POSE_KEYS, rid, problems)
     if pose:
         pose_path = _resolve(root, pose["path"])
         pose_format = pose.get("format")
-        if pose_format is None and pose_path.suffix.lower() == ".csv":
-            pose_format = "csv"
+        if pose_format is None:
+            pose_format = pformats.infer_format(pose_path)
+        pose_options = {k: v for k, v in pose.items() if k not in ("path", "format", "sha256")}
+        if pose_format in POSE_FORMATS:
+            for k in pformats.FORMATS[pose_format].path_options:
+                if isinstance(pose_options.get(k), str):
+                    pose_options[k] = str(_resolve(root, pose_options[k]))
         if pose_format not in POSE_FORMATS:
             problems.add(rid, f"unknown pose format {pose_format!r}; supported formats: "
                               f"{', '.join(POSE_FORMATS)} (write format: csv)")
         elif _check_file(pose_path, pose.get("sha256"), "pose", rid, problems):
             try:
-                angles, fps, _ = cio.read_pose_csv(pose_path)
+                n_frames, fps, pnotes = pformats.probe_pose(pose_path, pose_format,
+                                                            **pose_options)
             except AnalysisError as exc:
                 problems.add(rid, str(exc))
             else:
-                n_frames = angles.shape[0]
+                notes.extend(pnotes)
 
     # labels: optional
     labels = None
@@ -515,4 +586,4 @@ def _parse_recording(raw: Any, index: int, root: Path, mpath: Path, problems: _P
         labels_path=labels_path,
         labels_sha256=labels["sha256"].lower() if labels and labels.get("sha256") else None,
         audio_info=info, pose_n_frames=n_frames, pose_fps=fps,
-        manifest_path=mpath, notes=notes)
+        manifest_path=mpath, notes=notes, pose_options=pose_options)

@@ -25,8 +25,24 @@ The paper's recipe, and the choices this module makes where it is silent:
    scale squared (a ±1 constant reads 0 dB, a full-scale sine −3.01 dB), floored at
    :data:`INTENSITY_FLOOR_DB`. The feature is dB by default, ``intensity_scale="linear"`` uses
    ``E_k / Σ w``.
-5. **Active utterances**: a frame is *loud* when its intensity is above
-   ``q99(intensity_db) − silence_threshold_db``. Quieter runs shorter than ``min_pause_s`` between
+5. **Active utterances**: a frame is *loud* when its intensity is above the threshold
+   ``max(q99 − silence_threshold_db, min(noise_floor + noise_margin_db, q99 − speech_range_db))``,
+   ``q99`` the 99th percentile of ``intensity_db`` (the speech peak level) and ``noise_floor`` its
+   ``noise_floor_percentile``-th percentile (the level of the pauses). The first term alone (25 dB
+   below the peak) suits clean recordings, whose pauses sit 40–70 dB below speech, but it finds
+   no pauses when the background is only ~28 dB below the peak: on the styletalk andrew_* clips
+   (noise floor ≈ −41 dB, q99 ≈ −16 dB re. full scale) it read 98.8 % and 99.1 % of frames as
+   active. The second term puts the threshold a fixed margin above the noise floor instead, and
+   the larger of the two wins, so clean recordings are unchanged (both terms measured on the demo
+   speaker and on KristiNoem / reagan: the peak term is the larger). Choice of 10th percentile +
+   6 dB, measured on the four styletalk clips against the long pauses that voicing shows (runs
+   of ≥ 0.3 s without a voiced frame): andrew_clip_1 86 % active, 3/3 such pauses found;
+   andrew_clip_2 86 %, 7/7 (5th percentile + 6 dB found 6/7; + 4 dB 3/7); KristiNoem 85 %, 6/6,
+   and reagan 70 %, 10/11, as before. It assumes at least ~10 % of a recording is pause; with
+   fewer, the 10th percentile is quiet speech; the cap ``q99 − speech_range_db`` (15 dB) keeps
+   the noise-floor term from ever calling frames within 15 dB of the peak a pause (without it,
+   continuous voicing without any pause, whose intensity spans only a few dB, read as no speech
+   at all), and soft consonants cut below it are put back by the pause closing. Quieter runs shorter than ``min_pause_s`` between
    loud runs are closed (stop closures are not pauses); loud runs shorter than
    ``min_utterance_s`` and runs with less than ``min_voiced_s`` of voiced frames (breaths,
    clicks, noise) are dropped. The rest are the active utterances (mask and intervals).
@@ -34,7 +50,8 @@ The paper's recipe, and the choices this module makes where it is silent:
    the active utterances; unvoiced frames *inside* an utterance are linearly interpolated
    between the surrounding voiced frames, leading/trailing unvoiced frames hold the nearest voiced
    value (voiced frames outside the active utterances are ignored); mean over active frames
-   removed; then a zero-phase Butterworth low-pass (``scipy.signal.sosfiltfilt``, order
+   removed; then a zero-phase Butterworth low-pass (``scipy.signal.sosfiltfilt``'s filter and
+   padding, computed here by :func:`zero_phase_lowpass`; order
    ``lowpass_order``, cut-off ``lowpass_hz`` = 5 Hz by default: prosodic patterns span several
    syllables, ≈ 4–5 syllables/s) applied to each utterance separately, so that no filter smears
    one utterance into the next.
@@ -49,6 +66,7 @@ The paper's recipe, and the choices this module makes where it is silent:
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -94,6 +112,9 @@ DEFAULT_PARAMS: dict[str, Any] = {
     "max_candidates": 15,
     "very_accurate": False,
     "silence_threshold_db": 25.0,   # dB below the 99th percentile of intensity
+    "noise_floor_percentile": 10.0,  # percentile of intensity taken as the noise floor
+    "noise_margin_db": 6.0,         # loud = also this far above the noise floor; None = off
+    "speech_range_db": 15.0,        # ... but the noise term never rises above q99 − this
     "min_pause_s": 0.2,             # shorter pauses inside an utterance are closed
     "min_utterance_s": 0.1,         # shorter loud runs are dropped
     "min_voiced_s": 0.03,           # an utterance needs this much voiced time
@@ -311,9 +332,15 @@ def _resolve_params(params: Mapping[str, Any]) -> dict[str, Any]:
     if not isinstance(fl, str) and not isinstance(ce, str) and fl >= ce:
         raise FeatureError(f"pitch_floor={fl} Hz must be below pitch_ceiling={ce} Hz")
     for key in ("floor_factor", "ceiling_factor", "auto_time_step", "silence_threshold_db",
-                "lowpass_order"):
+                "lowpass_order", "speech_range_db"):
         if not _is_pos(p[key]):
             raise FeatureError(f"{key}={p[key]!r} must be a positive number")
+    pct = p["noise_floor_percentile"]
+    if not (_is_num(pct) and 0 <= pct < 99):
+        raise FeatureError(f"noise_floor_percentile={pct!r} must be a percentile in [0, 99)")
+    if p["noise_margin_db"] is not None and not _is_num(p["noise_margin_db"]):
+        raise FeatureError(f"noise_margin_db={p['noise_margin_db']!r} must be a number of dB or "
+                           "None (peak-relative threshold only)")
     for key in ("min_pause_s", "min_utterance_s", "min_voiced_s"):
         if not (_is_num(p[key]) and p[key] >= 0):
             raise FeatureError(f"{key}={p[key]!r} must be a duration ≥ 0 in seconds")
@@ -356,11 +383,109 @@ def n_frames_for(n_samples: int, sr: float) -> int:
     return int(math.floor(n_samples / (sr * HOP_S) + 1e-9))
 
 
+@functools.lru_cache(maxsize=8)
+def _kaiser(n: int) -> np.ndarray:
+    w = np.kaiser(n, KAISER_BETA)
+    w.flags.writeable = False
+    return w
+
+
 def kaiser_window(sr: float) -> np.ndarray:
-    """The 32 ms, β = 20 Kaiser window of §2.2, odd length ``2·round(0.016·sr) + 1``."""
-    from scipy.signal.windows import kaiser
+    """The 32 ms, β = 20 Kaiser window of §2.2, odd length ``2·round(0.016·sr) + 1``.
+
+    ``numpy.kaiser`` (symmetric, the same window as ``scipy.signal.windows.kaiser(n, β,
+    sym=True)``; it spares the first call importing ``scipy.signal``, ~0.7 s of CPU). Cached
+    per length and read-only.
+    """
     half = int(round(INTENSITY_WINDOW_S / 2 * sr))
-    return kaiser(2 * half + 1, KAISER_BETA, sym=True)
+    return _kaiser(2 * half + 1)
+
+
+@functools.lru_cache(maxsize=16)
+def butter_lowpass_response(order: int, cutoff_hz: float, fs: float
+                            ) -> tuple[np.ndarray, float, int]:
+    """Impulse response of the digital Butterworth low-pass of ``scipy.signal.butter``.
+
+    The same filter as ``butter(order, cutoff_hz, fs=fs, output="sos")`` (analog prototype
+    poles ``−exp(iπm / 2N)``, pre-warped bilinear transform, zeros at z = −1, unit gain at DC),
+    run as its cascade of second-order sections (one first-order section for odd orders) on a
+    unit impulse until the remaining tail is below 1e-17 of the response's sum of magnitudes
+    (bounded by the slowest pole: 314 samples for order 4 at 5 Hz / 100 Hz).
+
+    Returns
+    -------
+    h : ndarray, shape (n_taps,), read-only
+    gain : float
+        The DC gain ``H(1)`` (1 up to rounding), exact, for the infinite constant history that
+        :func:`zero_phase_lowpass` assumes before the signal.
+    n_sections : int
+        Number of sections (``scipy.signal.sosfiltfilt``'s default pad length is
+        ``3 · (2 · n_sections + 1)``).
+    """
+    order = int(order)
+    m = np.arange(-order + 1, order, 2)
+    proto = -np.exp(1j * np.pi * m / (2 * order))
+    warped = 4.0 * math.tan(math.pi * cutoff_hz / fs)  # 2 · fs' · tan(π Wn / 2), fs' = 2
+    pa = warped * proto
+    pd = (4.0 + pa) / (4.0 - pa)
+    k = float(np.real(warped ** order / np.prod(4.0 - pa)))
+    # sections: conjugate pairs (upper half plane), then the real pole of an odd order
+    pairs = pd[np.imag(pd) > 1e-12]
+    real = pd[np.abs(np.imag(pd)) <= 1e-12].real
+    sections = [(1.0, 2.0, 1.0, -2.0 * z.real, abs(z) ** 2) for z in pairs]
+    sections += [(1.0, 1.0, 0.0, -float(r), 0.0) for r in real]
+    gain = k
+    for b0, b1, b2, a1, a2 in sections:
+        gain *= (b0 + b1 + b2) / (1.0 + a1 + a2)
+    radius = float(np.max(np.abs(pd)))
+    n = int(math.ceil(-41.0 / math.log10(radius) * 0.5 + 8 * order)) if radius > 0 else 8 * order
+    while True:
+        x = [0.0] * n
+        x[0] = k
+        for b0, b1, b2, a1, a2 in sections:
+            y = [0.0] * n
+            x1 = x2 = y1 = y2 = 0.0
+            for i in range(n):
+                xi = x[i]
+                yi = b0 * xi + b1 * x1 + b2 * x2 - a1 * y1 - a2 * y2
+                y[i] = yi
+                x2, x1, y2, y1 = x1, xi, y1, yi
+            x = y
+        h = np.asarray(x)
+        tail = np.abs(h[-max(8, n // 8):]).sum()
+        if tail < 1e-17 * np.abs(h).sum():
+            break
+        n *= 2
+    h.flags.writeable = False
+    return h, float(gain), len(sections)
+
+
+def zero_phase_lowpass(x: np.ndarray, h: np.ndarray, gain: float, padlen: int) -> np.ndarray:
+    """Forward-backward filtering as ``scipy.signal.sosfiltfilt(sos, x, padtype="odd", padlen)``.
+
+    ``x`` is extended at both ends by odd reflection over ``padlen`` samples; each pass starts
+    from the steady state of a constant input equal to its first sample (sosfiltfilt's
+    ``sosfilt_zi · x[0]``), i.e. it is the convolution with the impulse response ``h`` of the
+    signal preceded by that constant forever, the constant's infinite history contributing
+    ``x[0] · (gain − Σ_{k ≤ n} h_k)`` at sample n. Agrees with scipy to ~1e-15 (tests), and is a
+    few plain ``numpy.convolve`` calls: no ``scipy.signal`` import, no per-call linear solve.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if padlen > 0:
+        x = np.concatenate([2 * x[0] - x[padlen:0:-1], x, 2 * x[-1] - x[-2:-padlen - 2:-1]])
+    y = _causal_from_steady_state(x, h, gain)
+    y = _causal_from_steady_state(y[::-1], h, gain)[::-1]
+    return y[padlen:x.size - padlen] if padlen > 0 else y
+
+
+def _causal_from_steady_state(x: np.ndarray, h: np.ndarray, gain: float) -> np.ndarray:
+    n = x.size
+    y = np.convolve(x, h)[:n]
+    cum = np.cumsum(h)
+    hist = np.full(n, gain - cum[-1]) if n > h.size else gain - cum[:n]
+    if n > h.size:
+        hist[:h.size] = gain - cum
+    return y + x[0] * hist
 
 
 def windowed_energy(x: np.ndarray, sr: float, n_frames: int | None = None,
@@ -391,6 +516,14 @@ def windowed_energy(x: np.ndarray, sr: float, n_frames: int | None = None,
     need = int(centres[-1]) + half + 1 if n_frames else 0
     x2 = np.zeros(max(need, x.size) + 2 * half + 1)
     x2[half:half + x.size] = x * x
+    hop = sr * HOP_S
+    if n_frames and hop == int(hop):
+        # integral hop (160 samples at 16 kHz): frame k's window starts at k · hop, so one
+        # strided view holds every window without the fancy-indexed copies below (3.5× faster)
+        frames = np.lib.stride_tricks.as_strided(
+            x2, shape=(n_frames, w.size), strides=(int(hop) * x2.strides[0], x2.strides[0]),
+            writeable=False)
+        return frames @ w
     view = np.lib.stride_tricks.sliding_window_view(x2, w.size)
     out = np.empty(n_frames)
     for s in range(0, n_frames, chunk):
@@ -569,7 +702,9 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def detect_active(intensity: np.ndarray, voiced: np.ndarray, *, silence_threshold_db: float,
                   min_pause_s: float, min_utterance_s: float, min_voiced_s: float,
-                  rate: float = PROSODY_RATE) -> tuple[np.ndarray, float]:
+                  noise_floor_percentile: float = 10.0, noise_margin_db: float | None = None,
+                  speech_range_db: float = 15.0, rate: float = PROSODY_RATE
+                  ) -> tuple[np.ndarray, float]:
     """Active-utterance mask from intensity (dB) and voicing (module docstring, step 5).
 
     Parameters
@@ -577,7 +712,12 @@ def detect_active(intensity: np.ndarray, voiced: np.ndarray, *, silence_threshol
     intensity : ndarray, shape (n_frames,), dB
     voiced : ndarray, shape (n_frames,), bool
     silence_threshold_db : float
-        Loud = above ``q99(intensity) − silence_threshold_db``.
+        Loud = above ``q99(intensity) − silence_threshold_db`` ...
+    noise_floor_percentile, noise_margin_db, speech_range_db : float
+        ... and above ``min(q_pct(intensity) + noise_margin_db, q99 − speech_range_db)`` (the
+        noise floor plus a margin, capped 15 dB below the peak; ``noise_margin_db=None``, the
+        default here, leaves the peak-relative rule alone; :func:`extract_prosody` passes its
+        ``DEFAULT_PARAMS``, 10th percentile + 6 dB).
     min_pause_s, min_utterance_s, min_voiced_s : float, seconds
 
     Returns
@@ -588,8 +728,10 @@ def detect_active(intensity: np.ndarray, voiced: np.ndarray, *, silence_threshol
     """
     intensity = np.asarray(intensity, dtype=np.float64)
     voiced = np.asarray(voiced, dtype=bool)
-    ref = float(np.percentile(intensity, 99))
+    ref, floor = (float(v) for v in np.percentile(intensity, [99, noise_floor_percentile]))
     thr = ref - float(silence_threshold_db)
+    if noise_margin_db is not None:
+        thr = max(thr, min(floor + float(noise_margin_db), ref - float(speech_range_db)))
     loud = intensity > thr
     if ref <= INTENSITY_FLOOR_DB:
         return np.zeros(intensity.shape, bool), thr
@@ -721,7 +863,10 @@ def extract_prosody(audio: Any, sr: float | None = None, rng: np.random.Generato
 
     active, thr = detect_active(idb, voiced, silence_threshold_db=p["silence_threshold_db"],
                                 min_pause_s=p["min_pause_s"], min_utterance_s=p["min_utterance_s"],
-                                min_voiced_s=p["min_voiced_s"])
+                                min_voiced_s=p["min_voiced_s"],
+                                noise_floor_percentile=p["noise_floor_percentile"],
+                                noise_margin_db=p["noise_margin_db"],
+                                speech_range_db=p["speech_range_db"])
     if not active.any():
         raise FeatureError(
             f"no active speech found in {name}: check the silence threshold "
@@ -740,14 +885,14 @@ def extract_prosody(audio: Any, sr: float | None = None, rng: np.random.Generato
     contour[active] -= contour[active].mean()
     contour[~active] = 0.0
     if p["lowpass_hz"] is not None:
-        from scipy.signal import butter, sosfiltfilt
-        sos = butter(p["lowpass_order"], p["lowpass_hz"], btype="low", fs=PROSODY_RATE,
-                     output="sos")
-        default_pad = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+        h, gain, n_sections = butter_lowpass_response(p["lowpass_order"], p["lowpass_hz"],
+                                                      PROSODY_RATE)
+        # scipy.signal.sosfiltfilt's default padlen (an odd order's first-order section counts less)
+        default_pad = 3 * (2 * n_sections + 1 - p["lowpass_order"] % 2)
         for s, e in zip(starts, stops):
             if e - s >= 3:
-                contour[s:e] = sosfiltfilt(sos, contour[s:e], padtype="odd",
-                                           padlen=min(default_pad, e - s - 1))
+                contour[s:e] = zero_phase_lowpass(contour[s:e], h, gain,
+                                                  padlen=min(default_pad, e - s - 1))
     dpitch = np.zeros(n)
     for s, e in zip(starts, stops):
         if e - s >= 2:

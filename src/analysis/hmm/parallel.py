@@ -24,11 +24,16 @@ from scipy.cluster.vq import kmeans2
 
 from ..errors import AnalysisWarning, ModelError
 from .backends import get_backend
+from .backends.numba_backend import ScratchOverwritten
 from .topology import ParallelTopology
 
 __all__ = ["ParallelHMM"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: hyper-parameter ``end``; a version-1 file implies end="final"
+_LOADABLE_VERSIONS = (1, 2)
+_END_RULES = ("censored", "final")
+_MIN_INIT_STAY = 0.2  # floor of the initial self-loops (see _init_params)
+_MOVE_ROUNDS = 6  # rounds of split-and-merge moves after convergence (each stops at the first winner)
 _LOG_2PI = np.log(2.0 * np.pi)
 _DEAD = 1e-3  # a state whose expected occupancy falls below this many frames is re-initialised
 _KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-cluster SSE is kept)
@@ -174,9 +179,21 @@ class ParallelHMM:
         With κ ≠ 1 the M-step is the usual count ratio, i.e. EM on the tempered model is then a
         heuristic (exact for κ = 1).
     n_init : int
-        Restarts from different initialisations. They are screened by short runs (Biernacki, Celeux
-        & Govaert 2003, "short runs" strategy): each restart runs ``n_screen`` EM iterations, and only
-        the one with the highest log-likelihood after them continues to ``max_iter`` / ``tol``.
+        Restarts from different initialisations, each from its own seed (:meth:`restart_seeds`):
+        its own chunk length, chunk phases, k-means++ seeding and dead-state re-seeding; a restart
+        whose initial model duplicates an earlier one's is redrawn. By default every restart runs
+        to the end and the highest final log-likelihood wins, so ``n_init = k`` never ends below the
+        best of its k restarts run alone. ``n_screen < max_iter`` screens them by short runs instead
+        (Biernacki, Celeux & Govaert 2003): only the ``n_keep`` best after ``n_screen`` iterations
+        continue. Choice (issue 9, measured on the planted 5 × 10 generator of
+        ``tests/planted_hmm.py``, 3 × 7000 frames, one data set, 10 single restarts): 3 of 10 single
+        restarts reach matched agreement ≥ 0.95 (final log-likelihoods −73 977 … −99 762); after 8
+        screening iterations the leader (−81 154) was not the restart with the best final value
+        (−73 977, 4th after 8 iterations); after 4 iterations the leader ended at agreement 0.80;
+        restarts converge in 20–56 iterations, so screening saves at most about a third of the work
+        and risks the wrong basin: no screening by default (``n_screen = 100 = max_iter``). Default
+        ``n_init = 4`` with ``moves = ("merge_split",)``: 9 of 10 random states reached agreement
+        ≥ 0.996 on that data set (with 4 restarts, screening 12, 2 kept: one, 0.715, did not).
     max_iter : int
         EM iterations (M-steps) of the kept run in all, screening included.
     tol : float
@@ -191,6 +208,23 @@ class ParallelHMM:
         strictly the likelihood (``monitor_`` records the likelihood).
     backend : str
         Inference backend name, ``"numba"`` (default) or ``"pomegranate"``.
+    end : {"censored", "final"}
+        How a sequence may end. ``"censored"`` (default): a recording is cut wherever the speaker
+        happened to be, so the sequence may end in **any** state with weight 1, i.e. its likelihood
+        is that of a prefix of a longer run of the model, P(x_1..x_T) = Σ_k α_T(k) (the future is
+        summed out; a right-censored observation). The last segment may then be a partial branch,
+        and EM counts no exit at the end (only re-entries are exits). ``"final"``: the paper's
+        non-emitting end state s_e taken literally: a sequence ends only in a branch's last state,
+        with weight exit_m; a sequence cut mid-branch must then rush through the rest of its branch
+        in its last frames (and has zero probability where those states cannot emit them, e.g. a
+        sparse categorical table). Choice: ``"censored"``, because none of the corpora ends its
+        recordings at gesture boundaries; measured on a planted 5 × 10 model (7000-frame sequences
+        cut at random frames), the true model scores every cut sequence finitely with either rule,
+        but ``"final"`` bends the last segment's Viterbi path and, before issue 9, its scaled forward
+        pass underflowed to a ``ModelError``. The numba backend redoes a sequence in log space when
+        its scaled pass finds no end mass, so ``"final"`` raises only when no path exists at all.
+        Files saved before this option existed (format version 1) load with ``"final"``, their
+        behaviour then. The start is not censored: a sequence starts at a branch's first state (§3.1).
     random_state : None, int or numpy.random.Generator
         Seed of the initialisation (k-means, chunking). Same int → identical fit.
     n_jobs : int or None
@@ -202,11 +236,31 @@ class ParallelHMM:
         ``os.cpu_count()``; other backends always use 1. BLAS is held to one thread during the
         passes and the M-step product (threadpoolctl, when installed).
     n_screen : int
-        EM iterations every restart gets before the best is chosen (ignored when ``n_init == 1``).
-        Choice: default 8, so ``n_init`` restarts cost about ``n_init · n_screen + max_iter`` EM
-        iterations instead of ``n_init · max_iter`` (2.4× fewer for 3 × 50). ``n_screen >= max_iter``
-        runs every restart to the end and keeps the best final log-likelihood (the behaviour before
-        screening existed); a restart that converges during screening competes with its final value.
+        EM iterations every restart gets before the best are chosen (ignored when ``n_init == 1``);
+        also the short run of each move candidate. ``n_screen >= max_iter`` (the default) runs
+        every restart to the end and keeps the best final log-likelihood; a restart that converges
+        during screening competes with its final value.
+    n_keep : int
+        With screening: how many of the best screened restarts continue to the end (the best final
+        log-likelihood among them wins).
+    moves : tuple of {"merge_split", "shift"}
+        Moves tried after the kept restart converged (a stronger start where it pays, issue 9):
+        ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
+        merge the two branches whose posterior occupancies overlap most (Ueda's J_merge,
+        normalised) and split the branch with
+        the worst mean per-frame log-density in two (2-means on its segments' N-piece means), refit
+        from that hard segmentation; ``n_moves`` candidates per round, each screened for
+        ``n_screen`` iterations (8 when ``n_screen >= max_iter``), the first that beats the current
+        model after that continues to the end and replaces it if its final log-likelihood is higher;
+        rounds repeat (at most 6) while one wins; ``moves_`` records every candidate. Measured on
+        single restarts of the 5 × 10 generator: agreement 0.789 → 1.0, 0.896 → 0.902, 0.712 →
+        0.876 and, within a recovered model, log-likelihood −79 700 → −61 365 (states realigned).
+        ``"shift"`` — move every branch boundary by one state (a pose shared by all branches put at
+        their ends instead of their starts); on a generator whose branches start at exactly the same
+        pose it raised the log-likelihood (above the truth's: that pose's owner is decided by dwell
+        times alone) and lowered agreement (0.94 → 0.92), so it is not a default.
+    n_moves : int
+        Merge-split candidates per round.
 
     Attributes
     ----------
@@ -228,6 +282,12 @@ class ParallelHMM:
     reinit_iterations_ : list of int
         EM iterations (index into ``monitor_``) preceded by a dead-state re-initialisation; only
         across those may ``monitor_`` decrease.
+    restarts_ : list of dict
+        One entry per restart, in order: ``seed`` (int; ``ParallelHMM(..., n_init=1,
+        random_state=seed)`` reruns it alone), ``ll_after_screen`` (total log-likelihood after its
+        screening iterations), ``ll_final`` (after the continued run; ``None`` for restarts not
+        continued), ``n_iter`` (its EM iterations), ``converged`` and ``kept`` (the returned one).
+        Plain data, saved with the model.
 
     Notes
     -----
@@ -243,24 +303,40 @@ class ParallelHMM:
         covariance: str = "full",
         n_symbols=None,
         stream_weights=None,
-        n_init: int = 3,
+        n_init: int = 4,
         max_iter: int = 100,
         tol: float = 1e-4,
         covar_floor: float = 1e-3,
         pseudocount: float = 0.1,
         backend: str = "numba",
         random_state=None,
-        n_screen: int = 8,
+        n_screen: int = 100,
         n_jobs: int | None = None,
+        end: str = "censored",
+        n_keep: int = 1,
+        moves=("merge_split",),
+        n_moves: int = 3,
     ):
         self.topology = ParallelTopology(n_branches, n_states)
         if emission not in ("gaussian", "categorical"):
             raise ModelError(f"emission must be 'gaussian' or 'categorical', got {emission!r}")
+        if end not in _END_RULES:
+            raise ModelError(f"end must be one of {_END_RULES}, got {end!r}")
+        self.end = end
         if covariance not in ("full", "diag"):
             raise ModelError(f"covariance must be 'full' or 'diag', got {covariance!r}")
-        for name, value in (("n_init", n_init), ("max_iter", max_iter), ("n_screen", n_screen)):
-            if not isinstance(value, (int, np.integer)) or value < (1 if name == "n_init" else 0):
-                raise ModelError(f"{name} must be a {'positive' if name == 'n_init' else 'non-negative'} integer, got {value!r}")
+        for name, value in (("n_init", n_init), ("max_iter", max_iter), ("n_screen", n_screen), ("n_keep", n_keep)):
+            pos = name in ("n_init", "n_keep")
+            if not isinstance(value, (int, np.integer)) or value < (1 if pos else 0):
+                raise ModelError(f"{name} must be a {'positive' if pos else 'non-negative'} integer, got {value!r}")
+        self.n_keep = int(n_keep)
+        moves = (moves,) if isinstance(moves, str) else tuple(moves or ())
+        if any(m not in ("shift", "merge_split") for m in moves):
+            raise ModelError(f"moves must be a subset of ('shift', 'merge_split'), got {moves!r}")
+        self.moves = moves
+        if not isinstance(n_moves, (int, np.integer)) or n_moves < 0:
+            raise ModelError(f"n_moves must be a non-negative integer, got {n_moves!r}")
+        self.n_moves = int(n_moves)
         if not (tol >= 0):
             raise ModelError(f"tol must be >= 0, got {tol!r}")
         if not (covar_floor > 0):
@@ -303,9 +379,19 @@ class ParallelHMM:
 
     @property
     def endprob_(self) -> np.ndarray:
-        """shape (K,): exit_m at last states, 0 elsewhere (end weight)."""
+        """shape (K,): the weight of ending a sequence in each state: exit_m at last states and 0
+        elsewhere for ``end="final"``; 1 everywhere for ``end="censored"``."""
         self._check_fitted()
+        if self.end == "censored":
+            return np.ones(self.n_total)
         return self.topology.edge_probs(self.selfloop_, self.branch_entry_)[2]
+
+    def _log_edges(self, selfloop, entry):
+        """``(log_a, log_start, log_end)`` of the folded topology under this model's end rule."""
+        log_a, log_start, log_end = self.topology.log_edge_probs(selfloop, entry)
+        if self.end == "censored":
+            log_end = np.zeros_like(log_end)
+        return log_a, log_start, log_end
 
     @property
     def transmat_(self) -> np.ndarray:
@@ -333,7 +419,7 @@ class ParallelHMM:
         """``(src, dst, log_a, log_start, log_end)`` of the fitted model, as the backends take them."""
         self._check_fitted()
         src, dst = self.topology.edges
-        return (src, dst, *self.topology.log_edge_probs(self.selfloop_, self.branch_entry_))
+        return (src, dst, *self._log_edges(self.selfloop_, self.branch_entry_))
 
     def log_emission(self, X, streams=None) -> np.ndarray:
         """log P(x_t | state k), shape (T, K), for one sequence ``X`` (see :meth:`decode` for ``streams``)."""
@@ -397,6 +483,7 @@ class ParallelHMM:
         model._n_features = D
         model._set_params(params)
         model.monitor_, model.converged_, model.n_iter_, model.reinit_iterations_ = [], False, 0, []
+        model.restarts_ = []
         model._fitted = True
         return model
 
@@ -499,6 +586,12 @@ class ParallelHMM:
                 out += self._kappa[s] * np.log(self.emissionprob_[s]).T[X[:, j]]
         return out
 
+    def _log_b_rows(self, data, a, b) -> np.ndarray:
+        """log P(x_t | k) of the fit's frames a..b−1 under the current parameters, a fresh array."""
+        if self.emission == "gaussian":
+            return self._gauss_logpdf(data["Xs"][a:b], shift=np.log(self.feature_scale_).sum())
+        return self._log_b(data["X"][a:b])
+
     def _gauss_logpdf(self, Xs, shift=0.0, out=None) -> np.ndarray:
         """log N(x; μ_k, Σ_k) − ``shift`` in standardised coordinates, shape (T, K).
 
@@ -580,7 +673,7 @@ class ParallelHMM:
         return self.n_jobs if self.n_jobs is not None else max(1, os.cpu_count() or 1)
 
     # ================================================================== fitting
-    def fit(self, sequences) -> "ParallelHMM":
+    def fit(self, sequences, init: str = "restarts") -> "ParallelHMM":
         """Train with EM (Baum–Welch over the folded topology) on one array or a list of arrays.
 
         Parameters
@@ -588,6 +681,12 @@ class ParallelHMM:
         sequences : ndarray, shape (T, D), or list of them
             Gaussian: real features (e.g. f^g in degrees, f^p on a unit scale). Categorical: integer
             labels, shape (T, S), one column per stream (Stage II: [gesture label, prosody label]).
+        init : {"restarts", "given"}
+            ``"restarts"``: the ``n_init`` screened restarts (see the class docstring).
+            ``"given"``: a warm start — one EM run from the model's current parameters (set by
+            :meth:`from_params`, :meth:`load` or an earlier ``fit``); ``n_init``, ``n_screen`` and
+            ``random_state`` are then unused except for re-seeding dead states. ``restarts_`` holds
+            that one run with ``seed = None``.
 
         Returns
         -------
@@ -605,14 +704,19 @@ class ParallelHMM:
                 "use fewer branches/states or more data"
             )
         X = np.concatenate(seqs)
-        rng = _as_rng(self.random_state)
+        if init not in ("restarts", "given"):
+            raise ModelError(f"init must be 'restarts' or 'given', got {init!r}")
+        given = self._given_params(X) if init == "given" else None
         self._setup_emission_data(X)
         data = self._prepare(X)
         bounds = np.concatenate([[0], np.cumsum(lengths)])
         jobs = self._threads()
         self._pool = ThreadPoolExecutor(jobs) if jobs > 1 else None  # one pool for the whole fit
         try:
-            best = self._fit_restarts(X, data, bounds, rng)
+            if given is None:
+                best = self._fit_restarts(X, data, bounds)
+            else:
+                best = self._fit_given(given, data, bounds)
         finally:
             if self._pool is not None:
                 self._pool.shutdown()
@@ -622,21 +726,128 @@ class ParallelHMM:
         self.converged_ = best["converged"]
         self.n_iter_ = len(best["monitor"]) - 1
         self.reinit_iterations_ = best["reinit"]
+        self.restarts_ = best["restarts"]
         self._fitted = True
         return self
 
-    def _fit_restarts(self, X, data, bounds, rng):
-        """Short-run screening of the ``n_init`` restarts, then the best one continued to the end."""
-        best = None
-        screen = min(self.n_screen, self.max_iter) if self.n_init > 1 else self.max_iter
-        for _ in range(self.n_init):  # short runs: every restart gets `screen` EM iterations
-            run = self._em(self._em_start(self._init_params(X, data, bounds, rng), data, bounds),
-                           data, bounds, rng, screen)
-            if best is None or run["monitor"][-1] > best["monitor"][-1]:
-                best = run
-        best = self._em(best, data, bounds, rng, self.max_iter)  # only the best one goes on
-        best.pop("stats")
-        return best
+    def optimum_hits(self) -> int:
+        """How many restarts (run to the end) ended at the best final log-likelihood among them,
+        within max(1 nat, 1e-5 relative): 1 means the optimum was found once only."""
+        finals = [r["ll_final"] for r in getattr(self, "restarts_", []) if r.get("ll_final") is not None]
+        if not finals:
+            return 0
+        best = max(finals)
+        return int(sum(best - v <= max(1.0, 1e-5 * abs(best)) for v in finals))
+
+    def restart_seeds(self) -> list[int]:
+        """The seeds of the ``n_init`` restarts that :meth:`fit` draws from ``random_state``.
+
+        Each restart draws its chunk length, chunk phases, k-means++ seeding and dead-state
+        re-seeding from its own generator ``numpy.random.default_rng(seed)``, so restart i alone is
+        ``ParallelHMM(..., n_init=1, random_state=seeds[i])`` (run to the end). With ``n_init == 1``
+        and an int ``random_state`` the seed is ``random_state`` itself; otherwise the seeds are
+        drawn from ``numpy.random.SeedSequence(random_state).spawn(n_init)`` (a Generator
+        ``random_state`` supplies the entropy: the same Generator state gives the same seeds)."""
+        r = self.random_state
+        if self.n_init == 1 and isinstance(r, (int, np.integer)) and not isinstance(r, bool):
+            return [int(r)]
+        if isinstance(r, np.random.Generator):
+            r = int(r.integers(2 ** 63))
+        elif r is not None and not isinstance(r, (int, np.integer)):
+            _as_rng(r)  # raises the clear error
+        children = np.random.SeedSequence(r).spawn(self.n_init)
+        return [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
+
+    def _start_key(self, params):
+        """A permutation-invariant fingerprint of an initial model (its branches' parameters, sorted)."""
+        M, N = self.n_branches, self.n_states
+        blocks = [params["mu"].reshape(M, -1)] if self.emission == "gaussian" else [
+            b.reshape(M, -1) for b in params["B"]]
+        rows = np.round(np.concatenate(blocks + [params["selfloop"].reshape(M, N)], axis=1), 8)
+        return tuple(sorted(r.tobytes() for r in rows))
+
+    def _fit_restarts(self, X, data, bounds):
+        """The ``n_init`` restarts: screening, the best ``n_keep`` continued, the best final kept.
+
+        Every restart runs ``n_screen`` EM iterations (or to convergence); the ``n_keep`` with the
+        highest log-likelihood after them continue to ``max_iter`` / ``tol``; the highest final
+        log-likelihood wins. A restart whose initial model equals an earlier one's (same branches in
+        any order) is redrawn from the next seed of its own seed sequence, up to 10 times.
+        """
+        seeds = self.restart_seeds()
+        single = self.n_init == 1
+        screen = self.max_iter if single else min(self.n_screen, self.max_iter)
+        runs, keys = [], set()
+        for seed in seeds:  # short runs: every restart gets `screen` EM iterations
+            for attempt in range(10):
+                rng = np.random.default_rng(seed)
+                params = self._init_params(X, data, bounds, rng)
+                key = self._start_key(params)
+                if key not in keys:
+                    break
+                seed = int(np.random.SeedSequence([seed, attempt + 1]).generate_state(1, np.uint64)[0] >> np.uint64(1))
+            keys.add(key)
+            run = self._em(self._em_start(params, data, bounds), data, bounds, rng, screen)
+            run.update(seed=seed, rng=rng, ll_after_screen=float(run["monitor"][-1]))
+            runs.append(run)
+        order = sorted(range(len(runs)), key=lambda i: -runs[i]["ll_after_screen"])
+        # without screening (screen = max_iter) every restart has run to the end: all compete
+        keep = order if screen >= self.max_iter else order[:max(1, min(self.n_keep, len(runs)))]
+        for i in keep:  # only the best n_keep go on
+            runs[i] = self._em(runs[i], data, bounds, runs[i]["rng"], self.max_iter)
+        best = max(keep, key=lambda i: (runs[i]["monitor"][-1], -i))
+        record = []
+        for i, run in enumerate(runs):
+            record.append({"seed": run["seed"], "ll_after_screen": run["ll_after_screen"],
+                           "ll_final": float(run["monitor"][-1]) if i in keep else None,
+                           "n_iter": len(run["monitor"]) - 1, "converged": bool(run["converged"]),
+                           "kept": i == best})
+        out = runs[best]
+        out.pop("rng")
+        self.moves_ = []
+        if self.moves:
+            out = self._refine(out, data, bounds, np.random.default_rng(out["seed"] + 1), self.moves_)
+        out.pop("stats")
+        out["restarts"] = record
+        return out
+
+    def _given_params(self, X):
+        """The current parameters in data units, checked against the new data (``fit(init="given")``)."""
+        if not self._fitted:
+            raise ModelError("fit(init='given') needs parameters: build the model with "
+                             "ParallelHMM.from_params(...) or load/fit it first")
+        if X.shape[1] != self._n_features:
+            raise ModelError(f"fit(init='given'): the data has {X.shape[1]} columns, the given model "
+                             f"{self._n_features}")
+        p = {"selfloop": self.selfloop_.copy(), "entry": self.branch_entry_.copy()}
+        if self.emission == "gaussian":
+            p.update(means=self.means_.copy(), covars=self.covars_.copy())
+        else:
+            p["B"] = [b.copy() for b in self.emissionprob_]
+            if self.n_symbols is None:  # keep the given alphabets
+                self.n_symbols = [b.shape[1] for b in p["B"]]
+        return p
+
+    def _fit_given(self, given, data, bounds):
+        """One EM run from given parameters (data units → this fit's standardised coordinates)."""
+        params = {"selfloop": given["selfloop"], "entry": given["entry"]}
+        if self.emission == "gaussian":
+            m, s = self.feature_mean_, self.feature_scale_
+            params["mu"] = (given["means"] - m) / s
+            params["cov"] = given["covars"] / s[None, :, None] / s[None, None, :]
+        else:
+            if [b.shape[1] for b in given["B"]] != list(self._V):
+                raise ModelError(f"fit(init='given'): the given tables have {[b.shape[1] for b in given['B']]} "
+                                 f"symbols per stream, the data needs {list(self._V)}")
+            params["B"] = given["B"]
+        rng = _as_rng(self.random_state)
+        run = self._em(self._em_start(params, data, bounds), data, bounds, rng, self.max_iter)
+        run.pop("stats")
+        self.moves_ = []
+        run["restarts"] = [{"seed": None, "ll_after_screen": float(run["monitor"][-1]),
+                            "ll_final": float(run["monitor"][-1]), "n_iter": len(run["monitor"]) - 1,
+                            "converged": bool(run["converged"]), "kept": True}]
+        return run
 
     # ---- per-fit data preparation --------------------------------------------------------
     def _setup_emission_data(self, X):
@@ -729,7 +940,11 @@ class ParallelHMM:
         (Gaussian: a coarse trajectory; categorical: per-stream symbol histograms of the chunk);
         k-means (``scipy.cluster.vq.kmeans2``, k-means++, best of 10 by SSE) groups them into M branches; each chunk is
         cut uniformly into N pieces assigned to the branch's states in order. Self-loops start at
-        1 − N/L (dwell ≈ L/N frames per state); π at the share of chunks per branch.
+        max(1 − N/L, 0.2) (dwell ≈ L/N frames per state); π at the share of chunks per branch.
+        The floor: a self-loop of exactly 0 is a fixed point of EM (its expected stay count stays 0)
+        and makes every branch last exactly N frames, so that only sequence lengths that are sums of
+        multiples of N are possible. With L = N (drawn for N = 4 in about one restart in four) this
+        made Γ_gp's 606- and 1906-frame label streams impossible: the smoke-mode crash of issue 8.
         """
         M, N, K = self.n_branches, self.n_states, self.n_total
         length = int(round(N * rng.uniform(1.0, 2.0)))
@@ -761,18 +976,192 @@ class ParallelHMM:
         state_of_frame = np.repeat(state_of_piece.ravel(), np.diff(pieces, axis=1).ravel())
         R = np.zeros((X.shape[0], K))
         R[np.arange(X.shape[0]), state_of_frame] = 1.0
-        selfloop = np.full(K, max(0.0, 1.0 - N / length))
+        selfloop = np.full(K, max(_MIN_INIT_STAY, 1.0 - N / length))
         counts = np.bincount(lab, minlength=M).astype(float)
         entry = counts / counts.sum()
         params = {"selfloop": selfloop, "entry": entry}
         params.update(self._m_step_emission(R, data, shrink=True))
         return params
 
+    # ---- moves after convergence (issue 9: a stronger start where it pays) -----------------
+    def _viterbi_segments(self, params, data, bounds):
+        """Viterbi segments ``(start, stop, branch)`` (global frame indices) and the state path."""
+        self._set_params(params)
+        src, dst = self.topology.edges
+        log_a, log_start, log_end = self._log_edges(params["selfloop"], params["entry"])
+        segs, paths = [], []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            lb = self._log_b_rows(data, a, b)
+            path = self._backend.viterbi(lb, src, dst, log_a, log_start, log_end)[1]
+            paths.append(path)
+            segs.append([(s + a, e + a, m) for s, e, m in self.path_segments(path)])
+        return segs, np.concatenate(paths)
+
+    def _params_from_segments(self, segs, data, n_frames):
+        """Initial parameters from a hard segmentation: each segment cut uniformly into N pieces
+        assigned to its branch's states in order (as :meth:`_init_params` does with chunks)."""
+        M, N, K = self.n_branches, self.n_states, self.n_total
+        state = np.empty(n_frames, dtype=np.int64)
+        pieces = np.zeros(K)
+        counts = np.zeros(M)
+        for seq in segs:
+            for s, e, m in seq:
+                cut = np.linspace(s, e, N + 1).round().astype(np.int64)
+                for n in range(N):
+                    state[cut[n]:cut[n + 1]] = m * N + n
+                    pieces[m * N + n] += cut[n + 1] > cut[n]
+                counts[m] += 1
+        R = np.zeros((n_frames, K))
+        R[np.arange(n_frames), state] = 1.0
+        occ = R.sum(0)
+        selfloop = np.clip(1.0 - pieces / np.maximum(occ, 1.0), _MIN_INIT_STAY, 0.98)
+        entry = (counts + 1e-3) / (counts + 1e-3).sum()
+        params = {"selfloop": selfloop, "entry": entry}
+        params.update(self._m_step_emission(R, data, shrink=True))
+        return params
+
+    def _shift_move(self, segs, path, direction):
+        """Move every branch boundary by one state: ``+1`` gives each segment's last-state frames to
+        the next segment, ``-1`` each segment's first-state frames to the previous one (a model that
+        put a pose shared by all branches at their ends instead of their starts, or vice versa)."""
+        N = self.n_states
+        out = []
+        for seq in segs:
+            seq = [list(x) for x in seq]
+            for i in range(len(seq) - 1):
+                a, b = seq[i], seq[i + 1]
+                if direction > 0:
+                    cut = b[0]
+                    while cut - 1 > a[0] and path[cut - 1] % N == N - 1:
+                        cut -= 1
+                else:
+                    cut = a[1]
+                    while cut + 1 < b[1] and path[cut] % N == 0:
+                        cut += 1
+                a[1] = b[0] = cut
+            out.append([tuple(x) for x in seq])
+        return out
+
+    def _merge_split_move(self, segs, data, i, j, k, rng):
+        """Merge branch j into branch i and split branch k in two (k and j) by 2-means on its
+        segments' summaries (Ueda et al. 2000's split-and-merge, at the level of segments)."""
+        flat = [(s, e, m) for seq in segs for (s, e, m) in seq]
+        mine = [c for c, (s, e, m) in enumerate(flat) if m == k]
+        if len(mine) < 2:
+            return None
+        N = self.n_states
+        pieces = np.array([np.linspace(flat[c][0], flat[c][1], N + 1).round() for c in mine], dtype=np.int64)
+        pieces = np.maximum.accumulate(pieces, axis=1)
+        ok = (np.diff(pieces, axis=1) > 0).all(1)
+        if ok.sum() < 2:
+            return None
+        summ = np.zeros((len(mine), 1))
+        summ_ok = self._chunk_summaries_any(data, pieces[ok])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            _, lab = kmeans2(summ_ok, 2, minit="++", seed=rng)
+        side = np.zeros(len(mine), dtype=np.int64)
+        side[ok] = lab
+        new_of = {c: (j if side[q] else k) for q, c in enumerate(mine)}
+        out, c = [], 0
+        for seq in segs:
+            row = []
+            for s, e, m in seq:
+                row.append((s, e, new_of.get(c, i if m == j else m)))
+                c += 1
+            out.append(row)
+        if not any(m == j for seq in out for _, _, m in seq):
+            return None
+        del summ
+        return out
+
+    def _segment_summaries(self, segs, data, m):
+        """N-piece summaries of branch m's segments (those of at least N frames)."""
+        N = self.n_states
+        rows = [np.linspace(s, e, N + 1).round().astype(np.int64)
+                for seq in segs for s, e, b in seq if b == m and e - s >= N]
+        return None if len(rows) < 3 else self._chunk_summaries_any(data, np.array(rows))
+
+    def _split_gain(self, segs, data, m, rng):
+        """Fraction of branch m's segment-summary scatter that 2-means removes (0 if too few)."""
+        summ = self._segment_summaries(segs, data, m)
+        if summ is None:
+            return 0.0
+        sse1 = ((summ - summ.mean(0)) ** 2).sum()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cent, lab = kmeans2(summ, 2, minit="++", seed=rng)
+        sse2 = ((summ - cent[lab]) ** 2).sum()
+        return float((sse1 - sse2) / sse1) if sse1 > 0 else 0.0
+
+    def _chunk_summaries_any(self, data, pieces):
+        """:meth:`_chunk_summaries` for pieces that need not tile the data."""
+        N = pieces.shape[1] - 1
+        if self.emission == "gaussian":
+            Xs = data["Xs"]
+            return np.stack([np.concatenate([Xs[p[n]:p[n + 1]].mean(0) for n in range(N)]) for p in pieces])
+        return np.stack([np.concatenate([oh[p[0]:p[N]].mean(0) for oh in data["onehot"]]) for p in pieces])
+
+    def _move_candidates(self, params, gamma, segs, path, data, bounds, rng):
+        """Candidate restarts from the converged model's segmentation, most promising first."""
+        cands = []
+        if "shift" in self.moves:
+            cands += [("shift+1", self._shift_move(segs, path, +1)), ("shift-1", self._shift_move(segs, path, -1))]
+        if "merge_split" in self.moves and self.n_branches >= 3:
+            M, N = self.n_branches, self.n_states
+            # Ueda's merge criterion: the overlap of the two branches' posterior occupancies
+            # (normalised), from the converged model's last E-step
+            G = gamma.reshape(len(gamma), M, N).sum(2)
+            J = G.T @ G
+            d = np.sqrt(np.maximum(np.diag(J), 1e-300))
+            J = J / d[:, None] / d[None, :]
+            pairs = sorted(((-J[a, b], a, b) for a in range(M) for b in range(a + 1, M)))
+            # split criterion: the branch whose segments fall most clearly into two groups (the SSE
+            # that 2-means on its segments' N-piece summaries removes): a branch that holds two patterns
+            splits = sorted(range(M), key=lambda m: -self._split_gain(segs, data, m, rng))[:2]
+            tried = 0
+            for kk in splits:
+                for _, a, b in pairs:
+                    if kk in (a, b) or tried >= self.n_moves:
+                        continue
+                    new = self._merge_split_move(segs, data, a, b, int(kk), rng)
+                    if new is not None:
+                        cands.append((f"merge{a}{b}-split{kk}", new))
+                        tried += 1
+        return cands
+
+    def _refine(self, run, data, bounds, rng, log):
+        """Greedy moves after convergence: each candidate runs ``n_screen`` EM iterations; one that
+        then beats the current model continues to the end and replaces it if its final
+        log-likelihood is higher. Rounds repeat until no candidate wins (at most 3)."""
+        n_frames = int(bounds[-1])
+        for _ in range(_MOVE_ROUNDS):
+            current = run["monitor"][-1]
+            segs, path = self._viterbi_segments(run["params"], data, bounds)
+            won = False
+            gamma = run["stats"]["gamma"]
+            for name, new in self._move_candidates(run["params"], gamma, segs, path, data, bounds, rng):
+                cand = self._em_start(self._params_from_segments(new, data, n_frames), data, bounds)
+                cand = self._em(cand, data, bounds, rng, 8 if self.n_screen >= self.max_iter else max(1, self.n_screen))
+                entry = {"move": name, "ll_after_screen": float(cand["monitor"][-1]), "ll_final": None}
+                if cand["monitor"][-1] > current:
+                    cand = self._em(cand, data, bounds, rng, self.max_iter)
+                    entry["ll_final"] = float(cand["monitor"][-1])
+                log.append(entry)
+                entry["n_iter"] = len(cand["monitor"]) - 1
+                if cand["monitor"][-1] > current + self.tol * n_frames:
+                    run, won = cand, True
+                    entry["accepted"] = True
+                    break
+            if not won:
+                break
+        return run
+
     # ---- EM ------------------------------------------------------------------------------------
     def _e_step(self, params, data, bounds):
         self._set_params(params)
         src, dst = self.topology.edges
-        log_a, log_start, log_end = self.topology.log_edge_probs(params["selfloop"], params["entry"])
+        log_a, log_start, log_end = self._log_edges(params["selfloop"], params["entry"])
         log_b = self._log_b(data["X"], data=data)
         T, K = log_b.shape
         gamma = np.empty((T, K))
@@ -784,9 +1173,15 @@ class ParallelHMM:
         if self.backend == "numba":
             # γ straight into its rows of the (T, K) array; log_b, dead after the forward pass,
             # is the scratch space (no further (T, K) allocation)
-            fw = lambda ab: self._backend.forward_pass(
-                log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end,
-                out=gamma[ab[0]:ab[1]], work=log_b[ab[0]:ab[1]])
+            def fw(ab):
+                try:
+                    return self._backend.forward_pass(
+                        log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end,
+                        out=gamma[ab[0]:ab[1]], work=log_b[ab[0]:ab[1]])
+                except ScratchOverwritten:  # rare: the log-space fallback needs this sequence's log_b again
+                    fresh = self._log_b_rows(data, ab[0], ab[1])
+                    return self._backend.forward_pass(fresh, src, dst, log_a, log_start, log_end,
+                                                      out=gamma[ab[0]:ab[1]])
             with _blas_one_thread():
                 results = self._forward_then_backward(fw, spans, self._threads(), data)
         else:
@@ -815,7 +1210,7 @@ class ParallelHMM:
         leave = np.zeros(K)
         leave[~topo.is_last] = xi[topo.advance_slice]
         R = xi[topo.reentry_slice].reshape(M, M)
-        leave[topo.last_states] = R.sum(1) + stats["end"][topo.last_states]
+        leave[topo.last_states] = R.sum(1) + (stats["end"][topo.last_states] if self.end == "final" else 0.0)
         den = stay + leave
         selfloop = np.where(den > 0, stay / np.where(den > 0, den, 1.0), params["selfloop"])
         entry_counts = stats["start"][topo.first_states] + R.sum(0)
@@ -1069,9 +1464,11 @@ class ParallelHMM:
             "n_branches": self.n_branches, "n_states": self.n_states, "emission": self.emission,
             "covariance": self.covariance, "n_symbols": self.n_symbols, "stream_weights": self.stream_weights,
             "n_init": self.n_init, "max_iter": self.max_iter, "n_screen": self.n_screen, "n_jobs": self.n_jobs,
+            "n_keep": self.n_keep, "moves": list(self.moves), "n_moves": self.n_moves,
             "tol": self.tol, "covar_floor": self.covar_floor,
             "pseudocount": self.pseudocount, "backend": self.backend,
             "random_state": self.random_state if isinstance(self.random_state, (int, type(None))) else None,
+            "end": self.end,
         }
 
     def save(self, path) -> None:
@@ -1090,6 +1487,7 @@ class ParallelHMM:
             "class": "ParallelHMM", "version": FORMAT_VERSION, "hyper_parameters": self._hyper(),
             "n_features": int(self._n_features), "converged": bool(self.converged_),
             "reinit_iterations": [int(i) for i in self.reinit_iterations_],
+            "restarts": getattr(self, "restarts_", []),
             "shapes": {k: list(v.shape) for k, v in arrays.items()},
         }
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -1108,11 +1506,14 @@ class ParallelHMM:
             meta = json.loads(jpath.read_text())
         except json.JSONDecodeError as exc:
             raise ModelError(f"{jpath} is not valid JSON: {exc}") from exc
-        if meta.get("class") != "ParallelHMM" or meta.get("version") != FORMAT_VERSION:
+        if meta.get("class") != "ParallelHMM" or meta.get("version") not in _LOADABLE_VERSIONS:
             raise ModelError(f"{jpath} holds {meta.get('class')!r} version {meta.get('version')!r}, "
-                             f"expected 'ParallelHMM' version {FORMAT_VERSION}")
+                             f"expected 'ParallelHMM' version {' or '.join(map(str, _LOADABLE_VERSIONS))}")
         try:
-            model = cls(**meta["hyper_parameters"])
+            hyper = dict(meta["hyper_parameters"])
+            if meta["version"] == 1:
+                hyper.setdefault("end", "final")  # version 1 knew only the final-state end
+            model = cls(**hyper)
         except (TypeError, KeyError) as exc:
             raise ModelError(f"{jpath}: bad hyper_parameters ({exc})") from exc
         with np.load(npath, allow_pickle=False) as z:
@@ -1147,5 +1548,6 @@ class ParallelHMM:
         model.converged_ = bool(meta.get("converged", False))
         model.n_iter_ = len(model.monitor_) - 1
         model.reinit_iterations_ = list(meta.get("reinit_iterations", []))
+        model.restarts_ = list(meta.get("restarts", []))
         model._fitted = True
         return model
