@@ -112,10 +112,15 @@ def _rot(axis: str, deg: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def _ellipsoid(center, radii, res=(48, 36), rot=None, colour=_SKIN):
+#: scale of every part's mesh resolution (see :func:`build_head` for the measured trade-off)
+_RES_SCALE = 0.75
+
+
+def _ellipsoid(center, radii, res=(48, 36), rot=None, colour=_SKIN, direction=(0.0, 0.0, 1.0)):
     import pyvista as pv
 
-    s = pv.Sphere(radius=1.0, theta_resolution=res[0], phi_resolution=res[1])
+    res = (max(12, int(round(res[0] * _RES_SCALE))), max(8, int(round(res[1] * _RES_SCALE))))
+    s = pv.Sphere(radius=1.0, theta_resolution=res[0], phi_resolution=res[1], direction=direction)
     pts = np.asarray(s.points) * np.asarray(radii)
     if rot is not None:
         pts = pts @ np.asarray(rot).T
@@ -273,6 +278,12 @@ def _cull_hidden(name: str, mesh):
 def build_head(seed: int = 0) -> HeadModel:
     """Build the head mesh (deterministic for a given texture ``seed``; cached).
 
+    Mesh resolution (choice, measured on the shared 2-core box, Mesa llvmpipe, one render
+    thread): the per-frame cost is dominated by vertex work, so the parts' resolutions are
+    scaled by 0.75 (``_RES_SCALE``): 64k → 36k triangles, 160×120 frames 14.6 → 11.7 ms CPU,
+    640×480 32 → 27 ms CPU, while the face keeps ~280 good corners (Shi–Tomasi, 320×240) for
+    optical flow against 141 for the same head untextured.
+
     Returns
     -------
     HeadModel
@@ -298,7 +309,8 @@ def build_head(seed: int = 0) -> HeadModel:
         pieces.append(mesh)
     head = pieces[0].merge(pieces[1:])
     body = [
-        _ellipsoid((0.0, -0.075, -0.018), (0.050, 0.110, 0.048), res=(64, 48)),
+        _ellipsoid((0.0, -0.075, -0.018), (0.050, 0.110, 0.048), res=(64, 48),
+                   direction=(0.0, 1.0, 0.0)),  # poles hidden in the head and the shoulders
         _ellipsoid((0.0, -0.195, -0.030), (0.200, 0.072, 0.110), res=(72, 48), colour=_SHIRT),
     ]
     for b in body:
