@@ -139,9 +139,12 @@ def main(argv=None) -> int:
     table = ["| what | frames | fps (wall) | fps (CPU) | note |", "|---|---|---|---|---|"]
     for what, nn, fw, fc, note in rows:
         table.append(f"| {what} | {nn} | {fw:.1f} | {'' if np.isnan(fc) else f'{fc:.1f}'} | {note} |")
-    ok = rows[0][2] >= TARGET_FPS
-    verdict = (f"\nTarget ≥ {TARGET_FPS:.0f} fps rendering at 640×480 (front, wall clock): "
-               f"{'met' if ok else 'not met'} ({rows[0][2]:.1f} fps).\n")
+    ok, ok_cpu = rows[0][2] >= TARGET_FPS, rows[0][3] >= TARGET_FPS
+    verdict = (f"\nTarget ≥ {TARGET_FPS:.0f} fps rendering at 640×480 (front): wall clock "
+               f"{'met' if ok else 'not met'} ({rows[0][2]:.1f} fps at load {load:.1f}); CPU time "
+               f"{'met' if ok_cpu else 'not met'} ({rows[0][3]:.1f} frames per CPU-second, all "
+               "threads together; on an otherwise idle machine the wall-clock rate should be at "
+               "this, since llvmpipe spreads a frame over both cores).\n")
     section = "## Render\n\n" + head + "\n" + "\n".join(table) + "\n" + verdict
     print(section)
     if args.write_readme and not args.smoke:
