@@ -102,7 +102,7 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(SEED)
-    size = (160, 120) if args.smoke else (640, 480)
+    size = (160, 120) if args.smoke else (640, 480)  # --smoke: the verdict is about 160×120
     n = 10 if args.smoke else int(round(args.seconds * 30))
     repeats = 1 if args.smoke else args.repeats
     angles = motion(n, rng)
@@ -144,7 +144,8 @@ def main(argv=None) -> int:
                f"{'met' if ok else 'not met'} ({rows[0][2]:.1f} fps at load {load:.1f}); CPU time "
                f"{'met' if ok_cpu else 'not met'} ({rows[0][3]:.1f} frames per CPU-second, all "
                "threads together; on an otherwise idle machine the wall-clock rate should be at "
-               "this, since llvmpipe spreads a frame over both cores).\n")
+               "least this, since a frame is CPU work that llvmpipe spreads over both cores — "
+               "inferred, not measured: the box was never idle).\n")
     section = "## Render\n\n" + head + "\n" + "\n".join(table) + "\n" + verdict
     print(section)
     if args.write_readme and not args.smoke:
