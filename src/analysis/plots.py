@@ -551,6 +551,7 @@ def tracking_diagnostics(track, fps: float = 30.0) -> Figure:
     ax2.plot(t, track.reprojection_error, color=_colour(3), lw=1)
     ax2.set_ylabel("reprojection\nRMS (px)")
     ax2.set_xlabel("time (s)")
+    return fig
 
 
 # ------------------------------------------------------------------------- A-B test (notebook 06)
