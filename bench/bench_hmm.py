@@ -168,7 +168,7 @@ def run_parallel(problem: Problem, backend: str, max_iter: int):
     return time.perf_counter() - start, list(model.monitor_)
 
 
-def run_recovery(n_seeds: int, lengths, held_out: int):
+def run_recovery(n_seeds: int, lengths, held_out: int, names=None):
     """Default ``ParallelHMM`` fits on the planted generators of ``tests/planted_hmm.py`` (issue 9).
 
     Per generator and seed: the truth ``gen(seed)``, its sampled training and held-out sequences,
@@ -181,37 +181,40 @@ def run_recovery(n_seeds: int, lengths, held_out: int):
 
     rows = []
     for name, gen in GENERATORS.items():
+        if names and name not in names:
+            continue
         for seed in range(n_seeds):
             truth = gen(seed)
             X, S, Xt, St = draw(truth, seed, lengths, held_out)
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             model = ParallelHMM(truth.n_branches, truth.n_states, random_state=seed).fit(X)
-            sec = time.perf_counter() - start
-            row = {"generator": name, "seed": seed, "fit_s": sec, "ll_true": truth.score(X),
+            sec, cpu = time.perf_counter() - start, time.process_time() - cpu
+            row = {"generator": name, "seed": seed, "fit_s": sec, "cpu_s": cpu, "ll_true": truth.score(X),
                    "ll_fit": model.monitor_[-1], "restarts": [r["ll_final"] for r in model.restarts_],
                    "moves": sum(bool(m.get("accepted")) for m in model.moves_), "n_moves": len(model.moves_),
                    "train": agreement(model, X, S), "held_out": agreement(model, Xt, St)}
             rows.append(row)
-            print(f"  {name} seed {seed}: {sec:.1f} s, LL {row['ll_fit']:.0f} (true {row['ll_true']:.0f}), "
+            print(f"  {name} seed {seed}: {sec:.1f} s (CPU {cpu:.1f} s), LL {row['ll_fit']:.0f} (true {row['ll_true']:.0f}), "
                   f"agreement {row['train']:.3f} / {row['held_out']:.3f}, moves {row['moves']}/{row['n_moves']}",
                   flush=True)
     return rows
 
 
-def recovery_section(rows, argv, lengths, held_out) -> str:
-    lines = ["| generator | seed | fit (s) | restarts' final LL | moves accepted / tried | LL fit (true) | "
-             "agreement train | held-out |", "|---|---|---|---|---|---|---|---|"]
+def recovery_section(rows, argv, lengths, held_out, heading="HMM recovery") -> str:
+    lines = ["| generator | seed | fit wall (s) | fit CPU (s) | restarts' final LL | moves accepted / tried | LL fit (true) | "
+             "agreement train | held-out |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lls = ", ".join(f"{v:.0f}" for v in r["restarts"])
-        lines.append(f"| {r['generator']} | {r['seed']} | {r['fit_s']:.1f} | {lls} | {r['moves']} / {r['n_moves']} | "
+        lines.append(f"| {r['generator']} | {r['seed']} | {r['fit_s']:.1f} | {r['cpu_s']:.1f} | {lls} | {r['moves']} / {r['n_moves']} | "
                      f"{r['ll_fit']:.0f} ({r['ll_true']:.0f}) | {r['train']:.3f} | {r['held_out']:.3f} |")
     summary = []
     for name in dict.fromkeys(r["generator"] for r in rows):
         mine = [r for r in rows if r["generator"] == name]
         ok = sum(r["train"] >= 0.95 and r["held_out"] >= 0.95 for r in mine)
         summary.append(f"- {name}: {ok} of {len(mine)} seeds ≥ 0.95 (train and held-out); median fit "
-                       f"{statistics.median(r['fit_s'] for r in mine):.1f} s")
-    return ("## HMM recovery\n\n"
+                       f"{statistics.median(r['fit_s'] for r in mine):.1f} s wall, "
+                       f"{statistics.median(r['cpu_s'] for r in mine):.1f} s CPU")
+    return (f"## {heading}\n\n"
             "`bench/bench_hmm.py --recovery` (issue 9, targets): default `ParallelHMM(M, N, random_state=seed)` "
             "fits on the planted generators of `tests/planted_hmm.py` (training "
             f"{' + '.join(map(str, lengths))} frames, {held_out} held out), matched branch agreement "
@@ -281,15 +284,18 @@ def main(argv=None) -> int:
     parser.add_argument("--recovery", type=int, default=0, metavar="SEEDS",
                         help="also run the planted-recovery targets for this many seeds per generator")
     parser.add_argument("--recovery-only", action="store_true", help="only the recovery targets")
+    parser.add_argument("--recovery-generators", default="", help="comma-separated generator names (default all)")
     args = parser.parse_args(argv)
 
     if args.recovery or args.recovery_only:
         lengths, held = ((2000, 2000), 2000) if args.smoke else ((7000, 7000, 7000), 7000)
-        rec = run_recovery(args.recovery or 1, lengths, held)
-        section = recovery_section(rec, argv, lengths, held)
+        names = [n for n in args.recovery_generators.split(",") if n]
+        heading = "HMM recovery" + (f" ({', '.join(names)})" if names else "")
+        rec = run_recovery(args.recovery or 1, lengths, held, names)
+        section = recovery_section(rec, argv, lengths, held, heading)
         print("\n" + section)
         if args.write_readme:
-            write_readme_section("HMM recovery", section)
+            write_readme_section(heading, section)
         if args.recovery_only:
             return 0
 
