@@ -5,6 +5,7 @@ Public names (imported lazily so that each submodule stays independent):
 - :func:`load_manifest`, :class:`Corpus`, :class:`Recording` — :mod:`analysis.corpus.manifest`
 - :func:`read_wav`, :func:`read_pose_csv`, :func:`write_pose_csv` — :mod:`analysis.corpus.io`
 - :func:`build_demo_corpus`, :func:`resolve_manifest` — :mod:`analysis.corpus.demo`
+- :func:`first_minutes` (the ``train_minutes`` parameter) — :mod:`analysis.corpus.excerpt`
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ _EXPORTS = {
     "load_manifest": "manifest", "Corpus": "manifest", "Recording": "manifest",
     "read_wav": "io", "read_pose_csv": "io", "write_pose_csv": "io",
     "build_demo_corpus": "demo", "resolve_manifest": "demo",
+    "first_minutes": "excerpt",
 }
 
 __all__ = sorted(_EXPORTS)
