@@ -6,6 +6,11 @@ Run the whole analysis on the demo speaker (smoke size) into runs/try1::
 
     python -m analysis run --manifest demo --out runs/try1 --smoke
 
+Sweep a grid of parameters × seeds on Dask, one ordinary run per cell (see :mod:`analysis.sweep`)::
+
+    python -m analysis sweep --manifest demo --out runs/lc --grid train_minutes=0.5,1,2 \\
+        --seeds 0-4 --smoke
+
 Animate new speech with the models of that run::
 
     python -m analysis synthesize --models runs/try1/models --audio new.wav --out motion.csv \\
@@ -46,7 +51,55 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--method", choices=("sample", "mlpg"), default="sample")
     s.add_argument("--system", choices=("joint_hmm", "iohmm", "random_labels"), default="joint_hmm")
     s.add_argument("--force", action="store_true", help="overwrite existing output files")
+    _sweep_parser(sub)
     return p
+
+
+def _sweep_parser(sub) -> None:
+    w = sub.add_parser("sweep", help="a grid of parameters × seeds on Dask, one run per cell",
+                       description="Every cell of the grid × seeds is one `run` into "
+                                   "<out>/<cell-id>/; rerunning retries only failed or missing cells.")
+    w.add_argument("--manifest", required=True, help="corpus manifest (.yaml) or 'demo'")
+    w.add_argument("--out", required=True, help="sweep directory (a bare name goes under runs/)")
+    w.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="a swept notebook parameter and its values (repeatable)")
+    w.add_argument("--seeds", default="0", help="seeds, e.g. 0-9 or 0,3,7 (default 0)")
+    w.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="a parameter fixed for every cell (repeatable)")
+    w.add_argument("--smoke", action="store_true", help="small sizes for a quick check")
+    g = w.add_mutually_exclusive_group()
+    g.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:8786)")
+    g.add_argument("--workers", type=int, help="LocalCluster workers (default: one per core)")
+    w.add_argument("--threads-per-cell", type=int, default=1,
+                   help="threads each cell's HMMs may use (default 1)")
+    w.add_argument("--skip", action="append", default=[], metavar="NOTEBOOK",
+                   help="leave a notebook out of each cell (only 00_corpus or 04_synthesis)")
+    w.add_argument("--no-progress", action="store_true")
+    w.set_defaults(handler=_sweep)
+
+
+def _sweep(args) -> int:
+    from .pipeline import NOTEBOOKS, parse_overrides
+    from .sweep import run_sweep
+
+    bad = sorted(set(args.skip) - {"00_corpus", "04_synthesis"})
+    if bad:
+        raise ParameterError(f"--skip {bad[0]}: only 00_corpus and 04_synthesis can be left out "
+                             "(the others make what metrics.json needs)")
+    if args.threads_per_cell < 1:
+        raise ParameterError(f"--threads-per-cell {args.threads_per_cell}: give at least 1")
+    if args.workers is not None and args.workers < 1:
+        raise ParameterError(f"--workers {args.workers}: give at least 1")
+    cells = run_sweep(args.manifest, args.out, args.grid, args.seeds, smoke=args.smoke,
+                      overrides=parse_overrides(args.overrides), scheduler=args.scheduler,
+                      workers=args.workers, threads_per_cell=args.threads_per_cell,
+                      notebooks=tuple(nb for nb in NOTEBOOKS if nb not in args.skip),
+                      progress_bar=not args.no_progress)
+    root = cells[0].path.parent
+    counts = {s: sum(c.status == s for c in cells) for s in ("done", "skipped", "failed")}
+    print(f"sweep {root}: {len(cells)} cells, {counts['done']} run, {counts['skipped']} already "
+          f"done, {counts['failed']} failed (table: {root / 'sweep.md'}, rows: {root / 'sweep.csv'})")
+    return 1 if counts["failed"] else 0
 
 
 def _run(args) -> int:
@@ -82,6 +135,8 @@ def _synthesize(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
+        if hasattr(args, "handler"):
+            return args.handler(args)
         return _run(args) if args.command == "run" else _synthesize(args)
     except AnalysisError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -67,7 +67,9 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
                             kernel_name=ensure_kernel(), progress_bar=progress_bar,
                             cwd=str(config.project_root()), execution_timeout=timeout)
     except pm.PapermillExecutionError as exc:
-        raise RunError(
+        err = RunError(
             f"notebook {src.name} failed in cell {exc.exec_count}: {exc.ename}: {exc.evalue} "
-            f"(the partially executed notebook is kept at {out})") from None
+            f"(the partially executed notebook is kept at {out})")
+        err.notebook = src.stem  # read by analysis.sweep to record which notebook failed
+        raise err from None
     return out

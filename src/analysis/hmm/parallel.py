@@ -199,7 +199,8 @@ class ParallelHMM:
         kernels that release the GIL; a sequence's backward pass, with its share of the Gaussian
         M-step product, is queued as soon as its forward pass ends). Results are identical for every
         ``n_jobs`` (per-sequence statistics are summed in sequence order). Choice: ``None`` =
-        ``os.cpu_count()``; other backends always use 1. BLAS is held to one thread during the
+        ``$ANALYSIS_HMM_THREADS`` when set (parameter sweeps run one cell per core with it set to
+        1), else ``os.cpu_count()``; other backends always use 1. BLAS is held to one thread during the
         passes and the M-step product (threadpoolctl, when installed).
     n_screen : int
         EM iterations every restart gets before the best is chosen (ignored when ``n_init == 1``).
@@ -577,7 +578,10 @@ class ParallelHMM:
     def _threads(self) -> int:
         if self.backend != "numba":
             return 1
-        return self.n_jobs if self.n_jobs is not None else max(1, os.cpu_count() or 1)
+        if self.n_jobs is not None:
+            return self.n_jobs
+        cap = os.environ.get("ANALYSIS_HMM_THREADS", "").strip()  # set by analysis.sweep's workers
+        return int(cap) if cap.isdigit() and int(cap) > 0 else max(1, os.cpu_count() or 1)
 
     # ================================================================== fitting
     def fit(self, sequences) -> "ParallelHMM":

@@ -1,0 +1,543 @@
+"""Parameter sweeps on Dask: every cell of a grid × seeds is one ordinary run.
+
+::
+
+    python -m analysis sweep --manifest demo --out runs/lc --grid train_minutes=0.5,1,2,3 \\
+        --grid gesture_states=6,10 --seeds 0-4 [--workers 2 | --scheduler tcp://host:8786] [--smoke]
+
+Each cell runs :func:`analysis.pipeline.run_pipeline` — the same notebooks through papermill, the
+same parameter validation — into ``runs/<sweep>/<cell-id>/`` with its ``params.yaml``. The sweep
+sits above the pipeline: it schedules runs and reads their ``metrics.json``, it does not know
+what is inside them.
+
+Scheduling (no home-made pool)
+    By default a :class:`distributed.LocalCluster` with ``n_workers`` = the cores
+    (``os.cpu_count()``), one thread per worker, worker processes (a notebook kernel is a process
+    anyway). Each cell caps the threads of everything below it to one: ``ANALYSIS_HMM_THREADS=1``
+    (the numba E-step's threads, :class:`analysis.hmm.parallel.ParallelHMM` ``n_jobs``),
+    ``NUMBA_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` = 1,
+    set in the worker before its kernels start (they inherit the environment), so ``n`` workers use
+    ``n`` cores. ``threads_per_cell`` changes the cap (e.g. 4 workers × 4 threads on a 16-core node).
+
+    ``--scheduler tcp://host:8786`` (``scheduler=``) sends the cells to an existing Dask cluster
+    instead. Its workers must import this package and see the same files: the same checkout
+    (``ANALYSIS_ROOT``), corpus and ``runs/`` on a shared file system. On Slurm/PBS/SGE
+    (dask-jobqueue)::
+
+        from dask_jobqueue import SLURMCluster
+        cluster = SLURMCluster(cores=1, processes=1, memory="4GB", walltime="02:00:00",
+                               job_script_prologue=["source /path/to/checkout/.venv/bin/activate"])
+        cluster.scale(jobs=20)
+        print(cluster.scheduler_address)   # pass it as --scheduler
+
+    On Kubernetes (dask-kubernetes): ``KubeCluster(name="sweep", image=<an image with the
+    package>, n_workers=20)`` with the checkout and ``runs/`` on a shared volume; pass its
+    ``scheduler_address``. Use one thread per worker (``--nthreads 1``) as locally. Or in Python:
+    ``run_sweep(..., scheduler=cluster.scheduler_address)``; a ``distributed.Client`` is accepted too.
+
+Resuming
+    A cell whose ``metrics.json`` exists and whose ``params.yaml`` matches the cell's parameters is
+    skipped. A cell directory without ``metrics.json`` (a failed or interrupted attempt) is run
+    again; the old attempt is first renamed to ``<cell-id>.<UTC timestamp>`` (nothing written is
+    lost; those folders are not cells of the sweep). A cell whose ``metrics.json`` was made with
+    *other* parameters (another manifest, ``--smoke``, ``--set``) stops the sweep before anything
+    runs: choose another ``--out``. A failed cell is recorded — its error and the notebook that
+    failed — in ``<cell>/sweep_cell.json`` and ``sweep.json``; the other cells go on. Rerunning the
+    same command retries only failed or missing cells.
+
+Outputs in ``runs/<sweep>/``
+    ``sweep.json`` (the plan and every cell's status), ``sweep.csv`` (one row per cell: id, status,
+    seed, each swept parameter, every metric of every system as ``<system>.<metric>`` (mean over
+    synthesis draws) and ``<system>.<metric>.std``, Stage-I/II recovery of planted labels where
+    the corpus has them, and every number under ``metrics.json["coupling"]`` as
+    ``coupling.<path>`` — the coupling test's p-value among them), ``sweep.md`` (mean ± standard
+    deviation over seeds per cell of the grid, controls beside the model) and ``figures/``: each
+    metric against each swept parameter, one line per system with a ±1 sd band over seeds
+    (:func:`analysis.plots.sweep_curves`).
+
+Choices: cell ids are ``key-value`` pairs in grid order joined by ``__``, then ``seed-<n>`` (values
+made file-name safe); the spread over seeds is the sample standard deviation (ddof = 1), blank
+for one seed; a cell counts in ``sweep.md`` only when it finished.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import itertools
+import json
+import math
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import yaml
+
+from .corpus.demo import resolve_manifest
+from .corpus.manifest import load_manifest
+from .errors import AnalysisError, ParameterError, RunError
+from .pipeline import COMMON_PARAMETERS, NOTEBOOKS, parse_overrides, run_pipeline
+from .runs import run_path
+
+__all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "collect",
+           "write_reports", "THREAD_ENV"]
+
+#: Environment every cell runs under (``{n}``: threads per cell).
+THREAD_ENV = ("ANALYSIS_HMM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+              "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+CELL_FILE = "sweep_cell.json"
+SWEEP_VERSION = 1
+
+
+@dataclass
+class Cell:
+    """One cell of a sweep: its id, overrides, seed and where it runs."""
+
+    id: str
+    overrides: dict[str, Any]
+    seed: int
+    path: Path
+    params: dict[str, Any] = field(default_factory=dict)  # what params.yaml must hold
+    status: str = "missing"  # missing | done | retry, then done | skipped | failed
+    error: str | None = None
+    notebook: str | None = None
+    seconds: float | None = None
+
+
+# ------------------------------------------------------------------------- parsing
+def parse_grid(items: Sequence[str] | Mapping[str, Sequence]) -> dict[str, list[str]]:
+    """``["key=v1,v2", ...]`` (or ``{key: [values]}``) → ``{key: [raw values]}`` in the given order."""
+    if isinstance(items, Mapping):
+        grid = {str(k): [str(v).lower() if isinstance(v, bool) else str(v) for v in vals]
+                for k, vals in items.items()}
+    else:
+        grid = {}
+        for item in items:
+            if "=" not in item:
+                raise ParameterError(f"--grid {item!r}: write key=v1,v2,...")
+            key, raw = item.split("=", 1)
+            key = key.strip()
+            if key in grid:
+                raise ParameterError(f"--grid {key}: given twice; list all its values in one --grid")
+            grid[key] = [v.strip() for v in raw.split(",")]
+    for key, vals in grid.items():
+        if not vals or any(v == "" for v in vals):
+            raise ParameterError(f"--grid {key}={','.join(vals)}: empty value; write key=v1,v2,...")
+        if len(set(vals)) != len(vals):
+            raise ParameterError(f"--grid {key}: repeated value in {','.join(vals)}")
+        if key == "seed":
+            raise ParameterError("--grid seed=...: use --seeds (e.g. --seeds 0-9)")
+    return grid
+
+
+def parse_seeds(spec: str | int | Sequence[int]) -> list[int]:
+    """``"0-9"``, ``"0,3,7"``, ``"0-4,10"``, an int or a list → sorted unique seeds."""
+    if isinstance(spec, int) and not isinstance(spec, bool):
+        return [spec]
+    if not isinstance(spec, str):
+        return sorted({int(s) for s in spec})
+    seeds: set[int] = set()
+    for part in spec.split(","):
+        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
+        if not m or (m.group(2) is not None and int(m.group(2)) < int(m.group(1))):
+            raise ParameterError(f"--seeds {spec!r}: write e.g. 0-9, 0,3,7 or 0-4,10 "
+                                 "(non-negative integers, ranges low-high)")
+        lo = int(m.group(1))
+        seeds.update(range(lo, int(m.group(2) or lo) + 1))
+    return sorted(seeds)
+
+
+def _id_value(v: Any) -> str:
+    s = repr(v) if isinstance(v, float) else str(v).lower() if isinstance(v, bool) else str(v)
+    if isinstance(v, float) and s.endswith(".0"):
+        s = s[:-2]
+    return re.sub(r"[^A-Za-z0-9.+-]+", "_", s)
+
+
+def cell_id(overrides: Mapping[str, Any], seed: int) -> str:
+    """``key-value__key-value__seed-n`` (file-name safe)."""
+    return "__".join([f"{k}-{_id_value(v)}" for k, v in overrides.items()] + [f"seed-{seed}"])
+
+
+# ------------------------------------------------------------------------- planning
+def _read_params(path: Path) -> dict | None:
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def plan_sweep(manifest: str | Path, out: str | Path, grid, seeds, *, smoke: bool = False,
+               overrides: Mapping[str, Any] | None = None, notebooks=NOTEBOOKS) -> list[Cell]:
+    """Validate everything and list the cells with their state on disk; runs nothing.
+
+    Every grid key and value goes through :func:`analysis.pipeline.parse_overrides` (unknown keys
+    and ill-typed values are refused, naming the parameter); the manifest is resolved and
+    validated for every seed (the demo speaker is built once per seed here, not by the workers).
+
+    Raises
+    ------
+    ParameterError
+        A bad grid, seed list or override.
+    ManifestError
+        The corpus is invalid.
+    RunError
+        A cell's finished results were made with other parameters.
+    """
+    grid = parse_grid(grid)
+    seeds = parse_seeds(seeds)
+    if not seeds:
+        raise ParameterError("--seeds: no seed given")
+    fixed = dict(overrides or {})
+    clash = sorted(set(fixed) & set(grid))
+    if clash:
+        raise ParameterError(f"{clash}: both swept (--grid) and fixed (--set); give each once")
+    typed_grid = {k: [parse_overrides([f"{k}={v}"], notebooks)[k] for v in vals]
+                  for k, vals in grid.items()}
+    for k, vals in typed_grid.items():
+        if len(set(map(repr, vals))) != len(vals):
+            raise ParameterError(f"--grid {k}: values {grid[k]} repeat once parsed ({vals})")
+    root = run_path(out)
+    manifests = {}
+    for s in seeds:
+        mpath = resolve_manifest(manifest, seed=s, smoke=smoke)
+        if mpath not in manifests.values():
+            load_manifest(mpath)  # validate before anything runs
+        manifests[s] = mpath
+    cells = []
+    for combo in itertools.product(*typed_grid.values()):
+        over = dict(zip(typed_grid, combo))
+        for s in seeds:
+            cid = cell_id(over, s)
+            params = {"manifest": str(manifests[s]), "seed": int(s), "smoke": bool(smoke),
+                      **fixed, **over}
+            cells.append(Cell(cid, {**fixed, **over}, int(s), root / cid, params))
+    ids = [c.id for c in cells]
+    if len(set(ids)) != len(ids):
+        raise ParameterError(f"grid values give the same cell id once made file-name safe: {ids}")
+    for c in cells:
+        c.status = _disk_state(c)
+    return cells
+
+
+def _disk_state(cell: Cell) -> str:
+    if not cell.path.exists():
+        return "missing"
+    have = _read_params(cell.path / "params.yaml")
+    if (cell.path / "metrics.json").is_file():
+        have = {k: v for k, v in (have or {}).items() if k != "corpus"}
+        if have != cell.params:
+            diff = sorted(k for k in set(have) | set(cell.params) if have.get(k) != cell.params.get(k))
+            raise RunError(f"{cell.path} holds results made with other parameters ({', '.join(diff)}: "
+                           f"{ {k: have.get(k) for k in diff} } there, "
+                           f"{ {k: cell.params.get(k) for k in diff} } now): choose another --out")
+        return "done"
+    return "retry"
+
+
+# ------------------------------------------------------------------------- one cell (on a worker)
+def _archive(path: Path) -> Path:
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    target, n = path.with_name(f"{path.name}.{stamp}"), 1
+    while target.exists():
+        target, n = path.with_name(f"{path.name}.{stamp}-{n}"), n + 1
+    path.rename(target)
+    return target
+
+
+def run_cell(manifest: str, out: str, seed: int, smoke: bool, overrides: dict, notebooks: Sequence[str],
+             threads: int = 1) -> dict:
+    """Run one cell (on a Dask worker): the pipeline into ``out``; never raises.
+
+    Returns ``{"status": "done" | "failed", "error", "notebook", "seconds", "archived"}``; a
+    failure is also written to ``<out>/sweep_cell.json``.
+    """
+    for name in THREAD_ENV:
+        os.environ[name] = str(threads)
+    t0 = time.perf_counter()
+    out_path = Path(out)
+    result: dict[str, Any] = {"status": "done", "error": None, "notebook": None, "archived": None}
+    try:
+        if out_path.exists():
+            result["archived"] = str(_archive(out_path))
+        run_pipeline(manifest, out_path, seed=seed, smoke=smoke, overrides=overrides,
+                     progress_bar=False, notebooks=tuple(notebooks))
+    except Exception as exc:  # noqa: BLE001 - a failed cell is data, the sweep goes on
+        result.update(status="failed", error=f"{type(exc).__name__}: {exc}",
+                      notebook=getattr(exc, "notebook", None))
+    result["seconds"] = round(time.perf_counter() - t0, 3)
+    if result["status"] == "failed" or out_path.is_dir():
+        out_path.mkdir(parents=True, exist_ok=True)
+        (out_path / CELL_FILE).write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+    return result
+
+
+# ------------------------------------------------------------------------- the sweep
+def _client(scheduler, workers: int | None, threads: int):
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        if isinstance(scheduler, Client):
+            return scheduler, None, False
+        try:
+            return Client(scheduler, timeout="30s"), None, True
+        except (OSError, TimeoutError) as exc:
+            raise RunError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc}); "
+                           "check the address, or leave --scheduler out for a LocalCluster") from None
+    n = workers or max(1, (os.cpu_count() or 1) // max(1, threads))
+    if n < 1:
+        raise ParameterError(f"--workers {workers}: give at least 1")
+    env = {name: str(threads) for name in THREAD_ENV}
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env,
+                           dashboard_address=None, silence_logs=40)
+    return Client(cluster), cluster, True
+
+
+def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: bool = False,
+              overrides: Mapping[str, Any] | None = None, scheduler=None, workers: int | None = None,
+              threads_per_cell: int = 1, notebooks=NOTEBOOKS, progress_bar: bool = True,
+              on_result=None) -> list[Cell]:
+    """Plan, run the cells not yet done on Dask, then write ``sweep.json/csv/md`` and the plots.
+
+    Parameters
+    ----------
+    manifest, smoke, overrides
+        As :func:`analysis.pipeline.run_pipeline` (``overrides``: fixed ``--set`` values).
+    out : str or Path
+        The sweep folder (a bare name goes under ``runs/``).
+    grid : list of "key=v1,v2" or {key: [values]}
+    seeds : "0-9", "0,3", int or list of int
+    scheduler : str or distributed.Client, optional
+        An existing cluster; default a LocalCluster of ``workers`` processes.
+    workers : int, optional
+        LocalCluster size; default ``os.cpu_count() // threads_per_cell``.
+    notebooks : sequence of str
+        The notebooks each cell runs (default all; ``04_synthesis`` writes only the synthesis
+        files and may be left out, since ``05_evaluation`` synthesises its own draws).
+    on_result : callable(Cell), optional
+        Called in the client as each cell ends.
+
+    Returns
+    -------
+    list of Cell
+        Every cell with its status for this invocation: ``skipped`` (done before), ``done``,
+        ``failed`` (with ``error`` and ``notebook``).
+    """
+    from distributed import as_completed
+    from tqdm.auto import tqdm
+
+    cells = plan_sweep(manifest, out, grid, seeds, smoke=smoke, overrides=overrides,
+                       notebooks=notebooks)
+    root = cells[0].path.parent
+    root.mkdir(parents=True, exist_ok=True)
+    for c in cells:
+        if c.status == "done":
+            c.status = "skipped"
+    todo = [c for c in cells if c.status != "skipped"]
+    meta = {"manifest": str(manifest), "smoke": bool(smoke), "grid": parse_grid(grid),
+            "seeds": parse_seeds(seeds), "overrides": dict(overrides or {}),
+            "notebooks": list(notebooks)}
+    _write_status(root, meta, cells)
+    if todo:
+        client, cluster, own = _client(scheduler, workers, threads_per_cell)
+        try:
+            futures = {client.submit(run_cell, c.params["manifest"], str(c.path), c.seed, smoke,
+                                     c.overrides, list(notebooks), threads_per_cell,
+                                     key=f"sweep-{root.name}-{c.id}", pure=False): c for c in todo}
+            bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc=f"sweep {root.name}",
+                       unit="cell", disable=not progress_bar, file=sys.stderr)
+            for fut in as_completed(futures):
+                c = futures[fut]
+                try:
+                    res = fut.result()
+                except Exception as exc:  # noqa: BLE001 - e.g. the worker died
+                    res = {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                           "notebook": None, "seconds": None}
+                c.status, c.error, c.notebook, c.seconds = (res["status"], res["error"],
+                                                            res["notebook"], res["seconds"])
+                bar.update(1)
+                if c.status == "failed":
+                    bar.write(f"cell {c.id} failed"
+                              + (f" in {c.notebook}" if c.notebook else "") + f": {c.error}")
+                _write_status(root, meta, cells)
+                if on_result is not None:
+                    on_result(c)
+            bar.close()
+        finally:
+            if own:
+                client.close()
+            if cluster is not None:
+                cluster.close()
+    write_reports(root, cells, list(parse_grid(grid)))
+    return cells
+
+
+def _write_status(root: Path, meta: dict, cells: Sequence[Cell]) -> None:
+    data = {"version": SWEEP_VERSION, **meta, "cells": [
+        {"id": c.id, "seed": c.seed, "overrides": c.overrides, "status": c.status, "error": c.error,
+         "notebook": c.notebook, "seconds": c.seconds} for c in cells]}
+    tmp = root / "sweep.json.tmp"
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=str) + "\n")
+    tmp.replace(root / "sweep.json")
+
+
+# ------------------------------------------------------------------------- results
+def _numbers(obj, prefix: str) -> dict[str, float]:
+    """Every finite number under ``obj`` as ``{prefix.path: value}`` (bools skipped)."""
+    out: dict[str, float] = {}
+    if isinstance(obj, Mapping):
+        for k, v in obj.items():
+            out.update(_numbers(v, f"{prefix}.{k}"))
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        out[prefix] = float(obj)
+    return out
+
+
+def _mean(values) -> float | None:
+    vals = [float(v) for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    return sum(vals) / len(vals) if vals else None
+
+
+def cell_row(cell: Cell) -> dict[str, Any]:
+    """One ``sweep.csv`` row from the cell's ``metrics.json`` (status/params only if absent)."""
+    row: dict[str, Any] = {"cell": cell.id, "status": cell.status, "seed": cell.seed, **cell.overrides}
+    mfile = cell.path / "metrics.json"
+    if cell.status == "failed" or not mfile.is_file():
+        row["error"] = cell.error
+        row["failed_notebook"] = cell.notebook
+        return row
+    m = json.loads(mfile.read_text())
+    for system, metrics in (m.get("systems") or {}).items():
+        for metric, entry in metrics.items():
+            row[f"{system}.{metric}"] = entry.get("mean")
+            row[f"{system}.{metric}.std"] = entry.get("std")
+    tests = set(m.get("test") or [])
+    agree = m.get("stage1_planted_gesture_agreement") or {}
+    if agree:
+        row["stage1_recovery.train"] = _mean(v for k, v in agree.items() if k not in tests)
+        row["stage1_recovery.test"] = _mean(v for k, v in agree.items() if k in tests)
+    joint = m.get("stage2_planted_joint_agreement") or {}
+    if joint:
+        row["stage2_recovery.train"] = _mean(joint.values())
+    coupling = m.get("coupling")
+    if isinstance(coupling, Mapping):
+        row.update(_numbers(coupling, "coupling"))
+    elif isinstance(coupling, (int, float)) and not isinstance(coupling, bool):
+        row["coupling"] = float(coupling)
+    return row
+
+
+def collect(cells: Sequence[Cell]) -> tuple[list[dict], list[str]]:
+    """Rows of ``sweep.csv`` and its columns (fixed ones first, then metrics sorted)."""
+    rows = [cell_row(c) for c in cells]
+    head = ["cell", "status", "seed"] + [k for k in cells[0].overrides] if cells else []
+    rest = sorted({k for r in rows for k in r} - set(head) - {"error", "failed_notebook"})
+    return rows, head + rest + ["error", "failed_notebook"]
+
+
+def _summary(rows: list[dict], keys: list[str], columns: list[str]):
+    """Per grid point: n finished seeds and (mean, sd) of every metric column."""
+    metric_cols = [c for c in columns if "." in c and not c.endswith(".std")]
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r.get(k) for k in keys), []).append(r)
+    out = []
+    for point, members in groups.items():
+        done = [r for r in members if r["status"] in ("done", "skipped")]
+        stats = {}
+        for c in metric_cols:
+            vals = [float(r[c]) for r in done if isinstance(r.get(c), (int, float))]
+            m = sum(vals) / len(vals) if vals else math.nan
+            sd = (math.sqrt(sum((v - m) ** 2 for v in vals) / (len(vals) - 1))
+                  if len(vals) > 1 else math.nan)
+            stats[c] = (m, sd, len(vals))
+        out.append({"point": dict(zip(keys, point)), "n": len(done), "n_cells": len(members),
+                    "stats": stats})
+    return out
+
+
+def _fmt(m: float, sd: float) -> str:
+    if math.isnan(m):
+        return "–"
+    return f"{m:.3f}" if math.isnan(sd) else f"{m:.3f} ± {sd:.3f}"
+
+
+def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str]) -> dict[str, Path]:
+    """``sweep.csv``, ``sweep.md`` and ``figures/sweep_<metric>.png`` from the cells' results."""
+    from . import plots
+
+    rows, columns = collect(cells)
+    keys = list(keys)
+    with open(root / "sweep.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
+    summary = _summary(rows, keys, columns)
+    (root / "sweep.md").write_text(_markdown(root, summary, keys, cells))
+    figures = {}
+    finished = [r for r in rows if r["status"] in ("done", "skipped")]
+    metrics = sorted({c.split(".", 1)[1] for c in columns if c.count(".") == 1
+                      and not c.startswith(("coupling", "stage1", "stage2"))})
+    for key in keys:
+        if len({repr(r.get(key)) for r in finished}) < 2:
+            continue
+        for metric in metrics + ["recovery"]:
+            fig = plots.sweep_curves(finished, key, metric)
+            if fig is None:
+                continue
+            path = root / "figures" / f"sweep_{metric}_vs_{key}.png"
+            path.parent.mkdir(exist_ok=True)
+            fig.savefig(path, dpi=100)
+            figures[f"{metric}_vs_{key}"] = path
+    return figures
+
+
+def _markdown(root: Path, summary, keys: list[str], cells: Sequence[Cell]) -> str:
+    n_failed = sum(c.status == "failed" for c in cells)
+    lines = [f"# Sweep {root.name}", "",
+             f"{len(cells)} cells ({len(summary)} grid points × seeds); "
+             f"{sum(c.status in ('done', 'skipped') for c in cells)} finished, {n_failed} failed. "
+             "Each entry: mean ± sample standard deviation over the seeds that finished "
+             "(n = finished seeds). Every system stands beside the controls (`random_labels`: "
+             "no prosody; `mean_pose`: no motion; `oracle_labels`: the test recording's own "
+             "Stage-I labels); lower ε is better, and a system whose interval overlaps a "
+             "control's has not beaten it here.", ""]
+    metric_blocks = [("ε_e (euclidean, deg)", "euclidean"), ("ε_m (mahalanobis)", "mahalanobis")]
+    systems = []
+    for s in summary:
+        for c in s["stats"]:
+            name = c.split(".")[0]
+            if c.endswith(".euclidean") and name not in systems:
+                systems.append(name)
+    for title, metric in metric_blocks:
+        lines += [f"## {title}", "", "| " + " | ".join(keys + ["n"] + systems) + " |",
+                  "|" + "---|" * (len(keys) + 1 + len(systems))]
+        for s in summary:
+            vals = [_fmt(*s["stats"].get(f"{sys_}.{metric}", (math.nan, math.nan, 0))[:2])
+                    for sys_ in systems]
+            lines.append("| " + " | ".join([str(s["point"][k]) for k in keys] + [str(s["n"])] + vals) + " |")
+        lines.append("")
+    extra = sorted({c for s in summary for c in s["stats"]
+                    if c.startswith(("stage1", "stage2", "coupling"))})
+    if extra:
+        lines += ["## Recovery of planted patterns and coupling", "",
+                  "| " + " | ".join(keys + ["n"] + extra) + " |",
+                  "|" + "---|" * (len(keys) + 1 + len(extra))]
+        for s in summary:
+            vals = [_fmt(*s["stats"].get(c, (math.nan, math.nan, 0))[:2]) for c in extra]
+            lines.append("| " + " | ".join([str(s["point"][k]) for k in keys] + [str(s["n"])] + vals) + " |")
+        lines.append("")
+    failed = [c for c in cells if c.status == "failed"]
+    if failed:
+        lines += ["## Failed cells", "", "| cell | notebook | error |", "|---|---|---|"]
+        for c in failed:
+            err = (c.error or "").replace("|", "\\|").replace("\n", " ")
+            lines.append(f"| {c.id} | {c.notebook or '–'} | {err[:300]} |")
+        lines.append("")
+    return "\n".join(lines)
