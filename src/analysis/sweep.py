@@ -461,10 +461,16 @@ def _summary(rows: list[dict], keys: list[str], columns: list[str]):
     return out
 
 
-def _fmt(m: float, sd: float) -> str:
+def _fmt(m: float, sd: float, n: int = 0) -> str:
+    """``mean ± sd [95 % CI of the mean]`` (Student t over the n seeds; no CI for n < 2)."""
     if math.isnan(m):
         return "–"
-    return f"{m:.3f}" if math.isnan(sd) else f"{m:.3f} ± {sd:.3f}"
+    if math.isnan(sd) or n < 2:
+        return f"{m:.3f}"
+    from scipy.stats import t
+
+    h = float(t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
+    return f"{m:.3f} ± {sd:.3f} [{m - h:.3f}, {m + h:.3f}]"
 
 
 def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str]) -> dict[str, Path]:
@@ -504,22 +510,19 @@ def _markdown(root: Path, summary, keys: list[str], cells: Sequence[Cell]) -> st
              f"{len(cells)} cells ({len(summary)} grid points × seeds); "
              f"{sum(c.status in ('done', 'skipped') for c in cells)} finished, {n_failed} failed. "
              "Each entry: mean ± sample standard deviation over the seeds that finished "
-             "(n = finished seeds). Every system stands beside the controls (`random_labels`: "
+             "[95 % confidence interval of the mean, Student t] (n = finished seeds). Every system stands beside the controls (`random_labels`: "
              "no prosody; `mean_pose`: no motion; `oracle_labels`: the test recording's own "
              "Stage-I labels); lower ε is better, and a system whose interval overlaps a "
              "control's has not beaten it here.", ""]
     metric_blocks = [("ε_e (euclidean, deg)", "euclidean"), ("ε_m (mahalanobis)", "mahalanobis")]
-    systems = []
-    for s in summary:
-        for c in s["stats"]:
-            name = c.split(".")[0]
-            if c.endswith(".euclidean") and name not in systems:
-                systems.append(name)
+    order = ("joint_hmm", "iohmm", "random_labels", "mean_pose", "oracle_labels")
+    systems = sorted({c.split(".")[0] for s in summary for c in s["stats"] if c.endswith(".euclidean")},
+                     key=lambda name: (order.index(name) if name in order else len(order), name))
     for title, metric in metric_blocks:
         lines += [f"## {title}", "", "| " + " | ".join(keys + ["n"] + systems) + " |",
                   "|" + "---|" * (len(keys) + 1 + len(systems))]
         for s in summary:
-            vals = [_fmt(*s["stats"].get(f"{sys_}.{metric}", (math.nan, math.nan, 0))[:2])
+            vals = [_fmt(*s["stats"].get(f"{sys_}.{metric}", (math.nan, math.nan, 0)))
                     for sys_ in systems]
             lines.append("| " + " | ".join([str(s["point"][k]) for k in keys] + [str(s["n"])] + vals) + " |")
         lines.append("")
@@ -530,7 +533,7 @@ def _markdown(root: Path, summary, keys: list[str], cells: Sequence[Cell]) -> st
                   "| " + " | ".join(keys + ["n"] + extra) + " |",
                   "|" + "---|" * (len(keys) + 1 + len(extra))]
         for s in summary:
-            vals = [_fmt(*s["stats"].get(c, (math.nan, math.nan, 0))[:2]) for c in extra]
+            vals = [_fmt(*s["stats"].get(c, (math.nan, math.nan, 0))) for c in extra]
             lines.append("| " + " | ".join([str(s["point"][k]) for k in keys] + [str(s["n"])] + vals) + " |")
         lines.append("")
     failed = [c for c in cells if c.status == "failed"]

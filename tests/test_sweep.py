@@ -1,0 +1,204 @@
+"""Parameter sweeps on Dask (analysis.sweep): a 2 × 2 smoke sweep on a 2-worker LocalCluster,
+killed after its first cell and resumed; a cell that fails at run time; sweep.csv/md.
+
+One shared fixture runs everything once (cells at the smallest settings: smoke corpus, notebooks
+00 and 04 left out, one EM restart of ≤ 10 iterations, 2 synthesis draws).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from analysis.__main__ import main
+from analysis.errors import ParameterError, RunError
+from analysis.sweep import Cell, cell_row, collect, parse_grid, parse_seeds, plan_sweep, run_sweep
+
+FIXED = ["n_draws=2", "n_init=1", "max_iter=10"]
+FIXED_TYPED = {"n_draws": 2, "n_init": 1, "max_iter": 10}
+NOTEBOOKS = ("01_prosody_features", "02_stage1_patterns", "03_stage2_joint", "05_evaluation")
+
+
+def _checksums(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    """Phase A: the CLI sweep (2 × 2 cells, 2 workers) in its own process group, killed as soon
+    as one cell has its metrics.json. Phase B: the same sweep resumed in-process with a third
+    grid value (train_minutes=2 > the smoke split's 0.5 min, an error only a run can find)."""
+    root = tmp_path_factory.mktemp("sweep")
+    out = root / "runs" / "lc"
+    env = {**os.environ, "ANALYSIS_DATA_DIR": str(root / "data"),
+           "ANALYSIS_RUNS_DIR": str(root / "runs"),
+           "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[1] / "src"),
+                                          os.environ.get("PYTHONPATH", "")])}
+    cmd = [sys.executable, "-m", "analysis", "sweep", "--manifest", "demo", "--out", str(out),
+           "--grid", "train_minutes=0.25,0.5", "--seeds", "0-1", "--smoke", "--workers", "2",
+           "--skip", "00_corpus", "--skip", "04_synthesis", "--no-progress"]
+    for f in FIXED:
+        cmd += ["--set", f]
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    first = None
+    deadline = time.time() + 300
+    while first is None and time.time() < deadline and proc.poll() is None:
+        done = sorted(out.glob("*/metrics.json"))
+        first = done[0].parent if done else None
+        time.sleep(0.2)
+    assert first is not None, proc.communicate()[0].decode()[-3000:]
+    time.sleep(0.5)  # metrics.json is written, table1.md follows at once
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(2)  # orphaned kernels notice their parent is gone (ipykernel's parent poller)
+    finished_a = sorted(p.parent.name for p in out.glob("*/metrics.json"))
+    before = _checksums(first)
+    seen = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ANALYSIS_DATA_DIR", str(root / "data"))
+        mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
+        cells = run_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0-1", smoke=True,
+                          overrides=FIXED_TYPED, workers=2, notebooks=NOTEBOOKS,
+                          progress_bar=False, on_result=seen.append)
+        replan = plan_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0-1", smoke=True,
+                            overrides=FIXED_TYPED, notebooks=NOTEBOOKS)
+    return {"out": out, "first": first, "before": before, "finished_a": finished_a,
+            "cells": {c.id: c for c in cells}, "ran": [c.id for c in seen],
+            "replan": {c.id: c.status for c in replan}}
+
+
+GOOD = [f"train_minutes-{m}__seed-{s}" for m in ("0.25", "0.5") for s in (0, 1)]
+BAD = [f"train_minutes-2__seed-{s}" for s in (0, 1)]
+
+
+def test_interrupted_sweep_resumes_only_the_rest(sweep):
+    cells = sweep["cells"]
+    assert sweep["finished_a"] and len(sweep["finished_a"]) < 4  # killed mid-sweep
+    for cid in sweep["finished_a"]:
+        assert cells[cid].status == "skipped"
+    assert sorted(sweep["ran"]) == sorted(set(GOOD + BAD) - set(sweep["finished_a"]))
+    assert _checksums(sweep["first"]) == sweep["before"]  # not a byte touched
+
+
+def test_two_by_two_completes(sweep):
+    out = sweep["out"]
+    for cid in GOOD:
+        assert sweep["cells"][cid].status in ("done", "skipped"), sweep["cells"][cid].error
+        m = json.loads((out / cid / "metrics.json").read_text())
+        assert m["systems"]["joint_hmm"]["euclidean"]["mean"] > 0
+        params = yaml.safe_load((out / cid / "params.yaml").read_text())
+        assert params["seed"] == int(cid[-1]) and params["train_minutes"] == float(cid.split("-")[1].split("__")[0])
+        assert params["n_draws"] == 2 and params["smoke"] is True
+    # train_minutes reached the notebooks: 0.25 min = 450 frames = story1 whole + 5 s of story2
+    s1 = json.loads((out / "train_minutes-0.25__seed-0" / "stage1_summary.json").read_text())
+    assert s1["train_seconds"] == {"story1": 10.0, "story2": 5.0}
+    s1 = json.loads((out / "train_minutes-0.5__seed-1" / "stage1_summary.json").read_text())
+    assert s1["train_seconds"] == {"story1": 10.0, "story2": 10.0, "story3": 10.0}
+    # an interrupted attempt is kept under a timestamped name, not overwritten
+    partial = [p for p in out.iterdir() if p.is_dir() and "." in p.name.split("__")[-1]]
+    assert all(not (p / "metrics.json").exists() for p in partial)
+
+
+def test_failed_cell_reported_and_others_go_on(sweep):
+    out = sweep["out"]
+    for cid in BAD:
+        c = sweep["cells"][cid]
+        assert c.status == "failed" and c.notebook == "02_stage1_patterns"
+        assert "train_minutes=2 exceeds the training split" in c.error
+        rec = json.loads((out / cid / "sweep_cell.json").read_text())
+        assert rec["status"] == "failed" and rec["notebook"] == "02_stage1_patterns"
+    status = json.loads((out / "sweep.json").read_text())
+    assert {c["id"]: c["status"] for c in status["cells"]} == {c.id: c.status for c in sweep["cells"].values()}
+    md = (out / "sweep.md").read_text()
+    assert "## Failed cells" in md and "train_minutes-2__seed-0 | 02_stage1_patterns" in md
+    # a rerun would retry only the failed cells
+    assert sweep["replan"] == {**{c: "done" for c in GOOD}, **{c: "retry" for c in BAD}}
+
+
+def test_sweep_csv_one_row_per_cell(sweep):
+    with open(sweep["out"] / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert sorted(r["cell"] for r in rows) == sorted(GOOD + BAD)
+    by_id = {r["cell"]: r for r in rows}
+    for cid in GOOD:
+        m = json.loads((sweep["out"] / cid / "metrics.json").read_text())
+        for system, metrics in m["systems"].items():
+            for metric, entry in metrics.items():
+                assert float(by_id[cid][f"{system}.{metric}"]) == pytest.approx(entry["mean"], rel=1e-12)
+        agree = m["stage1_planted_gesture_agreement"]
+        assert float(by_id[cid]["stage1_recovery.test"]) == pytest.approx(agree["story4"])
+    assert by_id[BAD[0]]["failed_notebook"] == "02_stage1_patterns" and by_id[BAD[0]]["joint_hmm.euclidean"] == ""
+    figs = sorted(p.name for p in (sweep["out"] / "figures").glob("*.png"))
+    assert "sweep_euclidean_vs_train_minutes.png" in figs and "sweep_recovery_vs_train_minutes.png" in figs
+
+
+def test_sweep_md_means_over_seeds(sweep):
+    """The table's mean ± sd is recomputed here from the two seeds' metrics.json."""
+    import statistics
+
+    out = sweep["out"]
+    vals = [json.loads((out / f"train_minutes-0.25__seed-{s}" / "metrics.json").read_text())
+            ["systems"]["joint_hmm"]["euclidean"]["mean"] for s in (0, 1)]
+    line = next(ln for ln in (out / "sweep.md").read_text().splitlines() if ln.startswith("| 0.25 | 2 |"))
+    assert f"{statistics.mean(vals):.3f} ± {statistics.stdev(vals):.3f}" in line.split("|")[3]
+
+
+# ------------------------------------------------------------------ cheap checks (no run)
+def test_parse_seeds_and_grid():
+    assert parse_seeds("0-3") == [0, 1, 2, 3] and parse_seeds("5,1-2") == [1, 2, 5]
+    for bad in ("3-1", "a", "-1", ""):
+        with pytest.raises(ParameterError, match="--seeds"):
+            parse_seeds(bad)
+    assert parse_grid(["a=1,2", "b=x"]) == {"a": ["1", "2"], "b": ["x"]}
+    for bad in (["a"], ["a=1,,2"], ["a=1,1"], ["a=1", "a=2"], ["seed=1,2"]):
+        with pytest.raises(ParameterError, match="--grid"):
+            parse_grid(bad)
+
+
+@pytest.mark.parametrize("grid, message", [
+    (["gesture_states=4,x"], "gesture_states=x: expected int"),
+    (["no_such_param=1"], "no_such_param: unknown parameter"),
+])
+def test_grid_validated_before_anything_starts(tmp_runs, capsys, grid, message):
+    out = tmp_runs / "runs" / "bad"
+    assert main(["sweep", "--manifest", "demo", "--out", str(out), "--grid", grid[0],
+                 "--smoke", "--no-progress"]) == 2
+    assert message in capsys.readouterr().err and not out.exists()
+
+
+def test_results_made_with_other_parameters_are_refused(tmp_runs):
+    cells = plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True)
+    cell = cells[0]
+    cell.path.mkdir(parents=True)
+    (cell.path / "metrics.json").write_text("{}")
+    (cell.path / "params.yaml").write_text(yaml.safe_dump({**cell.params, "smoke": False}))
+    with pytest.raises(RunError, match="other parameters .*smoke.*choose another --out"):
+        plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True)
+
+
+def test_cell_row_reads_coupling_defensively(tmp_path):
+    metrics = {"test": ["t1"], "systems": {"joint_hmm": {"euclidean": {"mean": 1.5, "std": 0.1}}},
+               "stage1_planted_gesture_agreement": {"a": 0.8, "b": 0.6, "t1": 0.5},
+               "coupling": {"p_value": 0.03, "cca": {"p": 0.2, "observed": 0.4}, "flag": True}}
+    (tmp_path / "metrics.json").write_text(json.dumps(metrics))
+    row = cell_row(Cell("c", {"k": 1}, 0, tmp_path, status="done"))
+    assert row["joint_hmm.euclidean"] == 1.5 and row["joint_hmm.euclidean.std"] == 0.1
+    assert row["stage1_recovery.train"] == pytest.approx(0.7) and row["stage1_recovery.test"] == 0.5
+    assert row["coupling.p_value"] == 0.03 and row["coupling.cca.p"] == 0.2
+    assert "coupling.flag" not in row
+    del metrics["coupling"]
+    (tmp_path / "metrics.json").write_text(json.dumps(metrics))
+    rows, columns = collect([Cell("c", {"k": 1}, 0, tmp_path, status="done")])
+    assert not any(c.startswith("coupling") for c in columns) and columns[:4] == ["cell", "status", "seed", "k"]
