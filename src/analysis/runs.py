@@ -176,3 +176,61 @@ def open_run(name: str | Path, root: Path | None = None) -> Run:
     path = run_path(name, root)
     path.mkdir(parents=True, exist_ok=True)
     return Run(path)
+
+
+def require(run: Run | str | Path, needs: Mapping[str, Any] | Any, *, notebook: str | None = None,
+            root: Path | None = None) -> Run:
+    """Check that a run holds what a notebook reads; else stop, naming the notebook to run first.
+
+    Called in one line in each notebook's setup cell, so a notebook opened alone stops at once
+    with a readable message instead of a ``FileNotFoundError`` half-way down.
+
+    Parameters
+    ----------
+    run : Run, str or Path
+        The run (or its ``run_dir``).
+    needs : {notebook: [relative paths]} or list of relative paths
+        What each earlier notebook writes that this one reads, in notebook order; a path without
+        a suffix also matches ``<path>.npz`` / ``<path>.json`` (saved models). With a plain list,
+        pass ``notebook=`` (the notebook that writes them).
+
+    Returns
+    -------
+    Run
+
+    Raises
+    ------
+    RunError
+        Something is missing: the message names the first notebook (in the given order) whose
+        outputs are missing, the run directory and the first missing files.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> run = new_run(Path(tempfile.mkdtemp()) / "r")
+    >>> require(run, ["features/prosody_story1.npz"], notebook="01_prosody_features")
+    Traceback (most recent call last):
+    ...
+    analysis.errors.RunError: this notebook reads features/prosody_story1.npz from ...
+    """
+    if not isinstance(run, Run):
+        run = Run(run_path(run, root))
+    if not isinstance(needs, Mapping):
+        if notebook is None:
+            raise RunError("require(run, paths): say which notebook writes them (notebook=...)")
+        needs = {notebook: list(needs)}
+    for writer, paths in needs.items():
+        missing = [p for p in paths if not _present(run.path / p)]
+        if missing:
+            shown = ", ".join(missing[:3]) + (f" and {len(missing) - 3} more" if len(missing) > 3 else "")
+            raise RunError(
+                f"this notebook reads {shown} from {run.path}, which notebook {writer} writes: run "
+                f"{writer} (and the notebooks before it) with run_dir={str(run.path)!r} first, or the "
+                f"whole chain at once: python -m analysis run --manifest demo --out {run.path} --smoke")
+    return run
+
+
+def _present(p: Path) -> bool:
+    if p.exists():
+        return True
+    return not p.suffix and any(p.with_suffix(s).is_file() for s in (".npz", ".json"))

@@ -1,0 +1,164 @@
+"""Sweep benchmark (issue 14): a 12-cell smoke sweep on a 2-worker LocalCluster against the same
+12 cells run one after another, and the per-cell overhead of Dask and papermill.
+
+    python bench/bench_sweep.py [--repeats 1] [--workers 2] [--write-readme]
+
+The cells: ``gesture_states=6,10,14`` × seeds 0–3 on the smoke demo corpus, every notebook
+(00 → 05), default parameters otherwise. "One after another" is what a user does by hand:
+``run_pipeline`` per cell in this process, with the HMM's default threads (all cores). The sweep
+caps each cell to one thread, one cell per worker (:mod:`analysis.sweep`).
+
+Overheads, measured apart:
+
+* papermill: executing a notebook holding only a parameters cell and ``pass`` (kernel start,
+  parameter injection, execution, writing the output notebook), median of 5 — times the six
+  notebooks of a cell;
+* Dask: cluster start-up, and the round trip of a no-op task through the 2-worker cluster
+  (submit → result), median of 20.
+
+Demo corpora and runs go to a temporary folder; the project's cache is not touched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _report import cpu_model, write_readme_section  # noqa: E402
+
+GRID = ["gesture_states=6,10,14"]
+SEEDS = "0-3"
+
+
+def _noop(x):
+    return x
+
+
+def papermill_overhead(tmp: Path, repeats: int = 5) -> float:
+    import nbformat
+    import papermill as pm
+
+    from analysis.notebook_runner import ensure_kernel
+
+    nb = nbformat.v4.new_notebook()
+    cell = nbformat.v4.new_code_cell("seed: int = 0  # a parameter")
+    cell.metadata["tags"] = ["parameters"]
+    nb.cells = [cell, nbformat.v4.new_code_cell("pass")]
+    nb.metadata["kernelspec"] = {"name": ensure_kernel(), "language": "python", "display_name": "Python"}
+    nb.metadata["language_info"] = {"name": "python"}
+    src = tmp / "empty.ipynb"
+    nbformat.write(nb, src)
+    times = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        pm.execute_notebook(str(src), str(tmp / f"empty_out{i}.ipynb"), parameters={"seed": i},
+                            kernel_name=ensure_kernel(), progress_bar=False)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def dask_overhead(workers: int, repeats: int = 20) -> tuple[float, float]:
+    from distributed import Client, LocalCluster
+
+    t0 = time.perf_counter()
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=40)
+    client = Client(cluster)
+    client.submit(_noop, -1, pure=False).result()
+    start = time.perf_counter() - t0
+    trips = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        client.submit(_noop, i, pure=False).result()
+        trips.append(time.perf_counter() - t0)
+    client.close()
+    cluster.close()
+    return start, statistics.median(trips)
+
+
+def one_repeat(tmp: Path, workers: int) -> dict[str, float]:
+    from analysis.pipeline import run_pipeline
+    from analysis.sweep import plan_sweep, run_sweep
+
+    cells = plan_sweep("demo", tmp / "plan", GRID, SEEDS, smoke=True)  # builds the demo corpora
+    t0 = time.perf_counter()
+    for c in cells:
+        run_pipeline(c.params["manifest"], tmp / "seq" / c.id, seed=c.seed, smoke=True,
+                     overrides={k: v for k, v in c.overrides.items()}, progress_bar=False)
+    seq = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    done = run_sweep("demo", tmp / "sweep", GRID, SEEDS, smoke=True, workers=workers,
+                     progress_bar=False)
+    par = time.perf_counter() - t0
+    failed = [c.id for c in done if c.status != "done"]
+    if failed:
+        raise SystemExit(f"cells failed: {failed}")
+    cell_s = [c.seconds for c in done]
+    return {"sequential": seq, "sweep": par, "cell_median": statistics.median(cell_s), "n": len(cells)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--write-readme", action="store_true")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
+        os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")
+        load0 = os.getloadavg()[0]
+        pm_s = papermill_overhead(tmp)
+        start_s, trip_s = dask_overhead(args.workers)
+        reps = []
+        for r in range(args.repeats):
+            rt = tmp / f"r{r}"
+            rt.mkdir()
+            reps.append(one_repeat(rt, args.workers))
+            print(reps[-1], file=sys.stderr, flush=True)
+        load1 = os.getloadavg()[0]
+    seq = statistics.median(r["sequential"] for r in reps)
+    par = statistics.median(r["sweep"] for r in reps)
+    n = reps[0]["n"]
+    cell = statistics.median(r["cell_median"] for r in reps)
+    speedup = seq / par
+    machine = (f"{platform.machine()}, {os.cpu_count()} CPUs ({cpu_model()}), "
+               f"Python {platform.python_version()}")
+    lines = [
+        "## Sweep", "",
+        f"`bench/bench_sweep.py` (issue 14): {n} smoke cells (`--grid {GRID[0]} --seeds {SEEDS}`, "
+        f"notebooks 00 → 05, defaults otherwise), median of {len(reps)} repeat(s). Machine: "
+        f"{machine}; 1-min load average {load0:.1f} at the start, {load1:.1f} at the end "
+        "(a shared box: other jobs ran beside the bench).",
+        f"Command: `.venv/bin/python bench/bench_sweep.py --repeats {len(reps)} --workers {args.workers} --write-readme`",
+        "",
+        "| what | seconds |", "|---|---|",
+        f"| {n} cells one after another (`run_pipeline`, HMM threads = all cores) | {seq:.1f} |",
+        f"| the same {n} cells as a sweep on {args.workers} Dask workers (1 thread each), "
+        f"cluster start included | {par:.1f} |",
+        f"| one cell inside the sweep (median) | {cell:.1f} |",
+        f"| papermill, per notebook (kernel start + a 2-cell notebook, median of 5) | {pm_s:.2f} |",
+        f"| papermill, per cell (× 6 notebooks) | {6 * pm_s:.1f} |",
+        f"| Dask LocalCluster start ({args.workers} workers) | {start_s:.2f} |",
+        f"| Dask round trip of a no-op task (median of 20) | {trip_s * 1000:.1f} ms |",
+        "",
+        f"Speed-up {speedup:.2f}× on {args.workers} workers (target ≥ 1.7×: "
+        f"{'met' if speedup >= 1.7 else 'not met'}). Per-cell overhead: papermill "
+        f"{6 * pm_s:.1f} s of the cell's {cell:.1f} s ({100 * 6 * pm_s / cell:.0f} %), Dask "
+        f"{trip_s * 1000:.0f} ms per cell plus {start_s / n:.2f} s of cluster start per cell.", "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if args.write_readme:
+        write_readme_section("Sweep", text + "\n")
+
+
+if __name__ == "__main__":
+    main()

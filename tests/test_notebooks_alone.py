@@ -1,0 +1,47 @@
+"""A notebook opened alone with its defaults stops in its setup cell, naming the notebook to run
+first (analysis.runs.require), instead of a FileNotFoundError half-way down."""
+
+from __future__ import annotations
+
+import pytest
+
+from analysis.errors import RunError
+from analysis.notebook_runner import execute_notebook
+from analysis.runs import new_run, require
+
+
+def test_require_names_the_first_missing_writer(tmp_path):
+    run = new_run(tmp_path / "r")
+    (run.path / "models").mkdir()
+    (run.path / "models" / "lambda_g.npz").write_bytes(b"")  # a model saved as .npz + .json
+    (run.path / "models" / "lambda_g.json").write_text("{}")
+    (run.path / "prosody_summary.json").write_text("{}")
+    assert require(run, {"01_prosody_features": ["prosody_summary.json"],
+                         "02_stage1_patterns": ["models/lambda_g"]}) is run
+    with pytest.raises(RunError, match=r"reads models/bundle.json, stage2_summary.json from .*"
+                                       r"which notebook 03_stage2_joint writes: run 03_stage2_joint"):
+        require(run, {"02_stage1_patterns": ["models/lambda_g"],
+                      "03_stage2_joint": ["models/bundle.json", "stage2_summary.json"]})
+    with pytest.raises(RunError, match="which notebook 01_prosody_features writes"):
+        require(str(run.path), ["features/prosody_a.npz", "prosody_summary.json"],
+                notebook="01_prosody_features")
+    with pytest.raises(RunError, match="notebook="):
+        require(run, ["x"])
+
+
+@pytest.mark.parametrize("notebook, first", [
+    ("02_stage1_patterns", "01_prosody_features"),
+    ("03_stage2_joint", "02_stage1_patterns"),
+    ("04_synthesis", "03_stage2_joint"),
+    ("05_evaluation", "01_prosody_features"),
+])
+def test_notebook_alone_stops_in_its_setup_cell(tmp_runs, notebook, first):
+    run_dir = tmp_runs / "runs" / "alone"
+    if notebook == "03_stage2_joint":  # 01 has run, 02 not
+        (run_dir).mkdir(parents=True)
+        (run_dir / "prosody_summary.json").write_text("{}")
+    with pytest.raises(RunError) as err:
+        execute_notebook(notebook, tmp_runs / "out", {"run_dir": str(run_dir)})
+    msg = str(err.value)
+    assert f"which notebook {first} writes: run {first}" in msg and "FileNotFoundError" not in msg
+    assert "failed in cell 3:" in msg  # the cell after the parameters (and papermill's injected) cell
