@@ -1,0 +1,91 @@
+# Exercises at the end of each notebook: "change this, predict, rerun".
+# Each one is a papermill parameter change of that notebook (`set`), runnable as
+#   python -m analysis run --manifest demo --out runs/ex --smoke --set KEY=VALUE
+# or by editing the notebook's parameters cell. `figure` is the file (under the run directory)
+# that answers it; the answers are in notebooks/solutions/<notebook>.md.
+# The "Exercises" cell at the end of each notebook is rendered from this file
+# (analysis.teaching.exercise_markdown); tests/test_teaching.py checks that they agree and runs
+# every exercise in smoke mode.
+00_corpus:
+  - question: >-
+      Draw another demo speaker with `seed=1`. Before you run it: which things in the two figures
+      will change, and which must stay the same? Compare the figures.
+    set: {seed: 1}
+    figure: figures/story1_pose.png
+  - question: >-
+      With `seed=2`, find a stretch where the head is *still*. Which prosody pattern is shaded
+      under it in the waveform figure, and why does the demo speaker pair them?
+    set: {seed: 2}
+    figure: figures/story1_waveform.png
+01_prosody_features:
+  - question: >-
+      Set `lowpass_hz=15.0`. Predict what happens to ΔP in the bottom panel, then check. Why does
+      the paper low-pass the pitch before it is differenced?
+    set: {lowpass_hz: 15.0}
+    figure: figures/prosody_story1.png
+  - question: >-
+      Set `silence_threshold_db=10.0` (a stricter notion of speech). How does the shaded active
+      speech change, and what do the frames that are no longer active hold instead?
+    set: {silence_threshold_db: 10.0}
+    figure: figures/prosody_story1.png
+02_stage1_patterns:
+  - question: >-
+      Set `gesture_states=3`. Every branch of Λ_g is now a left-to-right chain of 3 states, so a
+      branch can be passed in 3 frames (0.1 s). What happens to the recovered patterns and to the
+      agreement with the planted gestures, and why?
+    set: {gesture_states: 3}
+    figure: figures/stage1_branch_means.png
+  - question: >-
+      Set `gesture_branches=3`: fewer branches than the demo speaker's 5 gestures. Which gestures
+      share a branch? Look at the branch means.
+    set: {gesture_branches: 3}
+    figure: figures/stage1_branch_means.png
+  - question: >-
+      Set `covariance="diag"`. The angles of a gesture move together (a nod is pitch with its
+      derivative); what does a diagonal covariance lose, and does the agreement show it?
+    set: {covariance: diag}
+    figure: figures/stage1_segments_story1.png
+03_stage2_joint:
+  - question: >-
+      Set `joint_branches=3` (the demo speaker has 6 joint patterns). What does the right panel
+      show now: which label pairs does each branch carry?
+    set: {joint_branches: 3}
+    figure: figures/stage2_joint_patterns.png
+  - question: >-
+      Set `joint_states=1`: each branch is a single state, so Γ_gp keeps which label pairs
+      co-occur but not in which order. Compare its planted-pattern agreement with the default's.
+    set: {joint_states: 1}
+    figure: figures/stage2_joint_patterns.png
+04_synthesis:
+  - question: >-
+      Set `method="mlpg"`: the smooth maximum-likelihood trajectory instead of samples. Predict the
+      natural-variation figure before you look, then explain it.
+    set: {method: mlpg}
+    figure: figures/synthesis_variations.png
+  - question: >-
+      Set `n_variations=6`. Which parts of the motion are the same in every draw, and which vary?
+      What decides each?
+    set: {n_variations: 6}
+    figure: figures/synthesis_variations.png
+05_evaluation:
+  - question: >-
+      Set `method="mlpg"`. Which systems improve on ε_e, and does any of them now beat
+      `mean_pose`? What does that tell you about the metric?
+    set: {method: mlpg}
+    figure: figures/evaluation_systems.png
+  - question: >-
+      Set `n_draws=2`. How much do the means move compared with the default 10 draws? How many
+      draws would you trust for a difference of 0.1°?
+    set: {n_draws: 2}
+    figure: figures/evaluation_systems.png
+07_sweeps:
+  - question: >-
+      Set `n_seeds=3`. How wide are the bands at each training size, and is `joint_hmm` below
+      `random_labels` at every size once the spread is taken into account?
+    set: {n_seeds: 3}
+    figure: figures/learning_curve_euclidean.png
+  - question: >-
+      Set `smoke_minutes="0.1,0.25,0.5"`. With 6 s of training speech, what happens to Stage-I
+      recovery on the test story, and why?
+    set: {smoke_minutes: "0.1,0.25,0.5"}
+    figure: figures/learning_curve_recovery.png
