@@ -82,3 +82,18 @@ def test_exercise_runs_in_smoke_mode_and_changes_its_figure(base_run, exercises,
     assert fig.read_bytes()[:4] == b"\x89PNG"
     if (base / ex.figure).is_file():
         assert fig.read_bytes() != (base / ex.figure).read_bytes()
+
+
+@pytest.mark.parametrize("m, n, circles", [(3, 4, 3 * 4 + 2), (5, 10, 5 * 5 + 2), (1, 1, 3)])
+def test_parallel_hmm_drawing_has_every_state(m, n, circles):
+    """M branches of N states plus s_s and s_e (branches longer than 6 drawn as 4 + ⋯ + last)."""
+    from matplotlib.patches import Circle
+
+    from analysis.plots import parallel_hmm_topology
+
+    ax = parallel_hmm_topology(m, n).axes[0]
+    assert sum(isinstance(p, Circle) for p in ax.patches) == circles
+    labels = [t.get_text() for t in ax.texts]
+    assert labels.count(str(n)) == m and sum(t.startswith("branch") for t in labels) == m
+    with pytest.raises(ParameterError):
+        parallel_hmm_topology(0, 3)

@@ -26,7 +26,7 @@ __all__ = ["shade_labels", "plot_waveform", "plot_pose_angles", "label_runs", "l
            "segmentation", "branch_means", "joint_patterns", "motion_comparison", "variations",
            "system_comparison", "plot_waveform_envelope",
            "plot_pitch_activity", "plot_prosody_features", "prosody_figure", "save_figure",
-           "sweep_curves"]
+           "sweep_curves", "parallel_hmm_topology"]
 
 #: Colours of label values 0, 1, 2, … (cycled), from matplotlib's qualitative ``tab10``.
 LABEL_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
@@ -471,4 +471,65 @@ def sweep_curves(rows: Sequence[dict], key: str, metric: str, *, mark: tuple[flo
     ax.set_ylabel(metric if metric != "recovery" else "agreement with planted labels")
     ax.set_title(title or f"{metric} against {key} (mean ± 1 sd)")
     ax.legend(fontsize="small")
+    return fig
+
+
+# ------------------------------------------------------------------------- teaching (notebook 02)
+
+
+def parallel_hmm_topology(n_branches: int = 5, n_states: int = 10, *, max_drawn: int = 6,
+                          title: str = "") -> Figure:
+    """A drawing of the parallel HMM of §3.1: start state, M left-to-right branches, end state.
+
+    Each branch (one row) is N emitting states with a self-loop (stay) and an arrow to the next
+    state (advance); the non-emitting start state s_s enters the first state of any branch
+    (entry probabilities π), and the last state of a branch leaves to the end state s_e, from which
+    the path re-enters any branch (the folded re-entry of :mod:`analysis.hmm.topology`).
+    Branches longer than ``max_drawn`` states are drawn with their middle elided.
+    """
+    from matplotlib.patches import Circle, FancyArrowPatch
+
+    if n_branches < 1 or n_states < 1:
+        raise ParameterError(f"n_branches={n_branches}, n_states={n_states}: both must be ≥ 1")
+    shown = list(range(n_states)) if n_states <= max_drawn else \
+        list(range(max_drawn - 2)) + [None, n_states - 1]
+    fig = Figure(figsize=(1.2 + 0.9 * len(shown) + 1.8, 0.75 * n_branches + 1.2), layout="constrained")
+    ax = fig.subplots()
+    r = 0.22
+    xs = [1.4 + 0.9 * i for i in range(len(shown))]
+    x_end = xs[-1] + 1.4
+    ymid = (n_branches - 1) / 2
+
+    def arrow(a, b, **kw):
+        ax.add_patch(FancyArrowPatch(a, b, arrowstyle="-|>", mutation_scale=9, shrinkA=0, shrinkB=0,
+                                     color=kw.pop("color", "0.3"), linewidth=0.9, **kw))
+
+    for name, x in (("$s_s$", 0.0), ("$s_e$", x_end)):
+        ax.add_patch(Circle((x, ymid), r * 1.3, facecolor="white", edgecolor="k", linestyle="--"))
+        ax.text(x, ymid, name, ha="center", va="center")
+    for m in range(n_branches):
+        y = n_branches - 1 - m
+        colour = _colour(m)
+        ax.text(xs[0] - 0.75, y + 0.3, f"branch {m + 1}", fontsize="x-small", color=colour)
+        arrow((r * 1.3, ymid + (y - ymid) * 0.05), (xs[0] - r, y), color=colour)
+        for i, (x, n) in enumerate(zip(xs, shown)):
+            if n is None:
+                ax.text(x, y, "⋯", ha="center", va="center", fontsize="large")
+                continue
+            ax.add_patch(Circle((x, y), r, facecolor=colour, alpha=0.35, edgecolor=colour))
+            ax.text(x, y, str(n + 1), ha="center", va="center", fontsize="x-small")
+            arrow((x - 0.1, y + r), (x + 0.1, y + r), connectionstyle="arc3,rad=-1.6")  # self-loop
+            if i + 1 < len(xs):
+                arrow((x + r, y), (xs[i + 1] - r, y))
+        arrow((xs[-1] + r, y), (x_end - r * 1.3, ymid + (y - ymid) * 0.05), color=colour)
+    ax.add_patch(FancyArrowPatch((x_end, ymid - r * 1.3), (0.0, ymid - r * 1.3), arrowstyle="-|>",
+                                 mutation_scale=9, color="0.6", linewidth=0.8, linestyle=":",
+                                 connectionstyle=f"arc3,rad={-2 * (ymid + 0.75) / x_end:.3f}"))
+    ax.text(x_end / 2, -0.75 - 0.05, "next pattern: back to $s_s$", ha="center", va="top",
+            fontsize="x-small", color="0.4")
+    ax.set_xlim(-0.6, x_end + 0.6)
+    ax.set_ylim(-1.0 - 0.15 * n_branches, n_branches - 0.3)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.set_title(title or f"parallel HMM: {n_branches} branches × {n_states} left-to-right states")
     return fig
