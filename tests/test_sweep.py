@@ -202,3 +202,10 @@ def test_cell_row_reads_coupling_defensively(tmp_path):
     (tmp_path / "metrics.json").write_text(json.dumps(metrics))
     rows, columns = collect([Cell("c", {"k": 1}, 0, tmp_path, status="done")])
     assert not any(c.startswith("coupling") for c in columns) and columns[:4] == ["cell", "status", "seed", "k"]
+
+
+def test_fixed_overrides_validated_too(tmp_runs):
+    with pytest.raises(ParameterError, match="n_draws=many: expected int"):
+        plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True, overrides={"n_draws": "many"})
+    with pytest.raises(ParameterError, match="both swept"):
+        plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True, overrides={"gesture_states": 5})

@@ -197,6 +197,8 @@ def plan_sweep(manifest: str | Path, out: str | Path, grid, seeds, *, smoke: boo
     clash = sorted(set(fixed) & set(grid))
     if clash:
         raise ParameterError(f"{clash}: both swept (--grid) and fixed (--set); give each once")
+    for k, v in fixed.items():  # the same check as --set (the CLI has parsed them already)
+        parse_overrides([f"{k}={str(v).lower() if isinstance(v, bool) else v}"], notebooks)
     typed_grid = {k: [parse_overrides([f"{k}={v}"], notebooks)[k] for v in vals]
                   for k, vals in grid.items()}
     for k, vals in typed_grid.items():
