@@ -209,3 +209,20 @@ def test_fixed_overrides_validated_too(tmp_runs):
         plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True, overrides={"n_draws": "many"})
     with pytest.raises(ParameterError, match="both swept"):
         plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True, overrides={"gesture_states": 5})
+
+
+def test_sweep_curves_plot_the_mean_and_sd_over_cells():
+    from analysis.plots import sweep_curves
+
+    rows = [{"k": 1, "joint_hmm.euclidean": 2.0, "mean_pose.euclidean": 5.0},
+            {"k": 1, "joint_hmm.euclidean": 4.0, "mean_pose.euclidean": 5.0},
+            {"k": 3, "joint_hmm.euclidean": 1.0, "mean_pose.euclidean": 5.0}]
+    ax = sweep_curves(rows, "k", "euclidean", mark=(21, "paper")).axes[0]
+    lines = {ln.get_label(): ln for ln in ax.get_lines() if not ln.get_label().startswith("_")}
+    assert set(lines) == {"joint_hmm", "mean_pose"}
+    assert list(lines["joint_hmm"].get_xdata()) == [1.0, 3.0]
+    assert list(lines["joint_hmm"].get_ydata()) == [3.0, 1.0]
+    v = ax.collections[0].get_paths()[0].vertices  # mean ± sd (ddof 1): 3 ± √2 at k = 1
+    band = v[v[:, 0] == 1.0, 1]
+    assert band.min() == pytest.approx(3 - 2 ** 0.5) and band.max() == pytest.approx(3 + 2 ** 0.5)
+    assert sweep_curves(rows, "k", "recovery") is None
