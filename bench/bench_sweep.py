@@ -83,25 +83,34 @@ def dask_overhead(workers: int, repeats: int = 20) -> tuple[float, float]:
     return start, statistics.median(trips)
 
 
-def one_repeat(tmp: Path, workers: int) -> dict[str, float]:
+def one_repeat(tmp: Path, workers: int, sweep_first: bool) -> dict[str, float]:
+    """Both ways once; ``sweep_first`` alternates the order between repeats (load drifts)."""
     from analysis.pipeline import run_pipeline
     from analysis.sweep import plan_sweep, run_sweep
 
     cells = plan_sweep("demo", tmp / "plan", GRID, SEEDS, smoke=True)  # builds the demo corpora
-    t0 = time.perf_counter()
-    for c in cells:
-        run_pipeline(c.params["manifest"], tmp / "seq" / c.id, seed=c.seed, smoke=True,
-                     overrides={k: v for k, v in c.overrides.items()}, progress_bar=False)
-    seq = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    done = run_sweep("demo", tmp / "sweep", GRID, SEEDS, smoke=True, workers=workers,
-                     progress_bar=False)
-    par = time.perf_counter() - t0
-    failed = [c.id for c in done if c.status != "done"]
-    if failed:
-        raise SystemExit(f"cells failed: {failed}")
-    cell_s = [c.seconds for c in done]
-    return {"sequential": seq, "sweep": par, "cell_median": statistics.median(cell_s), "n": len(cells)}
+    out: dict[str, float] = {"n": len(cells)}
+
+    def sequential():
+        t0, l0 = time.perf_counter(), os.getloadavg()[0]
+        for c in cells:
+            run_pipeline(c.params["manifest"], tmp / "seq" / c.id, seed=c.seed, smoke=True,
+                         overrides=dict(c.overrides), progress_bar=False)
+        out.update(sequential=time.perf_counter() - t0, load_seq=(l0 + os.getloadavg()[0]) / 2)
+
+    def swept():
+        t0, l0 = time.perf_counter(), os.getloadavg()[0]
+        done = run_sweep("demo", tmp / "sweep", GRID, SEEDS, smoke=True, workers=workers,
+                         progress_bar=False)
+        out.update(sweep=time.perf_counter() - t0, load_sweep=(l0 + os.getloadavg()[0]) / 2)
+        failed = [c.id for c in done if c.status != "done"]
+        if failed:
+            raise SystemExit(f"cells failed: {failed}")
+        out["cell_median"] = statistics.median(c.seconds for c in done)
+
+    for step in ((swept, sequential) if sweep_first else (sequential, swept)):
+        step()
+    return out
 
 
 def main() -> None:
@@ -121,7 +130,7 @@ def main() -> None:
         for r in range(args.repeats):
             rt = tmp / f"r{r}"
             rt.mkdir()
-            reps.append(one_repeat(rt, args.workers))
+            reps.append(one_repeat(rt, args.workers, sweep_first=bool(r % 2)))
             print(reps[-1], file=sys.stderr, flush=True)
         load1 = os.getloadavg()[0]
     seq = statistics.median(r["sequential"] for r in reps)
@@ -129,6 +138,8 @@ def main() -> None:
     n = reps[0]["n"]
     cell = statistics.median(r["cell_median"] for r in reps)
     speedup = seq / par
+    load_seq = statistics.median(r["load_seq"] for r in reps)
+    load_sweep = statistics.median(r["load_sweep"] for r in reps)
     machine = (f"{platform.machine()}, {os.cpu_count()} CPUs ({cpu_model()}), "
                f"Python {platform.python_version()}")
     lines = [
@@ -143,6 +154,8 @@ def main() -> None:
         f"| {n} cells one after another (`run_pipeline`, HMM threads = all cores) | {seq:.1f} |",
         f"| the same {n} cells as a sweep on {args.workers} Dask workers (1 thread each), "
         f"cluster start included | {par:.1f} |",
+        f"| 1-min load average during the sequential / sweep phase (mean of start and end) | "
+        f"{load_seq:.1f} / {load_sweep:.1f} |",
         f"| one cell inside the sweep (median) | {cell:.1f} |",
         f"| papermill, per notebook (kernel start + a 2-cell notebook, median of 5) | {pm_s:.2f} |",
         f"| papermill, per cell (× 6 notebooks) | {6 * pm_s:.1f} |",
