@@ -55,6 +55,10 @@ Outputs in ``runs/<sweep>/``
     metric against each swept parameter, one line per system with a ±1 sd band over seeds
     (:func:`analysis.plots.sweep_curves`).
 
+Seeds: a cell's seed is the run's ``--seed``, so with ``--manifest demo`` it draws the demo speaker
+(its recordings) as well as the models' initialisation and the synthesis draws; the spread over
+seeds is then over speakers and training runs. With a real corpus only the latter vary.
+
 Choices: cell ids are ``key-value`` pairs in grid order joined by ``__``, then ``seed-<n>`` (values
 made file-name safe); the spread over seeds is the sample standard deviation (ddof = 1), blank
 for one seed; a cell counts in ``sweep.md`` only when it finished.
