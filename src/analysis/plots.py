@@ -468,7 +468,9 @@ def sweep_curves(rows: Sequence[dict], key: str, metric: str, *, mark: tuple[flo
     if not numeric:
         ax.set_xticks(list(pos.values()), [str(v) for v in xs_raw])
     ax.set_xlabel(key)
-    ax.set_ylabel(metric if metric != "recovery" else "agreement with planted labels")
+    units = {"euclidean": r"$\epsilon_e$ (deg)", "mahalanobis": r"$\epsilon_m$",
+             "recovery": "agreement with planted labels"}
+    ax.set_ylabel(units.get(metric, metric))
     ax.set_title(title or f"{metric} against {key} (mean ± 1 sd)")
     ax.legend(fontsize="small")
     return fig
