@@ -97,3 +97,26 @@ def test_parallel_hmm_drawing_has_every_state(m, n, circles):
     assert labels.count(str(n)) == m and sum(t.startswith("branch") for t in labels) == m
     with pytest.raises(ParameterError):
         parallel_hmm_topology(0, 3)
+
+
+def test_sync_moves_the_exercises_back_to_the_end(tmp_path, monkeypatch):
+    """After a merge appends a cell, ``python -m analysis.teaching`` puts the exercises last again
+    and leaves every other cell as it was."""
+    import shutil
+
+    from analysis.teaching import sync_notebooks
+
+    shutil.copytree(config.notebooks_dir(), tmp_path / "notebooks")
+    monkeypatch.setenv("ANALYSIS_ROOT", str(tmp_path))
+    path = tmp_path / "notebooks" / "02_stage1_patterns.ipynb"
+    book = nbformat.read(path, as_version=4)
+    extra = nbformat.v4.new_markdown_cell("appended by another branch")
+    extra["id"] = "appended"
+    book.cells.append(extra)
+    nbformat.write(book, path)
+    before = [c.source for c in book.cells if c.get("id") != EXERCISE_CELL_ID]
+    assert sync_notebooks() == ["02_stage1_patterns"]
+    after = nbformat.read(path, as_version=4)
+    assert after.cells[-1].get("id") == EXERCISE_CELL_ID and after.cells[-2].get("id") == "appended"
+    assert [c.source for c in after.cells[:-1]] == before
+    assert sync_notebooks() == []

@@ -128,7 +128,10 @@ def exercise_markdown(exercises: list[Exercise]) -> str:
 
 
 def sync_notebooks(exercises: dict[str, list[Exercise]] | None = None) -> list[str]:
-    """Write (or append) each notebook's "Exercises" cell; returns the notebooks changed."""
+    """Write each notebook's "Exercises" cell as its last cell; returns the notebooks changed.
+
+    Run it after editing ``exercises.yaml`` or after merging a branch that appended cells to a
+    notebook (the exercises move back to the end; no other cell is touched)."""
     import nbformat
 
     changed = []
@@ -137,14 +140,16 @@ def sync_notebooks(exercises: dict[str, list[Exercise]] | None = None) -> list[s
         book = nbformat.read(path, as_version=4)
         text = exercise_markdown(items)
         cells = [c for c in book.cells if c.get("id") == EXERCISE_CELL_ID]
-        if cells and cells[0].source == text:
+        if cells and cells[0].source == text and book.cells[-1] is cells[0]:
             continue
-        if cells:
-            cells[0].source = text
+        if cells:  # updated, and moved back to the end if cells were appended after it
+            cell = cells[0]
+            cell.source = text
+            book.cells.remove(cell)
         else:
             cell = nbformat.v4.new_markdown_cell(text)
             cell["id"] = EXERCISE_CELL_ID
-            book.cells.append(cell)
+        book.cells.append(cell)
         nbformat.write(book, path)
         changed.append(nb)
     return changed
