@@ -53,7 +53,8 @@ Outputs in ``runs/<sweep>/``
     ``coupling.<path>`` — the coupling test's p-value among them), ``sweep.md`` (mean ± standard
     deviation over seeds per cell of the grid, controls beside the model) and ``figures/``: each
     metric against each swept parameter, one line per system with a ±1 sd band over seeds
-    (:func:`analysis.plots.sweep_curves`).
+    (:func:`analysis.plots.sweep_curves`). These four are summaries derived from the cells and are
+    rewritten by every invocation; the cells' own files are never rewritten.
 
 Seeds: a cell's seed is the run's ``--seed``, so with ``--manifest demo`` it draws the demo speaker
 (its recordings) as well as the models' initialisation and the synthesis draws; the spread over
