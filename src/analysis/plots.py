@@ -26,7 +26,8 @@ __all__ = ["shade_labels", "plot_waveform", "plot_pose_angles", "label_runs", "l
            "segmentation", "branch_means", "joint_patterns", "motion_comparison", "variations",
            "system_comparison", "coupling_nulls", "paired_differences", "plot_waveform_envelope",
            "plot_pitch_activity", "plot_prosody_features", "prosody_figure", "save_figure",
-           "tracking_reference", "tracking_error", "tracking_diagnostics", "abtest_scores"]
+           "tracking_reference", "tracking_error", "tracking_diagnostics", "abtest_scores",
+           "sweep_curves", "parallel_hmm_topology"]
 
 #: Colours of label values 0, 1, 2, … (cycled), from matplotlib's qualitative ``tab10``.
 LABEL_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
@@ -603,4 +604,137 @@ def abtest_scores(result: dict, title: str = "") -> Figure:
     bx.legend(fontsize="small", loc="lower right")
     if title:
         fig.suptitle(title)
+    return fig
+
+
+# ------------------------------------------------------------------------- sweeps (notebook 07)
+
+#: Line colours of the systems in sweep plots (the model first, then baseline and controls).
+_SWEEP_ORDER = ("joint_hmm", "iohmm", "random_labels", "mean_pose", "oracle_labels")
+
+
+def sweep_curves(rows: Sequence[dict], key: str, metric: str, *, mark: tuple[float, str] | None = None,
+                 logx: bool = False, title: str = "") -> Figure | None:
+    """A swept parameter against a metric: one line per system, mean ± 1 sd band over the cells.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Finished rows of ``sweep.csv`` (:func:`analysis.sweep.collect`).
+    key : str
+        The swept parameter on the x axis; cells with other values of the other swept parameters
+        are pooled at each x (with one swept parameter: the spread over seeds).
+    metric : str
+        ``euclidean``, ``mahalanobis``, … (columns ``<system>.<metric>``), or ``"recovery"``
+        (the ``stage1_recovery.*`` / ``stage2_recovery.*`` columns).
+    mark : (x, label), optional
+        A vertical reference line, e.g. ``(21, "paper: 21 min")``.
+
+    Returns
+    -------
+    Figure, or None when no row has the metric.
+    """
+    if metric == "recovery":
+        cols = sorted({c for r in rows for c in r if c.startswith(("stage1_recovery", "stage2_recovery"))})
+        names = cols
+    else:
+        systems = sorted({c.split(".")[0] for r in rows for c in r if c.endswith(f".{metric}")},
+                         key=lambda s: (_SWEEP_ORDER.index(s) if s in _SWEEP_ORDER else 99, s))
+        cols, names = [f"{s}.{metric}" for s in systems], systems
+    if not cols:
+        return None
+    xs_raw = sorted({r[key] for r in rows if key in r}, key=lambda v: (isinstance(v, str), v))
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in xs_raw)
+    pos = {v: (float(v) if numeric else float(i)) for i, v in enumerate(xs_raw)}
+    fig = Figure(figsize=(6, 3.6), layout="constrained")
+    ax = fig.subplots()
+    for i, (col, name) in enumerate(zip(cols, names)):
+        pts = []
+        for v in xs_raw:
+            vals = np.array([float(r[col]) for r in rows if r.get(key) == v
+                             and isinstance(r.get(col), (int, float))])
+            if vals.size:
+                pts.append((pos[v], vals.mean(), vals.std(ddof=1) if vals.size > 1 else 0.0))
+        if not pts:
+            continue
+        x, m, sd = (np.array(a) for a in zip(*pts))
+        colour = _colour(_SWEEP_ORDER.index(name) if name in _SWEEP_ORDER else i)
+        style = "-" if name in ("joint_hmm", "iohmm") or metric == "recovery" else "--"
+        ax.plot(x, m, style, marker="o", color=colour, label=name)
+        ax.fill_between(x, m - sd, m + sd, color=colour, alpha=0.15, linewidth=0)
+    if mark is not None:
+        ax.axvline(mark[0], color="k", linestyle=":", linewidth=1)
+        ax.annotate(mark[1], (mark[0], 1.0), xycoords=("data", "axes fraction"), xytext=(-4, -4),
+                    textcoords="offset points", ha="right", va="top", fontsize="small")
+    if logx and numeric:
+        ax.set_xscale("log")
+    if not numeric:
+        ax.set_xticks(list(pos.values()), [str(v) for v in xs_raw])
+    ax.set_xlabel(key)
+    units = {"euclidean": r"$\epsilon_e$ (deg)", "mahalanobis": r"$\epsilon_m$",
+             "recovery": "agreement with planted labels"}
+    ax.set_ylabel(units.get(metric, metric))
+    ax.set_title(title or f"{metric} against {key} (mean ± 1 sd)")
+    ax.legend(fontsize="small")
+    return fig
+
+
+# ------------------------------------------------------------------------- teaching (notebook 02)
+
+
+def parallel_hmm_topology(n_branches: int = 5, n_states: int = 10, *, max_drawn: int = 6,
+                          title: str = "") -> Figure:
+    """A drawing of the parallel HMM of §3.1: start state, M left-to-right branches, end state.
+
+    Each branch (one row) is N emitting states with a self-loop (stay) and an arrow to the next
+    state (advance); the non-emitting start state s_s enters the first state of any branch
+    (entry probabilities π), and the last state of a branch leaves to the end state s_e, from which
+    the path re-enters any branch (the folded re-entry of :mod:`analysis.hmm.topology`).
+    Branches longer than ``max_drawn`` states are drawn with their middle elided.
+    """
+    from matplotlib.patches import Circle, FancyArrowPatch
+
+    if n_branches < 1 or n_states < 1:
+        raise ParameterError(f"n_branches={n_branches}, n_states={n_states}: both must be ≥ 1")
+    shown = list(range(n_states)) if n_states <= max_drawn else \
+        list(range(max_drawn - 2)) + [None, n_states - 1]
+    fig = Figure(figsize=(1.2 + 0.9 * len(shown) + 1.8, 0.75 * n_branches + 1.2), layout="constrained")
+    ax = fig.subplots()
+    r = 0.22
+    xs = [1.4 + 0.9 * i for i in range(len(shown))]
+    x_end = xs[-1] + 1.4
+    ymid = (n_branches - 1) / 2
+
+    def arrow(a, b, **kw):
+        ax.add_patch(FancyArrowPatch(a, b, arrowstyle="-|>", mutation_scale=9, shrinkA=0, shrinkB=0,
+                                     color=kw.pop("color", "0.3"), linewidth=0.9, **kw))
+
+    for name, x in (("$s_s$", 0.0), ("$s_e$", x_end)):
+        ax.add_patch(Circle((x, ymid), r * 1.3, facecolor="white", edgecolor="k", linestyle="--"))
+        ax.text(x, ymid, name, ha="center", va="center")
+    for m in range(n_branches):
+        y = n_branches - 1 - m
+        colour = _colour(m)
+        ax.text(xs[0] - 0.75, y + 0.3, f"branch {m + 1}", fontsize="x-small", color=colour)
+        arrow((r * 1.3, ymid + (y - ymid) * 0.05), (xs[0] - r, y), color=colour)
+        for i, (x, n) in enumerate(zip(xs, shown)):
+            if n is None:
+                ax.text(x, y, "⋯", ha="center", va="center", fontsize="large")
+                continue
+            ax.add_patch(Circle((x, y), r, facecolor=colour, alpha=0.35, edgecolor=colour))
+            ax.text(x, y, str(n + 1), ha="center", va="center", fontsize="x-small")
+            arrow((x - 0.1, y + r), (x + 0.1, y + r), connectionstyle="arc3,rad=-1.6")  # self-loop
+            if i + 1 < len(xs):
+                arrow((x + r, y), (xs[i + 1] - r, y))
+        arrow((xs[-1] + r, y), (x_end - r * 1.3, ymid + (y - ymid) * 0.05), color=colour)
+    ax.add_patch(FancyArrowPatch((x_end, ymid - r * 1.3), (0.0, ymid - r * 1.3), arrowstyle="-|>",
+                                 mutation_scale=9, color="0.6", linewidth=0.8, linestyle=":",
+                                 connectionstyle=f"arc3,rad={-2 * (ymid + 0.75) / x_end:.3f}"))
+    ax.text(x_end / 2, -0.75 - 0.05, "next pattern: back to $s_s$", ha="center", va="top",
+            fontsize="x-small", color="0.4")
+    ax.set_xlim(-0.6, x_end + 0.6)
+    ax.set_ylim(-1.0 - 0.15 * n_branches, n_branches - 0.3)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.set_title(title or f"parallel HMM: {n_branches} branches × {n_states} left-to-right states")
     return fig

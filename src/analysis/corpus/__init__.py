@@ -7,6 +7,7 @@ Public names (imported lazily so that each submodule stays independent):
 - :func:`build_demo_corpus`, :func:`build_demo_stereo`, :func:`resolve_manifest` —
   :mod:`analysis.corpus.demo`
 - :func:`read_pose`, :data:`POSE_FORMATS` — :mod:`analysis.corpus.formats` (pose importers)
+- :func:`first_minutes` (the ``train_minutes`` parameter) — :mod:`analysis.corpus.excerpt`
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ _EXPORTS = {
     "read_wav": "io", "read_pose_csv": "io", "write_pose_csv": "io",
     "build_demo_corpus": "demo", "resolve_manifest": "demo", "build_demo_stereo": "demo",
     "read_pose": "formats", "POSE_FORMATS": "formats",
+    "first_minutes": "excerpt",
 }
 
 __all__ = sorted(_EXPORTS)
