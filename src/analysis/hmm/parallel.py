@@ -130,7 +130,13 @@ class ParallelHMM:
         ``n_init = 4`` with ``moves = ("merge_split",)``: 9 of 10 random states reached agreement
         ≥ 0.996 on that data set (with 4 restarts, screening 12, 2 kept: one, 0.715, did not); over
         10 generator seeds (each its own truth and data, 3 merge-split candidates) 6 of 10 reached
-        ≥ 0.95, hence ``n_moves = 8`` below.
+        ≥ 0.95, hence ``n_moves = 8`` below. With these defaults (``bench/bench_hmm.py --recovery
+        10``, bench/README): 9 of 10 seeds on the phase generator and 10 of 10 on the neutral-start
+        one (Λ_g size, median 17–19 s of CPU per fit: above the 10 s target), but only 3 of 10 on
+        the 5 × 5, 3-D prosody generator (Λ_p), whose restarts all end far below the truth's
+        log-likelihood (e.g. −49 225 against −29 389): not solved here. On every phase seed the four
+        restarts ended at four different log-likelihoods — the optimum is peaked and found by the
+        moves, not by restarts agreeing.
     max_iter : int
         EM iterations (M-steps) of the kept run in all, screening included.
     tol : float
