@@ -221,8 +221,9 @@ def plan_sweep(manifest: str | Path, out: str | Path, grid, seeds, *, smoke: boo
         over = dict(zip(typed_grid, combo))
         for s in seeds:
             cid = cell_id(over, s)
+            # what run_pipeline writes into params.yaml (its gesture_source is the default csv)
             params = {"manifest": str(manifests[s]), "seed": int(s), "smoke": bool(smoke),
-                      **fixed, **over}
+                      "gesture_source": "csv", **fixed, **over}
             cells.append(Cell(cid, {**fixed, **over}, int(s), root / cid, params))
     ids = [c.id for c in cells]
     if len(set(ids)) != len(ids):
