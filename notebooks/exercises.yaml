@@ -28,6 +28,18 @@
       speech change, and what do the frames that are no longer active hold instead?
     set: {silence_threshold_db: 10.0}
     figure: figures/prosody_story1.png
+01b_head_tracking:
+  - question: >-
+      Set `video_width=320, video_height=240`: the same head, filmed at half the resolution. Predict
+      how the tracker's error (MAE per angle) changes against the still-head control, then check
+      the error figure and `tracking_summary.json`. What does a pixel now stand for?
+    set: {video_width: 320, video_height: 240}
+    figure: figures/tracking_error_story4.png
+  - question: >-
+      Track a training recording instead of the test story (`recording="story1"`). Is the error
+      the same for another motion? Which gestures are hardest to track, and why?
+    set: {recording: story1}
+    figure: figures/tracking_error_story1.png
 02_stage1_patterns:
   - question: >-
       Set `gesture_states=3`. Every branch of Λ_g is now a left-to-right chain of 3 states, so a
@@ -78,6 +90,31 @@
       draws would you trust for a difference of 0.1°?
     set: {n_draws: 2}
     figure: figures/evaluation_systems.png
+05b_beyond:
+  - question: >-
+      Set `positions=true`: Γ_gp_lag's prosody symbols also say where in their segment a frame
+      is. Predict whether that helps `joint_hmm_lag` against its shifted control on the held-out
+      story, then compare the paired differences with the default's.
+    set: {positions: true}
+    figure: figures/beyond_differences.png
+  - question: >-
+      Set `block_s=1.0`: the block bootstrap resamples 1-s blocks instead of 5-s ones. Predict
+      what happens to the intervals of `V − V_shifted`, and whether a variant should now be said
+      to "use the speech". Which block length is honest, and why?
+    set: {block_s: 1.0}
+    figure: figures/beyond_differences.png
+06_ab_test:
+  - question: >-
+      Set `seed=1`: new answer sheets and a new simulated panel with the same planted
+      preferences (the paper's Table 2). Before you run it: how close will the means come to
+      the planted −0.23 / −0.83 / −0.56? Compare the two runs' means and intervals.
+    set: {seed: 1}
+    figure: figures/abtest_simulated_scores.png
+  - question: >-
+      Set `n_subjects=12` (smoke mode otherwise asks 3 listeners). Predict how much narrower the
+      95 % intervals get, then check: does any comparison now exclude 0?
+    set: {n_subjects: 12}
+    figure: figures/abtest_simulated_scores.png
 07_sweeps:
   - question: >-
       Set `n_seeds=3`. How wide are the bands at each training size, and is `joint_hmm` below

@@ -34,12 +34,17 @@ def test_require_names_the_first_missing_writer(tmp_path):
     ("03_stage2_joint", "02_stage1_patterns"),
     ("04_synthesis", "03_stage2_joint"),
     ("05_evaluation", "01_prosody_features"),
+    ("05b_beyond", "01_prosody_features"),
+    ("06_ab_test", "04_synthesis"),
 ])
 def test_notebook_alone_stops_in_its_setup_cell(tmp_runs, notebook, first):
     run_dir = tmp_runs / "runs" / "alone"
-    if notebook == "03_stage2_joint":  # 01 has run, 02 not
+    if notebook in ("03_stage2_joint", "06_ab_test"):  # 01 has run, 02 not (06: 01-03, 04 not)
         (run_dir).mkdir(parents=True)
         (run_dir / "prosody_summary.json").write_text("{}")
+    if notebook == "06_ab_test":
+        (run_dir / "models").mkdir()
+        (run_dir / "models" / "bundle.json").write_text("{}")
     with pytest.raises(RunError) as err:
         execute_notebook(notebook, tmp_runs / "out", {"run_dir": str(run_dir)})
     msg = str(err.value)

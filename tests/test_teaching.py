@@ -13,8 +13,9 @@ from analysis.errors import ParameterError
 from analysis.pipeline import run_pipeline
 from analysis.teaching import (EXERCISE_CELL_ID, exercise_markdown, load_exercises, run_exercise)
 
-NOTEBOOKS_WITH_EXERCISES = ["00_corpus", "01_prosody_features", "02_stage1_patterns",
-                            "03_stage2_joint", "04_synthesis", "05_evaluation", "07_sweeps"]
+NOTEBOOKS_WITH_EXERCISES = ["00_corpus", "01_prosody_features", "01b_head_tracking",
+                            "02_stage1_patterns", "03_stage2_joint", "04_synthesis", "05_evaluation",
+                            "05b_beyond", "06_ab_test", "07_sweeps"]
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +71,7 @@ def base_run(tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.parametrize("nb, k", [(nb, ex.k) for nb, items in load_exercises().items() for ex in items])
 def test_exercise_runs_in_smoke_mode_and_changes_its_figure(base_run, exercises, nb, k):
-    """~20 notebook executions (a few minutes): slow. The exercise's figure must differ from the
+    """~25 notebook executions (01b renders a stereo video per exercise: several minutes): slow. The exercise's figure must differ from the
     default run's: an exercise whose parameter changes nothing teaches nothing."""
     base, root = base_run
     ex = exercises[nb][k - 1]

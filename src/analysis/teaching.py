@@ -8,7 +8,8 @@ change that answers it (``set``) and the figure it produces. This module
   written by :func:`sync_notebooks`, which touches only that one cell);
 * runs one exercise in smoke mode (:func:`run_exercise`): notebooks of the main chain are
   executed on a copy of a finished smoke run with the changed parameters, so an exercise costs one
-  notebook, and the run it starts from is never modified; ``07_sweeps`` runs into a fresh folder.
+  notebook, and the run it starts from is never modified (``06_ab_test`` too, which reads such a
+  run); ``01b_head_tracking`` and ``07_sweeps`` run into a fresh folder.
 
 ``python -m analysis.teaching`` rewrites the exercise cells after an edit of the yaml;
 ``python -m analysis.teaching --figures`` reruns every exercise and copies the figures into
@@ -33,10 +34,14 @@ from .notebook_runner import execute_notebook, notebook_path
 from .pipeline import NOTEBOOKS, notebook_parameters
 
 __all__ = ["Exercise", "load_exercises", "exercise_markdown", "sync_notebooks", "run_exercise",
-           "EXERCISE_CELL_ID"]
+           "EXERCISE_CELL_ID", "NEEDS_RUN"]
 
 #: Cell id of the "Exercises" cell at the end of every notebook.
 EXERCISE_CELL_ID = "exercises"
+#: Notebooks that read a finished run: an exercise of one of them runs on a copy of a smoke run.
+#: (``06_ab_test`` is not part of ``analysis run`` but reads notebooks 00–04's outputs; ``01b`` and
+#: ``07`` build what they need themselves.)
+NEEDS_RUN = tuple(nb for nb in NOTEBOOKS if nb != "00_corpus") + ("06_ab_test",)
 _TYPES = {"int": int, "float": (int, float), "bool": bool, "str": str}
 
 
@@ -52,13 +57,16 @@ class Exercise:
 
     def command(self) -> str:
         """The shell command that runs it."""
+        name = f"ex{self.notebook[:3].rstrip('_')}-{self.k}"
         if self.notebook in NOTEBOOKS:
             opts = " ".join(f"--seed {v}" if key == "seed" else f"--set {key}={_cli(v)}"
                             for key, v in self.set.items())
-            return f"python -m analysis run --manifest demo --out runs/ex{self.notebook[:2]}-{self.k} --smoke {opts}"
+            return f"python -m analysis run --manifest demo --out runs/{name} --smoke {opts}"
         opts = " ".join(f"-p {key} {_cli(v)}" for key, v in self.set.items())
-        return (f"papermill notebooks/{self.notebook}.ipynb runs/ex{self.notebook[:2]}-{self.k}.ipynb "
-                f"-p run_dir runs/ex{self.notebook[:2]}-{self.k} {opts}")
+        first = (f"python -m analysis run --manifest demo --out runs/{name} --smoke && "
+                 if self.notebook in NEEDS_RUN else "")
+        return (f"{first}papermill notebooks/{self.notebook}.ipynb runs/{name}.ipynb "
+                f"-p run_dir runs/{name} {opts}")
 
 
 def _cli(v: Any) -> str:
@@ -168,14 +176,16 @@ def run_exercise(ex: Exercise, work: str | Path, base_run: str | Path | None = N
     """
     work = Path(work)
     run = work / "run"
-    if ex.notebook in NOTEBOOKS and ex.notebook != "00_corpus":
+    if ex.notebook in NEEDS_RUN:
         if base_run is None:
             raise ParameterError(f"{ex.notebook} exercise {ex.k}: pass base_run, a finished smoke run")
-        shutil.copytree(base_run, run, ignore=shutil.ignore_patterns("notebooks"))
+        # 05b loads models/step3 when it exists: drop it, so its training parameters take effect
+        skip = ("notebooks", "step3") if ex.notebook == "05b_beyond" else ("notebooks",)
+        shutil.copytree(base_run, run, ignore=shutil.ignore_patterns(*skip))
     params = {"run_dir": str(run), "smoke": True, **ex.set}
     if ex.notebook not in NOTEBOOKS:
         params.setdefault("workers", 2)
-    if "seed" in ex.set and ex.notebook in NOTEBOOKS and ex.notebook != "00_corpus":
+    if "seed" in ex.set and ex.notebook in NOTEBOOKS and ex.notebook != "00_corpus":  # 06: its own seed
         raise ParameterError(f"{ex.notebook} exercise {ex.k}: a seed change needs the whole chain")
     execute_notebook(ex.notebook, work / "notebooks", {k: v for k, v in params.items()
                                                        if k in notebook_parameters(ex.notebook)})
