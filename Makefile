@@ -36,6 +36,9 @@ bench: $(STAMP)
 	$(PY) bench/bench_hmm.py
 	$(PY) bench/bench_pipeline.py
 	$(PY) bench/bench_render.py
+	$(PY) bench/bench_tracking.py
+	$(PY) bench/bench_abtest.py
+	$(PY) bench/bench_sweep.py
 
 clean-venv:
 	rm -rf $(VENV)
