@@ -99,7 +99,8 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
     for v in VARIANTS:
         t0 = time.perf_counter()
         parts[v] = train_step3([lab[k][0] for k in tr], [lab[k][1] for k in tr], p30, fg,
-                               n_gesture=5, n_prosody=5, variants=(v,), random_state=seed)
+                               n_gesture=5, n_prosody=5, variants=(v,), random_state=seed,
+                               gamma_gp=bundle.gamma_gp)  # Γ_gp_lag warm-started (issue 11)
         train_s = time.perf_counter() - t0
         bundle.step3 = parts[v]
         t0 = time.perf_counter()

@@ -13,7 +13,8 @@ from analysis.errors import FeatureError, ModelError, ParameterError
 from analysis.features.windows import delayed, window_offsets, windowed_prosody
 from analysis.hmm.parallel import ParallelHMM
 from analysis.step3 import (ProsodyClassifier, ProsodyRegression, Step3Models,
-                            label_lag_profile, label_mutual_information, positional_symbols)
+                            label_lag_profile, label_mutual_information, positional_symbols,
+                            train_step3)
 from analysis.synthesis.variants import hybrid_viterbi, scaled_log_likelihoods
 
 
@@ -240,3 +241,96 @@ def test_label_lag_profile_agrees_with_the_coupling_diagnostic(rng):
     ref = label_coupling(g, p, n_shifts=200, n_gesture=5, n_prosody=5)["pooled"]["lag_profile"]
     assert lags[np.argmax(mi)] == round(ref["best_lag_s"] * 30) == -4
     np.testing.assert_allclose(mi, ref["mi"], atol=0.01)  # circular vs dropped edges
+
+
+# ------------------------------------------------------------------------- Γ_gp_lag warm start
+
+
+def _planted_lagged_streams(rng, lag=6, n_rec=3, T=900):
+    """ℓ^g, ℓ^p from a planted 3-branch Γ_gp whose branches couple gesture m with prosody m,
+    then ℓ^p advanced by ``lag`` frames: the gestures follow their prosody by ``lag``, so the
+    frame-aligned streams are only weakly coupled and the lagged ones strongly."""
+    M, N = 3, 2
+    B_g = np.full((M * N, 3), 0.05)
+    B_p = np.full((M * N, 3), 0.05)
+    for k in range(M * N):
+        B_g[k, k // N] = B_p[k, k // N] = 0.9
+    planted = ParallelHMM.from_params(np.full(M * N, 0.9), np.full(M, 1 / 3),
+                                      emissionprob=[B_g, B_p], n_states=N)
+    g, p = [], []
+    for _ in range(n_rec):
+        X, _ = planted.sample(T + lag, rng)
+        g.append(X[:T, 0])
+        p.append(X[lag:, 1])      # ℓ^p_t = planted prosody of frame t + lag
+    return g, p
+
+
+def _fit_gamma_gp(g, p, **kw):
+    from analysis.stages import joint_label_stream, train_joint_model
+    return train_joint_model([joint_label_stream(a, b) for a, b in zip(g, p)], n_gesture=3,
+                             n_prosody=3, n_branches=3, n_states=2, random_state=0, **kw)
+
+
+def _no_features(g):
+    return [np.zeros((a.size, 3)) for a in g], [np.zeros((a.size, 6)) for a in g]
+
+
+def test_gamma_gp_lag_is_gamma_gp_at_lag_zero(rng, tmp_path):
+    g, p = _planted_lagged_streams(rng, lag=0)
+    gg = _fit_gamma_gp(g, p)
+    s3 = train_step3(g, p, *_no_features(g), n_gesture=3, n_prosody=3, lag=0,
+                     variants=("joint_hmm_lag",), joint_branches=3, joint_states=2, gamma_gp=gg)
+    assert s3.gamma_gp_lag is gg and s3.gamma_gp_lag_init == "reused"
+    # the oracle: the saved-and-loaded Γ_gp_lag has exactly Γ_gp's parameters
+    back = Step3Models.load(s3.save(tmp_path / "step3"))
+    assert back.gamma_gp_lag_init == "reused"
+    np.testing.assert_array_equal(back.gamma_gp_lag.selfloop_, gg.selfloop_)
+    np.testing.assert_array_equal(back.gamma_gp_lag.branch_entry_, gg.branch_entry_)
+    for a, b in zip(back.gamma_gp_lag.emissionprob_, gg.emissionprob_):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_warm_started_gamma_gp_lag_matches_a_fit_from_scratch(rng):
+    """Second implementation as the oracle: the warm start's log-likelihood of the lagged
+    training streams is within 0.05 nats/frame of the from-scratch fit's (restarts + moves),
+    and well above the copied Γ_gp's own (EM learnt the lagged coupling)."""
+    lag = 6
+    g, p = _planted_lagged_streams(rng, lag=lag)
+    gg = _fit_gamma_gp(g, p)
+    kw = dict(n_gesture=3, n_prosody=3, lag=lag, variants=("joint_hmm_lag",), joint_branches=3,
+              joint_states=2)
+    warm = train_step3(g, p, *_no_features(g), gamma_gp=gg, **kw)
+    cold = train_step3(g, p, *_no_features(g), **kw)
+    assert (warm.gamma_gp_lag_init, cold.gamma_gp_lag_init) == ("warm", "restarts")
+    assert warm.gamma_gp_lag is not gg and warm.gamma_gp_lag.restarts_[0]["seed"] is None
+    streams = [np.stack([a, warm.lagged_prosody_symbols(b)], axis=1) for a, b in zip(g, p)]
+    n = sum(a.size for a in g)
+    ll_warm, ll_cold = warm.gamma_gp_lag.score(streams), cold.gamma_gp_lag.score(streams)
+    assert ll_warm >= ll_cold - 0.05 * n, (ll_warm / n, ll_cold / n)
+    assert ll_warm > gg.score(streams) + 0.05 * n   # Γ_gp itself misses the lagged coupling
+    # seeded: the same inputs give the same model
+    again = train_step3(g, p, *_no_features(g), gamma_gp=gg, **kw)
+    np.testing.assert_array_equal(again.gamma_gp_lag.selfloop_, warm.gamma_gp_lag.selfloop_)
+    np.testing.assert_array_equal(again.gamma_gp_lag.emissionprob_[1],
+                                  warm.gamma_gp_lag.emissionprob_[1])
+
+
+def test_positional_gamma_gp_lag_is_fitted_from_scratch(rng):
+    g, p = _planted_lagged_streams(rng, lag=3, T=400)
+    gg = _fit_gamma_gp(g, p, n_init=1, max_iter=10)
+    s3 = train_step3(g, p, *_no_features(g), n_gesture=3, n_prosody=3, lag=0, positions=True,
+                     variants=("joint_hmm_lag",), joint_branches=3, joint_states=2, n_init=1,
+                     max_iter=10, gamma_gp=gg)
+    assert s3.gamma_gp_lag_init == "restarts" and s3.gamma_gp_lag is not gg
+    assert [b.shape[1] for b in s3.gamma_gp_lag.emissionprob_] == [3, 9]
+
+
+def test_train_step3_rejects_a_gamma_gp_of_other_alphabets(rng):
+    g, p = _planted_lagged_streams(rng, lag=2, T=300)
+    gg = _fit_gamma_gp(g, p, n_init=1, max_iter=5)
+    with pytest.raises(ParameterError, match=r"gamma_gp=.*widths \[5, 3\]"):
+        train_step3(g, p, *_no_features(g), n_gesture=5, n_prosody=3, lag=2,
+                    variants=("joint_hmm_lag",), gamma_gp=gg)
+    with pytest.raises(ParameterError, match="gamma_gp"):
+        train_step3(g, p, *_no_features(g), n_gesture=3, n_prosody=3, lag=2,
+                    variants=("joint_hmm_lag",), gamma_gp="not a model")

@@ -3,8 +3,8 @@ step-iii variant beats its own shifted-prosody control, and on a mismatched-pair
 one recording, speech of another) none does for most seeds.
 
 Reduced demo: 3 × 30 s train + 1 × 30 s test (seed 0), gestures lagging their prosody pattern by
-6 frames (0.2 s); EM with 3 restarts × 30 iterations; 5 synthesis draws, 500 bootstrap
-replicates. About 40 s on the shared 2-core box.
+6 frames (0.2 s); EM with 3 restarts × 30 iterations (Γ_gp_lag: warm-started from Γ_gp, as
+notebook 05b trains it); 5 synthesis draws, 500 bootstrap replicates. About 40 s on the shared 2-core box.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def _train_upper(lg, lp, ang, pros, train, seed=0):
            for k in train}
     s3 = train_step3([lab[k][0] for k in train], [lab[k][1] for k in train],
                      [p30[k] for k in train], [gesture_features(ang[k]) for k in train],
-                     n_gesture=5, n_prosody=5, random_state=seed, **FIT)
+                     n_gesture=5, n_prosody=5, random_state=seed, gamma_gp=gg, **FIT)
     return stages.ModelBundle(
         lg, lp, gg, io, prosody_params={}, fps=30.0,
         mean_pose=np.concatenate([ang[k] for k in train]).mean(0).tolist(),

@@ -41,7 +41,8 @@ from .features.windows import delayed, windowed_prosody
 from .hmm.parallel import ParallelHMM
 
 __all__ = ["VARIANTS", "STEP3_VERSION", "label_mutual_information", "label_lag_profile",
-           "positional_symbols", "ProsodyRegression", "ProsodyClassifier", "Step3Models",
+           "positional_symbols", "warm_start_gamma_gp_lag",
+           "ProsodyRegression", "ProsodyClassifier", "Step3Models",
            "train_step3"]
 
 #: The step-iii variants of issue 11.
@@ -453,6 +454,9 @@ class Step3Models:
     positions : bool
         Whether ``gamma_gp_lag``'s prosody stream carries segment positions.
     gamma_gp_lag : ParallelHMM or None
+    gamma_gp_lag_init : str
+        How Γ_gp_lag was trained: ``"restarts"`` (from scratch), ``"warm"`` (warm start from Γ_gp)
+        or ``"reused"`` (lag 0, no positions: Γ_gp itself); see :func:`train_step3`.
     classifier : ProsodyClassifier or None
     regression : ProsodyRegression or None
     """
@@ -463,6 +467,7 @@ class Step3Models:
     gamma_gp_lag: ParallelHMM | None = None
     classifier: ProsodyClassifier | None = None
     regression: ProsodyRegression | None = None
+    gamma_gp_lag_init: str = "restarts"
 
     def lagged_prosody_symbols(self, prosody_labels) -> np.ndarray:
         """The prosody stream ``gamma_gp_lag`` reads: ℓ^p delayed by ``lag`` (and positions)."""
@@ -486,7 +491,8 @@ class Step3Models:
         if self.regression is not None:
             self.regression.save(d / "regression")
         meta = {"version": STEP3_VERSION, "lag": int(self.lag), "positions": bool(self.positions),
-                "lag_profile": self.lag_profile, "variants": list(self.available())}
+                "lag_profile": self.lag_profile, "variants": list(self.available()),
+                "gamma_gp_lag_init": self.gamma_gp_lag_init}
         (d / "step3.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         return d
 
@@ -507,6 +513,7 @@ class Step3Models:
         have = set(meta.get("variants", []))
         return cls(lag=int(meta["lag"]), lag_profile=meta.get("lag_profile", {}),
                    positions=bool(meta.get("positions", False)),
+                   gamma_gp_lag_init=str(meta.get("gamma_gp_lag_init", "restarts")),
                    gamma_gp_lag=_load_hmm(d / "gamma_gp_lag") if "joint_hmm_lag" in have else None,
                    classifier=ProsodyClassifier.load(d / "classifier") if "prosody_classifier" in have else None,
                    regression=ProsodyRegression.load(d / "regression") if "prosody_regression" in have else None)
@@ -523,13 +530,86 @@ def _load_hmm(base: Path) -> ParallelHMM:
                          ) from None
 
 
+def _check_gamma_gp(gamma_gp, n_gesture: int, n_prosody: int) -> None:
+    """ParameterError unless ``gamma_gp`` is a fitted two-stream categorical Γ_gp of these alphabets."""
+    ok = (isinstance(gamma_gp, ParallelHMM) and gamma_gp.emission == "categorical"
+          and getattr(gamma_gp, "_fitted", False))
+    widths = [b.shape[1] for b in gamma_gp.emissionprob_] if ok else None
+    if not ok or widths != [n_gesture, n_prosody]:
+        raise ParameterError(
+            f"train_step3(gamma_gp=...): expected the fitted Γ_gp of these training labels "
+            f"(categorical, symbol tables of widths [{n_gesture}, {n_prosody}]), got "
+            f"{type(gamma_gp).__name__} with widths {widths}: pass the bundle's gamma_gp "
+            "(analysis.stages.train_joint_model on the same labels) or gamma_gp=None")
+
+
+def _prosody_table_from_gesture_paths(gamma_gp: ParallelHMM, lagged_streams, n_symbols: int
+                                      ) -> np.ndarray:
+    """A starting prosody table for Γ_gp_lag, shape (K, n_symbols): the lagged ℓ^p's symbol
+    frequencies in each Γ_gp state, the states read off Γ_gp's Viterbi paths of the gesture
+    column alone (which the lag leaves unchanged), plus Γ_gp's pseudocount."""
+    counts = np.full((gamma_gp.n_total, n_symbols), float(gamma_gp.pseudocount))
+    for X in lagged_streams:
+        _, path = gamma_gp.decode(X[:, :1], streams=[0])
+        np.add.at(counts, (path, X[:, 1]), 1.0)
+    return counts / counts.sum(axis=1, keepdims=True)
+
+
+def warm_start_gamma_gp_lag(gamma_gp: ParallelHMM, lagged_streams: Sequence[np.ndarray], *,
+                            lag: int, max_iter: int = 100, tol: float = 1e-4,
+                            random_state=0) -> tuple[ParallelHMM, str]:
+    """Γ_gp_lag warm-started from the trained Γ_gp (no positional symbols); returns ``(model, how)``.
+
+    ``how`` is ``"reused"`` when ``lag == 0`` — the lagged stream is then the very stream Γ_gp
+    was trained on, so Γ_gp_lag *is* ``gamma_gp`` (the same object, no refit) — and ``"warm"``
+    otherwise: Γ_gp's parameters copied (:meth:`ParallelHMM.from_params`), then one EM run on the
+    lagged streams (``fit(lagged_streams, init="given")``, which keeps the given alphabets and
+    checks the column count; no restarts, no merge-split moves). Its EM settings are
+    ``max_iter`` / ``tol`` / ``random_state`` (the last only re-seeds dead states); what defines
+    the model (stream weights, pseudocount, end rule, backend) is Γ_gp's.
+
+    Why a warm start is legitimate: the lagged training stream is the same two label streams with
+    ℓ^p delayed by a few frames (≤ ``DEFAULT_MAX_LAG``, 1 s): the gesture column, its segments and
+    the prosody runs' lengths are unchanged, only the prosody runs move against the gestures, so
+    the lagged data's optimum lies near Γ_gp and EM from Γ_gp climbs to it (EM never lowers the
+    likelihood, so it ends at least at Γ_gp's own likelihood of the lagged data). What moves is the
+    prosody-given-state table; so EM starts twice and the higher final log-likelihood is kept:
+    (a) Γ_gp's tables as they are, (b) Γ_gp's prosody table re-estimated on the lagged stream with
+    the states of Γ_gp's Viterbi paths of the gesture column alone (which the lag does not change;
+    :func:`_prosody_table_from_gesture_paths`). Choice: both, measured on the demo speaker with a
+    planted 6-frame lag (3 × 30 s train, EM ≤ 100 iterations, seeds 0, 1): either one alone ended
+    up to 0.043 nats/frame below the other; two EM runs cost little next to the restarts.
+    What the warm start gives up is the restarts' and moves' search for a distant optimum:
+    final log-likelihood warm − from scratch, nats/frame, on 3 × 30 s seeds 0, 1, 2: −0.020,
+    +0.028, +0.044; at paper scale (3 × 7 min, seed 0): +0.054 (see :func:`train_step3`).
+    """
+    if lag == 0:
+        return gamma_gp, "reused"
+    streams = [np.asarray(X, dtype=np.int64) for X in lagged_streams]
+    copied = [np.array(b, dtype=np.float64) for b in gamma_gp.emissionprob_]
+    starts = (copied, [copied[0], _prosody_table_from_gesture_paths(gamma_gp, streams,
+                                                                    copied[1].shape[1])])
+    best = None
+    for tables in starts:
+        model = ParallelHMM.from_params(
+            gamma_gp.selfloop_, gamma_gp.branch_entry_, emissionprob=tables,
+            n_states=gamma_gp.n_states, n_symbols=[t.shape[1] for t in tables],
+            stream_weights=gamma_gp.stream_weights, pseudocount=gamma_gp.pseudocount,
+            backend=gamma_gp.backend, end=gamma_gp.end, n_jobs=gamma_gp.n_jobs, n_init=1,
+            max_iter=max_iter, tol=tol, random_state=random_state).fit(streams, init="given")
+        if best is None or model.monitor_[-1] > best.monitor_[-1]:
+            best = model
+    return best, "warm"
+
+
 def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[np.ndarray],
                 prosody30: Sequence[np.ndarray], gesture_features: Sequence[np.ndarray], *,
                 n_gesture: int, n_prosody: int, variants=VARIANTS, lag: int | None = None,
                 max_lag: int = DEFAULT_MAX_LAG, positions: bool = False,
                 joint_branches: int = 6, joint_states: int = 4, n_init: int = 3,
                 max_iter: int = 100, tol: float = 1e-4, random_state=0,
-                half_width: int = 15, stride: int = 3) -> Step3Models:
+                half_width: int = 15, stride: int = 3,
+                gamma_gp: ParallelHMM | None = None) -> Step3Models:
     """Train the step-iii variants on the training split.
 
     Parameters
@@ -554,7 +634,30 @@ def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[n
         of ``joint_hmm_lag`` without → with positions: seed 0 3.37 → 3.53 (worse), seed 1
         3.30 → 2.97 (better); ε_m 1.17 → 1.23 and 1.30 → 1.10.
     joint_branches, joint_states, n_init, max_iter, tol, random_state
-        Γ_gp_lag's topology and EM settings: those of Γ_gp (§3.2) unless told otherwise.
+        Γ_gp_lag's topology and EM settings: those of Γ_gp (§3.2) unless told otherwise
+        (``n_init`` and the merge-split moves only matter for a fit from scratch).
+    gamma_gp : ParallelHMM, optional
+        The main Γ_gp, trained on the joint streams of these same training labels
+        (:func:`analysis.stages.train_joint_model`; notebook 05b and ``bench_pipeline`` pass the
+        bundle's). Given, Γ_gp_lag is **warm-started** from it (:func:`warm_start_gamma_gp_lag`)
+        instead of being fitted from scratch: one EM run from Γ_gp's parameters
+        (``fit(init="given")``) replaces ``n_init`` restarts to convergence plus the
+        merge-split moves; when the lag is 0 and ``positions`` is off, Γ_gp_lag *is* Γ_gp (the
+        same object, no refit). Not used — Γ_gp_lag is fitted from scratch — for a Γ_gp of
+        another topology than ``joint_branches`` × ``joint_states``, and with ``positions``.
+        Choice (positions): a warm start from Γ_gp's prosody table expanded to the positional
+        alphabet (each position symbol ``3·p + pos`` taking its base symbol p's probability
+        split evenly over the three positions) or re-estimated per state, whichever ended
+        higher, stayed
+        well below the fit from scratch: at paper scale (demo, 3 × 7 min train, planted 6-frame
+        lag, seed 0) −1.057 vs −0.973 nats/frame (on 3 × 30 s, seeds 0–2: −0.011, −0.031,
+        +0.024), so the 15-symbol model keeps its restarts. Default ``None``: from scratch, as
+        before. How Γ_gp_lag was trained is recorded in :attr:`Step3Models.gamma_gp_lag_init`.
+
+        Cost (issue 11's speed target), measured at that paper scale on the shared 2-core box:
+        Γ_gp_lag 0.85 s warm-started instead of 4.58 s from scratch (3 restarts to convergence +
+        merge-split moves), log-likelihood of the lagged training streams −0.447 vs
+        −0.501 nats/frame (the warm start ended higher).
     """
     from .stages import train_joint_model
 
@@ -570,10 +673,19 @@ def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[n
         streams = [np.stack([np.asarray(g, dtype=np.int64), out.lagged_prosody_symbols(p)], axis=1)
                    for g, p in zip(gesture_labels, prosody_labels)]
         n_sym = n_prosody * (N_POSITIONS if positions else 1)
-        out.gamma_gp_lag = train_joint_model(streams, n_gesture=n_gesture, n_prosody=n_sym,
-                                             n_branches=joint_branches, n_states=joint_states,
-                                             n_init=n_init, max_iter=max_iter, tol=tol,
-                                             random_state=random_state)
+        if gamma_gp is not None:
+            _check_gamma_gp(gamma_gp, n_gesture, n_prosody)
+        if gamma_gp is not None and not positions and (gamma_gp.n_branches, gamma_gp.n_states) == (
+                joint_branches, joint_states):
+            out.gamma_gp_lag, out.gamma_gp_lag_init = warm_start_gamma_gp_lag(
+                gamma_gp, streams, lag=out.lag, max_iter=max_iter, tol=tol,
+                random_state=random_state)
+        else:
+            out.gamma_gp_lag = train_joint_model(streams, n_gesture=n_gesture, n_prosody=n_sym,
+                                                 n_branches=joint_branches, n_states=joint_states,
+                                                 n_init=n_init, max_iter=max_iter, tol=tol,
+                                                 random_state=random_state)
+            out.gamma_gp_lag_init = "restarts"
     if "prosody_classifier" in variants:
         out.classifier = ProsodyClassifier(n_labels=n_gesture, half_width=half_width,
                                            stride=stride, lag=out.lag).fit(prosody30, gesture_labels)
