@@ -572,7 +572,8 @@ def warm_start_gamma_gp_lag(gamma_gp: ParallelHMM, lagged_streams: Sequence[np.n
     ℓ^p delayed by a few frames (≤ ``DEFAULT_MAX_LAG``, 1 s): the gesture column, its segments and
     the prosody runs' lengths are unchanged, only the prosody runs move against the gestures, so
     the lagged data's optimum lies near Γ_gp and EM from Γ_gp climbs to it (EM never lowers the
-    likelihood, so it ends at least at Γ_gp's own likelihood of the lagged data). What moves is the
+    likelihood — up to the
+    pseudocount's smoothing — so it ends at least near Γ_gp's own likelihood of the lagged data). What moves is the
     prosody-given-state table; so EM starts twice and the higher final log-likelihood is kept:
     (a) Γ_gp's tables as they are, (b) Γ_gp's prosody table re-estimated on the lagged stream with
     the states of Γ_gp's Viterbi paths of the gesture column alone (which the lag does not change;
@@ -640,18 +641,17 @@ def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[n
         The main Γ_gp, trained on the joint streams of these same training labels
         (:func:`analysis.stages.train_joint_model`; notebook 05b and ``bench_pipeline`` pass the
         bundle's). Given, Γ_gp_lag is **warm-started** from it (:func:`warm_start_gamma_gp_lag`)
-        instead of being fitted from scratch: one EM run from Γ_gp's parameters
-        (``fit(init="given")``) replaces ``n_init`` restarts to convergence plus the
+        instead of being fitted from scratch: EM from Γ_gp's parameters (``fit(init="given")``,
+        two starts, the better kept) replaces ``n_init`` restarts to convergence plus the
         merge-split moves; when the lag is 0 and ``positions`` is off, Γ_gp_lag *is* Γ_gp (the
         same object, no refit). Not used — Γ_gp_lag is fitted from scratch — for a Γ_gp of
         another topology than ``joint_branches`` × ``joint_states``, and with ``positions``.
         Choice (positions): a warm start from Γ_gp's prosody table expanded to the positional
         alphabet (each position symbol ``3·p + pos`` taking its base symbol p's probability
         split evenly over the three positions) or re-estimated per state, whichever ended
-        higher, stayed
-        well below the fit from scratch: at paper scale (demo, 3 × 7 min train, planted 6-frame
-        lag, seed 0) −1.057 vs −0.973 nats/frame (on 3 × 30 s, seeds 0–2: −0.011, −0.031,
-        +0.024), so the 15-symbol model keeps its restarts. Default ``None``: from scratch, as
+        higher, stayed well below the fit from scratch: at paper scale (demo, 3 × 7 min train,
+        planted 6-frame lag, seed 0) −1.057 vs −0.973 nats/frame (on 3 × 30 s, seeds 0–2:
+        −0.011, −0.031, +0.024), so the 15-symbol model keeps its restarts. Default ``None``: from scratch, as
         before. How Γ_gp_lag was trained is recorded in :attr:`Step3Models.gamma_gp_lag_init`.
 
         Cost (issue 11's speed target), measured at that paper scale on the shared 2-core box:
