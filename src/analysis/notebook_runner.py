@@ -58,7 +58,7 @@ _KERNEL_START_MESSAGES = ("Kernel died before replying to kernel_info", "Kernel 
 
 
 def is_kernel_start_failure(exc: BaseException) -> bool:
-    """Whether ``exc`` (or an exception it was raised from) is a Jupyter kernel that failed to start.
+    """Whether ``exc`` (or an exception it was raised from) says a Jupyter kernel failed to start.
 
     Why kernels fail to start in a concurrent sweep: jupyter_client draws the kernel's five ZMQ
     ports by binding port 0 and releasing it (``write_connection_file``); the kernel process binds
@@ -67,9 +67,10 @@ def is_kernel_start_failure(exc: BaseException) -> bool:
     use") in the kernel process and exits; papermill's side then sees jupyter_client's
     ``RuntimeError("Kernel died before replying to kernel_info")``, no cause attached (reproduced
     with jupyter_client 8.10 by starting a kernel on a shell port another socket held), or, if the
-    kernel hangs, ``"Kernel didn't respond in N seconds"``. Both, and a ``ZMQError`` / ``OSError`` with errno
-    ``EADDRINUSE`` raised on this side, count; a cell error (``PapermillExecutionError``) and a
-    kernel that died *during* a cell (nbclient's ``DeadKernelError("Kernel died")``) do not.
+    kernel hangs, ``"Kernel didn't respond in N seconds"``. Both count, and so does a ``ZMQError``
+    / ``OSError`` with errno ``EADDRINUSE`` raised on this side; a cell error
+    (``PapermillExecutionError``) and a kernel that died *during* a cell (nbclient's
+    ``DeadKernelError("Kernel died")``) do not.
     """
     import errno
 
@@ -80,7 +81,8 @@ def is_kernel_start_failure(exc: BaseException) -> bool:
         seen.add(id(exc))
         if isinstance(exc, PapermillExecutionError):
             return False
-        if getattr(exc, "errno", None) == errno.EADDRINUSE and isinstance(exc, (OSError, _zmq_error())):
+        in_use = getattr(exc, "errno", None) == errno.EADDRINUSE
+        if in_use and isinstance(exc, (OSError, _zmq_error())):
             return True
         if isinstance(exc, RuntimeError) and str(exc).startswith(_KERNEL_START_MESSAGES):
             return True
@@ -121,7 +123,8 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
 
     import papermill as pm
 
-    if not isinstance(kernel_attempts, int) or isinstance(kernel_attempts, bool) or kernel_attempts < 1:
+    if isinstance(kernel_attempts, bool) or not isinstance(kernel_attempts, int) \
+            or kernel_attempts < 1:
         raise ParameterError(f"execute_notebook(kernel_attempts={kernel_attempts!r}): give a "
                              "positive integer (kernel starts tried per notebook)")
     src = notebook_path(name)

@@ -531,7 +531,8 @@ def _load_hmm(base: Path) -> ParallelHMM:
 
 
 def _check_gamma_gp(gamma_gp, n_gesture: int, n_prosody: int) -> None:
-    """ParameterError unless ``gamma_gp`` is a fitted two-stream categorical Γ_gp of these alphabets."""
+    """ParameterError unless ``gamma_gp`` is a fitted two-stream categorical Γ_gp of these
+    alphabets."""
     ok = (isinstance(gamma_gp, ParallelHMM) and gamma_gp.emission == "categorical"
           and getattr(gamma_gp, "_fitted", False))
     widths = [b.shape[1] for b in gamma_gp.emissionprob_] if ok else None
@@ -558,7 +559,7 @@ def _prosody_table_from_gesture_paths(gamma_gp: ParallelHMM, lagged_streams, n_s
 def warm_start_gamma_gp_lag(gamma_gp: ParallelHMM, lagged_streams: Sequence[np.ndarray], *,
                             lag: int, max_iter: int = 100, tol: float = 1e-4,
                             random_state=0) -> tuple[ParallelHMM, str]:
-    """Γ_gp_lag warm-started from the trained Γ_gp (no positional symbols); returns ``(model, how)``.
+    """Γ_gp_lag warm-started from the trained Γ_gp (no positional symbols): ``(model, how)``.
 
     ``how`` is ``"reused"`` when ``lag == 0`` — the lagged stream is then the very stream Γ_gp
     was trained on, so Γ_gp_lag *is* ``gamma_gp`` (the same object, no refit) — and ``"warm"``
@@ -572,9 +573,9 @@ def warm_start_gamma_gp_lag(gamma_gp: ParallelHMM, lagged_streams: Sequence[np.n
     ℓ^p delayed by a few frames (≤ ``DEFAULT_MAX_LAG``, 1 s): the gesture column, its segments and
     the prosody runs' lengths are unchanged, only the prosody runs move against the gestures, so
     the lagged data's optimum lies near Γ_gp and EM from Γ_gp climbs to it (EM never lowers the
-    likelihood — up to the
-    pseudocount's smoothing — so it ends at least near Γ_gp's own likelihood of the lagged data). What moves is the
-    prosody-given-state table; so EM starts twice and the higher final log-likelihood is kept:
+    likelihood — up to the pseudocount's smoothing — so it ends at least near Γ_gp's own
+    likelihood of the lagged data). What moves is the prosody-given-state table; so EM starts
+    twice and the higher final log-likelihood is kept:
     (a) Γ_gp's tables as they are, (b) Γ_gp's prosody table re-estimated on the lagged stream with
     the states of Γ_gp's Viterbi paths of the gesture column alone (which the lag does not change;
     :func:`_prosody_table_from_gesture_paths`). Choice: both, measured on the demo speaker with a
@@ -651,8 +652,9 @@ def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[n
         split evenly over the three positions) or re-estimated per state, whichever ended
         higher, stayed well below the fit from scratch: at paper scale (demo, 3 × 7 min train,
         planted 6-frame lag, seed 0) −1.057 vs −0.973 nats/frame (on 3 × 30 s, seeds 0–2:
-        −0.011, −0.031, +0.024), so the 15-symbol model keeps its restarts. Default ``None``: from scratch, as
-        before. How Γ_gp_lag was trained is recorded in :attr:`Step3Models.gamma_gp_lag_init`.
+        −0.011, −0.031, +0.024), so the 15-symbol model keeps its restarts. Default ``None``:
+        from scratch, as before. How Γ_gp_lag was trained is recorded in
+        :attr:`Step3Models.gamma_gp_lag_init`.
 
         Cost (issue 11's speed target), measured at that paper scale on the shared 2-core box:
         Γ_gp_lag 0.85 s warm-started instead of 4.58 s from scratch (3 restarts to convergence +
