@@ -4,7 +4,8 @@ one recording, speech of another) none does for most seeds.
 
 Reduced demo: 3 × 30 s train + 1 × 30 s test (seed 0), gestures lagging their prosody pattern by
 6 frames (0.2 s); EM with 3 restarts × 30 iterations (Γ_gp_lag: warm-started from Γ_gp, as
-notebook 05b trains it); 5 synthesis draws, 500 bootstrap replicates. About 40 s on the shared 2-core box.
+notebook 05b trains it); 5 synthesis draws, 500 bootstrap replicates. About 20 s on the shared
+2-core box (18 s measured).
 """
 
 from __future__ import annotations
