@@ -45,6 +45,9 @@ _MIN_INIT_STAY = 0.2  # floor of the initial self-loops (see _init_params)
 _MOVE_ROUNDS = 6  # rounds of split-and-merge moves after convergence (each stops at the first winner)
 _DEAD = 1e-3  # a state whose expected occupancy falls below this many frames is re-initialised
 _KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-cluster SSE is kept)
+_INIT_METHODS = ("alternate", "chains", "chunks")
+_CHAIN_KMEANS_TRIES = 1  # k-means++ runs of the frame clustering of the chain start
+_CHAIN_ITERS = 4  # EM iterations of the sparse ergodic K-state HMM of the chain start
 
 
 @njit(cache=True, nogil=True)
@@ -85,6 +88,40 @@ def _sample_branch_states(la, L, u):
     return out
 
 
+def _chain_paths(flow, max_len):
+    """Greedy path cover of a transition-flow matrix (``flow[i, j]``, i ≠ j, ≥ 0): links taken
+    strongest first by ``flow_ij / √(out_i · in_j)``, each node at most one successor and one
+    predecessor, no cycles, no path longer than ``max_len``. Returns the paths (lists of nodes,
+    in order), every node in exactly one."""
+    K = len(flow)
+    out, inn = flow.sum(1), flow.sum(0)
+    score = flow / np.sqrt(np.maximum(out[:, None] * inn[None, :], 1e-300))
+    np.fill_diagonal(score, 0.0)
+    succ, pred = np.full(K, -1), np.full(K, -1)
+    size = np.ones(K, dtype=np.int64)  # path length, valid at a path's head
+    head = np.arange(K)  # head of each node's path
+    for idx in np.argsort(-score, axis=None, kind="stable"):
+        i, j = divmod(int(idx), K)
+        if score[i, j] <= 0:
+            break
+        if succ[i] >= 0 or pred[j] >= 0 or head[i] == j or size[head[i]] + size[j] > max_len:
+            continue
+        succ[i], pred[j] = j, i
+        h = head[i]
+        size[h] += size[j]
+        k = j
+        while k >= 0:
+            head[k] = h
+            k = succ[k]
+    paths = []
+    for h in np.flatnonzero(pred < 0):
+        p = [int(h)]
+        while succ[p[-1]] >= 0:
+            p.append(int(succ[p[-1]]))
+        paths.append(p)
+    return paths
+
+
 def _as_rng(random_state) -> np.random.Generator:
     if isinstance(random_state, np.random.Generator):
         return random_state
@@ -120,23 +157,24 @@ class ParallelHMM:
         to the end and the highest final log-likelihood wins, so ``n_init = k`` never ends below the
         best of its k restarts run alone. ``n_screen < max_iter`` screens them by short runs instead
         (Biernacki, Celeux & Govaert 2003): only the ``n_keep`` best after ``n_screen`` iterations
-        continue. Choice (issue 9, measured on the planted 5 × 10 generator of
-        ``tests/planted_hmm.py``, 3 × 7000 frames, one data set, 10 single restarts): 3 of 10 single
-        restarts reach matched agreement ≥ 0.95 (final log-likelihoods −73 977 … −99 762); after 8
-        screening iterations the leader (−81 154) was not the restart with the best final value
-        (−73 977, 4th after 8 iterations); after 4 iterations the leader ended at agreement 0.80;
-        restarts converge in 20–56 iterations, so screening saves at most about a third of the work
-        and risks the wrong basin: no screening by default (``n_screen = 100 = max_iter``). Default
-        ``n_init = 4`` with ``moves = ("merge_split",)``: 9 of 10 random states reached agreement
-        ≥ 0.996 on that data set (with 4 restarts, screening 12, 2 kept: one, 0.715, did not); over
-        10 generator seeds (each its own truth and data, 3 merge-split candidates) 6 of 10 reached
-        ≥ 0.95, hence ``n_moves = 8`` below. With these defaults (``bench/bench_hmm.py --recovery
-        10``, bench/README): 9 of 10 seeds on the phase generator and 10 of 10 on the neutral-start
-        one (Λ_g size, median 17–19 s of CPU per fit: above the 10 s target), but only 3 of 10 on
-        the 5 × 5, 3-D prosody generator (Λ_p), whose restarts all end far below the truth's
-        log-likelihood (e.g. −49 225 against −29 389): not solved here. On every phase seed the four
-        restarts ended at four different log-likelihoods — the optimum is peaked and found by the
-        moves, not by restarts agreeing.
+        continue. Restart i starts as ``init_method`` says (by default even restarts from the chain
+        start, odd ones from chunks; ``restarts_[i]["init"]``), so restart i alone is
+        ``ParallelHMM(..., n_init=1, random_state=seed_i, init_method=restarts_[i]["init"])``.
+        Choice (issue 9, measured on the planted 5 × 10 generator of ``tests/planted_hmm.py``,
+        3 × 7000 frames, chunk starts only): 3 of 10 single restarts reached matched agreement
+        ≥ 0.95; after 8 screening iterations the leader was not the restart with the best final
+        value (4th after 8 iterations); restarts converge in 20–56 iterations, so screening saves at
+        most about a third of the work and risks the wrong basin: no screening by default
+        (``n_screen = 100 = max_iter``). Default ``n_init = 4`` (two chain starts, two chunk starts)
+        with the merge–split moves, over the three generators of ``tests/planted_hmm.py`` (10
+        seeds each, each its own truth and data; ``bench/bench_hmm.py --recovery 10``): 10 of 10
+        seeds ≥ 0.95 on the 5 × 10 phase generator, 10 of 10 on the neutral-start one, 10 of 10 on
+        the 5 × 5, 3-D prosody generator. Both starts are needed: chain starts alone gave 10 on
+        phase but 8 on neutral (two at 0.93–0.94: the shared start pose merged into one cluster);
+        chunk starts alone gave 3 on prosody. The optimum is peaked: on most seeds the four
+        restarts end at four different log-likelihoods, and the best one is below the truth's by
+        up to 0.3 nats per frame even when every branch is recovered (the states within a branch
+        aligned differently).
     max_iter : int
         EM iterations (M-steps) of the kept run in all, screening included.
     tol : float
@@ -190,10 +228,11 @@ class ParallelHMM:
     moves : tuple of {"merge_split", "shift"}
         Moves tried after the kept restart converged (a stronger start where it pays, issue 9):
         ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
-        merge the two branches whose posterior occupancies overlap most (Ueda's J_merge,
-        normalised) and split the branch with
-        the worst mean per-frame log-density in two (2-means on its segments' N-piece means), refit
-        from that hard segmentation; ``n_moves`` candidates per round, each screened for
+        merge two branches (a nearly empty one first, else the pair whose posterior occupancies
+        overlap most: Ueda's J_merge, normalised) and split a third in two (2-means on its
+        segments' N-piece means; the branch whose segments that separates most first), refit
+        from that hard segmentation; ``n_moves`` candidates per round (ranking in
+        :meth:`_move_candidates`), each screened for
         ``n_screen`` iterations (8 when ``n_screen >= max_iter``), the first that beats the current
         model after that continues to the end and replaces it if its final log-likelihood is higher;
         rounds repeat (at most 6) while one wins; ``moves_`` records every candidate. Measured on
@@ -204,13 +243,20 @@ class ParallelHMM:
         pose it raised the log-likelihood (above the truth's: that pose's owner is decided by dwell
         times alone) and lowered agreement (0.94 → 0.92), so it is not a default.
     n_moves : int
-        Merge-split candidates per round (the two branches with the largest split gain, each with
-        the pairs of highest posterior overlap). Choice: 8, measured on the four seeds of the 5 × 10
-        phase generator (paper size, ``bench_hmm.py --recovery``) where the defaults with 3
-        candidates ended at agreement 0.80–0.84: with 8, three of the four reached 1.0 (with
-        ``n_init`` = 4: seeds 5, 6, 9; with ``n_init`` = 2: seeds 1, 5, 6), at about twice the CPU
-        time (16–25 s of CPU per fit instead of ~10 s; the old default of 3 screened restarts without
-        moves: 3 s).
+        Merge-split candidates per round, ranked as :meth:`_move_candidates` says. Choice: 5.
+        Measured over the three generators × 10 seeds (defaults otherwise): an accepted move was
+        always among a round's first 4 candidates (prosody seeds 0 and 4 needed two rounds); 5
+        candidates gave the same 30 of 30 recoveries as 8 at about 2.5 s less CPU per Λ_g-sized fit.
+        (With chunk starts and the earlier ranking, 8 were needed on the phase generator and the
+        prosody one stayed at 3 of 10.)
+    init_method : {None, "alternate", "chains", "chunks"}
+        How a restart starts. ``"chunks"``: :meth:`_chunk_init` (k-means on chunks of N..2N frames,
+        uniform state alignment). ``"chains"`` (Gaussian only): :meth:`_chain_init` (the frames
+        clustered into M·N states by a sparse ergodic HMM, its transitions chained into branches).
+        ``"alternate"``: chains for even restarts, chunks for odd ones. ``None`` (default):
+        ``"alternate"`` for Gaussian emissions, ``"chunks"`` for categorical ones (Γ_gp's few label
+        combinations give nothing to cluster). Figures under ``n_init``. Saved with the model; a
+        file written before this option loads with the default.
 
     Attributes
     ----------
@@ -234,7 +280,8 @@ class ParallelHMM:
         across those may ``monitor_`` decrease.
     restarts_ : list of dict
         One entry per restart, in order: ``seed`` (int; ``ParallelHMM(..., n_init=1,
-        random_state=seed)`` reruns it alone), ``ll_after_screen`` (total log-likelihood after its
+        random_state=seed, init_method=init)`` reruns it alone), ``init`` (its start, "chains" or
+        "chunks"; absent from files written before the chain start), ``ll_after_screen`` (total log-likelihood after its
         screening iterations), ``ll_final`` (after the continued run; ``None`` for restarts not
         continued), ``n_iter`` (its EM iterations), ``converged`` and ``kept`` (the returned one).
         Plain data, saved with the model.
@@ -265,9 +312,16 @@ class ParallelHMM:
         end: str = "censored",
         n_keep: int = 1,
         moves=("merge_split",),
-        n_moves: int = 8,
+        n_moves: int = 5,
+        init_method: str | None = None,
     ):
         self.topology = ParallelTopology(n_branches, n_states)
+        if init_method is not None and init_method not in _INIT_METHODS:
+            raise ModelError(f"init_method must be None or one of {_INIT_METHODS}, got {init_method!r}")
+        if init_method in ("chains", "alternate") and emission != "gaussian":
+            raise ModelError("init_method='chains' clusters real-valued frames: it needs emission='gaussian' "
+                             "(categorical models start from init_method='chunks')")
+        self.init_method = init_method
         if emission not in ("gaussian", "categorical"):
             raise ModelError(f"emission must be 'gaussian' or 'categorical', got {emission!r}")
         if end not in _END_RULES:
@@ -690,17 +744,18 @@ class ParallelHMM:
         single = self.n_init == 1
         screen = self.max_iter if single else min(self.n_screen, self.max_iter)
         runs, keys = [], set()
-        for seed in seeds:  # short runs: every restart gets `screen` EM iterations
+        for i, seed in enumerate(seeds):  # short runs: every restart gets `screen` EM iterations
+            method = self._restart_init(i)
             for attempt in range(10):
                 rng = np.random.default_rng(seed)
-                params = self._init_params(X, data, bounds, rng)
+                params = self._init_params(X, data, bounds, rng, method)
                 key = self._start_key(params)
                 if key not in keys:
                     break
                 seed = int(np.random.SeedSequence([seed, attempt + 1]).generate_state(1, np.uint64)[0] >> np.uint64(1))
             keys.add(key)
             run = self._em(self._em_start(params, data, bounds), data, bounds, rng, screen)
-            run.update(seed=seed, rng=rng, ll_after_screen=float(run["monitor"][-1]))
+            run.update(seed=seed, rng=rng, ll_after_screen=float(run["monitor"][-1]), init=method)
             runs.append(run)
         order = sorted(range(len(runs)), key=lambda i: -runs[i]["ll_after_screen"])
         # without screening (screen = max_iter) every restart has run to the end: all compete
@@ -710,7 +765,7 @@ class ParallelHMM:
         best = max(keep, key=lambda i: (runs[i]["monitor"][-1], -i))
         record = []
         for i, run in enumerate(runs):
-            record.append({"seed": run["seed"], "ll_after_screen": run["ll_after_screen"],
+            record.append({"seed": run["seed"], "init": run["init"], "ll_after_screen": run["ll_after_screen"],
                            "ll_final": float(run["monitor"][-1]) if i in keep else None,
                            "n_iter": len(run["monitor"]) - 1, "converged": bool(run["converged"]),
                            "kept": i == best})
@@ -798,7 +853,27 @@ class ParallelHMM:
         """
         return self._emission.summaries(data, pieces)
 
-    def _init_params(self, X, data, bounds, rng):
+    @property
+    def init_method_(self) -> str:
+        """The initialisation a restart uses: ``init_method``, or its default for the emission family."""
+        if self.init_method is not None:
+            return self.init_method
+        return "alternate" if self.emission == "gaussian" else "chunks"
+
+    def _restart_init(self, i) -> str:
+        """Restart i's start: ``"alternate"`` gives even restarts the chain start, odd ones chunks."""
+        method = self.init_method_
+        if method == "alternate":
+            return "chains" if i % 2 == 0 else "chunks"
+        return method
+
+    def _init_params(self, X, data, bounds, rng, method="chunks"):
+        """One restart's initial parameters (:meth:`_chain_init` or :meth:`_chunk_init`)."""
+        if method == "chains":
+            return self._chain_init(X, data, bounds, rng)
+        return self._chunk_init(X, data, bounds, rng)
+
+    def _chunk_init(self, X, data, bounds, rng):
         """Topology-aware start: k-means on chunk summaries, uniform state alignment in each chunk.
 
         Chunks of L ≈ N..2N frames (L drawn per restart; shorter chunks straddle fewer pattern boundaries, which recovered planted branches far more reliably than 2N..4N) are summarised by their N sub-segment means
@@ -844,6 +919,127 @@ class ParallelHMM:
         selfloop = np.full(K, max(_MIN_INIT_STAY, 1.0 - N / length))
         counts = np.bincount(lab, minlength=M).astype(float)
         entry = counts / counts.sum()
+        params = {"selfloop": selfloop, "entry": entry}
+        params.update(self._m_step_emission(R, data, shrink=True))
+        return params
+
+    def _chain_init(self, X, data, bounds, rng):
+        """Structure-finding start (Gaussian): cluster the frames into K = M·N states, learn which
+        state follows which with a sparse ergodic HMM, and chain the states into M branches.
+
+        1. k-means (k-means++, one run) of the standardised frames into K clusters.
+        2. A K-state ergodic Gaussian HMM, each state allowed its self-loop and its 2M most frequent
+           successors in the k-means labels (transitions from those label counts, add-one), run for
+           4 EM iterations (the numba backend's passes over this edge list; the densities keep the
+           first fit's pooled shrinkage): temporal context cleans the clusters (on the 5 × 5 prosody
+           generator, measured with 10 iterations, the states' purity against the planted ones rose
+           from 0.78–0.94 for k-means to 0.88–0.96). One k-means run and 4 iterations instead of 3
+           and 6 cost nothing in recovery (10 of 10 on all three generators both ways) and halve
+           this start's cost (about 0.5 s of CPU for 5 × 10 states and 21 000 frames).
+        3. Its expected transition counts ξ_ij (i ≠ j), normalised as ξ_ij / √(out_i · in_j),
+           are linked greedily, strongest first, into paths of at most N states (no cycles, each
+           state one successor and one predecessor): a branch's inner steps are the strong,
+           exclusive links; a branch's last state has M spread successors and so weak links.
+        4. The M longest paths (most frames first on ties) become the branches, their states spread
+           over the N positions in order; states of the other paths join the chained state with
+           the nearest mean. The ergodic model's Viterbi path, read through this map, is the hard
+           state assignment of the first fit; self-loops from its runs, π from its branch entries.
+
+        Choice (issue 9, ``tests/planted_hmm.py``, 3 × 7000 training frames, default fits, 10 seeds
+        per generator): with the chunk start (:meth:`_chunk_init`) 3 of 10 prosody-generator
+        (5 × 5, 3-D) seeds reached agreement ≥ 0.95, every restart ending far below the truth's
+        log-likelihood (e.g. −49 225 against −29 389): a chunk of N..2N frames mixes the ends of
+        two branches and k-means then groups half-branches. With this start 10 of 10 did (with the
+        move ranking of :meth:`_move_candidates`), and on the 5 × 10 gesture generators restarts
+        alone recovered the branches before any move. With the true states as clusters (an oracle
+        clustering) step 3 returns exactly the planted branches on all 10 prosody seeds: what is
+        left to EM and the moves is the clustering's impurity. Categorical models (Γ_gp's few
+        label combinations) keep the chunk start.
+        """
+        M, N, K = self.n_branches, self.n_states, self.n_total
+        Xs = data["Xs"]
+        T = Xs.shape[0]
+        best_sse, z = np.inf, None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for _ in range(_CHAIN_KMEANS_TRIES):
+                cent, lab = kmeans2(Xs, K, minit="++", seed=rng)
+                sse = ((Xs - cent[lab]) ** 2).sum()
+                if sse < best_sse:
+                    best_sse, z = sse, lab
+        for k in range(K):  # an empty cluster gets a random frame
+            if not (z == k).any():
+                z[rng.integers(T)] = k
+        spans = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+        C = np.zeros((K, K))
+        for a, b in spans:
+            np.add.at(C, (z[a:b - 1], z[a + 1:b]), 1.0)
+        off = C.copy()
+        np.fill_diagonal(off, -1.0)  # never among the successors below
+        L = min(K - 1, 2 * M)
+        succ = np.argsort(-off, axis=1, kind="stable")[:, :L]
+        src = np.repeat(np.arange(K), L + 1)
+        dst = np.concatenate([np.arange(K)[:, None], succ], axis=1).ravel()
+
+        def normalised(w):
+            return w / np.bincount(src, weights=w, minlength=K)[src]
+
+        trans = normalised(C[src, dst] + 1.0)
+        R = np.zeros((T, K))
+        R[np.arange(T), z] = 1.0
+        em = self._emission.m_step(R, data, shrink=True)
+        log_start, log_end = np.full(K, -np.log(K)), np.zeros(K)
+        jobs = self._threads()
+        for _ in range(_CHAIN_ITERS):
+            self._emission.set_params(em)
+            log_b = self._log_b(data["X"], data=data)
+            log_a = np.log(trans)
+            res = self._map(lambda ab: self._backend.forward_backward(
+                log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end), spans, jobs)
+            gamma = np.concatenate([g for _, g, _ in res])
+            xi = np.sum([x for _, _, x in res], axis=0)
+            em = self._emission.m_step(gamma, data, shrink=True)
+            trans = normalised(xi + 1e-3)
+        self._emission.set_params(em)
+        log_b = self._log_b(data["X"], data=data)
+        log_a = np.log(trans)
+        z = np.concatenate(self._map(lambda ab: self._backend.viterbi(
+            log_b[ab[0]:ab[1]], src, dst, log_a, log_start, log_end)[1], spans, jobs))
+        flow = np.zeros((K, K))
+        np.add.at(flow, (src, dst), xi)
+        np.fill_diagonal(flow, 0.0)
+        paths = _chain_paths(flow, N)
+        frames = np.bincount(z, minlength=K)
+        paths.sort(key=lambda p: (-len(p), -int(frames[p].sum())))
+        slot = np.full(K, -1)
+        for m, path in enumerate(paths[:M]):
+            pos = np.round(np.linspace(0, N - 1, len(path))).astype(np.int64) if len(path) > 1 else [0]
+            slot[path] = m * N + np.asarray(pos)
+        chained = np.flatnonzero(slot >= 0)
+        mu = em["mu"]
+        for k in np.flatnonzero(slot < 0):
+            slot[k] = slot[chained[np.argmin(((mu[chained] - mu[k]) ** 2).sum(1))]]
+        state = slot[z]
+        return self._params_from_states(state, spans, data)
+
+    def _params_from_states(self, state, spans, data):
+        """First-fit parameters from a hard state path over all frames (``spans`` = sequences):
+        emissions by the component's first fit, self-loops from the runs, π from branch entries."""
+        M, N, K = self.n_branches, self.n_states, self.n_total
+        T = len(state)
+        R = np.zeros((T, K))
+        R[np.arange(T), state] = 1.0
+        stay = np.zeros(K)
+        entries = np.zeros(M)
+        for a, b in spans:
+            s = state[a:b]
+            same = s[1:] == s[:-1]
+            np.add.at(stay, s[:-1][same], 1.0)
+            br = s // N
+            np.add.at(entries, br[np.r_[True, br[1:] != br[:-1]]], 1.0)
+        occ = np.bincount(state, minlength=K).astype(float)
+        selfloop = np.clip(stay / np.maximum(occ, 1.0), _MIN_INIT_STAY, 0.95)
+        entry = (entries + 1.0) / (entries + 1.0).sum()
         params = {"selfloop": selfloop, "entry": entry}
         params.update(self._m_step_emission(R, data, shrink=True))
         return params
@@ -948,7 +1144,12 @@ class ParallelHMM:
         return None if len(rows) < 3 else self._chunk_summaries_any(data, np.array(rows))
 
     def _split_gain(self, segs, data, m, rng):
-        """Fraction of branch m's segment-summary scatter that 2-means removes (0 if too few)."""
+        """Scatter of branch m's segment summaries that 2-means removes (0 if too few segments).
+
+        Absolute, not the fraction of the branch's scatter: a branch that holds two patterns has
+        about twice the segments of one that holds one, and on the prosody generator (seed 9) the
+        fraction ranked such a double branch last of five (0.30 against 0.37–0.61) while the
+        absolute scatter removed ranked it first (738 against 383–581)."""
         summ = self._segment_summaries(segs, data, m)
         if summ is None:
             return 0.0
@@ -957,14 +1158,22 @@ class ParallelHMM:
             warnings.simplefilter("ignore")
             cent, lab = kmeans2(summ, 2, minit="++", seed=rng)
         sse2 = ((summ - cent[lab]) ** 2).sum()
-        return float((sse1 - sse2) / sse1) if sse1 > 0 else 0.0
+        return float(sse1 - sse2)
 
     def _chunk_summaries_any(self, data, pieces):
         """:meth:`_chunk_summaries` for pieces that need not tile the data."""
         return self._emission.loose_summaries(data, pieces)
 
     def _move_candidates(self, params, gamma, segs, path, data, bounds, rng):
-        """Candidate restarts from the converged model's segmentation, most promising first."""
+        """Candidate restarts from the converged model's segmentation, most promising first.
+
+        Merge–split ranking (issue 9): a pair holding a nearly empty branch (under a quarter of its
+        fair share of the frames) ranks first, the empty one re-used for the split; then pairs by
+        Ueda's posterior overlap. Every branch (but nearly empty ones) is a split candidate, ranked
+        by :meth:`_split_gain`; the (split, pair) combinations are tried in order of rank sum, so the
+        best pairs of several splits come before the worse pairs of the first. Measured on the 5 × 5
+        prosody generator (4 chain-start restarts, 10 seeds): 8 of 10 recovered with the earlier
+        order (the two best splits, each with all its pairs), 10 of 10 with this one."""
         cands = []
         if "shift" in self.moves:
             cands += [("shift+1", self._shift_move(segs, path, +1)), ("shift-1", self._shift_move(segs, path, -1))]
@@ -976,25 +1185,40 @@ class ParallelHMM:
             J = G.T @ G
             d = np.sqrt(np.maximum(np.diag(J), 1e-300))
             J = J / d[:, None] / d[None, :]
-            pairs = sorted(((-J[a, b], a, b) for a in range(M) for b in range(a + 1, M)))
+            # a branch with under a quarter of its fair share of the frames is nearly empty: merging
+            # it away costs nothing, so its pairs rank first (issue 9: on the 5 × 5 prosody generator a
+            # converged fit held two true branches in one model branch beside a branch of 7 frames,
+            # and the free "merge the empty branch, split the double one" was never tried because
+            # the 8 candidates went to the first split's pairs)
+            share = G.sum(0) / max(G.sum(), 1e-300)
+            tiny = share < 0.25 / M
+            # (a, b): b is merged into a and then re-used for the split, so b is the nearly empty one
+            pairs = sorted(((not (tiny[a] or tiny[b]), -J[a, b]) + ((b, a) if tiny[a] and not tiny[b] else (a, b))
+                            for a in range(M) for b in range(a + 1, M)))
             # split criterion: the branch whose segments fall most clearly into two groups (the SSE
             # that 2-means on its segments' N-piece summaries removes): a branch that holds two patterns
-            splits = sorted(range(M), key=lambda m: -self._split_gain(segs, data, m, rng))[:2]
+            gains = np.array([self._split_gain(segs, data, m, rng) for m in range(M)])
+            splits = [int(m) for m in np.argsort(-gains, kind="stable") if not tiny[m]]
+            # candidates ranked by (split rank + pair rank): the best pairs of several splits come
+            # before the worse pairs of the first
+            combos = sorted((si + pi, si, pi) for si, kk in enumerate(splits)
+                            for pi, (_, _, a, b) in enumerate(p for p in pairs if kk not in p[2:]))
             tried = 0
-            for kk in splits:
-                for _, a, b in pairs:
-                    if kk in (a, b) or tried >= self.n_moves:
-                        continue
-                    new = self._merge_split_move(segs, data, a, b, int(kk), rng)
-                    if new is not None:
-                        cands.append((f"merge{a}{b}-split{kk}", new))
-                        tried += 1
+            for _, si, pi in combos:
+                if tried >= self.n_moves:
+                    break
+                kk = splits[si]
+                _, _, a, b = [p for p in pairs if kk not in p[2:]][pi]
+                new = self._merge_split_move(segs, data, a, b, kk, rng)
+                if new is not None:
+                    cands.append((f"merge{a}{b}-split{kk}", new))
+                    tried += 1
         return cands
 
     def _refine(self, run, data, bounds, rng, log):
         """Greedy moves after convergence: each candidate runs ``n_screen`` EM iterations; one that
         then beats the current model continues to the end and replaces it if its final
-        log-likelihood is higher. Rounds repeat until no candidate wins (at most 3)."""
+        log-likelihood is higher. Rounds repeat until no candidate wins (at most 6)."""
         n_frames = int(bounds[-1])
         for _ in range(_MOVE_ROUNDS):
             current = run["monitor"][-1]
@@ -1269,7 +1493,7 @@ class ParallelHMM:
             "tol": self.tol, "covar_floor": self.covar_floor,
             "pseudocount": self.pseudocount, "backend": self.backend,
             "random_state": self.random_state if isinstance(self.random_state, (int, type(None))) else None,
-            "end": self.end,
+            "end": self.end, "init_method": self.init_method,
         }
 
     def save(self, path) -> None:

@@ -1,0 +1,94 @@
+"""The chain start of the Gaussian parallel HMMs (issue 9: a start that finds Stage-I's patterns on
+the 5 × 5 prosody generator, where chunk starts did not): the greedy path cover against planted
+chains, the start's branches against planted truth before any EM, the alternation of restarts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.errors import ModelError
+from analysis.evaluation.recovery import matched_agreement
+from analysis.hmm.parallel import ParallelHMM, _chain_paths
+
+from planted_hmm import agreement, draw, prosody_phase
+
+
+def _planted_flow(rng, M, N, inner=100.0, spread=None, noise=3.0):
+    """Flow of M chains of N nodes (a random labelling): strong inner links, each chain's last node
+    spreading its flow over every chain's first node (π possibly unequal), plus uniform noise."""
+    K = M * N
+    perm = rng.permutation(K)
+    chains = [perm[m * N:(m + 1) * N].tolist() for m in range(M)]
+    flow = rng.uniform(0, noise, (K, K))
+    pi = np.full(M, 1.0 / M) if spread is None else np.asarray(spread)
+    for c in chains:
+        for a, b in zip(c[:-1], c[1:]):
+            flow[a, b] += inner
+        for m, d in enumerate(chains):
+            flow[c[-1], d[0]] += inner * pi[m]
+    np.fill_diagonal(flow, 0.0)
+    return chains, flow
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_chain_paths_recover_planted_chains(seed):
+    rng = np.random.default_rng(seed)
+    spread = [None, [0.36, 0.24, 0.18, 0.13, 0.09]][seed % 2]
+    chains, flow = _planted_flow(rng, 5, 6, spread=spread)
+    paths = _chain_paths(flow, 6)
+    assert sorted(map(tuple, paths)) == sorted(map(tuple, chains))
+
+
+def test_chain_paths_cover_every_node_once_and_respect_the_cap():
+    """Random flows (no structure): a partition of the nodes into paths of at most max_len, every
+    link of a path a positive flow (oracle: the definition)."""
+    rng = np.random.default_rng(3)
+    for K, cap in ((7, 2), (12, 4), (20, 5)):
+        flow = rng.exponential(1.0, (K, K)) * (rng.uniform(size=(K, K)) < 0.5)
+        np.fill_diagonal(flow, 0.0)
+        paths = _chain_paths(flow, cap)
+        nodes = [k for p in paths for k in p]
+        assert sorted(nodes) == list(range(K))
+        assert all(1 <= len(p) <= cap for p in paths)
+        assert all(flow[a, b] > 0 for p in paths for a, b in zip(p[:-1], p[1:]))
+
+
+@pytest.fixture(scope="module")
+def prosody_data():
+    truth = prosody_phase(1)
+    X, S, Xt, St = draw(truth, 1, lengths=(4000, 4000), held_out=3000)
+    return truth, X, S, Xt, St
+
+
+def _start_agreement(method, X, S, seed):
+    model = ParallelHMM(5, 5, n_init=1, max_iter=0, moves=(), random_state=seed, init_method=method).fit(X)
+    pred = np.concatenate([model.branch_labels(x) for x in X])
+    return matched_agreement(np.concatenate(S) // 5, pred, 5, 5)[0]
+
+
+def test_chain_start_finds_the_planted_branches_before_em(prosody_data):
+    """The starts themselves (max_iter=0: no EM step), 3 seeds each, on the 5 × 5 prosody generator:
+    the chain start's Viterbi branches agree with the planted ones far better than the chunk
+    start's (measured here 0.67–0.82 against 0.41–0.46)."""
+    _, X, S, *_ = prosody_data
+    chains = [_start_agreement("chains", X, S, s) for s in range(3)]
+    chunks = [_start_agreement("chunks", X, S, s) for s in range(3)]
+    assert np.median(chains) >= 0.65 and max(chunks) < min(chains) - 0.1, (chains, chunks)
+
+
+def test_default_recovers_the_prosody_generator_reduced(prosody_data):
+    """Default fit (alternating starts, moves), 2 × 4000 frames: ≥ 0.95 on train and held out."""
+    _, X, S, Xt, St = prosody_data
+    model = ParallelHMM(5, 5, random_state=1).fit(X)
+    assert agreement(model, X, S) >= 0.95 and agreement(model, Xt, St) >= 0.95
+    assert [r["init"] for r in model.restarts_] == ["chains", "chunks", "chains", "chunks"]
+
+
+def test_init_method_is_checked():
+    with pytest.raises(ModelError, match="init_method"):
+        ParallelHMM(2, 3, init_method="kmeans")
+    with pytest.raises(ModelError, match="gaussian"):
+        ParallelHMM(2, 3, emission="categorical", init_method="chains")
+    assert ParallelHMM(2, 3, emission="categorical").init_method_ == "chunks"
+    assert ParallelHMM(2, 3).init_method_ == "alternate"
