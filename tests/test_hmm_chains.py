@@ -82,7 +82,7 @@ def test_default_recovers_the_prosody_generator_reduced(prosody_data):
     _, X, S, Xt, St = prosody_data
     model = ParallelHMM(5, 5, random_state=1).fit(X)
     assert agreement(model, X, S) >= 0.95 and agreement(model, Xt, St) >= 0.95
-    assert [r["init"] for r in model.restarts_] == ["chains", "chunks", "chains", "chunks"]
+    assert [r["init"] for r in model.restarts_] == ["chains", "chunks", "chains"]
 
 
 def test_init_method_is_checked():
@@ -92,3 +92,27 @@ def test_init_method_is_checked():
         ParallelHMM(2, 3, emission="categorical", init_method="chains")
     assert ParallelHMM(2, 3, emission="categorical").init_method_ == "chunks"
     assert ParallelHMM(2, 3).init_method_ == "alternate"
+
+
+def test_chain_window_takes_one_window_per_sequence(monkeypatch):
+    """Above the frame budget the chain start looks at one window per sequence, its share of the
+    budget long, inside the sequence, the data rows those of the window (oracle: the frames
+    themselves, which carry their global index)."""
+    import analysis.hmm.parallel as P
+    monkeypatch.setattr(P, "_CHAIN_MAX_FRAMES", 300)
+    model = ParallelHMM(2, 3)
+    lengths = [400, 200, 100]
+    bounds = np.concatenate([[0], np.cumsum(lengths)])
+    X = np.arange(700, dtype=float)[:, None] * np.ones((1, 2))
+    data = {"X": X, "Xs": X.copy(), "Z": np.hstack([np.ones((700, 1)), X]), "_log_b": np.zeros((700, 6))}
+    win, wb = model._chain_window(data, bounds, np.random.default_rng(0))
+    assert set(win) == {"X", "Xs", "Z"}
+    sizes = np.diff(wb)
+    assert sizes.tolist() == [172, 86, 43]  # ceil(len · 300 / 700)
+    for i, (a, b) in enumerate(zip(wb[:-1], wb[1:])):
+        rows = win["X"][a:b, 0]
+        assert np.all(np.diff(rows) == 1)  # contiguous
+        assert bounds[i] <= rows[0] and rows[-1] < bounds[i + 1]  # inside sequence i
+    assert np.array_equal(win["Z"][:, 1], win["X"][:, 0])
+    same, sb = model._chain_window(data, np.array([0, 250]), np.random.default_rng(0))
+    assert same is data and sb.tolist() == [0, 250]  # under the budget: untouched

@@ -48,6 +48,8 @@ _KMEANS_TRIES = 10  # k-means++ runs per initialisation (the lowest within-clust
 _INIT_METHODS = ("alternate", "chains", "chunks")
 _CHAIN_KMEANS_TRIES = 1  # k-means++ runs of the frame clustering of the chain start
 _CHAIN_ITERS = 4  # EM iterations of the sparse ergodic K-state HMM of the chain start
+_CHAIN_SUCCESSORS = 2  # successors per state of that ergodic HMM, in multiples of M
+_CHAIN_MAX_FRAMES = 25000  # frames the chain start looks at (see _chain_window)
 
 
 @njit(cache=True, nogil=True)
@@ -165,13 +167,16 @@ class ParallelHMM:
         ≥ 0.95; after 8 screening iterations the leader was not the restart with the best final
         value (4th after 8 iterations); restarts converge in 20–56 iterations, so screening saves at
         most about a third of the work and risks the wrong basin: no screening by default
-        (``n_screen = 100 = max_iter``). Default ``n_init = 4`` (two chain starts, two chunk starts)
-        with the merge–split moves, over the three generators of ``tests/planted_hmm.py`` (10
-        seeds each, each its own truth and data; ``bench/bench_hmm.py --recovery 10``): 10 of 10
-        seeds ≥ 0.95 on the 5 × 10 phase generator, 10 of 10 on the neutral-start one, 10 of 10 on
-        the 5 × 5, 3-D prosody generator. Both starts are needed: chain starts alone gave 10 on
-        phase but 8 on neutral (two at 0.93–0.94: the shared start pose merged into one cluster);
-        chunk starts alone gave 3 on prosody. The optimum is peaked: on most seeds the four
+        (``n_screen = 100 = max_iter``). Default ``n_init = 3`` (chain, chunk, chain starts) with
+        the merge–split moves, over the three generators of ``tests/planted_hmm.py`` (10 seeds
+        each, each its own truth and data; ``bench/bench_hmm.py --recovery 10``): 10 of 10 seeds
+        ≥ 0.95 on the 5 × 10 phase generator, 10 of 10 on the neutral-start one, 10 of 10 on the
+        5 × 5, 3-D prosody generator (median fit 4.7 / 6.6 / 2.1 s wall on 2 cores). ``n_init = 4``
+        gave the same 30 of 30 at about a third more time; ``n_init = 2`` (one start of each kind)
+        29 of 30 (prosody seed 0 at 0.92): 3 is the smallest with every generator at 10 of 10.
+        Both kinds of start are needed: with ``n_init = 4``, chain starts alone gave 10 on phase
+        but 8 on neutral (two at 0.93–0.94: the shared start pose merged into one cluster); chunk
+        starts alone gave 3 on prosody. The optimum is peaked: on most seeds the four
         restarts end at four different log-likelihoods, and the best one is below the truth's by
         up to 0.3 nats per frame even when every branch is recovered (the states within a branch
         aligned differently).
@@ -243,10 +248,11 @@ class ParallelHMM:
         pose it raised the log-likelihood (above the truth's: that pose's owner is decided by dwell
         times alone) and lowered agreement (0.94 → 0.92), so it is not a default.
     n_moves : int
-        Merge-split candidates per round, ranked as :meth:`_move_candidates` says. Choice: 5.
+        Merge-split candidates per round, ranked as :meth:`_move_candidates` says. Choice: 4.
         Measured over the three generators × 10 seeds (defaults otherwise): an accepted move was
-        always among a round's first 4 candidates (prosody seeds 0 and 4 needed two rounds); 5
-        candidates gave the same 30 of 30 recoveries as 8 at about 2.5 s less CPU per Λ_g-sized fit.
+        always among a round's first 4 candidates (prosody seeds 0 and 4 needed two rounds); 4
+        candidates gave the same 30 of 30 recoveries as 5 and 8, each candidate costing 8 EM
+        iterations (about 0.35 s on the paper-scale demo's Λ_g, where none is accepted).
         (With chunk starts and the earlier ranking, 8 were needed on the phase generator and the
         prosody one stayed at 3 of 10.)
     init_method : {None, "alternate", "chains", "chunks"}
@@ -300,7 +306,7 @@ class ParallelHMM:
         covariance: str = "full",
         n_symbols=None,
         stream_weights=None,
-        n_init: int = 4,
+        n_init: int = 3,
         max_iter: int = 100,
         tol: float = 1e-4,
         covar_floor: float = 1e-3,
@@ -312,7 +318,7 @@ class ParallelHMM:
         end: str = "censored",
         n_keep: int = 1,
         moves=("merge_split",),
-        n_moves: int = 5,
+        n_moves: int = 4,
         init_method: str | None = None,
     ):
         self.topology = ParallelTopology(n_branches, n_states)
@@ -957,6 +963,7 @@ class ParallelHMM:
         label combinations) keep the chunk start.
         """
         M, N, K = self.n_branches, self.n_states, self.n_total
+        data, bounds = self._chain_window(data, bounds, rng)
         Xs = data["Xs"]
         T = Xs.shape[0]
         best_sse, z = np.inf, None
@@ -976,7 +983,7 @@ class ParallelHMM:
             np.add.at(C, (z[a:b - 1], z[a + 1:b]), 1.0)
         off = C.copy()
         np.fill_diagonal(off, -1.0)  # never among the successors below
-        L = min(K - 1, 2 * M)
+        L = min(K - 1, _CHAIN_SUCCESSORS * M)
         succ = np.argsort(-off, axis=1, kind="stable")[:, :L]
         src = np.repeat(np.arange(K), L + 1)
         dst = np.concatenate([np.arange(K)[:, None], succ], axis=1).ravel()
@@ -1021,6 +1028,31 @@ class ParallelHMM:
             slot[k] = slot[chained[np.argmin(((mu[chained] - mu[k]) ** 2).sum(1))]]
         state = slot[z]
         return self._params_from_states(state, spans, data)
+
+    def _chain_window(self, data, bounds, rng):
+        """At most ``_CHAIN_MAX_FRAMES`` frames for the chain start: from every sequence one window,
+        its share of the budget long, at a random offset (each restart its own). The start's
+        parameters come from these frames; EM then runs on all of them. Choice: 25 000 frames
+        (about 14 min at 30 fps), above the planted generators' 21 000 (their recoveries are the
+        window-free ones) and two thirds of the paper-scale demo's 37 800 (its chain start
+        0.7–0.8 s → about 0.5 s; the sparse ergodic passes cost about four E-steps of the parallel
+        HMM each). A 15 000-frame window cost recoveries (prosody generator 8 of 10, neutral 9 of
+        10 with ``n_init = 3``). Returns ``(data, bounds)`` of the window (the arrays themselves when it holds
+        every frame)."""
+        total = int(bounds[-1])
+        if total <= _CHAIN_MAX_FRAMES:
+            return data, bounds
+        idx, new_bounds = [], [0]
+        for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+            w = max(2 * self.n_states, int(np.ceil((b - a) * _CHAIN_MAX_FRAMES / total)))
+            w = min(w, b - a)
+            off = a + int(rng.integers(0, b - a - w + 1))
+            idx.append(np.arange(off, off + w))
+            new_bounds.append(new_bounds[-1] + w)
+        idx = np.concatenate(idx)
+        window = {k: v[idx] for k, v in data.items()
+                  if not k.startswith("_") and isinstance(v, np.ndarray) and len(v) == total}
+        return window, np.array(new_bounds)
 
     def _params_from_states(self, state, spans, data):
         """First-fit parameters from a hard state path over all frames (``spans`` = sequences):
@@ -1218,8 +1250,14 @@ class ParallelHMM:
     def _refine(self, run, data, bounds, rng, log):
         """Greedy moves after convergence: each candidate runs ``n_screen`` EM iterations; one that
         then beats the current model continues to the end and replaces it if its final
-        log-likelihood is higher. Rounds repeat until no candidate wins (at most 6)."""
+        log-likelihood is higher. Rounds repeat until no candidate wins (at most 6).
+
+        Not done (measured, issue 9): dropping a candidate early when it trails the current model by
+        more than its last EM gain times the screening iterations left halved the moves' cost on
+        the paper-scale demo but lost an accepted move on the prosody generator (seed 6: agreement
+        0.86 instead of 1.0) — a candidate's gains can grow while EM re-sorts its branches."""
         n_frames = int(bounds[-1])
+        screen = 8 if self.n_screen >= self.max_iter else max(1, self.n_screen)
         for _ in range(_MOVE_ROUNDS):
             current = run["monitor"][-1]
             segs, path = self._viterbi_segments(run["params"], data, bounds)
@@ -1227,7 +1265,7 @@ class ParallelHMM:
             gamma = run["stats"]["gamma"]
             for name, new in self._move_candidates(run["params"], gamma, segs, path, data, bounds, rng):
                 cand = self._em_start(self._params_from_segments(new, data, n_frames), data, bounds)
-                cand = self._em(cand, data, bounds, rng, 8 if self.n_screen >= self.max_iter else max(1, self.n_screen))
+                cand = self._em(cand, data, bounds, rng, screen)
                 entry = {"move": name, "ll_after_screen": float(cand["monitor"][-1]), "ll_final": None}
                 if cand["monitor"][-1] > current:
                     cand = self._em(cand, data, bounds, rng, self.max_iter)
