@@ -116,3 +116,17 @@ def test_chain_window_takes_one_window_per_sequence(monkeypatch):
     assert np.array_equal(win["Z"][:, 1], win["X"][:, 0])
     same, sb = model._chain_window(data, np.array([0, 250]), np.random.default_rng(0))
     assert same is data and sb.tolist() == [0, 250]  # under the budget: untouched
+
+
+def test_alternate_falls_back_to_chunks_on_few_frames_per_state():
+    """Under 100 training frames per state every restart starts from chunks (the smoke-size
+    failure of the chain start, see ParallelHMM._restart_init); at and above it they alternate."""
+    truth = prosody_phase(2)
+    X, *_ = draw(truth, 2, lengths=(1200, 1200), held_out=100)  # 2400 frames, 25 states: 96 / state
+    few = ParallelHMM(5, 5, max_iter=3, moves=(), random_state=0).fit(X)
+    assert [r["init"] for r in few.restarts_] == ["chunks"] * 3
+    X, *_ = draw(truth, 2, lengths=(1250, 1250), held_out=100)  # exactly 100 / state
+    enough = ParallelHMM(5, 5, max_iter=3, moves=(), random_state=0).fit(X)
+    assert [r["init"] for r in enough.restarts_] == ["chains", "chunks", "chains"]
+    forced = ParallelHMM(5, 5, max_iter=3, moves=(), random_state=0, init_method="chains").fit(X[:1])
+    assert [r["init"] for r in forced.restarts_] == ["chains"] * 3

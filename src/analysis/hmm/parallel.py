@@ -49,6 +49,7 @@ _INIT_METHODS = ("alternate", "chains", "chunks")
 _CHAIN_KMEANS_TRIES = 1  # k-means++ runs of the frame clustering of the chain start
 _CHAIN_ITERS = 4  # EM iterations of the sparse ergodic K-state HMM of the chain start
 _CHAIN_SUCCESSORS = 2  # successors per state of that ergodic HMM, in multiples of M
+_CHAIN_MIN_FRAMES_PER_STATE = 100  # below this, "alternate" starts every restart from chunks
 _CHAIN_MAX_FRAMES = 25000  # frames the chain start looks at (see _chain_window)
 
 
@@ -259,7 +260,8 @@ class ParallelHMM:
         How a restart starts. ``"chunks"``: :meth:`_chunk_init` (k-means on chunks of N..2N frames,
         uniform state alignment). ``"chains"`` (Gaussian only): :meth:`_chain_init` (the frames
         clustered into M·N states by a sparse ergodic HMM, its transitions chained into branches).
-        ``"alternate"``: chains for even restarts, chunks for odd ones. ``None`` (default):
+        ``"alternate"``: chains for even restarts, chunks for odd ones (chunks for all with fewer
+        than 100 training frames per state, :meth:`_restart_init`). ``None`` (default):
         ``"alternate"`` for Gaussian emissions, ``"chunks"`` for categorical ones (Γ_gp's few label
         combinations give nothing to cluster). Figures under ``n_init``. Saved with the model; a
         file written before this option loads with the default.
@@ -751,7 +753,7 @@ class ParallelHMM:
         screen = self.max_iter if single else min(self.n_screen, self.max_iter)
         runs, keys = [], set()
         for i, seed in enumerate(seeds):  # short runs: every restart gets `screen` EM iterations
-            method = self._restart_init(i)
+            method = self._restart_init(i, int(bounds[-1]))
             for attempt in range(10):
                 rng = np.random.default_rng(seed)
                 params = self._init_params(X, data, bounds, rng, method)
@@ -866,10 +868,19 @@ class ParallelHMM:
             return self.init_method
         return "alternate" if self.emission == "gaussian" else "chunks"
 
-    def _restart_init(self, i) -> str:
-        """Restart i's start: ``"alternate"`` gives even restarts the chain start, odd ones chunks."""
+    def _restart_init(self, i, n_frames) -> str:
+        """Restart i's start: ``"alternate"`` gives even restarts the chain start, odd ones chunks,
+        when there are at least ``_CHAIN_MIN_FRAMES_PER_STATE`` training frames per state, else
+        chunks for all. Choice: 100. The chain start clusters frames into M·N states, which needs
+        many frames per state: on the smoke demo (3 × 300 frames for Λ_g's 50 states, 18 per
+        state) its restarts ended at the highest log-likelihood (−1278 against −1586 for the best
+        chunk start) with the planted gestures recovered at 0.67–0.83 (chunk starts: 0.94–0.96):
+        the extra freedom fits the few frames, not the patterns. The planted checks at 120 frames
+        per state and more (the reduced tests) and the paper-size generators (420–840) recover."""
         method = self.init_method_
         if method == "alternate":
+            if n_frames < _CHAIN_MIN_FRAMES_PER_STATE * self.n_total:
+                return "chunks"
             return "chains" if i % 2 == 0 else "chunks"
         return method
 
