@@ -8,9 +8,11 @@ Numerical scheme (forward–backward)
 -----------------------------------
 The forward pass keeps, per frame t, the *predicted* mass ``pred_t(k) = Σ_e α̂_{t−1}(src_e) a_e``
 (``pred_1 = start``) and the normalised filtered state ``α̂_t(k) ∝ pred_t(k) · b_t(k)``. Emissions
-are exponentiated inside the forward loop after the per-frame max-subtraction ``b̂_t = exp(log_b_t −
-max_k log_b_t)`` (the same pass finds the row maximum and rejects NaN / +inf), so no (T, K) array of
-b̂ is ever formed. When that leaves the frame's scale ``s_t = Σ_k pred_t(k) b̂_t(k)`` below 1e-200 (the
+enter after the per-frame max-subtraction ``b̂_t = exp(log_b_t − max_k log_b_t)``: one numba pass
+finds the row maxima, rejects NaN / +inf and writes the shifted logs into the buffer that will hold
+α̂ (and then γ); numpy's vectorised exp turns them into b̂ in place, and the forward loop overwrites
+row t of b̂ with α̂_t once it has read it. (numba has no vectorised exp without Intel's SVML; the
+scalar exp inside the loop was about 40 % of a forward pass.) When that leaves the frame's scale ``s_t = Σ_k pred_t(k) b̂_t(k)`` below 1e-200 (the
 predicted mass sits on states that fit the frame thousands of nats worse than an unreachable one),
 the frame is redone exactly with the shift ``c_t = max_k [log pred_t(k) + log b_t(k)]``, so the
 largest term is 1 and nothing underflows. ``log P(X) = Σ_t (c_t + log s_t) + log Σ_k α̂_T(k) end(k)``.
@@ -31,7 +33,12 @@ Beyond the backend interface (numba-backend extensions, used by :class:`analysis
 another sequence's forward pass runs on another thread.
 
 Choice: predicted masses below ``1e-300`` (relative to the frame's total) are set to zero, i.e.
-paths whose posterior weight is below 1e-300 are dropped; this keeps ``u`` finite.
+paths whose posterior weight is below 1e-300 are dropped; this keeps ``u`` finite. For the same
+reason terms ``pred_t(k) b̂_t(k)`` and posteriors γ_t(k) at or below 1e-300 are set to zero: they
+would otherwise be subnormal numbers, whose arithmetic x86 CPUs run in microcode. Measured on the
+paper-scale Λ_g E-step (5 × 10 states, 12 600 frames per sequence): 2.3 % of γ was subnormal and
+made the M-step product γᵀZ 2.9× slower (7.2 → 2.5 ms) and a forward–backward pass 1.4× slower;
+log-likelihood and ξ were unchanged to the last digit, γ moved by at most 2e-299.
 
 Log-space fallback (issue 9): dropping those masses can lose *every* path that ends where the
 sequence may end: e.g. a sequence cut mid-branch under end weights that allow only a branch's last
@@ -58,14 +65,46 @@ class ScratchOverwritten(ModelError):
 
 _TINY = 1e-300
 _SAFE = 1e-200  # below this scale sum, the fast per-frame shift is redone exactly
+_EXP_FLOOR = -700.0  # e^-700 ≈ 1e-304 < _TINY: lower shifted logs change nothing (see _shift_rows)
 
 
 @njit(cache=True, nogil=True)
-def _forward(log_b, in_ptr, in_src, in_a, start, end, alpha, pred):
-    """Forward pass: return (status, frame, log_lik, z); status 0 = ok, 1 = zero probability, 2 = NaN/+inf.
+def _shift_rows(log_b, shifted):
+    """Row shifts and the NaN / +inf check in one pass: returns (shift (T,), bad); shift_t =
+    max_k log_b[t, k] (0 where that is −inf) and ``shifted[t, k] = log_b[t, k] − shift_t``, the
+    argument of the vectorised exponential that :func:`forward_pass` takes next (numpy's SIMD exp:
+    numba has no vectorised exp without SVML, and the scalar one was ~40 % of a forward pass).
 
-    ``alpha`` (T, K) receives γ (it holds α̂ between the passes), ``pred`` (T, K) is scratch and
-    may be ``log_b`` itself (row t is written once frame t is done).
+    The shifted logs are floored at ``_EXP_FLOOR`` = −700: numpy's exp leaves its SIMD path for
+    arguments that underflow (measured: 5× slower on a Λ_g sequence with 8 % of them below −745),
+    and any b̂ ≤ e^−700 ≈ 1e-304 makes a term pred·b̂ ≤ 1e-304, which the forward pass drops
+    (≤ _TINY) anyway: the floor changes no result."""
+    T, K = log_b.shape
+    shift = np.empty(T)
+    for t in range(T):
+        lb = log_b[t]
+        mx = -np.inf
+        for k in range(K):
+            x = lb[k]
+            if x != x or x == np.inf:
+                return shift, True
+            mx = max(mx, x)
+        c = mx if mx > -np.inf else 0.0
+        shift[t] = c
+        st = shifted[t]
+        for k in range(K):
+            st[k] = max(lb[k] - c, _EXP_FLOOR)
+    return shift, False
+
+
+@njit(cache=True, nogil=True)
+def _forward(log_b, shift, in_ptr, in_src, in_a, start, end, alpha, pred):
+    """Forward pass: return (status, frame, log_lik, z); status 0 = ok, 1 = zero probability.
+
+    ``alpha`` (T, K) holds b̂_t(k) = exp(log_b_t(k) − shift_t) on entry (:func:`_shift_rows`, then
+    numpy's exp) and receives α̂ (row t is overwritten once it has been read; γ replaces α̂ in the
+    backward pass); ``pred`` (T, K) is scratch and may be ``log_b`` itself (row t is written once
+    frame t is done).
 
     Edges come twice, grouped by destination for the forward pass (CSR: state k's incoming edges are
     ``in_ptr[k]:in_ptr[k+1]``, sources ``in_src``, probabilities ``in_a``) and grouped by source for
@@ -90,20 +129,15 @@ def _forward(log_b, in_ptr, in_src, in_a, start, end, alpha, pred):
                 for e in range(in_ptr[k], in_ptr[k + 1]):
                     acc += prev[in_src[e]] * in_a[e]
                 p[k] = acc
-        # row max (the fast shift) and the NaN / +inf check in one pass
-        mx = -np.inf
-        for k in range(K):
-            x = lb[k]
-            if x != x or x == np.inf:
-                return 2, t, 0.0, 0.0
-            mx = max(mx, x)
-        c = mx if mx > -np.inf else 0.0
-        # fast path: α̃_t(k) = pred_t(k) exp(log_b_t(k) − max_k log_b_t); masses <= _TINY dropped
+        c = shift[t]
+        # fast path: α̃_t(k) = pred_t(k) b̂_t(k); masses and terms <= _TINY dropped (no subnormals)
         s = 0.0
         for k in range(K):
             pk = p[k] if p[k] > _TINY else 0.0
             p[k] = pk
-            y = pk * np.exp(lb[k] - c)
+            y = pk * at[k]
+            if y <= _TINY:
+                y = 0.0
             at[k] = y
             s += y
         if s < _SAFE:
@@ -121,8 +155,11 @@ def _forward(log_b, in_ptr, in_src, in_a, start, end, alpha, pred):
                 return 1, t, 0.0, 0.0
             s = 0.0
             for k in range(K):
-                at[k] = np.exp(v[k] - c) if v[k] > -np.inf else 0.0
-                s += at[k]
+                y = np.exp(v[k] - c) if v[k] > -np.inf else 0.0
+                if y <= _TINY:
+                    y = 0.0
+                at[k] = y
+                s += y
         inv = 1.0 / s
         for k in range(K):
             at[k] *= inv
@@ -158,12 +195,15 @@ def _backward(out_ptr, out_dst, out_a, end, z, alpha, pred):
         at = alpha[t]
         for i in range(K):
             ai = at[i]
+            if ai == 0.0:  # γ_t(i) = 0 and no ξ
+                continue
             b = 0.0
             for e in range(out_ptr[i], out_ptr[i + 1]):
                 w = out_a[e] * u[out_dst[e]]
                 b += w
                 xi[e] += ai * w
-            at[i] = ai * b
+            g = ai * b
+            at[i] = g if g > _TINY else 0.0  # no subnormal γ (see the module docstring)
     return xi
 
 
@@ -361,9 +401,12 @@ def forward_pass(log_b, src, dst, log_a, log_start, log_end, *, out=None, work=N
     out_ptr = np.searchsorted(src[by_src], np.arange(K + 1))
     gamma = _buffer(out, "out", log_b.shape)
     pred = _buffer(work, "work", log_b.shape)
-    status, frame, log_lik, z = _forward(log_b, in_ptr, src[by_dst], a[by_dst], start, end, gamma, pred)
-    if status == 2:
+    shift, bad = _shift_rows(log_b, gamma)
+    if bad:
         raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
+    with np.errstate(under="ignore"):
+        np.exp(gamma, out=gamma)  # b̂, in the buffer that receives α̂ then γ
+    status, frame, log_lik, z = _forward(log_b, shift, in_ptr, src[by_dst], a[by_dst], start, end, gamma, pred)
     if status:  # the scaled pass lost every admissible path (or there is none): redo in log space
         if np.shares_memory(pred, log_b):
             raise ScratchOverwritten(
