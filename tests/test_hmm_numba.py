@@ -224,3 +224,34 @@ def test_split_passes_and_log_b_as_scratch(rng):
     np.testing.assert_array_equal(gamma3, gamma)
     np.testing.assert_array_equal(xi3, xi)
     assert not np.array_equal(scratch, log_b)  # it really was the scratch space
+
+
+def test_no_subnormal_posteriors_and_the_exp_floor_match_log_space(rng):
+    """Sharp emissions (log_b gaps of thousands of nats): the scaled pass, which drops terms and
+    posteriors <= 1e-300 and floors the shifted logs at −700 before numpy's exp, agrees with the
+    exact log-domain forward–backward (an independent recursion with logaddexp per edge), and γ holds
+    no subnormal number where the exact γ does. (On data drawn from the model: on adversarial data
+    a filtered mass below 1e-300 can hold the path that wins later, which no scaled float64 pass
+    represents; the log-domain pass is the fallback only for zero probability.)"""
+    topo, selfloop, entry = _random_model(rng, 3, 4)
+    src, dst = topo.edges
+    log_a, log_start, log_end = topo.log_edge_probs(selfloop, entry)
+    K, T = topo.n_total, 600
+    A = topo.dense_transmat(selfloop, entry)
+    _, start, _ = topo.edge_probs(selfloop, entry)
+    path = [rng.choice(K, p=start)]
+    for _ in range(T - 1):
+        path.append(rng.choice(K, p=A[path[-1]] / A[path[-1]].sum()))
+    mu = np.linspace(-6.0, 6.0, K)[rng.permutation(K)]
+    x = mu[path] + rng.normal(0.0, 0.2, T)  # drawn from the model: the scaled pass's domain
+    log_b = -0.5 * ((x[:, None] - mu[None, :]) / 0.2) ** 2  # gaps up to ~1800 nats
+    ref_gamma = np.empty((T, K))
+    ref_ll, ref_xi = nb._forward_backward_log(log_b, src, dst, log_a, log_start, np.zeros(K), ref_gamma)
+    ll, gamma, xi = nb.forward_backward(log_b, src, dst, log_a, log_start, np.zeros(K))
+    tiny = np.finfo(float).tiny
+    assert ((ref_gamma > 0) & (ref_gamma < tiny)).any()  # the exact posteriors do reach subnormals
+    assert not ((gamma > 0) & (gamma < tiny)).any()
+    assert (gamma[(gamma > 0)] > 1e-300).all()
+    assert ll == pytest.approx(ref_ll, rel=1e-12)
+    np.testing.assert_allclose(gamma, ref_gamma, rtol=1e-8, atol=1e-290)
+    np.testing.assert_allclose(xi, ref_xi, rtol=1e-8, atol=1e-290)
