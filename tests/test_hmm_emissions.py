@@ -73,3 +73,34 @@ def test_arrays_round_trip_and_bad_shapes(rng, kind):
     bad.pop("mu" if kind == "gaussian" else "kappa")
     with pytest.raises(ModelError, match="m.npz"):
         make_emission(kind).from_arrays(bad, 3, 2, "m.npz")
+
+
+@pytest.mark.parametrize("covariance", ["full", "diag"])
+def test_fit_time_design_density_matches_scipy_and_the_kernel(rng, covariance):
+    """The fit's log-densities (one product with the M-step design) against scipy's logpdf and the
+    Cholesky kernel used for decoding, with covariances at the floor and frames far from every mean
+    (standardised values up to 30: the expanded quadratic form's worst cancellation)."""
+    from scipy.stats import multivariate_normal
+
+    D, K, T = 4, 7, 5000  # 5000 rows: several fixed blocks
+    X = rng.normal(0.0, 1.0, (T, D)) * rng.uniform(0.5, 40.0, D) + rng.normal(0.0, 5.0, D)
+    X[:50] *= 30.0  # far-out frames
+    em = GaussianEmission(covariance=covariance)
+    em.setup(X)
+    data = em.prepare(X)
+    mu = rng.normal(0.0, 2.0, (K, D))
+    A = rng.normal(0.0, 1.0, (K, D, D))
+    cov = A @ A.transpose(0, 2, 1) / D + em.covar_floor * np.eye(D)
+    cov[0] = em.covar_floor * np.eye(D)  # a state at the floor: P = 1000
+    if covariance == "diag":
+        cov = cov * np.eye(D)
+    em.set_params({"mu": mu, "cov": cov})
+    fit_time = em.log_density(X, data=data)
+    kernel = em.log_density(X)
+    ref = np.stack([multivariate_normal(em.means[k], em.covars[k]).logpdf(X) for k in range(K)], axis=1)
+    np.testing.assert_allclose(fit_time, ref, rtol=1e-12, atol=1e-8)
+    np.testing.assert_allclose(fit_time, kernel, rtol=1e-12, atol=1e-8)
+    np.testing.assert_array_equal(em.rows(data, 2048, 4096), fit_time[2048:4096])  # a block alone
+    threaded = em.log_density(X, data={**data, "_log_b": None},
+                              mapper=lambda fn, n: [fn(ab) for ab in [(0, 1), (1, n)]])
+    np.testing.assert_array_equal(threaded, fit_time)
