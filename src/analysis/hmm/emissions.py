@@ -77,11 +77,13 @@ def _gauss_logpdf_chol(Xs, muT, LT, inv_diagT, const, out):
 
 @njit(cache=True, nogil=True)
 def _standardise(X, mean, scale, full):
-    """(Xs, Z): Xs = (X − mean) / scale, shape (T, D); Z = [1, Xs, Xs ⊗ Xs] per row, shape
-    (T, 1 + D + D²) (``full``) or [1, Xs, Xs²], shape (T, 1 + 2D): the design of the Gaussian
-    M-step's single matrix product R.T @ Z (counts, first and second moments)."""
+    """(Xs, Z): Xs = (X − mean) / scale, shape (T, D); Z = [1, Xs, (x_i x_j)_{i ≤ j}] per row, the
+    products of the upper triangle row by row, shape (T, 1 + D + D(D+1)/2) (``full``), or [1, Xs, Xs²],
+    shape (T, 1 + 2D): the design of the Gaussian M-step's single matrix product R.T @ Z (counts,
+    first and second moments) and of the fit's log-densities Z @ W. Only the triangle: both products
+    are a third cheaper than with the full Xs ⊗ Xs (D = 6: 28 columns instead of 43)."""
     T, D = X.shape
-    W = 1 + D + (D * D if full else D)
+    W = 1 + D + (D * (D + 1) // 2 if full else D)
     Xs = np.empty((T, D))
     Z = np.empty((T, W))
     for t in range(T):
@@ -91,9 +93,11 @@ def _standardise(X, mean, scale, full):
             Xs[t, i] = v
             Z[t, 1 + i] = v
         if full:
+            c = 1 + D
             for i in range(D):
-                for j in range(D):
-                    Z[t, 1 + D + i * D + j] = Xs[t, i] * Xs[t, j]
+                for j in range(i, D):
+                    Z[t, c] = Xs[t, i] * Xs[t, j]
+                    c += 1
         else:
             for i in range(D):
                 Z[t, 1 + D + i] = Xs[t, i] * Xs[t, i]
@@ -218,8 +222,9 @@ class GaussianEmission:
 
     def design_weights(self) -> np.ndarray:
         """W, shape (W, K), with log N(x; μ_k, Σ_k) (data units) = z(x) · W[:, k] for the M-step
-        design row z(x) = [1, x, x ⊗ x] (full) or [1, x, x²] (diag) of standardised x: the Gaussian's
-        exponent expanded, −½ (x − μ)ᵀ P (x − μ) = −½ μᵀPμ + xᵀPμ − ½ Σ_ij P_ij x_i x_j, P = Σ⁻¹."""
+        design row z(x) = [1, x, (x_i x_j)_{i≤j}] (full) or [1, x, x²] (diag) of standardised x: the
+        Gaussian's exponent expanded, −½ (x − μ)ᵀ P (x − μ) = −½ μᵀPμ + xᵀPμ − ½ Σ_i P_ii x_i² −
+        Σ_{i<j} P_ij x_i x_j, P = Σ⁻¹."""
         K, D = self.mu.shape
         if self.covariance == "diag":
             var = np.diagonal(self.cov, axis1=1, axis2=2)
@@ -235,7 +240,8 @@ class GaussianEmission:
             Linv = np.linalg.inv(L)
             P = np.einsum("kji,kjl->kil", Linv, Linv)  # Σ⁻¹ = L⁻ᵀ L⁻¹
             P_mu = np.einsum("kij,kj->ki", P, self.mu)
-            quad = -0.5 * P.reshape(K, D * D)
+            iu, ju = np.triu_indices(D)  # the design's x_i x_j, i <= j: off-diagonal P_ij counted twice
+            quad = np.where(iu == ju, -0.5, -1.0) * 0.5 * (P[:, iu, ju] + P[:, ju, iu])
         const = (-0.5 * D * _LOG_2PI - logdet_half - float(np.log(self.scale).sum())
                  - 0.5 * np.einsum("ki,ki->k", self.mu, P_mu))
         return np.ascontiguousarray(np.concatenate([const[:, None], P_mu, quad], axis=1).T)
@@ -309,7 +315,11 @@ class GaussianEmission:
         safe = np.maximum(Nk, 1e-300)[:, None]
         mu = moments[:, 1:1 + D] / safe
         if self.covariance == "full":
-            S = moments[:, 1 + D:].reshape(-1, D, D) - Nk[:, None, None] * mu[:, :, None] * mu[:, None, :]
+            iu, ju = np.triu_indices(D)
+            second = np.empty((len(Nk), D, D))
+            second[:, iu, ju] = moments[:, 1 + D:]
+            second[:, ju, iu] = moments[:, 1 + D:]
+            S = second - Nk[:, None, None] * mu[:, :, None] * mu[:, None, :]
             if shrink:
                 pooled = S.sum(0) / Nk.sum()
                 nu = D + 2.0
