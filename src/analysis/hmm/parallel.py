@@ -215,8 +215,9 @@ class ParallelHMM:
     random_state : None, int or numpy.random.Generator
         Seed of the initialisation (k-means, chunking). Same int → identical fit.
     n_jobs : int or None
-        Threads of the E-step with the numba backend: the Gaussian densities are computed in
-        ``n_jobs`` row blocks and the sequences' forward and backward passes run concurrently (numba
+        Threads of the E-step with the numba backend: the Gaussian densities (fixed 2048-row blocks
+        of one product with the M-step design, see ``GaussianEmission.design_log_density``) are
+        spread over the threads and the sequences' forward and backward passes run concurrently (numba
         kernels that release the GIL; a sequence's backward pass, with its share of the Gaussian
         M-step product, is queued as soon as its forward pass ends). Results are identical for every
         ``n_jobs`` (per-sequence statistics are summed in sequence order). Choice: ``None`` =
