@@ -104,3 +104,28 @@ def test_fit_time_design_density_matches_scipy_and_the_kernel(rng, covariance):
     threaded = em.log_density(X, data={**data, "_log_b": None},
                               mapper=lambda fn, n: [fn(ab) for ab in [(0, 1), (1, n)]])
     np.testing.assert_array_equal(threaded, fit_time)
+
+
+def test_gaussian_sampler_follows_new_parameters(rng):
+    """Samples after set_params are those of a fresh component with the new parameters (the cached
+    Cholesky factors are not reused across parameter sets), and are N(μ, Σ) draws."""
+    D, K = 3, 4
+    X = rng.normal(0.0, 2.0, (500, D))
+    em = GaussianEmission()
+    em.setup(X)
+    p1 = {"mu": rng.normal(0.0, 1.0, (K, D)), "cov": np.stack([np.eye(D) * (k + 1) for k in range(K)])}
+    A = rng.normal(0.0, 1.0, (K, D, D))
+    p2 = {"mu": rng.normal(0.0, 1.0, (K, D)), "cov": A @ A.transpose(0, 2, 1) + 0.1 * np.eye(D)}
+    states = np.repeat(np.arange(K), 5000)
+    em.set_params(p1)
+    em.sample(states[:10], np.random.default_rng(0))
+    em.set_params(p2)
+    again = em.sample(states, np.random.default_rng(1))
+    fresh = GaussianEmission()
+    fresh.setup(X)
+    fresh.set_params(p2)
+    np.testing.assert_array_equal(again, fresh.sample(states, np.random.default_rng(1)))
+    for k in range(K):  # moments of the draws: N(μ_k, Σ_k) in data units
+        x = again[states == k]
+        np.testing.assert_allclose(x.mean(0), em.means[k], atol=0.15 * np.sqrt(em.covars[k].diagonal().max()))
+        np.testing.assert_allclose(np.cov(x.T), em.covars[k], rtol=0.1, atol=0.1 * em.covars[k].diagonal().max())

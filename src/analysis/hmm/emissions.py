@@ -367,9 +367,21 @@ class GaussianEmission:
 
     # ---- sampling and persistence
     def sample(self, states, rng):
-        L = np.linalg.cholesky(self.covars)
+        means, L = self._sampler()
         z = rng.standard_normal((len(states), self.mu.shape[1]))
-        return self.means[states] + np.einsum("tij,tj->ti", L[states], z)
+        return means[states] + np.einsum("tij,tj->ti", L[states], z)
+
+    def _sampler(self):
+        """(means, Cholesky factors of the covariances) in data units, computed once per parameter
+        set: synthesis samples one short branch segment at a time (thousands of calls per minute of
+        speech), and refactoring all K covariances per call was a quarter of a system's synthesis.
+        Keyed by the identity of the parameter arrays: ``set_params``, ``setup`` and a fit replace
+        them (nothing modifies a model's current arrays in place)."""
+        key = (self.mu, self.cov, self.mean, self.scale)
+        cached = getattr(self, "_sampler_cache", None)
+        if cached is None or any(a is not b for a, b in zip(cached[0], key)):
+            cached = self._sampler_cache = (key, (self.means, np.linalg.cholesky(self.covars)))
+        return cached[1]
 
     def to_arrays(self):
         return {"mu": self.mu, "cov": self.cov, "feature_mean": self.mean, "feature_scale": self.scale}

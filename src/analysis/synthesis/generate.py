@@ -160,9 +160,10 @@ def generate_angles(lambda_g, gesture_labels: np.ndarray, rng, method: str = "sa
         s, x = lambda_g.sample_branch(int(m), stop - start, rng)
         states[start:stop] = s
         samples[start:stop] = x
-    covs = lambda_g.covars_[states]
+    # the K states' precisions once (the same inverses mlpg would take frame by frame: ~30 % of it)
+    precisions = np.linalg.inv(lambda_g.covars_)[states]
     target = samples if method == "sample" else lambda_g.means_[states]
-    return mlpg(target, covs), labels
+    return mlpg(target, precisions=precisions), labels
 
 
 def synthesize_from_labels(models: ModelBundle, gesture_labels: np.ndarray, rng, *,
