@@ -146,7 +146,14 @@ def regression_angles(models: "ModelBundle", prosody30, rng, method: str = "samp
         rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         L = np.linalg.cholesky(C + 1e-9 * np.trace(C) / D2 * np.eye(D2))
         mu = mu + rng.standard_normal((T, D2)) @ L.T
-    raw = mlpg(mu, np.broadcast_to(C, (T, D2, D2)))
+    try:
+        np.linalg.cholesky(C)
+    except np.linalg.LinAlgError:
+        raise ModelError("the regression's residual covariance is not positive definite (a "
+                         "constant gesture feature?): retrain the step-iii variants on more varied "
+                         "recordings") from None
+    # one inverse, not one per frame (mlpg's covariance path inverts each of the T copies)
+    raw = mlpg(mu, precisions=np.broadcast_to(np.linalg.inv(C), (T, D2, D2)))
     return smooth_angles(raw, median_frames=median_frames, gaussian_frames=gaussian_frames)
 
 
