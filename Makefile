@@ -28,7 +28,7 @@ test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 lab: $(STAMP)
-	$(PY) -c "from analysis.notebook_runner import ensure_kernel; ensure_kernel()"
+	$(PY) -c "from analysis.workflow.notebook_runner import ensure_kernel; ensure_kernel()"
 	$(VENV)/bin/jupyter lab notebooks/
 
 bench: $(STAMP)

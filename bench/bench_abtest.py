@@ -3,7 +3,7 @@
 * ``segments``: :func:`analysis.abtest.protocol.segments_from_utterances` on a 7-min story with a
   pause every 2–5 s (≈ 120 utterances): the least-squares cut and the choice of 15 segments;
 * ``sheets``: :func:`analysis.abtest.protocol.make_answer_key` for 15 subjects (450 pairs);
-* ``analysis``: :func:`analysis.abtest.analysis.analyse` of 15 subjects' answers (simulated),
+* ``analysis``: :func:`analysis.abtest.table2.analyse` of 15 subjects' answers (simulated),
   10 000 bootstrap resamples, pooled and per subject;
 * ``stimulus``: one 12-s stimulus (360 frames, 640×480, speech muxed in) through
   :func:`analysis.abtest.stimuli.render_stimuli` with :func:`analysis.render.to_video` — a full
@@ -29,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from _report import cpu_model, write_readme_section  # noqa: E402
 
-from analysis.abtest.analysis import analyse  # noqa: E402
+from analysis.abtest.table2 import analyse  # noqa: E402
 from analysis.abtest.protocol import Segment, make_answer_key, segments_from_utterances  # noqa: E402
 from analysis.abtest.simulate import simulate_panel  # noqa: E402
 from analysis.abtest.stimuli import render_stimuli  # noqa: E402

@@ -31,7 +31,7 @@ def _machine() -> str:
 
 def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     """The computations of notebooks 01–05 as library calls; seconds per step."""
-    from analysis import stages
+    from analysis import models
     from analysis.evaluation.systems import HeldOutRecording, evaluate_systems
     from analysis.features.gesture import gesture_features
     from analysis.features.prosody import extract_prosody
@@ -42,30 +42,30 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
           for i, r in enumerate(corpus.recordings)}
     t["prosody features"] = time.perf_counter() - t0
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
-    fps = stages.gesture_rate(corpus.train + corpus.test)
+    fps = models.gesture_rate(corpus.train + corpus.test)
     t0 = time.perf_counter()
-    lg = stages.train_gesture_model([ang[r.id] for r in corpus.train], fps=fps, random_state=seed)
+    lg = models.train_gesture_model([ang[r.id] for r in corpus.train], fps=fps, random_state=seed)
     t["Λ_g (5×10, full)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    lp = stages.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=seed)
+    lp = models.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=seed)
     t["Λ_p (5×5, full)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     lab = {r.id: (lg.branch_labels(gesture_features(ang[r.id])),
-                  stages.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
+                  models.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
                                                        fps=fps))
            for r in corpus.train + corpus.test}
     t["Stage-I labels"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    gg = stages.train_joint_model([stages.joint_label_stream(*lab[r.id]) for r in corpus.train],
+    gg = models.train_joint_model([models.joint_label_stream(*lab[r.id]) for r in corpus.train],
                                   n_gesture=5, n_prosody=5, random_state=seed)
     t["Γ_gp (6×4)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    io = stages.train_iohmm([lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
+    io = models.train_iohmm([lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
                             n_prosody=5, n_gesture=5, random_state=seed)
     t["IOHMM (24)"] = time.perf_counter() - t0
-    bundle = stages.ModelBundle(
+    bundle = models.ModelBundle(
         lg, lp, gg, io, {}, fps, np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
-        stages.label_statistics([lab[r.id][0] for r in corpus.train], 5))
+        models.label_statistics([lab[r.id][0] for r in corpus.train], 5))
     held = {r.id: HeldOutRecording(r.id, ang[r.id], pf[r.id].features, pf[r.id].rate,
                                    pf[r.id].active) for r in corpus.train + corpus.test}
     train, tests = [held[r.id] for r in corpus.train], [held[r.id] for r in corpus.test]
@@ -86,10 +86,10 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
     the training split, plus its evaluation (the variant and its shifted control × ``n_draws``,
     with the bootstrap of V − V_shifted). Target: each < 10 % of the paper-scale total."""
     from analysis.evaluation.systems import evaluate_systems
-    from analysis.evaluation.variants import beyond_systems
+    from analysis.evaluation.beyond import beyond_systems
     from analysis.features.gesture import gesture_features
     from analysis.features.prosody import to_gesture_rate
-    from analysis.step3 import VARIANTS, train_step3
+    from analysis.models.variants import VARIANTS, train_step3
 
     tr = [r.id for r in corpus.train]
     p30 = [to_gesture_rate(held[k].prosody, n_frames=held[k].angles.shape[0], kind="features")
@@ -151,9 +151,9 @@ def main(argv=None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
     os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
     os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")
-    from analysis.corpus.demo import build_demo_corpus
+    from analysis.demo import build_demo_corpus
     from analysis.corpus.manifest import load_manifest
-    from analysis.pipeline import run_pipeline
+    from analysis.workflow.pipeline import run_pipeline
     from analysis.synthesis.generate import synthesize
 
     rows = []

@@ -6,7 +6,7 @@ two-pass automatic pitch range, 5 Hz low-pass):
 * ``synthetic-60s``: a 60 s speech-like signal built here — a glottal pulse train whose F0
   follows slow declining phrases (90–220 Hz) with 0.3–0.8 s pauses, through three formant
   resonators, plus −60 dB noise;
-* ``demo/<id>``: the demo corpus (:func:`analysis.corpus.demo.build_demo_corpus`, built into the
+* ``demo/<id>``: the demo corpus (:func:`analysis.demo.build_demo_corpus`, built into the
   data cache if missing; ``--demo-duration`` s per recording, default 60);
 * ``real/<clip>``: ``../shared/data/styletalk-samples/wav/*.wav`` when present (16 kHz speech);
 * ``real/styletalk-63s-16k`` and ``real/styletalk-63s-44k1-stereo``: the andrew_* clips (the
@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _report import cpu_model, write_readme_section  # noqa: E402
 from scipy.signal import lfilter
 
-from analysis import config
+from analysis.core import config
 from analysis.features.prosody import extract_prosody
 
 README = Path(__file__).resolve().parent / "README.md"
@@ -96,7 +96,7 @@ def signals(args) -> list[tuple[str, object, float | None, float]]:
     out: list[tuple[str, object, float | None, float]] = [
         ("synthetic-60s", synthetic_speech(60.0, rng), SR, 60.0)]
     if not args.no_demo:
-        from analysis.corpus.demo import build_demo_corpus
+        from analysis.demo import build_demo_corpus
         from analysis.corpus.manifest import load_manifest
         corpus = load_manifest(build_demo_corpus(seed=0, duration_s=args.demo_duration))
         for rec in corpus:

@@ -6,7 +6,7 @@
 The cells: ``gesture_states=6,10,14`` × seeds 0–3 on the smoke demo corpus, every notebook
 (00 → 05), default parameters otherwise. "One after another" is what a user does by hand:
 ``run_pipeline`` per cell in this process, with the HMM's default threads (all cores). The sweep
-caps each cell to one thread, one cell per worker (:mod:`analysis.sweep`).
+caps each cell to one thread, one cell per worker (:mod:`analysis.workflow.sweep`).
 
 Overheads, measured apart:
 
@@ -45,7 +45,7 @@ def papermill_overhead(tmp: Path, repeats: int = 5) -> float:
     import nbformat
     import papermill as pm
 
-    from analysis.notebook_runner import ensure_kernel
+    from analysis.workflow.notebook_runner import ensure_kernel
 
     nb = nbformat.v4.new_notebook()
     cell = nbformat.v4.new_code_cell("seed: int = 0  # a parameter")
@@ -85,8 +85,8 @@ def dask_overhead(workers: int, repeats: int = 20) -> tuple[float, float]:
 
 def one_repeat(tmp: Path, workers: int, sweep_first: bool) -> dict[str, float]:
     """Both ways once; ``sweep_first`` alternates the order between repeats (load drifts)."""
-    from analysis.pipeline import run_pipeline
-    from analysis.sweep import plan_sweep, run_sweep
+    from analysis.workflow.pipeline import run_pipeline
+    from analysis.workflow.sweep import plan_sweep, run_sweep
 
     cells = plan_sweep("demo", tmp / "plan", GRID, SEEDS, smoke=True)  # builds the demo corpora
     out: dict[str, float] = {"n": len(cells)}

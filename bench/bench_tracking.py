@@ -1,7 +1,7 @@
 """Speed and accuracy of stereo head tracking (issue 13, "Speed"): frames per second at 640×480.
 
 Input: the demo speaker's smoke test recording (10 s, 300 frames) rendered from the demo's
-rectified pair (:func:`analysis.corpus.demo.build_demo_stereo`, 640×480, baseline 0.08 m; built
+rectified pair (:func:`analysis.demo.build_demo_stereo`, 640×480, baseline 0.08 m; built
 into the data cache if missing), decoded once into memory, then tracked with
 :func:`analysis.features.tracking.track_head` (defaults; Haar ellipse). Timed:
 
@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from _report import cpu_model, write_readme_section  # noqa: E402
 
-from analysis.corpus.demo import SMOKE_DURATION_S, build_demo_stereo
+from analysis.demo import SMOKE_DURATION_S, build_demo_stereo
 from analysis.corpus.io import read_pose_csv
 from analysis.corpus.manifest import load_manifest
 from analysis.features.gesture import relative_to_reference

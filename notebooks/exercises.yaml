@@ -4,7 +4,7 @@
 # or by editing the notebook's parameters cell. `figure` is the file (under the run directory)
 # that answers it; the answers are in notebooks/solutions/<notebook>.md.
 # The "Exercises" cell at the end of each notebook is rendered from this file
-# (analysis.teaching.exercise_markdown); tests/test_teaching.py checks that they agree and runs
+# (analysis.workflow.teaching.exercise_markdown); tests/test_teaching.py checks that they agree and runs
 # every exercise in smoke mode.
 00_corpus:
   - question: >-

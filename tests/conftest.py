@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis import config
+from analysis.core import config
 
 
 @pytest.fixture

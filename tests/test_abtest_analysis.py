@@ -9,10 +9,10 @@ import pytest
 from scipy import stats
 
 from analysis.__main__ import main
-from analysis.abtest.analysis import analyse, bootstrap_ci, oriented_scores, wilcoxon_p
+from analysis.abtest.table2 import analyse, bootstrap_ci, oriented_scores, wilcoxon_p
 from analysis.abtest.protocol import Pair, make_answer_key
 from analysis.abtest.sheets import read_responses, write_answer_key, write_responses
-from analysis.errors import ABTestError
+from analysis.core.errors import ABTestError
 
 SEGS = [f"seg{k:02d}" for k in range(1, 16)]
 

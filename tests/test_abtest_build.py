@@ -20,11 +20,11 @@ import pytest
 
 from analysis.__main__ import main
 from analysis.abtest import stimuli as stimuli_mod
-from analysis.abtest.analysis import analyse
+from analysis.abtest.table2 import analyse
 from analysis.abtest.build import build_abtest, load_run_systems
 from analysis.abtest.protocol import equal_segments
 from analysis.abtest.sheets import read_answer_key, read_responses
-from analysis.errors import ABTestError
+from analysis.core.errors import ABTestError
 
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
 COUNTS = {"n_drawn": 3, "n_startup": 1, "n_identical": 3}
@@ -114,7 +114,7 @@ def test_iohmm_motion_shares_notebook_04_draws(smoke_run, systems):
     """Same seed as notebook 04's joint_hmm motion: with joint_hmm labels it reproduces the csv."""
     from analysis.corpus.io import read_pose_csv
     from analysis.corpus.manifest import load_manifest
-    from analysis.stages import ModelBundle
+    from analysis.models.bundle import ModelBundle
     from analysis.synthesis.generate import synthesize
     import yaml
 
@@ -273,7 +273,7 @@ def test_chromium_end_to_end(chrome, built):
 
 def test_notebook_06_smoke(smoke_run, tmp_path):
     pytest.importorskip("analysis.render", reason="notebook 06 renders with analysis.render")
-    from analysis.notebook_runner import execute_notebook
+    from analysis.workflow.notebook_runner import execute_notebook
     from analysis.render import probe_video
 
     nb = execute_notebook("06_ab_test", tmp_path, {"run_dir": str(smoke_run), "smoke": True,

@@ -9,12 +9,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from analysis.abtest.protocol import (COMPARISONS, IDENTICAL, STARTUP, SYSTEMS, cut_at_pauses,
-                                      make_answer_key, make_sheet, read_segment_table,
-                                      segments_from_utterances, select_segments)
-from analysis.abtest.sheets import (read_answer_key, write_answer_key, write_sheet_csv,
-                                    write_sheet_html)
-from analysis.errors import ABTestError, ParameterError
+from analysis.abtest.protocol import (COMPARISONS, IDENTICAL, STARTUP, SYSTEMS, cut_at_pauses, make_answer_key, make_sheet, read_segment_table, segments_from_utterances, select_segments)
+from analysis.abtest.sheets import (read_answer_key, write_answer_key, write_sheet_csv, write_sheet_html)
+from analysis.core.errors import ABTestError, ParameterError
 
 SEGS = [f"seg{k:02d}" for k in range(1, 16)]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.abtest.analysis import analyse
+from analysis.abtest.table2 import analyse
 from analysis.abtest.protocol import make_answer_key
 from analysis.abtest.simulate import simulate_panel
 

@@ -16,7 +16,7 @@ from scipy.io import wavfile
 from analysis.corpus import io as cio
 from analysis.corpus.io import read_pose_csv, read_wav, wav_info, write_pose_csv
 from analysis.corpus.manifest import Corpus, Recording, load_manifest, sha256_file
-from analysis.errors import AnalysisError, AudioError, ManifestError, PoseError
+from analysis.core.errors import AnalysisError, AudioError, ManifestError, PoseError
 
 SR = 16000
 FPS = 30
@@ -574,7 +574,7 @@ def test_real_data_round_trip(shared_data, tmp_path):
 
 def test_readme_example_manifest_loads(tmp_path):
     """The example in data_manifests/README.md is a valid manifest once its files exist."""
-    from analysis import config
+    from analysis.core import config
 
     text = (config.manifests_dir() / "README.md").read_text()
     doc = yaml.safe_load(re.search(r"```yaml\n(.*?)```", text, re.S).group(1))

@@ -25,10 +25,10 @@ import warnings
 import numpy as np
 import pytest
 
-from analysis import stages
-from analysis.corpus.demo import build_demo_corpus
+from analysis import models
+from analysis.demo import build_demo_corpus
 from analysis.corpus.manifest import load_manifest
-from analysis.crossval import train_bundle
+from analysis.evaluation.crossval import train_bundle
 from analysis.evaluation.coupling import coupling_diagnostic
 from analysis.evaluation.systems import HeldOutRecording, evaluate_systems
 from analysis.features.gesture import gesture_features
@@ -57,7 +57,7 @@ def analyse(ids, angles, pf):
 
     def inp(h):
         return {"id": h.id, "gesture_labels": b.lambda_g.branch_labels(gesture_features(h.angles)),
-                "prosody_labels": stages.prosody_labels_at_gesture_rate(
+                "prosody_labels": models.prosody_labels_at_gesture_rate(
                     b.lambda_p, h.prosody, h.angles.shape[0], fps=b.fps),
                 "angles": h.angles, "prosody": h.prosody, "active": h.active}
 

@@ -10,11 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from analysis.corpus.demo import (SMOKE_DURATION_S, _write_video, build_demo_corpus,
-                                  build_demo_stereo, resolve_manifest, stereo_cameras)
+from analysis.demo import (SMOKE_DURATION_S, _write_video, build_demo_corpus, build_demo_stereo, resolve_manifest, stereo_cameras)
 from analysis.corpus.io import read_pose_csv
 from analysis.corpus.manifest import load_manifest
-from analysis.errors import ManifestError, ParameterError
+from analysis.core.errors import ManifestError, ParameterError
 from analysis.features.gesture import relative_to_reference
 from analysis.features.tracking import StereoCalibration, track_head
 

@@ -8,7 +8,7 @@ import sys
 import pytest
 import yaml
 
-from analysis import config
+from analysis.core import config
 
 ROOT = config.project_root()
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from analysis.corpus import load_manifest
-from analysis.corpus.demo import resolve_manifest
+from analysis.demo import resolve_manifest
 from analysis.corpus.excerpt import RecordingExcerpt, crop_stream, first_minutes, train_seconds
-from analysis.errors import ParameterError
+from analysis.core.errors import ParameterError
 
 
 @pytest.fixture(scope="module")

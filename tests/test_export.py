@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.errors import ParameterError, PoseError
-from analysis.export import read_bvh, write_bvh
+from analysis.core.errors import ParameterError, PoseError
+from analysis.corpus.bvh import read_bvh, write_bvh
 from analysis.features.gesture import euler_to_matrix
 
 

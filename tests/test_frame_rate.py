@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 import yaml
 
-from analysis import stages
-from analysis.corpus.demo import build_demo_corpus
+from analysis import models
+from analysis.demo import build_demo_corpus
 from analysis.corpus.io import read_pose_csv, write_pose_csv
 from analysis.corpus.manifest import load_manifest
-from analysis.errors import ModelError
+from analysis.core.errors import ModelError
 from analysis.features.prosody import extract_prosody
 from analysis.hmm.parallel import ParallelHMM
-from analysis.notebook_runner import execute_notebook
+from analysis.workflow.notebook_runner import execute_notebook
 
 FPS = 25.0
 
@@ -49,7 +49,7 @@ def corpus25(tmp_path_factory):
 
 def test_gesture_rate_is_read_from_the_pose_files(corpus25):
     posed = corpus25.train + corpus25.test
-    assert stages.gesture_rate(posed) == FPS
+    assert models.gesture_rate(posed) == FPS
 
 
 def test_gesture_rate_refuses_mixed_rates(corpus25, tmp_path):
@@ -57,7 +57,7 @@ def test_gesture_rate_refuses_mixed_rates(corpus25, tmp_path):
     b.pose_fps = 30.0
     try:
         with pytest.raises(ModelError, match=r"different frame rates.*25 fps.*30 fps.*resample"):
-            stages.gesture_rate([a, b])
+            models.gesture_rate([a, b])
     finally:
         b.pose_fps = FPS
 
@@ -65,23 +65,23 @@ def test_gesture_rate_refuses_mixed_rates(corpus25, tmp_path):
 def test_train_gesture_model_needs_one_rate(rng):
     angles = [rng.standard_normal((60, 3)).cumsum(0) for _ in range(2)]
     with pytest.raises(TypeError):
-        stages.train_gesture_model(angles, n_branches=2, n_states=3)  # fps is required
+        models.train_gesture_model(angles, n_branches=2, n_states=3)  # fps is required
     with pytest.raises(ModelError, match="different frame rates"):
-        stages.train_gesture_model(angles, fps=[25.0, 30.0], n_branches=2, n_states=3)
+        models.train_gesture_model(angles, fps=[25.0, 30.0], n_branches=2, n_states=3)
     with pytest.raises(ModelError, match="2 recordings"):
-        stages.train_gesture_model(angles, fps=[25.0], n_branches=2, n_states=3)
-    m = stages.train_gesture_model(angles, fps=[25.0, 25.0], n_branches=2, n_states=3,
+        models.train_gesture_model(angles, fps=[25.0], n_branches=2, n_states=3)
+    m = models.train_gesture_model(angles, fps=[25.0, 25.0], n_branches=2, n_states=3,
                                    n_init=1, max_iter=2)
     assert m.fps_ == 25.0
     with pytest.raises(ModelError, match="trained at 25 fps"):
-        stages.ModelBundle(m, m, m, fps=30.0)
+        models.ModelBundle(m, m, m, fps=30.0)
     with pytest.raises(ModelError, match="needs fps"):
-        stages.ModelBundle(m, m, m)
+        models.ModelBundle(m, m, m)
 
 
 def test_prosody_labels_need_the_rate():
     with pytest.raises(TypeError):
-        stages.prosody_labels_at_gesture_rate(None, np.zeros((10, 3)), 3)
+        models.prosody_labels_at_gesture_rate(None, np.zeros((10, 3)), 3)
 
 
 def test_notebook_02_labels_a_25_fps_corpus_at_25_fps(corpus25, tmp_path):

@@ -5,15 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.errors import FeatureError
-from analysis.features.gesture import (
-    angles_from_features,
-    deltas,
-    euler_to_matrix,
-    gesture_features,
-    matrix_to_euler,
-    relative_to_reference,
-)
+from analysis.core.errors import FeatureError
+from analysis.features.gesture import (angles_from_features, deltas, euler_to_matrix, gesture_features, matrix_to_euler, relative_to_reference)
 
 
 def _rx(a):

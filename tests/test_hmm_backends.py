@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from analysis.errors import ModelError
+from analysis.core.errors import ModelError
 from analysis.hmm.backends import available_backends, get_backend
 
 BACKENDS = ("numba", "pomegranate")

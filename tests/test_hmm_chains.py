@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.errors import ModelError
+from analysis.core.errors import ModelError
 from analysis.evaluation.recovery import matched_agreement
 from analysis.hmm.parallel import ParallelHMM, _chain_paths
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.errors import ModelError
-from analysis.hmm.emissions import CategoricalEmission, GaussianEmission, dirichlet_map, make_emission
+from analysis.core.errors import ModelError
+from analysis.hmm.emissions import (CategoricalEmission, GaussianEmission, dirichlet_map, make_emission)
 
 INTERFACE = ("check_values", "setup", "prepare", "set_params", "params", "log_density", "rows", "m_step",
              "first_fit", "reseed", "summaries", "loose_summaries", "blocks", "sample", "to_arrays",

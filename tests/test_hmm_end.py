@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 
-from analysis.errors import ModelError
+from analysis.core.errors import ModelError
 from analysis.hmm.parallel import ParallelHMM
 
 BACKENDS = ["numba", "pomegranate"]

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from analysis.errors import ModelError
+from analysis.core.errors import ModelError
 from analysis.hmm.backends import get_backend
 from analysis.hmm.topology import ParallelTopology
 

@@ -10,7 +10,7 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import multivariate_normal
 
-from analysis.errors import AnalysisWarning, ModelError
+from analysis.core.errors import AnalysisWarning, ModelError
 from analysis.hmm.parallel import ParallelHMM
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.errors import ModelError
+from analysis.core.errors import ModelError
 from analysis.hmm.parallel import ParallelHMM
 
 from planted_hmm import agreement, draw, gesture_neutral, gesture_phase, prosody_phase

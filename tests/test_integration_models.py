@@ -7,17 +7,16 @@ import json
 import numpy as np
 import pytest
 
-from analysis import stages
-from analysis.corpus.demo import build_demo_corpus
+from analysis import models
+from analysis.demo import build_demo_corpus
 from analysis.corpus.manifest import load_manifest
-from analysis.errors import AnalysisWarning, ModelError, ParameterError
+from analysis.core.errors import AnalysisWarning, ModelError, ParameterError
 from analysis.evaluation.recovery import matched_agreement
-from analysis.evaluation.systems import (METRICS, SYSTEMS, HeldOutRecording,
-                                         evaluate_systems, format_table1, verdicts)
-from analysis.export import read_bvh
+from analysis.evaluation.systems import (METRICS, SYSTEMS, HeldOutRecording, evaluate_systems, format_table1, verdicts)
+from analysis.corpus.bvh import read_bvh
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import extract_prosody
-from analysis.synthesis.generate import (generate_angles, random_gesture_labels, synthesize)
+from analysis.synthesis.generate import generate_angles, random_gesture_labels, synthesize
 
 FIT = dict(n_init=1, max_iter=15)
 
@@ -30,26 +29,26 @@ def trained(tmp_path_factory):
     pf = {r.id: extract_prosody(r.audio_path, rng=np.random.default_rng([0, i]))
           for i, r in enumerate(corpus.recordings)}
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
-    lg = stages.train_gesture_model([ang[r.id] for r in corpus.train], fps=30.0, random_state=0,
+    lg = models.train_gesture_model([ang[r.id] for r in corpus.train], fps=30.0, random_state=0,
                                    **FIT)
-    lp = stages.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=0, **FIT)
+    lp = models.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=0, **FIT)
     lab = {r.id: (lg.branch_labels(gesture_features(ang[r.id])),
-                  stages.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
+                  models.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
                                                        fps=30.0))
            for r in corpus.train + corpus.test}
-    gg = stages.train_joint_model([stages.joint_label_stream(*lab[r.id]) for r in corpus.train],
+    gg = models.train_joint_model([models.joint_label_stream(*lab[r.id]) for r in corpus.train],
                                   n_gesture=5, n_prosody=5, random_state=0, **FIT)
-    io = stages.train_iohmm([lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
+    io = models.train_iohmm([lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
                             n_prosody=5, n_gesture=5, random_state=0, **FIT)
-    bundle = stages.ModelBundle(
+    bundle = models.ModelBundle(
         lg, lp, gg, io, prosody_params={}, fps=30.0,
         mean_pose=np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
-        label_stats=stages.label_statistics([lab[r.id][0] for r in corpus.train], 5))
+        label_stats=models.label_statistics([lab[r.id][0] for r in corpus.train], 5))
     return dict(corpus=corpus, bundle=bundle, prosody=pf, angles=ang, labels=lab, root=root)
 
 
 def test_label_statistics_exact():
-    stats = stages.label_statistics([np.array([0, 0, 1, 1, 1, 0]), np.array([1, 1])], 2)
+    stats = models.label_statistics([np.array([0, 0, 1, 1, 1, 0]), np.array([1, 1])], 2)
     assert stats["durations"] == [[2, 1], [3, 2]]
     # first segments: label 0 once, label 1 once, plus 0.5 smoothing each
     assert stats["first"] == [0.5, 0.5]
@@ -59,13 +58,13 @@ def test_label_statistics_exact():
 
 def test_joint_label_stream_checks_lengths():
     with pytest.raises(ModelError, match="equally long"):
-        stages.joint_label_stream(np.zeros(5, int), np.zeros(4, int))
+        models.joint_label_stream(np.zeros(5, int), np.zeros(4, int))
 
 
 def test_bundle_round_trip(trained, tmp_path):
     b = trained["bundle"]
     b.save(tmp_path / "models")
-    b2 = stages.ModelBundle.load(tmp_path / "models")
+    b2 = models.ModelBundle.load(tmp_path / "models")
     audio = trained["corpus"].test[0].audio_path
     m1 = synthesize(audio, b, rng=5)
     m2 = synthesize(audio, b2, rng=5)
@@ -74,10 +73,10 @@ def test_bundle_round_trip(trained, tmp_path):
 
 def test_bundle_load_errors(tmp_path):
     with pytest.raises(ModelError, match="does not exist"):
-        stages.ModelBundle.load(tmp_path / "nope")
+        models.ModelBundle.load(tmp_path / "nope")
     (tmp_path / "half").mkdir()
     with pytest.raises(ModelError, match="bundle.json is missing"):
-        stages.ModelBundle.load(tmp_path / "half")
+        models.ModelBundle.load(tmp_path / "half")
 
 
 def test_synthesis_is_seeded_and_sized(trained):
@@ -224,7 +223,7 @@ def test_corrupt_model_file_names_the_file_and_the_run(saved_run, name, damage):
     npz.write_bytes({"truncate": b[:len(b) // 2], "garbage": b"\0" * 100 + b[100:],
                      "empty": b""}[damage])
     with pytest.raises(ModelError) as info:
-        stages.ModelBundle.load(saved_run / "models")
+        models.ModelBundle.load(saved_run / "models")
     msg = str(info.value)
     assert str(npz) in msg and f"retrain run {saved_run}" in msg, msg
     assert f"--manifest /data/corpus.yaml --out {saved_run} --force --smoke --seed 3" in msg
@@ -233,7 +232,7 @@ def test_corrupt_model_file_names_the_file_and_the_run(saved_run, name, damage):
 def test_corrupt_bundle_json(saved_run):
     (saved_run / "models" / "bundle.json").write_text('{"version": 1, "fps": ')
     with pytest.raises(ModelError, match=r"bundle.json cannot be read.*retrain run"):
-        stages.ModelBundle.load(saved_run / "models")
+        models.ModelBundle.load(saved_run / "models")
 
 
 def test_synthesize_cli_reports_a_truncated_model(saved_run, trained, tmp_path, capsys):
@@ -277,7 +276,7 @@ def test_registering_a_prosody_driven_system_adds_its_shifted_control(trained):
 
 
 def test_fold_splits_hold_every_recording_out_once():
-    from analysis.crossval import fold_splits
+    from analysis.evaluation.crossval import fold_splits
     ids = [f"r{i}" for i in range(7)]
     for folds in (2, 3, 7, -1):
         splits = fold_splits(ids, folds, seed=3)
@@ -296,7 +295,7 @@ def test_fold_splits_hold_every_recording_out_once():
 def test_two_fold_cross_validation_trains_per_fold_and_pools(trained):
     """Each fold's models are trained on its own recordings only: the held-out recording's
     labels never reach Γ_gp; Table 1 pools all four recordings."""
-    from analysis.crossval import make_folds
+    from analysis.evaluation.crossval import make_folds
     from analysis.evaluation.systems import evaluate_folds
     corpus = trained["corpus"]
     recs = _held_out(trained, corpus.train + corpus.test)

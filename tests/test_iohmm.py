@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from analysis.errors import AnalysisWarning, ModelError
+from analysis.core.errors import AnalysisWarning, ModelError
 from analysis.hmm import iohmm
 from analysis.hmm.iohmm import IOHMM
 

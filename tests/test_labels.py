@@ -1,4 +1,4 @@
-"""analysis.labels (issue 9: runs_to_segments moved below stages and synthesis)."""
+"""analysis.core.labels (issue 9: runs_to_segments moved below stages and synthesis)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from analysis.errors import ParameterError
-from analysis.labels import runs_to_segments
+from analysis.core.errors import ParameterError
+from analysis.core.labels import runs_to_segments
 
 
 def test_runs_to_segments_against_a_frame_loop(rng):
@@ -30,7 +30,7 @@ def test_synthesis_reexports_the_same_function():
 
 
 def test_stages_imports_nothing_from_synthesis():
-    code = ("import sys, analysis.stages; "
+    code = ("import sys, analysis.models; "
             "print(sorted(m for m in sys.modules if m.startswith('analysis.synthesis')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

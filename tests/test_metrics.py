@@ -7,20 +7,8 @@ import pytest
 from scipy import linalg
 from scipy.spatial.distance import mahalanobis as scipy_mahalanobis
 
-from analysis.errors import ParameterError
-from analysis.evaluation.metrics import (
-    METRIC_NAMES,
-    angular_speed,
-    cca,
-    euclidean,
-    evaluate,
-    frechet,
-    gaussian_frechet,
-    mahalanobis,
-    mean_jerk,
-    velocity_hellinger,
-    window_statistics,
-)
+from analysis.core.errors import ParameterError
+from analysis.evaluation.metrics import (METRIC_NAMES, angular_speed, cca, euclidean, evaluate, frechet, gaussian_frechet, mahalanobis, mean_jerk, velocity_hellinger, window_statistics)
 
 
 @pytest.fixture

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from analysis.corpus.demo import SMOKE_DURATION_S
-from analysis.notebook_runner import execute_notebook
+from analysis.demo import SMOKE_DURATION_S
+from analysis.workflow.notebook_runner import execute_notebook
 
 
 def test_notebook_00_smoke(tmp_runs):

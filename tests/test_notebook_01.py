@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from analysis.corpus.demo import resolve_manifest
+from analysis.demo import resolve_manifest
 from analysis.corpus.manifest import load_manifest
 from analysis.features.prosody import PROSODY_RATE, ProsodyFeatures, extract_prosody
-from analysis.notebook_runner import execute_notebook
+from analysis.workflow.notebook_runner import execute_notebook
 
 
 def test_notebook_01_smoke(tmp_runs):

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
-from analysis.corpus.demo import _write_video
-from analysis.notebook_runner import execute_notebook
+from analysis.demo import _write_video
+from analysis.workflow.notebook_runner import execute_notebook
 
 import _stereo_scene as scene
 

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from analysis.notebook_runner import execute_notebook
+from analysis.workflow.notebook_runner import execute_notebook
 
 
 def test_notebook_07_smoke(tmp_runs):

@@ -12,8 +12,8 @@ import zmq
 from nbclient.exceptions import DeadKernelError
 from papermill.exceptions import PapermillExecutionError
 
-from analysis import notebook_runner as nr
-from analysis.errors import ParameterError, RunError
+from analysis.workflow import notebook_runner as nr
+from analysis.core.errors import ParameterError, RunError
 
 NB = "00_corpus"
 

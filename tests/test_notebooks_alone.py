@@ -1,13 +1,13 @@
 """A notebook opened alone with its defaults stops in its setup cell, naming the notebook to run
-first (analysis.runs.require), instead of a FileNotFoundError half-way down."""
+first (analysis.workflow.runs.require), instead of a FileNotFoundError half-way down."""
 
 from __future__ import annotations
 
 import pytest
 
-from analysis.errors import RunError
-from analysis.notebook_runner import execute_notebook
-from analysis.runs import new_run, require
+from analysis.core.errors import RunError
+from analysis.workflow.notebook_runner import execute_notebook
+from analysis.workflow.runs import new_run, require
 
 
 def test_require_names_the_first_missing_writer(tmp_path):

@@ -14,7 +14,7 @@ from analysis.__main__ import main
 from analysis.corpus.io import read_pose_csv
 from analysis.corpus.manifest import load_manifest
 from analysis.evaluation.systems import METRICS, SYSTEMS
-from analysis.export import read_bvh
+from analysis.corpus.bvh import read_bvh
 
 
 @pytest.fixture(scope="module")
@@ -205,7 +205,7 @@ def test_notebook_05_leave_one_out(smoke_runs, tmp_path):
     models never saw it; per-fold rows in metrics.json, Table 1 pooled over the folds."""
     import shutil
 
-    from analysis.notebook_runner import execute_notebook
+    from analysis.workflow.notebook_runner import execute_notebook
 
     run = tmp_path / "loo"
     shutil.copytree(smoke_runs / "runs" / "a", run)

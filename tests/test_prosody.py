@@ -9,13 +9,8 @@ import pytest
 from scipy.io import wavfile
 from scipy.signal import lfilter
 
-from analysis.errors import AnalysisWarning, AudioError, FeatureError
-from analysis.features.prosody import (
-    DEFAULT_PARAMS, PROSODY_RATE, ProsodyFeatures, _sample_pitch_on_grid, detect_active,
-    extract_prosody, intensity_db, intervals_from_mask, kaiser_window, n_frames_for,
-    speaker_pitch_range,
-    to_gesture_rate, windowed_energy,
-)
+from analysis.core.errors import AnalysisWarning, AudioError, FeatureError
+from analysis.features.prosody import (DEFAULT_PARAMS, PROSODY_RATE, ProsodyFeatures, _sample_pitch_on_grid, detect_active, extract_prosody, intensity_db, intervals_from_mask, kaiser_window, n_frames_for, speaker_pitch_range, to_gesture_rate, windowed_energy)
 
 SR = 16000
 

@@ -12,9 +12,8 @@ import wave
 import numpy as np
 import pytest
 
-from analysis.errors import AnalysisError, RenderError
-from analysis.render import (MARKER_COLOURS, CameraSpec, HeadRenderer, landmarks_world,
-                             probe_video, render_frames, to_video)
+from analysis.core.errors import AnalysisError, RenderError
+from analysis.render import (MARKER_COLOURS, CameraSpec, HeadRenderer, landmarks_world, probe_video, render_frames, to_video)
 
 SIZE = (160, 120)
 
@@ -231,7 +230,7 @@ def test_make_lab_runs_jupyterlab_from_the_venv():
     import sys
     from pathlib import Path
 
-    from analysis import config
+    from analysis.core import config
     from analysis.render.previews import trame_available
 
     make = (config.project_root() / "Makefile").read_text()

@@ -4,9 +4,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from analysis.errors import RunError
-from analysis.corpus.demo import build_demo_corpus
-from analysis.runs import new_run, replacing_run
+from analysis.core.errors import RunError
+from analysis.demo import build_demo_corpus
+from analysis.workflow.runs import new_run, replacing_run
 
 
 def test_new_run_writes_params_and_environment(tmp_runs):
@@ -89,7 +89,7 @@ def test_replacing_run_restores_on_interrupt_too(old_run):
 def test_force_pipeline_failure_leaves_no_stale_outputs(old_run, monkeypatch):
     """run_pipeline(force=True) whose notebook fails: `out` is the earlier run, untouched; the
     failed attempt, kept aside, holds only its own outputs (no earlier metrics.json)."""
-    from analysis import pipeline
+    from analysis.workflow import pipeline
 
     path, before = old_run
 

@@ -8,14 +8,12 @@ import itertools
 import numpy as np
 import pytest
 
-from analysis.corpus.demo import build_demo_corpus, generate_recording
-from analysis.errors import FeatureError, ModelError, ParameterError
+from analysis.demo import build_demo_corpus, generate_recording
+from analysis.core.errors import FeatureError, ModelError, ParameterError
 from analysis.features.windows import delayed, window_offsets, windowed_prosody
 from analysis.hmm.parallel import ParallelHMM
-from analysis.step3 import (ProsodyClassifier, ProsodyRegression, Step3Models,
-                            label_lag_profile, label_mutual_information, positional_symbols,
-                            train_step3)
-from analysis.synthesis.variants import hybrid_viterbi, scaled_log_likelihoods
+from analysis.models.variants import (ProsodyClassifier, ProsodyRegression, Step3Models, label_lag_profile, label_mutual_information, positional_symbols, train_step3)
+from analysis.synthesis.beyond import hybrid_viterbi, scaled_log_likelihoods
 
 
 # ------------------------------------------------------------------------- windowed prosody
@@ -266,7 +264,7 @@ def _planted_lagged_streams(rng, lag=6, n_rec=3, T=900):
 
 
 def _fit_gamma_gp(g, p, **kw):
-    from analysis.stages import joint_label_stream, train_joint_model
+    from analysis.models.stage2 import joint_label_stream, train_joint_model
     return train_joint_model([joint_label_stream(a, b) for a, b in zip(g, p)], n_gesture=3,
                              n_prosody=3, n_branches=3, n_states=2, random_state=0, **kw)
 

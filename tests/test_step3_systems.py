@@ -13,16 +13,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis import stages
-from analysis.corpus.demo import build_demo_corpus
+from analysis import models
+from analysis.demo import build_demo_corpus
 from analysis.corpus.manifest import load_manifest
 from analysis.evaluation.systems import HeldOutRecording, REGISTRY, evaluate_systems
-from analysis.evaluation.variants import DEFAULT_VARIANTS, beyond_systems
-from analysis.errors import ModelError, ParameterError
+from analysis.evaluation.beyond import DEFAULT_VARIANTS, beyond_systems
+from analysis.core.errors import ModelError, ParameterError
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import extract_prosody, to_gesture_rate
-from analysis.step3 import VARIANTS, train_step3
-from analysis.synthesis.variants import classifier_labels, lagged_joint_labels
+from analysis.models.variants import VARIANTS, train_step3
+from analysis.synthesis.beyond import classifier_labels, lagged_joint_labels
 
 LAG = 6
 FIT = dict(n_init=3, max_iter=30)
@@ -32,21 +32,21 @@ EVAL = dict(n_draws=5, n_boot=500)
 def _train_upper(lg, lp, ang, pros, train, seed=0):
     """Stage-I labels with given Λ_g / Λ_p, then Γ_gp, the IOHMM and the step-iii variants."""
     lab = {k: (lg.branch_labels(gesture_features(ang[k])),
-               stages.prosody_labels_at_gesture_rate(lp, pros[k].features, ang[k].shape[0], fps=30.0))
+               models.prosody_labels_at_gesture_rate(lp, pros[k].features, ang[k].shape[0], fps=30.0))
            for k in ang}
-    gg = stages.train_joint_model([stages.joint_label_stream(*lab[k]) for k in train],
+    gg = models.train_joint_model([models.joint_label_stream(*lab[k]) for k in train],
                                   n_gesture=5, n_prosody=5, random_state=seed, **FIT)
-    io = stages.train_iohmm([lab[k][1] for k in train], [lab[k][0] for k in train],
+    io = models.train_iohmm([lab[k][1] for k in train], [lab[k][0] for k in train],
                             n_prosody=5, n_gesture=5, random_state=seed, **FIT)
     p30 = {k: to_gesture_rate(pros[k].features, n_frames=ang[k].shape[0], kind="features")
            for k in train}
     s3 = train_step3([lab[k][0] for k in train], [lab[k][1] for k in train],
                      [p30[k] for k in train], [gesture_features(ang[k]) for k in train],
                      n_gesture=5, n_prosody=5, random_state=seed, gamma_gp=gg, **FIT)
-    return stages.ModelBundle(
+    return models.ModelBundle(
         lg, lp, gg, io, prosody_params={}, fps=30.0,
         mean_pose=np.concatenate([ang[k] for k in train]).mean(0).tolist(),
-        label_stats=stages.label_statistics([lab[k][0] for k in train], 5), step3=s3), lab
+        label_stats=models.label_statistics([lab[k][0] for k in train], 5), step3=s3), lab
 
 
 def _held(ang, pros, ids):
@@ -62,8 +62,8 @@ def lagged(tmp_path_factory):
           for i, r in enumerate(corpus.recordings)}
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
     train, test = [r.id for r in corpus.train], [r.id for r in corpus.test]
-    lg = stages.train_gesture_model([ang[k] for k in train], fps=30.0, random_state=0, **FIT)
-    lp = stages.train_prosody_model([pf[k].features for k in train], random_state=0, **FIT)
+    lg = models.train_gesture_model([ang[k] for k in train], fps=30.0, random_state=0, **FIT)
+    lp = models.train_prosody_model([pf[k].features for k in train], random_state=0, **FIT)
     bundle, lab = _train_upper(lg, lp, ang, pf, train)
     return dict(corpus=corpus, pf=pf, ang=ang, train=train, test=test, lg=lg, lp=lp,
                 bundle=bundle, labels=lab)
@@ -111,7 +111,7 @@ def test_no_variant_beats_its_shifted_control_on_mismatched_pairs(lagged):
 def test_bundle_with_variants_round_trips(lagged, tmp_path):
     b = lagged["bundle"]
     b.save(tmp_path / "models")
-    back = stages.ModelBundle.load(tmp_path / "models")
+    back = models.ModelBundle.load(tmp_path / "models")
     k = lagged["test"][0]
     lp = lagged["labels"][k][1]
     np.testing.assert_array_equal(lagged_joint_labels(back, lp), lagged_joint_labels(b, lp))
@@ -122,7 +122,7 @@ def test_bundle_with_variants_round_trips(lagged, tmp_path):
     assert runs.min() >= b.lambda_g.n_states   # gesture-length runs from the hybrid Viterbi
     (tmp_path / "models" / "step3" / "gamma_gp_lag.npz").write_bytes(b"PK\x03\x04 cut")
     with pytest.raises(ModelError, match="gamma_gp_lag.npz is truncated or corrupt"):
-        stages.ModelBundle.load(tmp_path / "models")
+        models.ModelBundle.load(tmp_path / "models")
 
 
 def test_variant_systems_need_step3_and_are_selectable(lagged):

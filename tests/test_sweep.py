@@ -1,4 +1,4 @@
-"""Parameter sweeps on Dask (analysis.sweep): a 2 × 2 smoke sweep on a 2-worker LocalCluster,
+"""Parameter sweeps on Dask (analysis.workflow.sweep): a 2 × 2 smoke sweep on a 2-worker LocalCluster,
 killed after its first cell and resumed; a cell that fails at run time; sweep.csv/md.
 
 One shared fixture runs everything once (cells at the smallest settings: smoke corpus, notebooks
@@ -21,8 +21,8 @@ import pytest
 import yaml
 
 from analysis.__main__ import main
-from analysis.errors import ParameterError, RunError
-from analysis.sweep import Cell, cell_row, collect, parse_grid, parse_seeds, plan_sweep, run_sweep
+from analysis.core.errors import ParameterError, RunError
+from analysis.workflow.sweep import Cell, cell_row, collect, parse_grid, parse_seeds, plan_sweep, run_sweep
 
 FIXED = ["n_draws=2", "n_init=1", "max_iter=10"]
 FIXED_TYPED = {"n_draws": 2, "n_init": 1, "max_iter": 10}

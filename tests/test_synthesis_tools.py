@@ -7,17 +7,9 @@ import time
 import numpy as np
 import pytest
 
-from analysis.errors import ParameterError
+from analysis.core.errors import ParameterError
 from analysis.features.gesture import deltas, gesture_features
-from analysis.synthesis import (
-    gaussian_kernel,
-    merge_short_runs,
-    mlpg,
-    mlpg_system,
-    runs_to_segments,
-    segments_to_labels,
-    smooth_angles,
-)
+from analysis.synthesis import (gaussian_kernel, merge_short_runs, mlpg, mlpg_system, runs_to_segments, segments_to_labels, smooth_angles)
 
 # ---------------------------------------------------------------- segments
 

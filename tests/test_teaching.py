@@ -8,10 +8,10 @@ import re
 import nbformat
 import pytest
 
-from analysis import config
-from analysis.errors import ParameterError
-from analysis.pipeline import run_pipeline
-from analysis.teaching import (EXERCISE_CELL_ID, exercise_markdown, load_exercises, run_exercise)
+from analysis.core import config
+from analysis.core.errors import ParameterError
+from analysis.workflow.pipeline import run_pipeline
+from analysis.workflow.teaching import EXERCISE_CELL_ID, exercise_markdown, load_exercises, run_exercise
 
 NOTEBOOKS_WITH_EXERCISES = ["00_corpus", "01_prosody_features", "01b_head_tracking",
                             "02_stage1_patterns", "03_stage2_joint", "04_synthesis", "05_evaluation",
@@ -30,7 +30,7 @@ def test_every_notebook_ends_with_its_exercises(exercises):
         book = nbformat.read(config.notebooks_dir() / f"{nb}.ipynb", as_version=4)
         last = book.cells[-1]
         assert last.get("id") == EXERCISE_CELL_ID and last.cell_type == "markdown", nb
-        assert last.source == exercise_markdown(items), f"{nb}: run python -m analysis.teaching"
+        assert last.source == exercise_markdown(items), f"{nb}: run python -m analysis.workflow.teaching"
 
 
 def test_every_exercise_has_an_answer_with_its_figure(exercises):
@@ -101,11 +101,11 @@ def test_parallel_hmm_drawing_has_every_state(m, n, circles):
 
 
 def test_sync_moves_the_exercises_back_to_the_end(tmp_path, monkeypatch):
-    """After a merge appends a cell, ``python -m analysis.teaching`` puts the exercises last again
+    """After a merge appends a cell, ``python -m analysis.workflow.teaching`` puts the exercises last again
     and leaves every other cell as it was."""
     import shutil
 
-    from analysis.teaching import sync_notebooks
+    from analysis.workflow.teaching import sync_notebooks
 
     shutil.copytree(config.notebooks_dir(), tmp_path / "notebooks")
     monkeypatch.setenv("ANALYSIS_ROOT", str(tmp_path))

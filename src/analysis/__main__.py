@@ -6,7 +6,7 @@ Run the whole analysis on the demo speaker (smoke size) into runs/try1::
 
     python -m analysis run --manifest demo --out runs/try1 --smoke
 
-Sweep a grid of parameters × seeds on Dask, one ordinary run per cell (see :mod:`analysis.sweep`)::
+Sweep a grid of parameters × seeds on Dask, one ordinary run per cell (see :mod:`analysis.workflow.sweep`)::
 
     python -m analysis sweep --manifest demo --out runs/lc --grid train_minutes=0.5,1,2 \\
         --seeds 0-4 --smoke
@@ -33,7 +33,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import AnalysisError, ParameterError
+from analysis.core.errors import AnalysisError, ParameterError
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -97,8 +97,8 @@ def _parse_size(text: str) -> tuple[int, int]:
 
 
 def _render(args) -> int:
-    from .corpus.io import read_pose_csv
-    from .render import to_video
+    from analysis.corpus.io import read_pose_csv
+    from analysis.render import to_video
 
     angles, fps, _ = read_pose_csv(args.pose)
     other = None
@@ -164,8 +164,8 @@ def _sweep_parser(sub) -> None:
 
 
 def _sweep(args) -> int:
-    from .pipeline import NOTEBOOKS, parse_overrides
-    from .sweep import run_sweep
+    from analysis.workflow.pipeline import NOTEBOOKS, parse_overrides
+    from analysis.workflow.sweep import run_sweep
 
     bad = sorted(set(args.skip) - {"00_corpus", "04_synthesis"})
     if bad:
@@ -188,7 +188,7 @@ def _sweep(args) -> int:
 
 
 def _run(args) -> int:
-    from .pipeline import parse_overrides, run_pipeline
+    from analysis.workflow.pipeline import parse_overrides, run_pipeline
 
     overrides = parse_overrides(args.overrides)
     out = run_pipeline(args.manifest, args.out, seed=args.seed, smoke=args.smoke,
@@ -200,8 +200,8 @@ def _run(args) -> int:
 
 
 def _synthesize(args) -> int:
-    from .stages import ModelBundle
-    from .synthesis.generate import synthesize
+    from analysis.models.bundle import ModelBundle
+    from analysis.synthesis.generate import synthesize
 
     outs = [Path(args.out)] + [Path(o) for o in (args.bvh, args.mp4) if o]
     for o in outs:
@@ -214,7 +214,7 @@ def _synthesize(args) -> int:
     if args.bvh:
         motion.to_bvh(args.bvh, overwrite=args.force)
     if args.mp4:
-        from .render import to_video
+        from analysis.render import to_video
 
         # the motion was made from this speech: its length differs from the audio's only by the
         # prosody analysis' frame rounding, so a shorter/longer end is held/padded
@@ -227,12 +227,12 @@ def _synthesize(args) -> int:
 
 def _abtest(args) -> int:
     if args.abtest_command == "analyse":
-        from .abtest.analysis import write_table2
+        from analysis.abtest.table2 import write_table2
         md, js = write_table2(args.key, args.responses, args.out, seed=args.seed,
                               n_boot=args.n_boot)
         print(f"Table 2 written to {md}, {js} and {md.with_name(md.stem + '_scores.png')}")
         return 0
-    from .abtest.build import build_abtest, parse_size
+    from analysis.abtest.build import build_abtest, parse_size
     out = build_abtest(args.run, args.subjects, out=args.out, seed=args.seed,
                        segments=args.segments, n_segments=args.n_segments,
                        segment_s=args.segment_s, n_drawn=args.n_drawn, n_startup=args.n_startup,

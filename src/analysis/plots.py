@@ -19,8 +19,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from .errors import ParameterError
-from .features.prosody import FEATURE_NAMES, ProsodyFeatures
+from analysis.core.errors import ParameterError
+from analysis.features.prosody import FEATURE_NAMES, ProsodyFeatures
 
 __all__ = ["shade_labels", "plot_waveform", "plot_pose_angles", "label_runs", "log_likelihood_curves",
            "segmentation", "branch_means", "joint_patterns", "motion_comparison", "variations",
@@ -568,7 +568,7 @@ def abtest_scores(result: dict, title: str = "") -> Figure:
     Parameters
     ----------
     result : dict
-        What :func:`analysis.abtest.analysis.analyse` returns.
+        What :func:`analysis.abtest.table2.analyse` returns.
     """
     rows = list(result["pooled"])
     labels = {"original-joint_hmm": "Original – $\\Gamma_{gp}$", "original-iohmm": "Original – IOHMM",
@@ -620,7 +620,7 @@ def sweep_curves(rows: Sequence[dict], key: str, metric: str, *, mark: tuple[flo
     Parameters
     ----------
     rows : list of dict
-        Finished rows of ``sweep.csv`` (:func:`analysis.sweep.collect`).
+        Finished rows of ``sweep.csv`` (:func:`analysis.workflow.sweep.collect`).
     key : str
         The swept parameter on the x axis; cells with other values of the other swept parameters
         are pooled at each x (with one swept parameter: the spread over seeds).

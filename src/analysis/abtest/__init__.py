@@ -7,7 +7,7 @@
   (:func:`analysis.render.to_video`);
 * :mod:`~analysis.abtest.page` — a self-contained ``index.html`` that runs the test;
 * :mod:`~analysis.abtest.build` — all of it from a finished run (``python -m analysis abtest build``);
-* :mod:`~analysis.abtest.analysis` — Table 2 (``python -m analysis abtest analyse``);
+* :mod:`~analysis.abtest.table2` — Table 2 (``python -m analysis abtest analyse``);
 * :mod:`~analysis.abtest.simulate` — a synthetic listener panel, only to exercise the analysis.
 
 Sits above :mod:`analysis.evaluation` and :mod:`analysis.render`; nothing below imports it.

@@ -32,12 +32,11 @@ from typing import Callable, Mapping
 import numpy as np
 import yaml
 
-from ..errors import ABTestError, ParameterError, RunError
-from .page import write_page
-from .protocol import (COMPARISONS, STARTUP, make_answer_key, read_segment_table,
-                       segments_from_utterances)
-from .sheets import write_answer_key, write_sheet_csv, write_sheet_html
-from .stimuli import render_stimuli, stimulus_name, write_stimuli_key
+from analysis.core.errors import ABTestError, ParameterError, RunError
+from analysis.abtest.page import write_page
+from analysis.abtest.protocol import (COMPARISONS, STARTUP, make_answer_key, read_segment_table, segments_from_utterances)
+from analysis.abtest.sheets import write_answer_key, write_sheet_csv, write_sheet_html
+from analysis.abtest.stimuli import render_stimuli, stimulus_name, write_stimuli_key
 
 __all__ = ["build_abtest", "load_run_systems", "parse_size", "write_segments"]
 
@@ -75,11 +74,11 @@ def load_run_systems(run_dir: str | Path, *, progress: bool = False) -> dict:
     RunError
         The run lacks its parameters, models, prosody features or notebook 04's motion.
     """
-    from ..corpus.io import read_pose_csv
-    from ..corpus.manifest import load_manifest
-    from ..features.prosody import ProsodyFeatures
-    from ..stages import ModelBundle
-    from ..synthesis.generate import synthesize
+    from analysis.corpus.io import read_pose_csv
+    from analysis.corpus.manifest import load_manifest
+    from analysis.features.prosody import ProsodyFeatures
+    from analysis.models.bundle import ModelBundle
+    from analysis.synthesis.generate import synthesize
 
     run = Path(run_dir)
     params = _run_params(run)
@@ -211,7 +210,7 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
         # build (other counts, other seed) are never offered for this one
         key_hash = hashlib.sha256((tmp / "answer_key.csv").read_bytes()).hexdigest()[:10]
         write_page(tmp / "index.html", subjects, test_id=f"{salt}:{key_hash}", n_startup=n_startup)
-        from ..runs import environment_info
+        from analysis.workflow.runs import environment_info
         info = {"run": str(run.resolve()), "seed": int(seed), "n_subjects": int(n_subjects),
                 "n_segments": len(segs), "segment_s": float(segment_s),
                 "segments_from": str(segments) if isinstance(segments, (str, Path)) else

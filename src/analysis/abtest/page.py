@@ -16,8 +16,8 @@ import json
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from ..errors import ABTestError
-from .protocol import SCALE
+from analysis.core.errors import ABTestError
+from analysis.abtest.protocol import SCALE
 
 __all__ = ["write_page"]
 

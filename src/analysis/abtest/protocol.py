@@ -43,7 +43,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from ..errors import ABTestError, ParameterError
+from analysis.core.errors import ABTestError, ParameterError
 
 __all__ = ["SYSTEMS", "COMPARISONS", "STARTUP", "IDENTICAL", "KEY_COLUMNS", "SCALE",
            "Segment", "Pair", "cut_at_pauses", "select_segments", "segments_from_utterances",

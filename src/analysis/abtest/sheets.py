@@ -17,8 +17,8 @@ import json
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from ..errors import ABTestError
-from .protocol import COMPARISONS, IDENTICAL, KEY_COLUMNS, SCALE, STARTUP, Pair, _read_csv
+from analysis.core.errors import ABTestError
+from analysis.abtest.protocol import (COMPARISONS, IDENTICAL, KEY_COLUMNS, SCALE, STARTUP, Pair, _read_csv)
 
 __all__ = ["write_answer_key", "read_answer_key", "write_sheet_html", "write_sheet_csv",
            "read_responses", "write_responses", "Response"]
@@ -166,7 +166,7 @@ def read_responses(path: str | Path) -> list[Response]:
 
     The json is ``{"subject": ..., "responses": [{"pair": 1, "score": -1}, ...]}``, or a list of
     such objects, or a list of ``{"subject", "pair", "score"}`` rows. Values are checked by
-    :func:`analysis.abtest.analysis.analyse`, which names the row at fault.
+    :func:`analysis.abtest.table2.analyse`, which names the row at fault.
     """
     path = Path(path)
     if path.suffix.lower() == ".json":

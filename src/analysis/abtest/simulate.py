@@ -15,9 +15,9 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..errors import ParameterError
-from .analysis import PAPER_TABLE2
-from .protocol import IDENTICAL, STARTUP, Pair
+from analysis.core.errors import ParameterError
+from analysis.abtest.table2 import PAPER_TABLE2
+from analysis.abtest.protocol import IDENTICAL, STARTUP, Pair
 
 __all__ = ["simulate_panel"]
 
@@ -32,7 +32,7 @@ def simulate_panel(answer_key: Sequence[Pair], rng: np.random.Generator, *,
     answer_key : sequence of Pair
     rng : numpy.random.Generator
     preference : {comparison: panel mean}, optional
-        Default :data:`~analysis.abtest.analysis.PAPER_TABLE2` (its identical-pair entry is
+        Default :data:`~analysis.abtest.table2.PAPER_TABLE2` (its identical-pair entry is
         ignored: identical pairs only carry the side bias).
     listener_sd, side_bias_sd, noise_sd : float
         Spread between listeners, of the side bias, and per answer.

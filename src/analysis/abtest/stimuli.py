@@ -27,8 +27,8 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import ABTestError, RunError
-from .protocol import Segment
+from analysis.core.errors import ABTestError, RunError
+from analysis.abtest.protocol import Segment
 
 __all__ = ["stimulus_name", "segment_clip", "render_stimuli", "default_writer"]
 
@@ -42,7 +42,7 @@ def stimulus_name(salt: str, segment: str, system: str) -> str:
 def default_writer() -> Callable:
     """:func:`analysis.render.to_video`, or a clear error when the render package is missing."""
     try:
-        from ..render import to_video
+        from analysis.render import to_video
     except ImportError as exc:
         raise RunError("analysis.render.to_video is not available in this checkout (the 3-D head "
                        "of the rendering issue): install/merge it, or pass writer= explicitly"

@@ -5,7 +5,7 @@ Public names (imported lazily so that each submodule stays independent):
 - :func:`load_manifest`, :class:`Corpus`, :class:`Recording` — :mod:`analysis.corpus.manifest`
 - :func:`read_wav`, :func:`read_pose_csv`, :func:`write_pose_csv` — :mod:`analysis.corpus.io`
 - :func:`build_demo_corpus`, :func:`build_demo_stereo`, :func:`resolve_manifest` —
-  :mod:`analysis.corpus.demo`
+  :mod:`analysis.demo`
 - :func:`read_pose`, :data:`POSE_FORMATS` — :mod:`analysis.corpus.formats` (pose importers)
 - :func:`first_minutes` (the ``train_minutes`` parameter) — :mod:`analysis.corpus.excerpt`
 """

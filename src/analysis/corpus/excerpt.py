@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.corpus.manifest import Corpus, Recording
-from analysis.errors import ParameterError
+from analysis.core.errors import ParameterError
 
 __all__ = ["RecordingExcerpt", "first_minutes", "crop_stream", "train_seconds"]
 

@@ -32,7 +32,7 @@ and, for users, in ``data_manifests/README.md``. Angles are returned as the form
 pose for BVH and SMPL-X); re-reference them with
 :func:`analysis.features.gesture.relative_to_reference` when a reference frame k_r is wanted.
 
-This module sits at the bottom of the package (it imports only :mod:`analysis.errors`, numpy and
+This module sits at the bottom of the package (it imports only :mod:`analysis.core.errors`, numpy and
 scipy) so that :mod:`analysis.corpus.manifest` can use it without cycles.
 """
 
@@ -50,7 +50,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from analysis.errors import PoseError
+from analysis.core.errors import PoseError
 
 __all__ = [
     "PoseData", "PoseFormat", "FORMATS", "POSE_FORMATS", "OPTION_KEYS", "read_pose", "probe_pose",
@@ -676,7 +676,7 @@ class StereoVideoFormat(PoseFormat):
             raise PoseError(f"stereo videos {path} and {right} differ in length ({nl} vs {nr} "
                             "frames); cut both to the same synchronised span")
         from analysis.features.tracking import StereoCalibration  # lazy: see class docstring
-        from analysis.errors import FeatureError
+        from analysis.core.errors import FeatureError
         try:
             calib = StereoCalibration.load(calibration)
         except FeatureError as exc:
@@ -690,7 +690,7 @@ class StereoVideoFormat(PoseFormat):
         return n, rate, []
 
     def read(self, path, *, right=None, calibration=None, ellipse=None, fps=None) -> PoseData:
-        from analysis.errors import FeatureError
+        from analysis.core.errors import FeatureError
         from analysis.features.tracking import track_head  # lazy: see class docstring
         n, rate, calib = self._check(path, right, calibration, fps)
         try:

@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from analysis.errors import AudioError, PoseError
+from analysis.core.errors import AudioError, PoseError
 
 #: Sample rate every loaded recording is converted to (Hz), as in the paper (§5).
 TARGET_SR = 16000

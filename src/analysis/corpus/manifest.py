@@ -17,7 +17,7 @@ The format (documented for users in ``data_manifests/README.md``)::
 
 :func:`load_manifest` checks everything it can without decoding audio (files
 exist, checksums, wav headers, pose files in full, durations) and raises one
-:class:`~analysis.errors.ManifestError` listing every problem, so a bad corpus
+:class:`~analysis.core.errors.ManifestError` listing every problem, so a bad corpus
 fails before any work starts. The paper's corpus (§5) is one speaker, three
 train and one test recording.
 """
@@ -36,7 +36,7 @@ import numpy as np
 
 from analysis.corpus import formats as pformats
 from analysis.corpus import io as cio
-from analysis.errors import AnalysisError, ManifestError
+from analysis.core.errors import AnalysisError, ManifestError
 
 #: Allowed values of ``split``.
 SPLITS = ("train", "test", "synth")

@@ -51,10 +51,10 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..features.gesture import gesture_features
-from ..features.prosody import to_gesture_rate
-from .metrics import fit_canonical_weights
+from analysis.core.errors import ParameterError
+from analysis.features.gesture import gesture_features
+from analysis.features.prosody import to_gesture_rate
+from analysis.evaluation.metrics import fit_canonical_weights
 
 __all__ = ["mutual_information", "entropy", "shifted_counts", "label_coupling",
            "continuous_coupling", "coupling_diagnostic"]

@@ -3,7 +3,7 @@
 All functions take Euler angles as arrays of shape (n_frames, 3), degrees, ``[pitch, yaw, roll]``
 at the gesture frame rate (30 fps); arrays of shape (n_frames, D) work the same way and a 1-D
 array is one axis. Paired inputs must have the same number of frames
-(:class:`~analysis.errors.ParameterError` names both lengths otherwise); NaN/inf is refused.
+(:class:`~analysis.core.errors.ParameterError` names both lengths otherwise); NaN/inf is refused.
 
 The paper's distances
     :func:`euclidean` (ε_e) and :func:`mahalanobis` (ε_m) compare the synthesised trajectory
@@ -25,7 +25,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.linalg import solve_triangular
 
-from ..errors import ParameterError
+from analysis.core.errors import ParameterError
 
 __all__ = [
     "METRIC_NAMES",

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from ..errors import ParameterError
+from analysis.core.errors import ParameterError
 
 __all__ = ["confusion", "matched_agreement"]
 

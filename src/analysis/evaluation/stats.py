@@ -45,7 +45,7 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy import sparse
 
-from ..errors import ParameterError
+from analysis.core.errors import ParameterError
 
 __all__ = ["moving_block_bootstrap", "difference_summary", "bootstrap_statistic"]
 

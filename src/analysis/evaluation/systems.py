@@ -13,7 +13,7 @@ Systems (the registry, :data:`REGISTRY`)
     offset per draw, shared by all shifted controls of that draw). The shifted speech keeps
     every statistic of the real one and breaks only its timing, so ``V − V_shifted`` is the
     effect of prosody on system V. A recording shorter than 2 × 10 s gets offsets in
-    [T/3, 2T/3] instead (an :class:`~analysis.errors.AnalysisWarning` says so).
+    [T/3, 2T/3] instead (an :class:`~analysis.core.errors.AnalysisWarning` says so).
 ``random_labels``
     Gesture labels drawn from the training segment statistics, no prosody.
 ``mean_pose``
@@ -78,15 +78,15 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import AnalysisWarning, ParameterError
-from ..features.gesture import gesture_features
-from ..features.prosody import to_gesture_rate
-from ..stages import ModelBundle, prosody_labels_at_gesture_rate
-from ..synthesis.generate import (predict_gesture_labels, random_gesture_labels,
-                                  synthesize_from_labels)
-from ..synthesis.smoothing import smooth_angles
-from .metrics import (evaluate, fit_motion_cca, fixed_cca, jerk_per_frame, mean_jerk)
-from .stats import bootstrap_statistic, moving_block_bootstrap
+from analysis.core.errors import AnalysisWarning, ParameterError
+from analysis.features.gesture import gesture_features
+from analysis.features.prosody import to_gesture_rate
+from analysis.models.bundle import ModelBundle
+from analysis.models.stage1 import prosody_labels_at_gesture_rate
+from analysis.synthesis.generate import (predict_gesture_labels, random_gesture_labels, synthesize_from_labels)
+from analysis.synthesis.smoothing import smooth_angles
+from analysis.evaluation.metrics import (evaluate, fit_motion_cca, fixed_cca, jerk_per_frame, mean_jerk)
+from analysis.evaluation.stats import bootstrap_statistic, moving_block_bootstrap
 
 __all__ = ["System", "SystemInput", "REGISTRY", "SYSTEMS", "METRICS", "DIFFERENCE_METRICS",
            "register_system", "label_system", "system_names", "draw_rng", "redraw_gap_fill",
@@ -170,7 +170,7 @@ def register_system(name: str, motion, *, prosody_driven: bool, description: str
 
     ``default=False``: the system (and its shifted control) is evaluated only when named in
     ``systems=`` — registering it never changes what ``systems=None`` evaluates (issue 11's
-    variants, :mod:`analysis.evaluation.variants`, need models the paper's bundle lacks).
+    variants, :mod:`analysis.evaluation.beyond`, need models the paper's bundle lacks).
     """
     if name in REGISTRY:
         raise ParameterError(f"system {name!r} is already registered")

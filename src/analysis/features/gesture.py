@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FeatureError
+from analysis.core.errors import FeatureError
 
 __all__ = [
     "N_ANGLES",

@@ -77,7 +77,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..errors import AnalysisWarning, AudioError, FeatureError
+from analysis.core.errors import AnalysisWarning, AudioError, FeatureError
 
 #: Frame rate of the prosody streams, Hz (10 ms hop).
 PROSODY_RATE = 100.0
@@ -235,7 +235,7 @@ def _load_audio(audio: Any, sr: float | None) -> tuple[np.ndarray, float, str, l
         if not path.is_file():
             raise AudioError(f"audio file {path} not found: check the manifest path")
         try:
-            from ..corpus.io import read_wav
+            from analysis.corpus.io import read_wav
         except ImportError:  # pragma: no cover - corpus.io is part of the package
             read_wav = None
         if read_wav is not None:

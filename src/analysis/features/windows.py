@@ -1,7 +1,7 @@
 """Windowed prosody context at the gesture rate, and delayed label streams.
 
 The paper's step iii sees prosody only through one label per frame (ℓ^p_k). The variants of
-issue 11 (:mod:`analysis.step3`) read the prosody *around* each frame instead: f^p brought to the
+issue 11 (:mod:`analysis.models.variants`) read the prosody *around* each frame instead: f^p brought to the
 gesture rate (30 fps) and stacked over a window of ±0.5 s, optionally delayed by a lag so that
 a gesture may follow (positive lag) or precede (negative lag) the prosody that drives it.
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FeatureError
+from analysis.core.errors import FeatureError
 
 __all__ = ["WINDOW_HALF_S", "WINDOW_STRIDE", "window_offsets", "windowed_prosody", "delayed"]
 

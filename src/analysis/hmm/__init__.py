@@ -6,7 +6,7 @@ and the IOHMM baseline of §5.
 - inference backends — :mod:`analysis.hmm.backends` (``numba``, ``pomegranate``)
 """
 
-from .iohmm import IOHMM
-from .parallel import ParallelHMM
+from analysis.hmm.iohmm import IOHMM
+from analysis.hmm.parallel import ParallelHMM
 
 __all__ = ["IOHMM", "ParallelHMM"]

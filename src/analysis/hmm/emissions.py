@@ -38,7 +38,7 @@ import warnings
 import numpy as np
 from numba import njit
 
-from ..errors import AnalysisWarning, ModelError
+from analysis.core.errors import AnalysisWarning, ModelError
 
 __all__ = ["GaussianEmission", "CategoricalEmission", "make_emission", "dirichlet_map"]
 

@@ -32,7 +32,7 @@ M-step: ``table ∝ expected counts + pseudocount`` (a symmetric Dirichlet prior
 ``log P(Y | U) + pseudocount · Σ log θ`` never decreases (``objective_``); with ``pseudocount=0``
 it is plain maximum likelihood and ``monitor_`` itself never decreases.  An input label that never
 occurs in the training data keeps uniform rows (its counts are pseudocounts only) and raises an
-:class:`~analysis.errors.AnalysisWarning`.
+:class:`~analysis.core.errors.AnalysisWarning`.
 
 Prediction
 ----------
@@ -77,8 +77,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ..errors import AnalysisWarning, ModelError
-from .emissions import dirichlet_map
+from analysis.core.errors import AnalysisWarning, ModelError
+from analysis.hmm.emissions import dirichlet_map
 
 __all__ = ["IOHMM"]
 

@@ -29,12 +29,12 @@ import numpy as np
 from numba import njit
 from scipy.cluster.vq import kmeans2
 
-from ..errors import ModelError
-from .backends import get_backend
-from .emissions import blas_one_thread as _blas_one_thread
-from .emissions import make_emission
-from .backends.numba_backend import ScratchOverwritten
-from .topology import ParallelTopology
+from analysis.core.errors import ModelError
+from analysis.hmm.backends import get_backend
+from analysis.hmm.emissions import blas_one_thread as _blas_one_thread
+from analysis.hmm.emissions import make_emission
+from analysis.hmm.backends.numba_backend import ScratchOverwritten
+from analysis.hmm.topology import ParallelTopology
 
 __all__ = ["ParallelHMM"]
 
@@ -645,7 +645,7 @@ class ParallelHMM:
             return 1
         if self.n_jobs is not None:
             return self.n_jobs
-        cap = os.environ.get("ANALYSIS_HMM_THREADS", "").strip()  # set by analysis.sweep's workers
+        cap = os.environ.get("ANALYSIS_HMM_THREADS", "").strip()  # set by analysis.workflow.sweep's workers
         return int(cap) if cap.isdigit() and int(cap) > 0 else max(1, os.cpu_count() or 1)
 
     # ================================================================== fitting

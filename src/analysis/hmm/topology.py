@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ModelError
+from analysis.core.errors import ModelError
 
 __all__ = ["ParallelTopology"]
 

@@ -9,11 +9,11 @@ Low and pure: angles in, pixels/video out; nothing numerical imports this packag
 * :mod:`analysis.render.head` — the mesh and its landmarks in head coordinates
 """
 
-from .camera import CameraSpec, resolve_camera
-from .frames import HeadRenderer, render_frames, render_stereo
-from .previews import conventions_figure, interactive_plotter, pattern_strip, preview
-from .video import audio_duration, probe_video, to_video
-from .head import LANDMARKS, MARKER_COLOURS, build_head, head_to_world, landmarks_world
+from analysis.render.camera import CameraSpec, resolve_camera
+from analysis.render.frames import HeadRenderer, render_frames, render_stereo
+from analysis.render.previews import conventions_figure, interactive_plotter, pattern_strip, preview
+from analysis.render.video import audio_duration, probe_video, to_video
+from analysis.render.head import (LANDMARKS, MARKER_COLOURS, build_head, head_to_world, landmarks_world)
 
 __all__ = ["CameraSpec", "resolve_camera", "HeadRenderer", "render_frames", "render_stereo", "LANDMARKS",
            "MARKER_COLOURS", "build_head", "head_to_world", "landmarks_world", "to_video", "probe_video", "audio_duration", "preview", "interactive_plotter", "pattern_strip",

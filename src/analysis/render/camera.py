@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import RenderError
+from analysis.core.errors import RenderError
 
 __all__ = ["CameraSpec", "resolve_camera", "CAMERA_PRESETS"]
 

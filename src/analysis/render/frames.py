@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import RenderError
-from ..features.gesture import euler_to_matrix
-from .camera import CameraSpec, resolve_camera
-from .head import build_head
+from analysis.core.errors import RenderError
+from analysis.features.gesture import euler_to_matrix
+from analysis.render.camera import CameraSpec, resolve_camera
+from analysis.render.head import build_head
 
 __all__ = ["HeadRenderer", "render_frames", "render_stereo", "check_angles", "BACKGROUND"]
 

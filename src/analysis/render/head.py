@@ -29,8 +29,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..errors import RenderError
-from ..features.gesture import euler_to_matrix
+from analysis.core.errors import RenderError
+from analysis.features.gesture import euler_to_matrix
 
 __all__ = ["HeadModel", "build_head", "LANDMARKS", "MARKER_COLOURS", "head_to_world",
            "landmarks_world"]

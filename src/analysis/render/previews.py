@@ -4,7 +4,7 @@
 their times and angles), which shows inline and is saved in executed notebooks. Where the
 notebook runs in a live Jupyter kernel with pyvista's trame backend (``trame``,
 ``trame-vtk``, ``trame-vuetify``, ``ipywidgets``), it also displays an interactive 3-D view of
-the head with a time slider. Batch runs (:mod:`analysis.notebook_runner` sets
+the head with a time slider. Batch runs (:mod:`analysis.workflow.notebook_runner` sets
 ``ANALYSIS_BATCH=1`` for the kernels it starts, e.g. ``make demo``) and kernels without trame
 fall back to the strip alone with a one-line note: an interactive view needs a live server
 that a stored notebook cannot keep.
@@ -16,8 +16,8 @@ import os
 
 import numpy as np
 
-from ..errors import RenderError
-from .frames import check_angles, render_frames
+from analysis.core.errors import RenderError
+from analysis.render.frames import check_angles, render_frames
 
 __all__ = ["preview", "key_frames", "strip_figure", "interactive_plotter", "trame_available"]
 
@@ -107,9 +107,9 @@ def interactive_plotter(angles, *, fps: float = 30.0, camera="front", size=(640,
     """
     import pyvista as pv
 
-    from ..features.gesture import euler_to_matrix
-    from .camera import resolve_camera
-    from .head import build_head
+    from analysis.features.gesture import euler_to_matrix
+    from analysis.render.camera import resolve_camera
+    from analysis.render.head import build_head
 
     a = check_angles(angles)
     cam = resolve_camera(camera, size)
@@ -270,8 +270,8 @@ def conventions_figure(size=(320, 240), seed: int = 0):
     """
     from matplotlib.figure import Figure
 
-    from .camera import resolve_camera
-    from .head import landmarks_world
+    from analysis.render.camera import resolve_camera
+    from analysis.render.head import landmarks_world
 
     fig = Figure(figsize=(4 * 2.6, 2 * 2.6 * size[1] / size[0] + 0.9), layout="constrained")
     axes = fig.subplots(2, 4)

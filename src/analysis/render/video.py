@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RenderError
-from .frames import HeadRenderer, check_angles
+from analysis.core.errors import RenderError
+from analysis.render.frames import HeadRenderer, check_angles
 
 __all__ = ["to_video", "ffmpeg_exe", "audio_duration", "probe_video", "label_frame"]
 

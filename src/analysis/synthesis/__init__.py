@@ -6,9 +6,9 @@ Re-exports only; the numerical code lives in the submodules:
 
 from __future__ import annotations
 
-from .mlpg import mlpg, mlpg_system
-from .segments import merge_short_runs, runs_to_segments, segments_to_labels
-from .smoothing import GAUSSIAN_FRAMES, MEDIAN_FRAMES, gaussian_kernel, smooth_angles
+from analysis.synthesis.mlpg import mlpg, mlpg_system
+from analysis.synthesis.segments import merge_short_runs, runs_to_segments, segments_to_labels
+from analysis.synthesis.smoothing import (GAUSSIAN_FRAMES, MEDIAN_FRAMES, gaussian_kernel, smooth_angles)
 
 __all__ = [
     "mlpg",
@@ -26,6 +26,6 @@ __all__ = [
 def __getattr__(name: str):
     # synthesize & co. import the HMM layer; load them only when asked for
     if name in ("synthesize", "synthesize_from_labels", "HeadMotion", "generate_angles"):
-        from . import generate
+        from analysis.synthesis import generate
         return getattr(generate, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

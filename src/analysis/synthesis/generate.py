@@ -39,12 +39,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ModelError, ParameterError
-from ..features.prosody import extract_prosody
-from ..stages import ModelBundle, prosody_labels_at_gesture_rate
-from .mlpg import mlpg
-from .segments import merge_short_runs, runs_to_segments
-from .smoothing import GAUSSIAN_FRAMES, MEDIAN_FRAMES, smooth_angles
+from analysis.core.errors import ModelError, ParameterError
+from analysis.features.prosody import extract_prosody
+from analysis.models.bundle import ModelBundle
+from analysis.models.stage1 import prosody_labels_at_gesture_rate
+from analysis.synthesis.mlpg import mlpg
+from analysis.synthesis.segments import merge_short_runs, runs_to_segments
+from analysis.synthesis.smoothing import GAUSSIAN_FRAMES, MEDIAN_FRAMES, smooth_angles
 
 __all__ = ["HeadMotion", "LABEL_SOURCES", "predict_gesture_labels", "random_gesture_labels",
            "generate_angles", "synthesize", "synthesize_from_labels"]
@@ -77,13 +78,13 @@ class HeadMotion:
 
     def to_csv(self, path: Path | str, overwrite: bool = False) -> Path:
         """Pose csv in the manifests' format (``time,pitch,yaw,roll``)."""
-        from ..corpus.io import write_pose_csv
+        from analysis.corpus.io import write_pose_csv
         write_pose_csv(path, self.angles, self.fps, overwrite=overwrite)
         return Path(path)
 
     def to_bvh(self, path: Path | str, overwrite: bool = False) -> Path:
         """Single-joint BVH (head rotation channels) that Blender imports."""
-        from ..export import write_bvh
+        from analysis.corpus.bvh import write_bvh
         write_bvh(path, self.angles, fps=self.fps, overwrite=overwrite)
         return Path(path)
 

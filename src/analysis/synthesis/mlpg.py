@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import linalg
 
-from ..errors import ParameterError
+from analysis.core.errors import ParameterError
 
 __all__ = ["mlpg", "mlpg_system"]
 

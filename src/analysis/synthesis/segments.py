@@ -10,9 +10,9 @@ import heapq
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..labels import as_labels as _as_labels
-from ..labels import runs_to_segments  # re-export: the helper lives below synthesis (issue 9)
+from analysis.core.errors import ParameterError
+from analysis.core.labels import as_labels as _as_labels
+from analysis.core.labels import runs_to_segments  # re-export: the helper lives below synthesis (issue 9)
 
 __all__ = ["runs_to_segments", "segments_to_labels", "merge_short_runs"]
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from ..errors import ParameterError
+from analysis.core.errors import ParameterError
 
 __all__ = ["MEDIAN_FRAMES", "GAUSSIAN_FRAMES", "gaussian_kernel", "smooth_angles"]
 

@@ -21,7 +21,7 @@ the M-step while backends own the recursions:
     log_prob : float — log probability of the best path (start, transitions, emissions, end)
     path : ndarray, shape (T,), int64 — the best state path (eq. 4 of the paper)
 
-Both raise :class:`analysis.errors.ModelError` when no path has non-zero probability.
+Both raise :class:`analysis.core.errors.ModelError` when no path has non-zero probability.
 
 Backends are looked up by name with :func:`get_backend`; ``"numba"`` is the default CPU backend
 (cost O(T·E)), ``"pomegranate"`` wraps pomegranate's ``DenseHMM`` in float64 (O(T·K²), optional CUDA).
@@ -32,7 +32,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from ...errors import ModelError
+from analysis.core.errors import ModelError
 
 #: name -> module path implementing ``forward_backward`` and ``viterbi``
 _BACKENDS = {

@@ -54,7 +54,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ...errors import ModelError
+from analysis.core.errors import ModelError
 
 __all__ = ["forward_backward", "forward_pass", "backward_pass", "viterbi", "ScratchOverwritten"]
 

@@ -22,7 +22,7 @@ pomegranate 1.1 pitfalls handled here: its float32 default; ``DenseHMM.forward_b
 ``forward`` and ``backward`` and form the posteriors ourselves in time chunks, on the E listed edges
 only; its ``viterbi`` returns the path but not its probability — the probability is the path's
 exact score under the same parameters; a sequence with no admissible path gives NaN rows there — we
-raise :class:`~analysis.errors.ModelError`; its forward and backward recursions exponentiate
+raise :class:`~analysis.core.errors.ModelError`; its forward and backward recursions exponentiate
 ``f − max f`` per frame, so paths more than ~745 nats below a frame's best vanish — where any finite
 entry of either table sits > 700 nats below its frame's maximum, or no path survives, both passes are
 redone exactly in log space (``torch.logsumexp`` per frame; issue 9: sequences cut mid-branch).
@@ -41,7 +41,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ...errors import ModelError
+from analysis.core.errors import ModelError
 
 #: environment variable naming the torch device of this backend
 DEVICE_ENV = "ANALYSIS_TORCH_DEVICE"

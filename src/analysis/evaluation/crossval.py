@@ -22,10 +22,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from . import stages
-from .errors import ParameterError
-from .evaluation.systems import Fold, HeldOutRecording
-from .features.gesture import gesture_features
+from analysis import models
+from analysis.core.errors import ParameterError
+from analysis.evaluation.systems import Fold, HeldOutRecording
+from analysis.features.gesture import gesture_features
 
 __all__ = ["fold_splits", "train_bundle", "make_folds", "STAGE1_KEYS", "STAGE2_KEYS"]
 
@@ -66,7 +66,7 @@ def fold_splits(ids: Sequence[str], folds: int, *, train: Sequence[str] = (),
 
 def train_bundle(angles: Mapping[str, np.ndarray], prosody: Mapping[str, np.ndarray],
                  train_ids: Sequence[str], *, stage1: Mapping, stage2: Mapping, seed: int = 0,
-                 fps: float, prosody_params: Mapping | None = None) -> stages.ModelBundle:
+                 fps: float, prosody_params: Mapping | None = None) -> models.ModelBundle:
     """Notebooks 02 and 03 on ``train_ids``: Λ_g, Λ_p, labels, Γ_gp, IOHMM, controls' statistics.
 
     Parameters
@@ -85,32 +85,32 @@ def train_bundle(angles: Mapping[str, np.ndarray], prosody: Mapping[str, np.ndar
     if not train_ids:
         raise ParameterError("a fold needs at least one training recording")
     fit1 = dict(n_init=s1["n_init"], max_iter=s1["max_iter"], tol=s1["tol"], backend=s1["backend"])
-    lg = stages.train_gesture_model([angles[i] for i in train_ids], fps=fps,
+    lg = models.train_gesture_model([angles[i] for i in train_ids], fps=fps,
                                     n_branches=s1["gesture_branches"],
                                     n_states=s1["gesture_states"], covariance=s1["covariance"],
                                     random_state=seed, **fit1)
-    lp = stages.train_prosody_model([prosody[i] for i in train_ids],
+    lp = models.train_prosody_model([prosody[i] for i in train_ids],
                                     n_branches=s1["prosody_branches"], n_states=s1["prosody_states"],
                                     covariance=s1["covariance"], random_state=seed, **fit1)
     lab_g = [lg.branch_labels(gesture_features(angles[i])) for i in train_ids]
-    lab_p = [stages.prosody_labels_at_gesture_rate(lp, prosody[i], angles[i].shape[0], fps=fps)
+    lab_p = [models.prosody_labels_at_gesture_rate(lp, prosody[i], angles[i].shape[0], fps=fps)
              for i in train_ids]
     fit2 = dict(n_init=s2["n_init"], max_iter=s2["max_iter"], tol=s2["tol"], random_state=seed)
-    gg = stages.train_joint_model([stages.joint_label_stream(g, p) for g, p in zip(lab_g, lab_p)],
+    gg = models.train_joint_model([models.joint_label_stream(g, p) for g, p in zip(lab_g, lab_p)],
                                   n_gesture=lg.n_branches, n_prosody=lp.n_branches,
                                   n_branches=s2["joint_branches"], n_states=s2["joint_states"],
                                   backend=s1["backend"], **fit2)
-    io = stages.train_iohmm(lab_p, lab_g, n_prosody=lp.n_branches, n_gesture=lg.n_branches,
+    io = models.train_iohmm(lab_p, lab_g, n_prosody=lp.n_branches, n_gesture=lg.n_branches,
                             n_states=s2["iohmm_states"], **fit2)
-    return stages.ModelBundle(
+    return models.ModelBundle(
         lambda_g=lg, lambda_p=lp, gamma_gp=gg, iohmm=io, prosody_params=dict(prosody_params or {}),
         fps=float(fps), mean_pose=np.concatenate([angles[i] for i in train_ids]).mean(0).tolist(),
-        label_stats=stages.label_statistics(lab_g, lg.n_branches))
+        label_stats=models.label_statistics(lab_g, lg.n_branches))
 
 
 def make_folds(recordings: Sequence[HeldOutRecording], folds: int, *, stage1: Mapping,
                stage2: Mapping, seed: int = 0, fps: float, train_ids: Sequence[str] = (),
-               test_ids: Sequence[str] = (), models: stages.ModelBundle | None = None,
+               test_ids: Sequence[str] = (), models: models.ModelBundle | None = None,
                prosody_params: Mapping | None = None) -> list[Fold]:
     """The :class:`~analysis.evaluation.systems.Fold` list for ``folds``, each with its models.
 

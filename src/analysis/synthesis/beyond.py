@@ -1,4 +1,4 @@
-"""Step iii, otherwise (issue 11): the variants of :mod:`analysis.step3` turned into motion.
+"""Step iii, otherwise (issue 11): the variants of :mod:`analysis.models.variants` turned into motion.
 
 Each variant replaces only step iii of §4; steps iv (generation from Λ_g's branches) and v
 (median 11 + Gaussian 15 smoothing) are the paper's, so every control (``*_shifted``, random
@@ -30,13 +30,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import ModelError, ParameterError
-from ..hmm.backends import get_backend
-from .mlpg import mlpg
-from .smoothing import GAUSSIAN_FRAMES, MEDIAN_FRAMES, smooth_angles
+from analysis.core.errors import ModelError, ParameterError
+from analysis.hmm.backends import get_backend
+from analysis.synthesis.mlpg import mlpg
+from analysis.synthesis.smoothing import GAUSSIAN_FRAMES, MEDIAN_FRAMES, smooth_angles
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..stages import ModelBundle
+    from analysis.models.bundle import ModelBundle
 
 __all__ = ["POSTERIOR_FLOOR", "scaled_log_likelihoods", "hybrid_viterbi", "lagged_joint_labels",
            "classifier_labels", "regression_angles", "variant_labels"]
@@ -102,7 +102,7 @@ def _step3(models: "ModelBundle"):
     s3 = getattr(models, "step3", None)
     if s3 is None:
         raise ModelError("this model bundle has no step-iii variants (models/step3): train them "
-                         "with analysis.step3.train_step3 (notebook 05b) and save the bundle")
+                         "with analysis.models.variants.train_step3 (notebook 05b) and save the bundle")
     return s3
 
 

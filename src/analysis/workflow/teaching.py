@@ -11,11 +11,11 @@ change that answers it (``set``) and the figure it produces. This module
   notebook, and the run it starts from is never modified (``06_ab_test`` too, which reads such a
   run); ``01b_head_tracking`` and ``07_sweeps`` run into a fresh folder.
 
-``python -m analysis.teaching`` rewrites the exercise cells after an edit of the yaml;
-``python -m analysis.teaching --figures`` reruns every exercise and copies the figures into
+``python -m analysis.workflow.teaching`` rewrites the exercise cells after an edit of the yaml;
+``python -m analysis.workflow.teaching --figures`` reruns every exercise and copies the figures into
 ``notebooks/solutions/figures/`` (``<notebook>-<k>.png``), where the answers show them
 (``--work DIR`` keeps the runs there for a look at their numbers).
-It sits above :mod:`analysis.pipeline` and :mod:`analysis.sweep`.
+It sits above :mod:`analysis.workflow.pipeline` and :mod:`analysis.workflow.sweep`.
 """
 
 from __future__ import annotations
@@ -28,10 +28,10 @@ from typing import Any
 
 import yaml
 
-from . import config
-from .errors import ParameterError
-from .notebook_runner import execute_notebook, notebook_path
-from .pipeline import NOTEBOOKS, notebook_parameters
+from analysis.core import config
+from analysis.core.errors import ParameterError
+from analysis.workflow.notebook_runner import execute_notebook, notebook_path
+from analysis.workflow.pipeline import NOTEBOOKS, notebook_parameters
 
 __all__ = ["Exercise", "load_exercises", "exercise_markdown", "sync_notebooks", "run_exercise",
            "EXERCISE_CELL_ID", "NEEDS_RUN"]
@@ -198,7 +198,7 @@ def _main(argv: list[str]) -> int:
         return 0
     import tempfile
 
-    from .pipeline import run_pipeline
+    from analysis.workflow.pipeline import run_pipeline
 
     target = config.notebooks_dir() / "solutions" / "figures"
     target.mkdir(parents=True, exist_ok=True)

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any, Mapping
 
-from . import config
-from .errors import ParameterError, RunError
+from analysis.core import config
+from analysis.core.errors import ParameterError, RunError
 
 KERNEL_NAME = "prosody-head-gesture"
 
@@ -146,7 +146,7 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
                 err = RunError(
                     f"notebook {src.name} failed in cell {exc.exec_count}: {exc.ename}: "
                     f"{exc.evalue} (the partially executed notebook is kept at {out})")
-                err.notebook = src.stem  # read by analysis.sweep to record which notebook failed
+                err.notebook = src.stem  # read by analysis.workflow.sweep to record which notebook failed
                 raise err from None
             except Exception as exc:
                 if not is_kernel_start_failure(exc):

@@ -16,11 +16,11 @@ from typing import Any, Mapping
 
 import yaml
 
-from .corpus.demo import resolve_manifest
-from .corpus.manifest import load_manifest
-from .errors import ParameterError, RunError
-from .notebook_runner import execute_notebook, notebook_path
-from .runs import new_run, replacing_run
+from analysis.demo import resolve_manifest
+from analysis.corpus.manifest import load_manifest
+from analysis.core.errors import ParameterError, RunError
+from analysis.workflow.notebook_runner import execute_notebook, notebook_path
+from analysis.workflow.runs import new_run, replacing_run
 
 __all__ = ["NOTEBOOKS", "COMMON_PARAMETERS", "notebook_parameters", "parse_overrides", "run_pipeline"]
 
@@ -88,7 +88,7 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
 
     ``gesture_source="video"`` (demo speaker only) takes the head angles from the demo's
     rendered stereo video, tracked by :func:`analysis.features.tracking.track_head`, instead
-    of its pose csv files (:func:`analysis.corpus.demo.resolve_manifest`).
+    of its pose csv files (:func:`analysis.demo.resolve_manifest`).
 
     Raises
     ------
@@ -100,7 +100,7 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
         The run directory exists (without ``force``/``archive_existing``) or a notebook failed.
         With ``force``, a failed run never leaves the earlier run's outputs beside its own: the
         earlier run is restored at ``out`` and the failed attempt kept at
-        ``<out>.failed-<stamp>`` (:func:`analysis.runs.replacing_run`).
+        ``<out>.failed-<stamp>`` (:func:`analysis.workflow.runs.replacing_run`).
     """
     overrides = dict(overrides or {})
     manifest_path = resolve_manifest(manifest, seed=seed, smoke=smoke,
@@ -113,7 +113,7 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
         raise ParameterError(f"unknown parameters {unknown}: the notebooks take {sorted(declared)}")
     params = {"manifest": str(manifest_path), "seed": int(seed), "smoke": bool(smoke), **overrides}
     run_params = {**params, "corpus": corpus.name, "gesture_source": gesture_source}
-    if force:  # replace the old run only once the new one is complete (analysis.runs)
+    if force:  # replace the old run only once the new one is complete (analysis.workflow.runs)
         opened = replacing_run(out, run_params, seed=seed)
     else:
         opened = nullcontext(new_run(out, run_params, seed=seed,

@@ -5,7 +5,7 @@
     python -m analysis sweep --manifest demo --out runs/lc --grid train_minutes=0.5,1,2,3 \\
         --grid gesture_states=6,10 --seeds 0-4 [--workers 2 | --scheduler tcp://host:8786] [--smoke]
 
-Each cell runs :func:`analysis.pipeline.run_pipeline` — the same notebooks through papermill, the
+Each cell runs :func:`analysis.workflow.pipeline.run_pipeline` — the same notebooks through papermill, the
 same parameter validation — into ``runs/<sweep>/<cell-id>/`` with its ``params.yaml``. The sweep
 sits above the pipeline: it schedules runs and reads their ``metrics.json``, it does not know
 what is inside them.
@@ -82,11 +82,11 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
-from .corpus.demo import resolve_manifest
-from .corpus.manifest import load_manifest
-from .errors import AnalysisError, ParameterError, RunError
-from .pipeline import COMMON_PARAMETERS, NOTEBOOKS, parse_overrides, run_pipeline
-from .runs import run_path
+from analysis.demo import resolve_manifest
+from analysis.corpus.manifest import load_manifest
+from analysis.core.errors import AnalysisError, ParameterError, RunError
+from analysis.workflow.pipeline import COMMON_PARAMETERS, NOTEBOOKS, parse_overrides, run_pipeline
+from analysis.workflow.runs import run_path
 
 __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "collect",
            "write_reports", "THREAD_ENV"]
@@ -181,7 +181,7 @@ def plan_sweep(manifest: str | Path, out: str | Path, grid, seeds, *, smoke: boo
                overrides: Mapping[str, Any] | None = None, notebooks=NOTEBOOKS) -> list[Cell]:
     """Validate everything and list the cells with their state on disk; runs nothing.
 
-    Every grid key and value goes through :func:`analysis.pipeline.parse_overrides` (unknown keys
+    Every grid key and value goes through :func:`analysis.workflow.pipeline.parse_overrides` (unknown keys
     and ill-typed values are refused, naming the parameter); the manifest is resolved and
     validated for every seed (the demo speaker is built once per seed here, not by the workers).
 
@@ -315,7 +315,7 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
     Parameters
     ----------
     manifest, smoke, overrides
-        As :func:`analysis.pipeline.run_pipeline` (``overrides``: fixed ``--set`` values).
+        As :func:`analysis.workflow.pipeline.run_pipeline` (``overrides``: fixed ``--set`` values).
     out : str or Path
         The sweep folder (a bare name goes under ``runs/``).
     grid : list of "key=v1,v2" or {key: [values]}
@@ -483,7 +483,7 @@ def _fmt(m: float, sd: float, n: int = 0) -> str:
 
 def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str]) -> dict[str, Path]:
     """``sweep.csv``, ``sweep.md`` and ``figures/sweep_<metric>.png`` from the cells' results."""
-    from . import plots
+    from analysis import plots
 
     rows, columns = collect(cells)
     keys = list(keys)

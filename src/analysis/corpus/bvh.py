@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ParameterError, PoseError
+from analysis.core.errors import ParameterError, PoseError
 
 __all__ = ["write_bvh", "read_bvh", "BVH_CHANNELS"]
 
@@ -131,7 +131,7 @@ def read_bvh(path) -> tuple[np.ndarray, float]:
 
     A strict parser: exactly one ROOT with ``CHANNELS 3 Zrotation Yrotation Xrotation``, an
     optional End Site, then ``MOTION`` / ``Frames:`` / ``Frame Time:`` and exactly ``Frames``
-    lines of 3 numbers. Anything else raises :class:`~analysis.errors.PoseError` naming the line.
+    lines of 3 numbers. Anything else raises :class:`~analysis.core.errors.PoseError` naming the line.
 
     Parameters
     ----------

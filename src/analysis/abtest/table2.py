@@ -28,9 +28,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from ..errors import ABTestError, ParameterError
-from .protocol import COMPARISONS, IDENTICAL, STARTUP, Pair
-from .sheets import Response
+from analysis.core.errors import ABTestError, ParameterError
+from analysis.abtest.protocol import COMPARISONS, IDENTICAL, STARTUP, Pair
+from analysis.abtest.sheets import Response
 
 __all__ = ["PAPER_TABLE2", "ROWS", "oriented_scores", "analyse", "format_table2", "table2_json",
            "write_table2",
@@ -276,7 +276,7 @@ def write_table2(key_path, responses_path, out, *, seed: int = 0, n_boot: int = 
     import json
     from pathlib import Path
 
-    from .sheets import read_answer_key, read_responses
+    from analysis.abtest.sheets import read_answer_key, read_responses
 
     out = Path(out)
     js = out.with_suffix(".json")
@@ -292,6 +292,6 @@ def write_table2(key_path, responses_path, out, *, seed: int = 0, n_boot: int = 
         fh.write(format_table2(result, title=title, note=note))
     with js.open("x", encoding="utf-8") as fh:
         fh.write(json.dumps(table2_json(result), indent=2, sort_keys=True) + "\n")
-    from ..plots import abtest_scores
+    from analysis.plots import abtest_scores
     abtest_scores(result, title=title).savefig(png, dpi=100)
     return out, js

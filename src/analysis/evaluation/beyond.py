@@ -3,17 +3,17 @@
 Importing this module registers, in :data:`analysis.evaluation.systems.REGISTRY`:
 
 ``joint_hmm_lag`` (+ ``joint_hmm_lag_shifted``)
-    Γ_gp_lag on ℓ^p delayed by the training lag (:func:`analysis.synthesis.variants.lagged_joint_labels`).
+    Γ_gp_lag on ℓ^p delayed by the training lag (:func:`analysis.synthesis.beyond.lagged_joint_labels`).
 ``prosody_classifier`` (+ ``prosody_classifier_shifted``)
-    Windowed-prosody posteriors through the hybrid Viterbi of Λ_g (:func:`~analysis.synthesis.variants.classifier_labels`).
+    Windowed-prosody posteriors through the hybrid Viterbi of Λ_g (:func:`~analysis.synthesis.beyond.classifier_labels`).
 ``prosody_regression`` (+ ``prosody_regression_shifted``)
-    Ridge regression to f^g, MLPG, step v (:func:`~analysis.synthesis.variants.regression_angles`).
+    Ridge regression to f^g, MLPG, step v (:func:`~analysis.synthesis.beyond.regression_angles`).
 
 Every one of them reads the prosody of :class:`~analysis.evaluation.systems.SystemInput` — the
 draw's gap fill, shifted for the ``*_shifted`` control exactly as for ``shifted_prosody`` — so
 ``V − V_shifted`` in ``metrics.json["differences_vs_shifted"]`` is the effect of the prosody's
 timing on V. The paper's systems and controls are untouched; these systems need a bundle with
-``models/step3`` (:func:`analysis.step3.train_step3`) and are not in the evaluation's default
+``models/step3`` (:func:`analysis.models.variants.train_step3`) and are not in the evaluation's default
 systems: they are registered with ``default=False``, so ``systems=None`` (notebook 05) never
 evaluates them; notebook 05b names them (:data:`DEFAULT_VARIANTS`, :func:`beyond_systems`).
 """
@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..features.prosody import to_gesture_rate
-from ..step3 import VARIANTS
-from ..synthesis.variants import classifier_labels, lagged_joint_labels, regression_angles
-from .systems import REGISTRY, SystemInput, label_system, register_system
+from analysis.features.prosody import to_gesture_rate
+from analysis.models.variants import VARIANTS
+from analysis.synthesis.beyond import classifier_labels, lagged_joint_labels, regression_angles
+from analysis.evaluation.systems import REGISTRY, SystemInput, label_system, register_system
 
 __all__ = ["VARIANTS", "DEFAULT_VARIANTS", "prosody30", "beyond_systems"]
 
@@ -66,11 +66,11 @@ for _name, (_motion, _desc) in _SPECS.items():
 def beyond_systems(variants=DEFAULT_VARIANTS, *, paper: bool = True) -> tuple[str, ...]:
     """Systems for Table 1 with the variants: the paper's systems and controls (when ``paper``),
     then every variant followed by its ``*_shifted`` control."""
-    from .systems import SYSTEMS
+    from analysis.evaluation.systems import SYSTEMS
 
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
-        from ..errors import ParameterError
+        from analysis.core.errors import ParameterError
         raise ParameterError(f"unknown step-iii variants {unknown}: choose from {list(VARIANTS)}")
     out = list(SYSTEMS) if paper else []
     for v in variants:

@@ -35,8 +35,8 @@ from typing import Any, Iterator, Mapping
 
 import yaml
 
-from . import config
-from .errors import AnalysisError, RunError
+from analysis.core import config
+from analysis.core.errors import AnalysisError, RunError
 
 #: Packages whose versions every run records.
 TRACKED_PACKAGES = (
@@ -129,7 +129,7 @@ def environment_info(seed: int | None = None) -> dict:
 
 
 def run_path(name: str | Path, root: Path | None = None) -> Path:
-    """Where run ``name`` lives: a bare name goes under :func:`analysis.config.runs_dir`."""
+    """Where run ``name`` lives: a bare name goes under :func:`analysis.core.config.runs_dir`."""
     p = Path(name)
     if p.is_absolute() or len(p.parts) > 1:
         return p.resolve()
@@ -198,7 +198,7 @@ def replacing_run(name: str | Path, params: Mapping[str, Any] | None = None, *,
     writes into a new, empty ``<name>`` (so paths recorded inside the run name its final place);
     on success the old run is deleted; on failure the attempt goes to ``<name>.failed-<stamp>``
     and the old run is moved back to ``<name>`` untouched, and the failure is re-raised (as a
-    :class:`RunError` naming both folders when it was an :class:`~analysis.errors.AnalysisError`).
+    :class:`RunError` naming both folders when it was an :class:`~analysis.core.errors.AnalysisError`).
 
     Yields
     ------
@@ -273,7 +273,7 @@ def require(run: Run | str | Path, needs: Mapping[str, Any] | Any, *, notebook: 
     >>> require(run, ["features/prosody_story1.npz"], notebook="01_prosody_features")
     Traceback (most recent call last):
     ...
-    analysis.errors.RunError: this notebook reads features/prosody_story1.npz from ...
+    analysis.core.errors.RunError: this notebook reads features/prosody_story1.npz from ...
     """
     if not isinstance(run, Run):
         run = Run(run_path(run, root))

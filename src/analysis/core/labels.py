@@ -2,7 +2,7 @@
 
 A *segment* is a tuple ``(start, stop, label)`` with ``stop`` exclusive, so a label stream of
 ``n_frames`` frames is covered by segments whose lengths ``stop − start`` sum to ``n_frames``.
-A label-sequence helper used by Stage I/II statistics (:mod:`analysis.stages`) and by synthesis
+A label-sequence helper used by Stage I/II statistics (:mod:`analysis.models`) and by synthesis
 (:mod:`analysis.synthesis.segments` re-exports :func:`runs_to_segments`); it sits below both, so
 that no layer imports one above it (issue 9).
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError
+from analysis.core.errors import ParameterError
 
 __all__ = ["runs_to_segments", "as_labels"]
 

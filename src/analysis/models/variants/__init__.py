@@ -8,8 +8,8 @@ variants here change **only step iii** (which gesture label, when — or, for th
 6-D gesture-feature trajectory itself), so steps iv–v and every control stay those of the paper
 and Table 1 compares like with like. The paper's method (``joint_hmm``) is untouched.
 
-This module trains and stores the variants (same layer as :mod:`analysis.stages`); how they are
-turned into motion (the hybrid Viterbi, MLPG) lives in :mod:`analysis.synthesis.variants`.
+This module trains and stores the variants (same layer as :mod:`analysis.models`); how they are
+turned into motion (the hybrid Viterbi, MLPG) lives in :mod:`analysis.synthesis.beyond`.
 
 ``joint_hmm_lag``
     Γ_gp trained and decoded on ℓ^p delayed by the lag that maximises the training split's label
@@ -36,9 +36,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import ModelError, ParameterError
-from .features.windows import delayed, windowed_prosody
-from .hmm.parallel import ParallelHMM
+from analysis.core.errors import ModelError, ParameterError
+from analysis.features.windows import delayed, windowed_prosody
+from analysis.hmm.parallel import ParallelHMM
+from analysis.models.stage2 import train_joint_model
 
 __all__ = ["VARIANTS", "STEP3_VERSION", "label_mutual_information", "label_lag_profile",
            "positional_symbols", "warm_start_gamma_gp_lag",
@@ -141,7 +142,7 @@ def _one_blas_thread():
     multi-threaded OpenBLAS (98 s vs 7 s for the classifier at paper scale) — its workers spin
     against each other and every other process; one thread loses nothing on these small products.
     """
-    from .hmm.parallel import _blas_one_thread
+    from analysis.hmm.parallel import _blas_one_thread
     return _blas_one_thread()
 
 
@@ -176,7 +177,7 @@ def _load_npz(base: Path, kind: str, expect: dict) -> tuple[dict, dict]:
     for p in (jpath, npath):
         if not p.is_file():
             raise ModelError(f"model file {p} is missing: rerun the step-iii training "
-                             "(analysis.step3.train_step3, notebook 05b)")
+                             "(analysis.models.variants.train_step3, notebook 05b)")
     try:
         meta = json.loads(jpath.read_text())
     except json.JSONDecodeError as exc:
@@ -224,7 +225,7 @@ class ProsodyRegression:
     alpha_ : float — the strength CV chose
     residual_cov_ : ndarray, shape (6, 6)
         Covariance of the training residuals f^g − prediction (degrees², degrees²/frame², …):
-        the per-frame Gaussian MLPG generates from (:mod:`analysis.synthesis.variants`).
+        the per-frame Gaussian MLPG generates from (:mod:`analysis.synthesis.beyond`).
     """
 
     half_width: int = 15
@@ -502,7 +503,7 @@ class Step3Models:
         path = d / "step3.json"
         if not path.is_file():
             raise ModelError(f"{path} is missing: {d} holds no step-iii variants; train them "
-                             "(analysis.step3.train_step3, notebook 05b)")
+                             "(analysis.models.variants.train_step3, notebook 05b)")
         try:
             meta = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
@@ -541,7 +542,7 @@ def _check_gamma_gp(gamma_gp, n_gesture: int, n_prosody: int) -> None:
             f"train_step3(gamma_gp=...): expected the fitted Γ_gp of these training labels "
             f"(categorical, symbol tables of widths [{n_gesture}, {n_prosody}]), got "
             f"{type(gamma_gp).__name__} with widths {widths}: pass the bundle's gamma_gp "
-            "(analysis.stages.train_joint_model on the same labels) or gamma_gp=None")
+            "(analysis.models.train_joint_model on the same labels) or gamma_gp=None")
 
 
 def _prosody_table_from_gesture_paths(gamma_gp: ParallelHMM, lagged_streams, n_symbols: int
@@ -640,7 +641,7 @@ def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[n
         (``n_init`` and the merge-split moves only matter for a fit from scratch).
     gamma_gp : ParallelHMM, optional
         The main Γ_gp, trained on the joint streams of these same training labels
-        (:func:`analysis.stages.train_joint_model`; notebook 05b and ``bench_pipeline`` pass the
+        (:func:`analysis.models.train_joint_model`; notebook 05b and ``bench_pipeline`` pass the
         bundle's). Given, Γ_gp_lag is **warm-started** from it (:func:`warm_start_gamma_gp_lag`)
         instead of being fitted from scratch: EM from Γ_gp's parameters (``fit(init="given")``,
         two starts, the better kept) replaces ``n_init`` restarts to convergence plus the
@@ -664,7 +665,7 @@ def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[n
         is Γ_gp, 0.04 s instead of 9.6 s (a from-scratch fit there is Γ_gp's own fit again, the
         same log-likelihood to the last digit).
     """
-    from .stages import train_joint_model
+
 
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:

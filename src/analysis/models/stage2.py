@@ -1,0 +1,88 @@
+"""Stage II of §3.2 and the §5 baseline over Stage-I labels.
+
+Γ_gp: discrete two-stream parallel HMM, M = 6 branches × N = 4 states, over the joint label
+stream ℓ^gp_k = [ℓ^g_k, ℓ^p_k], stream weights κ_g = κ_p = 1 (eq. 8). The IOHMM baseline of §5
+has 24 fully connected states mapping prosody labels to gesture labels. Notebook
+``03_stage2_joint`` is a thin story over this module.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from analysis.core.errors import ModelError
+from analysis.hmm.iohmm import IOHMM
+from analysis.hmm.parallel import ParallelHMM
+from analysis.core.labels import runs_to_segments
+from analysis.models.stage1 import hmm_fit_kwargs
+
+__all__ = ["JOINT_DEFAULTS", "IOHMM_DEFAULTS", "joint_label_stream", "train_joint_model",
+           "train_iohmm", "label_statistics"]
+
+JOINT_DEFAULTS = dict(n_branches=6, n_states=4)
+#: IOHMM baseline of §5: 24 fully connected states.
+IOHMM_DEFAULTS = dict(n_states=24)
+
+
+def joint_label_stream(gesture_labels: np.ndarray, prosody_labels: np.ndarray) -> np.ndarray:
+    """ℓ^gp_k = [ℓ^g_k, ℓ^p_k] as an int array (n_frames, 2) (§3.2)."""
+    g = np.asarray(gesture_labels, dtype=np.int64)
+    p = np.asarray(prosody_labels, dtype=np.int64)
+    if g.shape != p.shape or g.ndim != 1:
+        raise ModelError(f"gesture and prosody label streams must be 1-D and equally long, got "
+                         f"{g.shape} and {p.shape}: bring prosody labels to the gesture rate first")
+    return np.stack([g, p], axis=1)
+
+
+def train_joint_model(joint_streams: Sequence[np.ndarray], *, n_gesture: int, n_prosody: int,
+                      n_branches: int = 6, n_states: int = 4, stream_weights=(1.0, 1.0),
+                      n_init: int = 3, max_iter: int = 100, tol: float = 1e-4, random_state=0,
+                      backend: str | None = None) -> ParallelHMM:
+    """Fit Γ_gp, the discrete two-stream parallel HMM of §3.2, on ℓ^gp streams (n_frames, 2)."""
+    model = ParallelHMM(n_branches, n_states, emission="categorical",
+                        n_symbols=[n_gesture, n_prosody], stream_weights=list(stream_weights),
+                        **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend))
+    return model.fit(list(joint_streams))
+
+
+def train_iohmm(prosody_labels: Sequence[np.ndarray], gesture_labels: Sequence[np.ndarray], *,
+                n_prosody: int, n_gesture: int, n_states: int = 24, n_init: int = 3,
+                max_iter: int = 100, tol: float = 1e-4, random_state=0) -> IOHMM:
+    """Fit the IOHMM baseline of §5: prosody labels in, gesture labels out (30 fps)."""
+    model = IOHMM(n_states=n_states, n_inputs=n_prosody, n_outputs=n_gesture, n_init=n_init,
+                  max_iter=max_iter, tol=tol, random_state=random_state)
+    return model.fit(list(prosody_labels), list(gesture_labels))
+
+
+def label_statistics(gesture_labels: Sequence[np.ndarray], n_labels: int) -> dict:
+    """Segment statistics of the training gesture labels, for the ``random_labels`` control.
+
+    Returns
+    -------
+    dict
+        ``first`` (n_labels,) first-segment label frequencies, ``transitions`` (n_labels, n_labels)
+        segment-to-segment label transition frequencies (row-normalised, additive smoothing 0.5),
+        ``durations`` — per label the list of observed segment lengths in frames.
+    """
+    first = np.full(n_labels, 0.5)
+    trans = np.full((n_labels, n_labels), 0.5)
+    np.fill_diagonal(trans, 0.0)  # consecutive segments have different labels by construction
+    durations: list[list[int]] = [[] for _ in range(n_labels)]
+    for lab in gesture_labels:
+        segs = runs_to_segments(lab)
+        if not segs:
+            continue
+        first[segs[0][2]] += 1
+        for (a, b, m) in segs:
+            durations[m].append(int(b - a))
+        for (_, _, m1), (_, _, m2) in zip(segs[:-1], segs[1:]):
+            trans[m1, m2] += 1
+    all_d = [d for ds in durations for d in ds] or [30]
+    durations = [ds or list(all_d) for ds in durations]
+    return {"first": (first / first.sum()).tolist(),
+            "transitions": (trans / trans.sum(axis=1, keepdims=True)).tolist(),
+            "durations": durations}
+
+
