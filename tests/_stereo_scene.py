@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.features.gesture import euler_to_matrix
+from analysis.core.rotations import euler_to_matrix
 from analysis.features.tracking import CV_TO_PROJECT, StereoCalibration, project
 
 AXES = np.array([0.08, 0.11, 0.095])        # head semi-axes (m), OpenCV x, y, z

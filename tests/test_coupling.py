@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from analysis.core.errors import ParameterError
-from analysis.evaluation.coupling import (continuous_coupling, entropy, label_coupling, mutual_information, shifted_counts)
+from analysis.core.labels import entropy, mutual_information
+from analysis.evaluation.coupling import continuous_coupling, label_coupling, shifted_counts
 from analysis.evaluation.metrics import fit_canonical_weights, fit_motion_cca, fixed_cca
 from analysis.evaluation.stats import difference_summary, moving_block_bootstrap
 

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.corpus import demo, load_manifest
+from analysis import demo
+from analysis.corpus import load_manifest
 from analysis.demo import (GESTURE_PATTERNS, JOINT_PATTERNS, JOINT_TRANSITIONS, PROSODY_PATTERNS, SMOKE_DURATION_S, build_demo_corpus, generate_recording, resolve_manifest)
 from analysis.core.errors import AnalysisWarning, ManifestError, ParameterError
 

@@ -7,7 +7,7 @@ import pytest
 
 from analysis.core.errors import ParameterError, PoseError
 from analysis.corpus.bvh import read_bvh, write_bvh
-from analysis.features.gesture import euler_to_matrix
+from analysis.core.rotations import euler_to_matrix
 
 
 def test_exact_file_layout(tmp_path):

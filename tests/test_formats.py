@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from analysis.corpus import formats as pf
 from analysis.corpus.manifest import load_manifest
 from analysis.core.errors import ManifestError, PoseError
-from analysis.features.gesture import euler_to_matrix, matrix_to_euler
+from analysis.core.rotations import euler_to_matrix, matrix_to_euler
 
 C = np.diag([1.0, -1.0, -1.0])
 TOL = 1e-6  # degrees

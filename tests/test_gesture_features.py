@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from analysis.core.errors import FeatureError
-from analysis.features.gesture import (angles_from_features, deltas, euler_to_matrix, gesture_features, matrix_to_euler, relative_to_reference)
+from analysis.features.gesture import angles_from_features, deltas, gesture_features, relative_to_reference
+from analysis.core.rotations import euler_to_matrix, matrix_to_euler
 
 
 def _rx(a):

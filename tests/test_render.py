@@ -193,7 +193,7 @@ def test_preview_falls_back_to_the_strip_with_a_note(motion, capsys, monkeypatch
 
 
 def test_interactive_slider_poses_the_head(motion):
-    from analysis.features.gesture import euler_to_matrix
+    from analysis.core.rotations import euler_to_matrix
     from analysis.render import interactive_plotter
 
     pl, set_time = interactive_plotter(motion, fps=30, size=SIZE)

@@ -12,7 +12,8 @@ from analysis.demo import build_demo_corpus, generate_recording
 from analysis.core.errors import FeatureError, ModelError, ParameterError
 from analysis.features.windows import delayed, window_offsets, windowed_prosody
 from analysis.hmm.parallel import ParallelHMM
-from analysis.models.variants import (ProsodyClassifier, ProsodyRegression, Step3Models, label_lag_profile, label_mutual_information, positional_symbols, train_step3)
+from analysis.core.labels import mutual_information
+from analysis.models.variants import (ProsodyClassifier, ProsodyRegression, Step3Models, label_lag_profile, positional_symbols, train_step3)
 from analysis.synthesis.beyond import hybrid_viterbi, scaled_log_likelihoods
 
 
@@ -186,7 +187,7 @@ def test_label_mi_matches_scikit_learn(rng):
 
     a, b = rng.integers(0, 4, 500), rng.integers(0, 3, 500)
     b[:250] = a[:250] % 3
-    assert label_mutual_information(a, b, 4, 3) == pytest.approx(mutual_info_score(a, b), rel=1e-10)
+    assert mutual_information(a, b, 4, 3) == pytest.approx(mutual_info_score(a, b), rel=1e-10)
 
 
 def test_label_lag_profile_finds_a_planted_lag(rng):

@@ -14,7 +14,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from analysis.core.errors import FeatureError
-from analysis.features.gesture import euler_to_matrix, gesture_features, matrix_to_euler
+from analysis.features.gesture import gesture_features
+from analysis.core.rotations import euler_to_matrix, matrix_to_euler
 from analysis.features.tracking import (CV_TO_PROJECT, StereoCalibration, detect_head_ellipse, kabsch, kalman_smooth, project, ransac_rigid, track_head, triangulate)
 
 import _stereo_scene as scene

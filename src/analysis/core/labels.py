@@ -1,4 +1,4 @@
-"""Frame-label sequences: runs of equal labels as segments.
+"""Frame-label sequences: runs of equal labels as segments, and the information between streams.
 
 A *segment* is a tuple ``(start, stop, label)`` with ``stop`` exclusive, so a label stream of
 ``n_frames`` frames is covered by segments whose lengths ``stop − start`` sum to ``n_frames``.
@@ -10,10 +10,12 @@ that no layer imports one above it (issue 9).
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import xlogy
 
 from analysis.core.errors import ParameterError
 
-__all__ = ["runs_to_segments", "as_labels"]
+__all__ = ["runs_to_segments", "as_labels", "label_stream", "entropy", "mutual_information",
+           "mutual_information_from_counts"]
 
 
 def as_labels(labels) -> np.ndarray:
@@ -52,3 +54,54 @@ def runs_to_segments(labels) -> list[tuple[int, int, int]]:
     starts = np.concatenate([[0], np.flatnonzero(lab[1:] != lab[:-1]) + 1])
     stops = np.concatenate([starts[1:], [lab.size]])
     return [(int(a), int(b), int(lab[a])) for a, b in zip(starts, stops)]
+
+
+def label_stream(x, name: str = "labels") -> np.ndarray:
+    """``x`` as a non-empty 1-D int64 stream of labels 0..K−1; :class:`ParameterError` otherwise."""
+    a = np.asarray(x)
+    if a.ndim != 1 or a.size == 0:
+        raise ParameterError(f"{name} must be a non-empty 1-D label stream, got shape {a.shape}")
+    if not np.issubdtype(a.dtype, np.integer):
+        if not np.all(np.isfinite(a)) or not np.all(a == np.round(a)):
+            raise ParameterError(f"{name} must hold integer labels")
+        a = a.astype(np.int64)
+    if a.min() < 0:
+        raise ParameterError(f"{name} has negative labels; labels are 0..K-1")
+    return a.astype(np.int64)
+
+
+def mutual_information_from_counts(counts) -> np.ndarray:
+    """Plug-in MI (nats) of joint count tables ``counts[..., i, j]``:
+    ``(Σ c log c − Σ c_i· log c_i· − Σ c_·j log c_·j) / n + log n`` (clipped at 0)."""
+    c = np.asarray(counts, dtype=np.float64)
+    n = c.sum(axis=(-2, -1))
+    h = (xlogy(c, c).sum(axis=(-2, -1)) - xlogy(ci := c.sum(axis=-1), ci).sum(axis=-1)
+         - xlogy(cj := c.sum(axis=-2), cj).sum(axis=-1))
+    return np.maximum(h / n + np.log(n), 0.0)
+
+
+def entropy(labels) -> float:
+    """Plug-in entropy H(ℓ) in nats of a label stream."""
+    a = label_stream(labels, "labels")
+    p = np.bincount(a) / a.size
+    p = p[p > 0]
+    return float(-(p * np.log(p)).sum())
+
+
+def mutual_information(a, b, n_a: int | None = None, n_b: int | None = None) -> float:
+    """Plug-in mutual information I(a; b) in nats of two equally long label streams.
+
+    ``n_a``, ``n_b``: the label alphabets' sizes (default: the largest label seen + 1); labels
+    that never occur add nothing, so they change only the table's shape.
+
+    >>> x = np.array([0, 1, 0, 1])
+    >>> round(mutual_information(x, x), 6) == round(np.log(2), 6)
+    True
+    """
+    a, b = label_stream(a, "a"), label_stream(b, "b")
+    if a.size != b.size:
+        raise ParameterError(f"label streams have {a.size} and {b.size} frames; bring both to "
+                             "the gesture rate and the same length")
+    c = np.zeros((max(a.max() + 1, n_a or 0), max(b.max() + 1, n_b or 0)))
+    np.add.at(c, (a, b), 1)
+    return float(mutual_information_from_counts(c))

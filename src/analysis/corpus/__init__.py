@@ -1,11 +1,11 @@
-"""Corpora: YAML manifests of one speaker's recordings, their loaders, and the demo speaker.
+"""Corpora: YAML manifests of one speaker's recordings and their loaders.
+
+The demo speaker, built above this layer, is :mod:`analysis.demo`.
 
 Public names (imported lazily so that each submodule stays independent):
 
 - :func:`load_manifest`, :class:`Corpus`, :class:`Recording` — :mod:`analysis.corpus.manifest`
 - :func:`read_wav`, :func:`read_pose_csv`, :func:`write_pose_csv` — :mod:`analysis.corpus.io`
-- :func:`build_demo_corpus`, :func:`build_demo_stereo`, :func:`resolve_manifest` —
-  :mod:`analysis.demo`
 - :func:`read_pose`, :data:`POSE_FORMATS` — :mod:`analysis.corpus.formats` (pose importers)
 - :func:`first_minutes` (the ``train_minutes`` parameter) — :mod:`analysis.corpus.excerpt`
 """
@@ -17,7 +17,6 @@ import importlib
 _EXPORTS = {
     "load_manifest": "manifest", "Corpus": "manifest", "Recording": "manifest",
     "read_wav": "io", "read_pose_csv": "io", "write_pose_csv": "io",
-    "build_demo_corpus": "demo", "resolve_manifest": "demo", "build_demo_stereo": "demo",
     "read_pose": "formats", "POSE_FORMATS": "formats",
     "first_minutes": "excerpt",
 }

@@ -52,6 +52,8 @@ from typing import Sequence
 import numpy as np
 
 from analysis.core.errors import ParameterError
+from analysis.core.labels import (entropy, label_stream, mutual_information,
+                                  mutual_information_from_counts)
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import to_gesture_rate
 from analysis.evaluation.metrics import fit_canonical_weights
@@ -63,54 +65,6 @@ __all__ = ["mutual_information", "entropy", "shifted_counts", "label_coupling",
 # ---------------------------------------------------------------------------- plug-in MI
 
 
-def _labels(x, name: str) -> np.ndarray:
-    a = np.asarray(x)
-    if a.ndim != 1 or a.size == 0:
-        raise ParameterError(f"{name} must be a non-empty 1-D label stream, got shape {a.shape}")
-    if not np.issubdtype(a.dtype, np.integer):
-        if not np.all(np.isfinite(a)) or not np.all(a == np.round(a)):
-            raise ParameterError(f"{name} must hold integer labels")
-        a = a.astype(np.int64)
-    if a.min() < 0:
-        raise ParameterError(f"{name} has negative labels; labels are 0..K-1")
-    return a.astype(np.int64)
-
-
-def _mi_from_counts(counts: np.ndarray) -> np.ndarray:
-    """Plug-in MI (nats) of joint count tables ``counts[..., i, j]``:
-    ``(Σ c log c − Σ c_i· log c_i· − Σ c_·j log c_·j) / n + log n``."""
-    from scipy.special import xlogy
-    c = np.asarray(counts, dtype=np.float64)
-    n = c.sum(axis=(-2, -1))
-    h = (xlogy(c, c).sum(axis=(-2, -1)) - xlogy(ci := c.sum(axis=-1), ci).sum(axis=-1)
-         - xlogy(cj := c.sum(axis=-2), cj).sum(axis=-1))
-    return np.maximum(h / n + np.log(n), 0.0)
-
-
-def entropy(labels) -> float:
-    """Plug-in entropy H(ℓ) in nats of a label stream."""
-    a = _labels(labels, "labels")
-    p = np.bincount(a) / a.size
-    p = p[p > 0]
-    return float(-(p * np.log(p)).sum())
-
-
-def mutual_information(a, b) -> float:
-    """Plug-in mutual information I(a; b) in nats of two equally long label streams.
-
-    >>> x = np.array([0, 1, 0, 1])
-    >>> round(mutual_information(x, x), 6) == round(np.log(2), 6)
-    True
-    """
-    a, b = _labels(a, "a"), _labels(b, "b")
-    if a.size != b.size:
-        raise ParameterError(f"label streams have {a.size} and {b.size} frames; bring both to "
-                             "the gesture rate (30 fps) and the same length")
-    c = np.zeros((a.max() + 1, b.max() + 1))
-    np.add.at(c, (a, b), 1)
-    return float(_mi_from_counts(c))
-
-
 def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.ndarray:
     """Joint label counts at every circular shift.
 
@@ -119,7 +73,7 @@ def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.n
     ndarray, shape (T, n_g, n_p)
         ``out[s, i, j] = #{t : g_t = i, p_{(t − s) mod T} = j}`` (rounded FFT cross-correlations).
     """
-    g, p = _labels(g, "gesture labels"), _labels(p, "prosody labels")
+    g, p = label_stream(g, "gesture labels"), label_stream(p, "prosody labels")
     if g.size != p.size:
         raise ParameterError(f"gesture labels have {g.size} frames but prosody labels {p.size}")
     n_g = int(g.max() + 1 if n_g is None else n_g)
@@ -191,8 +145,8 @@ def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=No
     _check_common(n_shifts, min_shift_s, fps)
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(
         0 if rng is None else rng)
-    g_list = [_labels(g, f"gesture labels[{i}]") for i, g in enumerate(gesture_labels)]
-    p_list = [_labels(p, f"prosody labels[{i}]") for i, p in enumerate(prosody_labels)]
+    g_list = [label_stream(g, f"gesture labels[{i}]") for i, g in enumerate(gesture_labels)]
+    p_list = [label_stream(p, f"prosody labels[{i}]") for i, p in enumerate(prosody_labels)]
     if not g_list or len(g_list) != len(p_list):
         raise ParameterError(f"got {len(g_list)} gesture and {len(p_list)} prosody label streams; "
                              "pass one of each per recording")
@@ -208,7 +162,7 @@ def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=No
     def one(count_fn, g_all, p_all, n_frames):
         # MI at every shift that is looked up below (−L .. T_min + L), computed once
         grid = np.arange(-L, int(T.min()) + L + 1)
-        table = _mi_from_counts(count_fn(grid))
+        table = mutual_information_from_counts(count_fn(grid))
         mi_all = lambda s: table[np.asarray(s) + L]  # noqa: E731  (s: int array)
         mi0 = float(mi_all(np.array([0]))[0])
         null = mi_all(shifts)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.core.errors import FeatureError
+from analysis.core.rotations import euler_to_matrix, matrix_to_euler
 
 __all__ = [
     "N_ANGLES",
@@ -110,70 +111,6 @@ def angles_from_features(features) -> np.ndarray:
     if f.ndim != 2 or f.shape[1] != 2 * N_ANGLES:
         raise FeatureError(f"gesture features must have shape (n_frames, 6), got {f.shape}")
     return f[:, :N_ANGLES].copy()
-
-
-def euler_to_matrix(angles) -> np.ndarray:
-    """Rotation matrices ``R = Rz(roll) · Ry(yaw) · Rx(pitch)``.
-
-    Parameters
-    ----------
-    angles : array_like, shape (3,) or (n, 3), degrees
-        ``[pitch, yaw, roll]``.
-
-    Returns
-    -------
-    ndarray, shape (3, 3) or (n, 3, 3)
-        Proper rotations acting on column vectors.
-    """
-    a = np.asarray(angles, dtype=np.float64)
-    single = a.ndim == 1
-    a = np.atleast_2d(a)
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise FeatureError(f"angles must have shape (3,) or (n, 3), got {np.shape(angles)}")
-    x, y, z = np.deg2rad(a).T
-    cx, sx, cy, sy, cz, sz = np.cos(x), np.sin(x), np.cos(y), np.sin(y), np.cos(z), np.sin(z)
-    R = np.empty((a.shape[0], 3, 3))
-    R[:, 0, 0] = cz * cy
-    R[:, 0, 1] = cz * sy * sx - sz * cx
-    R[:, 0, 2] = cz * sy * cx + sz * sx
-    R[:, 1, 0] = sz * cy
-    R[:, 1, 1] = sz * sy * sx + cz * cx
-    R[:, 1, 2] = sz * sy * cx - cz * sx
-    R[:, 2, 0] = -sy
-    R[:, 2, 1] = cy * sx
-    R[:, 2, 2] = cy * cx
-    return R[0] if single else R
-
-
-def matrix_to_euler(R) -> np.ndarray:
-    """Inverse of :func:`euler_to_matrix`.
-
-    Parameters
-    ----------
-    R : array_like, shape (3, 3) or (n, 3, 3)
-        Rotation matrices.
-
-    Returns
-    -------
-    ndarray, shape (3,) or (n, 3), degrees
-        ``[pitch, yaw, roll]`` with yaw in [−90, 90] and pitch, roll in (−180, 180].
-        At gimbal lock (|yaw| = 90°, where only pitch ∓ roll is defined) roll is set to 0 and
-        the whole rotation is put into pitch.
-    """
-    R = np.asarray(R, dtype=np.float64)
-    single = R.ndim == 2
-    R = R[None] if single else R
-    if R.ndim != 3 or R.shape[1:] != (3, 3):
-        raise FeatureError(f"R must have shape (3, 3) or (n, 3, 3), got {np.shape(R)}")
-    yaw = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
-    cy = np.hypot(R[:, 0, 0], R[:, 1, 0])
-    locked = cy < 1e-9
-    pitch = np.where(locked, np.arctan2(-R[:, 1, 2], R[:, 1, 1]), np.arctan2(R[:, 2, 1], R[:, 2, 2]))
-    roll = np.where(locked, 0.0, np.arctan2(R[:, 1, 0], R[:, 0, 0]))
-    out = np.rad2deg(np.stack([pitch, yaw, roll], axis=1))
-    # arctan2 gives [-180, 180]; map -180 to 180 for a half-open range
-    out[:, [0, 2]] = np.where(out[:, [0, 2]] <= -180.0, out[:, [0, 2]] + 360.0, out[:, [0, 2]])
-    return out[0] if single else out
 
 
 def relative_to_reference(angles, ref_frame: int = 0) -> np.ndarray:

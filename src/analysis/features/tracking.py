@@ -42,7 +42,8 @@ from typing import Iterator
 import numpy as np
 
 from analysis.core.errors import FeatureError
-from analysis.features.gesture import gesture_features, matrix_to_euler
+from analysis.features.gesture import gesture_features
+from analysis.core.rotations import matrix_to_euler
 
 __all__ = [
     "StereoCalibration", "HeadPoseTrack", "track_head", "detect_head_ellipse", "triangulate",

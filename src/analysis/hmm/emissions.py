@@ -32,12 +32,12 @@ model class split into these classes). Both components have the same methods:
 
 from __future__ import annotations
 
-import contextlib
 import warnings
 
 import numpy as np
 from numba import njit
 
+from analysis.core.threads import blas_one_thread
 from analysis.core.errors import AnalysisWarning, ModelError
 
 __all__ = ["GaussianEmission", "CategoricalEmission", "make_emission", "dirichlet_map"]
@@ -102,25 +102,6 @@ def _standardise(X, mean, scale, full):
             for i in range(D):
                 Z[t, 1 + D + i] = Xs[t, i] * Xs[t, i]
     return Xs, Z
-
-
-_BLAS = []  # lazily: [threadpoolctl controller] or [None] when threadpoolctl is not installed
-
-
-def blas_one_thread():
-    """Context in which BLAS runs on the calling thread only (threadpoolctl; a no-op without it).
-
-    Choice: the M-step's products run single-threaded. Multi-threaded OpenBLAS leaves its worker
-    threads spinning for a while after each call, and on a small machine they then compete with the
-    E-step's own threads (measured on 2 cores: ~25% slower EM iterations); the products lose ~1 ms.
-    """
-    if not _BLAS:
-        try:
-            from threadpoolctl import ThreadpoolController
-            _BLAS.append(ThreadpoolController())
-        except ImportError:  # pragma: no cover - optional
-            _BLAS.append(None)
-    return contextlib.nullcontext() if _BLAS[0] is None else _BLAS[0].limit(limits=1, user_api="blas")
 
 
 def dirichlet_map(counts, pseudocount: float) -> np.ndarray:

@@ -30,8 +30,8 @@ from numba import njit
 from scipy.cluster.vq import kmeans2
 
 from analysis.core.errors import ModelError
+from analysis.core.threads import blas_one_thread as _blas_one_thread
 from analysis.hmm.backends import get_backend
-from analysis.hmm.emissions import blas_one_thread as _blas_one_thread
 from analysis.hmm.emissions import make_emission
 from analysis.hmm.backends.numba_backend import ScratchOverwritten
 from analysis.hmm.topology import ParallelTopology

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.core.errors import RenderError
-from analysis.features.gesture import euler_to_matrix
+from analysis.core.rotations import euler_to_matrix
 from analysis.render.camera import CameraSpec, resolve_camera
 from analysis.render.head import build_head
 

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from analysis.core.errors import RenderError
-from analysis.features.gesture import euler_to_matrix
+from analysis.core.rotations import euler_to_matrix
 
 __all__ = ["HeadModel", "build_head", "LANDMARKS", "MARKER_COLOURS", "head_to_world",
            "landmarks_world"]

@@ -107,7 +107,7 @@ def interactive_plotter(angles, *, fps: float = 30.0, camera="front", size=(640,
     """
     import pyvista as pv
 
-    from analysis.features.gesture import euler_to_matrix
+    from analysis.core.rotations import euler_to_matrix
     from analysis.render.camera import resolve_camera
     from analysis.render.head import build_head
 

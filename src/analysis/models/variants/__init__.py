@@ -37,11 +37,13 @@ from typing import Sequence
 import numpy as np
 
 from analysis.core.errors import ModelError, ParameterError
+from analysis.core.labels import mutual_information
+from analysis.core.threads import blas_one_thread
 from analysis.features.windows import delayed, windowed_prosody
 from analysis.hmm.parallel import ParallelHMM
 from analysis.models.stage2 import train_joint_model
 
-__all__ = ["VARIANTS", "STEP3_VERSION", "label_mutual_information", "label_lag_profile",
+__all__ = ["VARIANTS", "STEP3_VERSION", "label_lag_profile",
            "positional_symbols", "warm_start_gamma_gp_lag",
            "ProsodyRegression", "ProsodyClassifier", "Step3Models",
            "train_step3"]
@@ -56,17 +58,6 @@ N_POSITIONS = 3
 
 
 # ------------------------------------------------------------------------------- label coupling
-
-
-def label_mutual_information(a, b, n_a: int, n_b: int) -> float:
-    """Plug-in mutual information (nats) between two equally long label streams."""
-    a, b = np.asarray(a, dtype=np.int64), np.asarray(b, dtype=np.int64)
-    joint = np.zeros((n_a, n_b))
-    np.add.at(joint, (a, b), 1.0)
-    joint /= joint.sum()
-    pa, pb = joint.sum(1, keepdims=True), joint.sum(0, keepdims=True)
-    nz = joint > 0
-    return float(np.sum(joint[nz] * np.log(joint[nz] / (pa @ pb)[nz])))
 
 
 def label_lag_profile(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[np.ndarray],
@@ -101,7 +92,7 @@ def label_lag_profile(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequ
             pa.append(p[:T - L] if L >= 0 else p[-L:])
         if not ga:
             raise ParameterError(f"max_lag={max_lag} is longer than every recording")
-        mi[i] = label_mutual_information(np.concatenate(ga), np.concatenate(pa), n_gesture, n_prosody)
+        mi[i] = mutual_information(np.concatenate(ga), np.concatenate(pa), n_gesture, n_prosody)
     return lags, mi
 
 
@@ -133,17 +124,6 @@ def _blocked_folds(n: int, n_folds: int):
     """Contiguous-block K-fold over ``n`` frames (no shuffling: frames are autocorrelated)."""
     from sklearn.model_selection import KFold
     return KFold(n_splits=n_folds, shuffle=False)
-
-
-def _one_blas_thread():
-    """BLAS on the calling thread only while scikit-learn fits (threadpoolctl).
-
-    Choice: measured on the shared 2-core box, the cross-validated fits took 14× more CPU time with
-    multi-threaded OpenBLAS (98 s vs 7 s for the classifier at paper scale) — its workers spin
-    against each other and every other process; one thread loses nothing on these small products.
-    """
-    from analysis.hmm.parallel import _blas_one_thread
-    return _blas_one_thread()
 
 
 def _standardiser(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -257,7 +237,7 @@ class ProsodyRegression:
         self.x_mean_, self.x_scale_ = _standardiser(X)
         Xs = (X - self.x_mean_) / self.x_scale_
         model = RidgeCV(alphas=np.asarray(self.alphas), cv=_blocked_folds(len(X), self.n_folds))
-        with _one_blas_thread():
+        with blas_one_thread():
             model.fit(Xs, Y)
         self.coef_ = np.atleast_2d(model.coef_)
         self.intercept_ = np.atleast_1d(model.intercept_)
@@ -377,7 +357,7 @@ class ProsodyClassifier:
         if classes.size < 2:
             raise ParameterError("ProsodyClassifier.fit: the training gesture labels hold a single "
                                  "label; there is nothing to classify")
-        with warnings.catch_warnings(), _one_blas_thread():
+        with warnings.catch_warnings(), blas_one_thread():
             warnings.simplefilter("ignore", category=FutureWarning)
             from sklearn.exceptions import ConvergenceWarning
             warnings.simplefilter("ignore", category=ConvergenceWarning)
