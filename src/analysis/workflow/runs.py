@@ -23,13 +23,9 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
-import platform
 import shutil
-import subprocess
-import sys
 from contextlib import contextmanager
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -37,13 +33,9 @@ import yaml
 
 from analysis.core import config
 from analysis.core.errors import AnalysisError, RunError
-
-#: Packages whose versions every run records.
-TRACKED_PACKAGES = (
-    "numpy", "scipy", "numba", "pomegranate", "torch", "praat-parselmouth",
-    "opencv-contrib-python-headless", "matplotlib", "pyvista", "papermill", "pyyaml",
-)
-
+from analysis.core.jsonable import to_jsonable
+from analysis.core.layout import RunLayout
+from analysis.core.provenance import environment_info
 
 @dataclass
 class Run:
@@ -53,6 +45,8 @@ class Run:
     ----------
     path : Path
         ``runs/<name>/``.
+    layout : RunLayout
+        Where each of its files lives (:class:`analysis.core.layout.RunLayout`).
     """
 
     path: Path
@@ -61,71 +55,52 @@ class Run:
     def name(self) -> str:
         return self.path.name
 
+    @property
+    def layout(self) -> RunLayout:
+        return RunLayout(self.path)
+
     def subdir(self, name: str) -> Path:
         """``<run>/<name>/``, created if missing."""
         p = self.path / name
         p.mkdir(parents=True, exist_ok=True)
         return p
 
-    def write_json(self, relpath: str, obj: Any) -> Path:
-        """Write ``obj`` as indented, key-sorted json (byte-stable for the same input)."""
-        target = self.path / relpath
+    def writable(self, path: str | Path) -> Path:
+        """``path`` (a file of this run, e.g. ``run.layout.labels(id)``) with its folder created."""
+        target = self.path / self.layout.relative(path)
         target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_jsonable) + "\n")
+        return target
+
+    def write_json(self, relpath: str | Path, obj: Any) -> Path:
+        """Write ``obj`` as indented, key-sorted json (byte-stable for the same input).
+
+        ``relpath``: relative to the run, or a path inside it (``run.layout.metrics``).
+        """
+        relpath = self.layout.relative(relpath)
+        target = self.writable(relpath)
+        target.write_text(json.dumps(obj, indent=2, sort_keys=True, default=to_jsonable) + "\n")
+        self._record_step(relpath)
+        return target
+
+    def write_text(self, relpath: str | Path, text: str) -> Path:
+        """Write ``text`` (a markdown table, say) and record it as one of the run's outputs."""
+        relpath = self.layout.relative(relpath)
+        target = self.writable(relpath)
+        target.write_text(text)
         self._record_step(relpath)
         return target
 
     def _record_step(self, relpath: str) -> None:
-        index = self.path / "outputs.json"
+        index = self.layout.outputs
         entries = json.loads(index.read_text()) if index.is_file() else []
         if relpath not in entries:
             entries.append(relpath)
             index.write_text(json.dumps(sorted(entries), indent=2) + "\n")
 
-    def record(self, relpath: str) -> None:
-        """Note that ``relpath`` (written by the caller) is one of the run's outputs."""
-        self._record_step(relpath)
-
-
-def _jsonable(obj: Any) -> Any:
-    try:
-        import numpy as np
-        if isinstance(obj, np.generic):
-            return obj.item()
-        if isinstance(obj, np.ndarray):
-            return obj.tolist()
-    except ImportError:  # pragma: no cover
-        pass
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"cannot write {type(obj).__name__} to json")
-
-
-def _git_commit(root: Path) -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                             text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None if out.returncode == 0 else None
-
-
-def environment_info(seed: int | None = None) -> dict:
-    """Package versions, Python, platform, git commit and seed."""
-    versions = {}
-    for pkg in TRACKED_PACKAGES:
-        try:
-            versions[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            versions[pkg] = None
-    return {
-        "python": sys.version.split()[0],
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "packages": versions,
-        "git_commit": _git_commit(config.project_root()),
-        "seed": seed,
-    }
+    def record(self, relpath: str | Path) -> None:
+        """Note that ``relpath`` (written by the caller; relative, or a path inside the run) is
+        one of the run's outputs."""
+        self._record_step(self.layout.relative(relpath))
 
 
 def run_path(name: str | Path, root: Path | None = None) -> Path:
@@ -172,8 +147,8 @@ def new_run(name: str | Path, params: Mapping[str, Any] | None = None, *, seed: 
                 "archive_existing=True (CLI: --archive-existing) to keep it under a timestamped name")
     path.mkdir(parents=True, exist_ok=True)
     run = Run(path)
-    (path / "params.yaml").write_text(yaml.safe_dump(dict(params or {}), sort_keys=True))
-    (path / "environment.json").write_text(
+    run.layout.params.write_text(yaml.safe_dump(dict(params or {}), sort_keys=True))
+    run.layout.environment.write_text(
         json.dumps(environment_info(seed), indent=2, sort_keys=True) + "\n")
     return run
 
@@ -251,10 +226,11 @@ def require(run: Run | str | Path, needs: Mapping[str, Any] | Any, *, notebook: 
     ----------
     run : Run, str or Path
         The run (or its ``run_dir``).
-    needs : {notebook: [relative paths]} or list of relative paths
-        What each earlier notebook writes that this one reads, in notebook order; a path without
-        a suffix also matches ``<path>.npz`` / ``<path>.json`` (saved models). With a plain list,
-        pass ``notebook=`` (the notebook that writes them).
+    needs : {notebook: [paths]} or list of paths
+        What each earlier notebook writes that this one reads, in notebook order: paths relative
+        to the run or inside it (``run.layout.prosody(id)``); a path without a suffix also
+        matches ``<path>.npz`` / ``<path>.json`` (saved models, ``run.layout.model("lambda_g")``).
+        With a plain list, pass ``notebook=`` (the notebook that writes them).
 
     Returns
     -------
@@ -282,7 +258,7 @@ def require(run: Run | str | Path, needs: Mapping[str, Any] | Any, *, notebook: 
             raise RunError("require(run, paths): say which notebook writes them (notebook=...)")
         needs = {notebook: list(needs)}
     for writer, paths in needs.items():
-        missing = [p for p in paths if not _present(run.path / p)]
+        missing = [rel for rel in map(run.layout.relative, paths) if not _present(run.path / rel)]
         if missing:
             shown = ", ".join(missing[:3]) + (f" and {len(missing) - 3} more" if len(missing) > 3 else "")
             raise RunError(
