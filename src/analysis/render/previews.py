@@ -17,7 +17,10 @@ import os
 import numpy as np
 
 from analysis.core.errors import RenderError
+from analysis.core.rotations import euler_to_matrix
+from analysis.render.camera import resolve_camera
 from analysis.render.frames import check_angles, render_frames
+from analysis.render.head import build_head, landmarks_world
 
 __all__ = ["preview", "key_frames", "strip_figure", "interactive_plotter", "trame_available"]
 
@@ -107,9 +110,6 @@ def interactive_plotter(angles, *, fps: float = 30.0, camera="front", size=(640,
     """
     import pyvista as pv
 
-    from analysis.core.rotations import euler_to_matrix
-    from analysis.render.camera import resolve_camera
-    from analysis.render.head import build_head
 
     a = check_angles(angles)
     cam = resolve_camera(camera, size)
@@ -270,8 +270,6 @@ def conventions_figure(size=(320, 240), seed: int = 0):
     """
     from matplotlib.figure import Figure
 
-    from analysis.render.camera import resolve_camera
-    from analysis.render.head import landmarks_world
 
     fig = Figure(figsize=(4 * 2.6, 2 * 2.6 * size[1] / size[0] + 0.9), layout="constrained")
     axes = fig.subplots(2, 4)

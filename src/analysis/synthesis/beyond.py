@@ -26,17 +26,14 @@ labels, …) compares like with like.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from analysis.core.errors import ModelError, ParameterError
 from analysis.hmm.backends import get_backend
+from analysis.models.bundle import ModelBundle
 from analysis.synthesis.mlpg import mlpg
 from analysis.synthesis.smoothing import GAUSSIAN_FRAMES, MEDIAN_FRAMES, smooth_angles
-
-if TYPE_CHECKING:  # pragma: no cover
-    from analysis.models.bundle import ModelBundle
 
 __all__ = ["POSTERIOR_FLOOR", "scaled_log_likelihoods", "hybrid_viterbi", "lagged_joint_labels",
            "classifier_labels", "regression_angles", "variant_labels"]

@@ -40,6 +40,8 @@ from pathlib import Path
 import numpy as np
 
 from analysis.core.errors import ModelError, ParameterError
+from analysis.corpus.bvh import write_bvh
+from analysis.corpus.io import write_pose_csv
 from analysis.features.prosody import extract_prosody
 from analysis.models.bundle import ModelBundle
 from analysis.models.stage1 import prosody_labels_at_gesture_rate
@@ -78,13 +80,11 @@ class HeadMotion:
 
     def to_csv(self, path: Path | str, overwrite: bool = False) -> Path:
         """Pose csv in the manifests' format (``time,pitch,yaw,roll``)."""
-        from analysis.corpus.io import write_pose_csv
         write_pose_csv(path, self.angles, self.fps, overwrite=overwrite)
         return Path(path)
 
     def to_bvh(self, path: Path | str, overwrite: bool = False) -> Path:
         """Single-joint BVH (head rotation channels) that Blender imports."""
-        from analysis.corpus.bvh import write_bvh
         write_bvh(path, self.angles, fps=self.fps, overwrite=overwrite)
         return Path(path)
 
