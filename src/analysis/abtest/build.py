@@ -33,8 +33,16 @@ import numpy as np
 import yaml
 
 from analysis.core.errors import ABTestError, ParameterError, RunError
+from analysis.core.layout import ABTestLayout, RunLayout
+from analysis.core.provenance import environment_info
+from analysis.corpus.io import read_pose_csv
+from analysis.corpus.manifest import load_manifest
+from analysis.features.prosody import ProsodyFeatures
+from analysis.models.bundle import ModelBundle
+from analysis.synthesis.generate import synthesize
 from analysis.abtest.page import write_page
-from analysis.abtest.protocol import (COMPARISONS, STARTUP, make_answer_key, read_segment_table, segments_from_utterances)
+from analysis.abtest.protocol import (COMPARISONS, STARTUP, make_answer_key, read_segment_table,
+                                      segments_from_utterances)
 from analysis.abtest.sheets import write_answer_key, write_sheet_csv, write_sheet_html
 from analysis.abtest.stimuli import render_stimuli, stimulus_name, write_stimuli_key
 
@@ -52,8 +60,8 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _run_params(run: Path) -> dict:
-    p = run / "params.yaml"
+def _run_params(run: RunLayout) -> dict:
+    p = run.params
     if not p.is_file():
         raise RunError(f"{run} is not a finished run ({p.name} missing): run "
                        "`python -m analysis run` first")
@@ -74,23 +82,17 @@ def load_run_systems(run_dir: str | Path, *, progress: bool = False) -> dict:
     RunError
         The run lacks its parameters, models, prosody features or notebook 04's motion.
     """
-    from analysis.corpus.io import read_pose_csv
-    from analysis.corpus.manifest import load_manifest
-    from analysis.features.prosody import ProsodyFeatures
-    from analysis.models.bundle import ModelBundle
-    from analysis.synthesis.generate import synthesize
-
-    run = Path(run_dir)
+    run = RunLayout(Path(run_dir))
     params = _run_params(run)
     if "manifest" not in params:
-        raise RunError(f"{run / 'params.yaml'} names no manifest: not a run of `analysis run`")
+        raise RunError(f"{run.params} names no manifest: not a run of `analysis run`")
     corpus = load_manifest(params["manifest"])
     tests = corpus.test
     if not tests:
         raise ABTestError(f"corpus {corpus.name} has no test recording: mark one split: test")
-    if not (run / "models").is_dir():
-        raise RunError(f"{run / 'models'} is missing: run notebooks 02–03 (analysis run)")
-    models = ModelBundle.load(run / "models")
+    if not run.models_dir.is_dir():
+        raise RunError(f"{run.models_dir} is missing: run notebooks 02–03 (analysis run)")
+    models = ModelBundle.load(run.models_dir)
     seed, method = int(params.get("seed", 0)), str(params.get("method", "sample"))
     out = {"recordings": [], "angles": {"original": {}, "joint_hmm": {}, "iohmm": {}},
            "audio": {}, "utterances": {}, "durations": {}, "fps": float(models.fps),
@@ -99,11 +101,10 @@ def load_run_systems(run_dir: str | Path, *, progress: bool = False) -> dict:
     for i, rec in enumerate(targets):
         if rec.split != "test":
             continue
-        feats = run / "features" / f"prosody_{rec.id}.npz"
-        synth = run / "synthesis" / f"{rec.id}.csv"
+        feats, synth = run.prosody(rec.id), run.synthesis_csv(rec.id)
         for need, nb in ((feats, "01"), (synth, "04")):
             if not need.is_file():
-                raise RunError(f"{need} is missing: run notebook {nb} into {run} first")
+                raise RunError(f"{need} is missing: run notebook {nb} into {run.root} first")
         pf = ProsodyFeatures.load_npz(feats)
         out["recordings"].append(rec.id)
         out["angles"]["original"][rec.id] = rec.load_pose()[0]
@@ -164,7 +165,7 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
     run = Path(run_dir)
     if not run.is_dir():
         raise RunError(f"run directory {run} does not exist")
-    out = Path(out) if out is not None else run / "abtest"
+    out = Path(out) if out is not None else RunLayout(run).abtest_dir
     if out.exists() and not archive_existing:
         raise ABTestError(f"{out} exists: choose another --out (an A-B test folder is never "
                           "overwritten: its answer key may already be in use), or "
@@ -189,28 +190,29 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
                           n_startup=n_startup, n_identical=n_identical)
     salt = f"{run.resolve().name}:{seed}"
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    tmp = ABTestLayout(tmp_dir)
     try:
         needed = {(p.segment, s) for p in key for s in (p.system_a, p.system_b)}
-        rows = render_stimuli(needed, segs, data["angles"], data["audio"], tmp / "stimuli",
+        rows = render_stimuli(needed, segs, data["angles"], data["audio"], tmp.stimuli_dir,
                               salt=salt, fps=fps, writer=writer, writer_kwargs={"size": size},
                               progress=progress)
-        write_answer_key(tmp / "answer_key.csv", key)
-        write_stimuli_key(tmp / "stimuli_key.csv", rows)
-        write_segments(tmp / "segments.csv", segs)
+        write_answer_key(tmp.answer_key, key)
+        write_stimuli_key(tmp.stimuli_key, rows)
+        write_segments(tmp.segments, segs)
+        stimuli = tmp.stimuli_dir.name  # the page links the clips relative to the folder
         subjects: dict[str, list] = {}
         for p in key:
             subjects.setdefault(p.subject, []).append(
-                (p.pair, f"stimuli/{stimulus_name(salt, p.segment, p.system_a)}",
-                 f"stimuli/{stimulus_name(salt, p.segment, p.system_b)}"))
+                (p.pair, f"{stimuli}/{stimulus_name(salt, p.segment, p.system_a)}",
+                 f"{stimuli}/{stimulus_name(salt, p.segment, p.system_b)}"))
         for s, pairs in subjects.items():
-            write_sheet_html(tmp / "sheets" / f"{s}.html", s, len(pairs))
-            write_sheet_csv(tmp / "sheets" / f"{s}.csv", s, len(pairs))
+            write_sheet_html(tmp.sheet_html(s), s, len(pairs))
+            write_sheet_csv(tmp.sheet_csv(s), s, len(pairs))
         # the page's storage id changes with the sheets: answers kept in a browser from another
         # build (other counts, other seed) are never offered for this one
-        key_hash = hashlib.sha256((tmp / "answer_key.csv").read_bytes()).hexdigest()[:10]
-        write_page(tmp / "index.html", subjects, test_id=f"{salt}:{key_hash}", n_startup=n_startup)
-        from analysis.workflow.runs import environment_info
+        key_hash = hashlib.sha256(tmp.answer_key.read_bytes()).hexdigest()[:10]
+        write_page(tmp.page, subjects, test_id=f"{salt}:{key_hash}", n_startup=n_startup)
         info = {"run": str(run.resolve()), "seed": int(seed), "n_subjects": int(n_subjects),
                 "n_segments": len(segs), "segment_s": float(segment_s),
                 "segments_from": str(segments) if isinstance(segments, (str, Path)) else
@@ -220,12 +222,12 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
                 "n_stimuli": len(rows), "pairs_per_subject": len(key) // int(n_subjects),
                 "n_startup_rows": sum(p.comparison == STARTUP for p in key),
                 "motion": data["params"], "environment": environment_info(seed)}
-        (tmp / "build.json").write_text(json.dumps(info, indent=2, sort_keys=True) + "\n")
+        tmp.build.write_text(json.dumps(info, indent=2, sort_keys=True) + "\n")
         if out.exists():
             raise ABTestError(f"{out} appeared while building (another build?): left untouched; "
                               "choose another --out")
-        tmp.rename(out)
+        tmp_dir.rename(out)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)  # only our own partial folder
+        shutil.rmtree(tmp_dir, ignore_errors=True)  # only our own partial folder
         raise
     return out

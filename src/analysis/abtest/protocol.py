@@ -233,7 +233,7 @@ def read_segment_table(path: str | Path, durations: dict[str, float] | None = No
         duplicated ids — naming the line.
     """
     path = Path(path)
-    rows = _read_csv(path, ("recording", "start_s", "stop_s"))
+    rows = read_csv_rows(path, ("recording", "start_s", "stop_s"))
     out: list[Segment] = []
     for line, row in rows:
         where = f"{path} line {line}"
@@ -367,8 +367,17 @@ def _positive_int(v, name: str, allow_zero: bool = False) -> int:
     return int(v)
 
 
-def _read_csv(path: Path, required: Sequence[str]) -> list[tuple[int, dict]]:
-    """Rows of a csv as ``(line number, row)``; header checked; a clear error when unreadable."""
+def read_csv_rows(path: Path, required: Sequence[str]) -> list[tuple[int, dict]]:
+    """Rows of a csv as ``(line number, row)``, values stripped, blank lines skipped.
+
+    Shared by every csv of the A-B test (segment tables here, answer keys and responses in
+    :mod:`analysis.abtest.sheets`), so that each names the file and line at fault the same way.
+
+    Raises
+    ------
+    ABTestError
+        The file is missing, unreadable, or its header lacks a ``required`` column.
+    """
     if not path.is_file():
         raise ABTestError(f"{path} does not exist")
     try:

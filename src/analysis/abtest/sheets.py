@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from analysis.core.errors import ABTestError
-from analysis.abtest.protocol import (COMPARISONS, IDENTICAL, KEY_COLUMNS, SCALE, STARTUP, Pair, _read_csv)
+from analysis.abtest.protocol import (COMPARISONS, IDENTICAL, KEY_COLUMNS, SCALE, STARTUP, Pair,
+                                      read_csv_rows)
 
 __all__ = ["write_answer_key", "read_answer_key", "write_sheet_html", "write_sheet_csv",
            "read_responses", "write_responses", "Response"]
@@ -74,7 +75,7 @@ def read_answer_key(path: str | Path) -> list[Pair]:
     path = Path(path)
     out: list[Pair] = []
     seen: dict[tuple[str, int], int] = {}
-    for line, row in _read_csv(path, KEY_COLUMNS):
+    for line, row in read_csv_rows(path, KEY_COLUMNS):
         where = f"{path} line {line}"
         subject, comp, a, b = row["subject"], row["comparison"], row["system_a"], row["system_b"]
         pair = _int(row["pair"], where, "pair")
@@ -172,7 +173,7 @@ def read_responses(path: str | Path) -> list[Response]:
     if path.suffix.lower() == ".json":
         return _read_json_responses(path)
     out = []
-    for line, row in _read_csv(path, RESPONSE_COLUMNS):
+    for line, row in read_csv_rows(path, RESPONSE_COLUMNS):
         where = f"{path} line {line}"
         out.append(Response(row["subject"], _int(row["pair"], where, "pair"),
                             _int(row["score"], where, "score"), where))

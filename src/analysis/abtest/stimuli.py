@@ -29,6 +29,7 @@ import numpy as np
 
 from analysis.core.errors import ABTestError, RunError
 from analysis.abtest.protocol import Segment
+from analysis.render import to_video
 
 __all__ = ["stimulus_name", "segment_clip", "render_stimuli", "default_writer"]
 
@@ -40,13 +41,7 @@ def stimulus_name(salt: str, segment: str, system: str) -> str:
 
 
 def default_writer() -> Callable:
-    """:func:`analysis.render.to_video`, or a clear error when the render package is missing."""
-    try:
-        from analysis.render import to_video
-    except ImportError as exc:
-        raise RunError("analysis.render.to_video is not available in this checkout (the 3-D head "
-                       "of the rendering issue): install/merge it, or pass writer= explicitly"
-                       ) from exc
+    """The video writer used when none is given: :func:`analysis.render.to_video`."""
     return to_video
 
 

@@ -23,14 +23,18 @@ Choices where the paper is silent (it reports bare means, 15 subjects):
 
 from __future__ import annotations
 
+import json
 from collections import defaultdict
+from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
+from scipy.stats import wilcoxon
 
 from analysis.core.errors import ABTestError, ParameterError
 from analysis.abtest.protocol import COMPARISONS, IDENTICAL, STARTUP, Pair
-from analysis.abtest.sheets import Response
+from analysis.abtest.sheets import Response, read_answer_key, read_responses
+from analysis.plots import abtest_scores
 
 __all__ = ["PAPER_TABLE2", "ROWS", "oriented_scores", "analyse", "format_table2", "table2_json",
            "write_table2",
@@ -148,8 +152,6 @@ def wilcoxon_p(x: Sequence[float]) -> float:
     continuity correction). scipy's own ``method="auto"`` would fall back on a random-permutation
     test for small tied samples: unseeded, and ~0.2 s per call.
     """
-    from scipy.stats import wilcoxon
-
     x = np.asarray(x, dtype=np.float64)
     if x.size == 0:
         return float("nan")
@@ -273,11 +275,6 @@ def write_table2(key_path, responses_path, out, *, seed: int = 0, n_boot: int = 
     (Path, Path)
         The markdown and json files.
     """
-    import json
-    from pathlib import Path
-
-    from analysis.abtest.sheets import read_answer_key, read_responses
-
     out = Path(out)
     js = out.with_suffix(".json")
     png = out.with_name(out.stem + "_scores.png")
@@ -292,6 +289,5 @@ def write_table2(key_path, responses_path, out, *, seed: int = 0, n_boot: int = 
         fh.write(format_table2(result, title=title, note=note))
     with js.open("x", encoding="utf-8") as fh:
         fh.write(json.dumps(table2_json(result), indent=2, sort_keys=True) + "\n")
-    from analysis.plots import abtest_scores
     abtest_scores(result, title=title).savefig(png, dpi=100)
     return out, js
