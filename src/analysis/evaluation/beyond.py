@@ -1,6 +1,6 @@
 """The step-iii variants of issue 11 as Table-1 systems, each with its shifted-prosody control.
 
-Importing this module registers, in :data:`analysis.evaluation.systems.REGISTRY`:
+Importing this module registers, in :data:`analysis.evaluation.registry.REGISTRY`:
 
 ``joint_hmm_lag`` (+ ``joint_hmm_lag_shifted``)
     Γ_gp_lag on ℓ^p delayed by the training lag (:func:`analysis.synthesis.beyond.lagged_joint_labels`).
@@ -9,7 +9,7 @@ Importing this module registers, in :data:`analysis.evaluation.systems.REGISTRY`
 ``prosody_regression`` (+ ``prosody_regression_shifted``)
     Ridge regression to f^g, MLPG, step v (:func:`~analysis.synthesis.beyond.regression_angles`).
 
-Every one of them reads the prosody of :class:`~analysis.evaluation.systems.SystemInput` — the
+Every one of them reads the prosody of :class:`~analysis.evaluation.registry.SystemInput` — the
 draw's gap fill, shifted for the ``*_shifted`` control exactly as for ``shifted_prosody`` — so
 ``V − V_shifted`` in ``metrics.json["differences_vs_shifted"]`` is the effect of the prosody's
 timing on V. The paper's systems and controls are untouched; these systems need a bundle with
@@ -22,10 +22,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from analysis.core.errors import ParameterError
+from analysis.evaluation.registry import (REGISTRY, SYSTEMS, SystemInput, label_system,
+                                          register_system)
 from analysis.features.prosody import to_gesture_rate
 from analysis.models.variants import VARIANTS
 from analysis.synthesis.beyond import classifier_labels, lagged_joint_labels, regression_angles
-from analysis.evaluation.systems import REGISTRY, SystemInput, label_system, register_system
 
 __all__ = ["VARIANTS", "DEFAULT_VARIANTS", "prosody30", "beyond_systems"]
 
@@ -66,11 +68,8 @@ for _name, (_motion, _desc) in _SPECS.items():
 def beyond_systems(variants=DEFAULT_VARIANTS, *, paper: bool = True) -> tuple[str, ...]:
     """Systems for Table 1 with the variants: the paper's systems and controls (when ``paper``),
     then every variant followed by its ``*_shifted`` control."""
-    from analysis.evaluation.systems import SYSTEMS
-
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
-        from analysis.core.errors import ParameterError
         raise ParameterError(f"unknown step-iii variants {unknown}: choose from {list(VARIANTS)}")
     out = list(SYSTEMS) if paper else []
     for v in variants:

@@ -13,7 +13,7 @@ training recordings, and Table 1 pools the held-out frames of all folds.
 The training recipe is that of notebooks 02 and 03 (:func:`train_bundle`), with their settings
 (recorded in ``stage1_summary.json`` / ``stage2_summary.json`` under ``"training"``), so a fold
 differs from the main run only in which recordings it learns from. Evaluation is
-:func:`analysis.evaluation.systems.evaluate_folds`.
+:func:`analysis.evaluation.table1.evaluate_folds`.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 
 from analysis import models
 from analysis.core.errors import ParameterError
-from analysis.evaluation.systems import Fold, HeldOutRecording
+from analysis.evaluation.table1 import Fold, HeldOutRecording
 from analysis.features.gesture import gesture_features
 
 __all__ = ["fold_splits", "train_bundle", "make_folds", "STAGE1_KEYS", "STAGE2_KEYS"]
@@ -112,7 +112,7 @@ def make_folds(recordings: Sequence[HeldOutRecording], folds: int, *, stage1: Ma
                stage2: Mapping, seed: int = 0, fps: float, train_ids: Sequence[str] = (),
                test_ids: Sequence[str] = (), models: models.ModelBundle | None = None,
                prosody_params: Mapping | None = None) -> list[Fold]:
-    """The :class:`~analysis.evaluation.systems.Fold` list for ``folds``, each with its models.
+    """The :class:`~analysis.evaluation.table1.Fold` list for ``folds``, each with its models.
 
     ``folds=0`` with ``models`` given reuses those (the main run's) instead of retraining.
     """
