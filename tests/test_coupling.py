@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 
 from analysis.core.errors import ParameterError
 from analysis.core.labels import entropy, mutual_information
-from analysis.evaluation.coupling import continuous_coupling, label_coupling, shifted_counts
-from analysis.evaluation.metrics import fit_canonical_weights, fit_motion_cca, fixed_cca
+from analysis.evaluation.coupling import (continuous_coupling, correlation, label_coupling,
+                                         shifted_correlations, shifted_counts)
+from analysis.evaluation.metrics import cca, fit_canonical_weights, fit_motion_cca, fixed_cca
 from analysis.evaluation.stats import difference_summary, moving_block_bootstrap
 
 
@@ -116,7 +118,6 @@ def test_continuous_coupling_detects_planted_and_not_shifted():
 def test_fixed_cca_cannot_be_gamed(rng):
     """Weights fitted on the true motion: a motion following a prosody direction the real head
     ignores scores ~0, while plain CCA (re-fitted per motion) rewards it."""
-    from analysis.evaluation.metrics import cca
     n = 3000
     pros = rng.standard_normal((n, 3))
     true = np.cumsum(np.stack([pros[:, 0], rng.standard_normal(n), rng.standard_normal(n)], 1), 0)
@@ -141,7 +142,6 @@ def test_block_bootstrap_interval_covers_the_true_difference_at_its_nominal_rate
     """AR(1) recordings (φ = 0.9, like smoothed motion errors) shared by every draw plus
     independent draw noise, true mean difference 0.3, two recordings of 100 s (40 blocks of 5 s):
     the 95 % interval covers 0.3 in about 95 % of 200 replications (binomial sd ≈ 1.5 %)."""
-    from scipy.signal import lfilter
     rng = np.random.default_rng(2024)
     mu, phi, n, D = 0.3, 0.9, 6000, 5
     covered = 0
@@ -172,14 +172,13 @@ def test_block_bootstrap_point_and_checks(rng):
 
 
 def test_all_shift_correlation_matches_rolling(rng):
-    from analysis.evaluation.coupling import _corr, _shifted_corr
     u = [rng.standard_normal(50), rng.standard_normal(40)]
     m = [rng.random(50) < 0.7, rng.random(40) < 0.6]
     v = rng.standard_normal(90)
     v[:50] += np.roll(u[0], 3)
     shifts = np.array([0, 3, 7, 20, 39])
-    got = _shifted_corr(u, m, v, shifts)
+    got = shifted_correlations(u, m, v, shifts)
     for k, s in enumerate(shifts):
         uu = np.concatenate([np.roll(x, s) for x in u])
         mm = np.concatenate([np.roll(x, s) for x in m])
-        assert got[k] == pytest.approx(_corr(uu[mm], v[mm]), abs=1e-9)
+        assert got[k] == pytest.approx(correlation(uu[mm], v[mm]), abs=1e-9)

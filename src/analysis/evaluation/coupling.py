@@ -7,7 +7,7 @@ both streams and breaks only their timing.
 
 Label coupling (:func:`label_coupling`)
     Frame-aligned mutual information I(ℓ^g; ℓ^p) in nats, plug-in estimate from the joint label
-    counts at 30 fps: ``I = Σ_ij p_ij log(p_ij / (p_i· p_·j))``. The null statistic is the same
+    counts at the gesture rate: ``I = Σ_ij p_ij log(p_ij / (p_i· p_·j))``. The null statistic is the same
     MI with the prosody labels circularly shifted by ``s`` frames, ``s`` drawn uniformly from
     ``[min_shift_s, T − min_shift_s]`` (default 2 s: longer than a gesture, so a shift breaks
     the alignment of every gesture with its own speech), ``n_shifts`` draws (default 500 ≥ 200),
@@ -29,7 +29,7 @@ Continuous coupling (:func:`continuous_coupling`)
     First canonical correlation between windowed prosody and gesture features, with weights
     fitted once on the training recordings and scored on the test recordings (so the value is
     an out-of-sample correlation, not the optimistic in-sample ρ₁). Choices (the issue is
-    silent): prosody f^p is brought to 30 fps; per frame t, ``X_t`` = mean and standard
+    silent): prosody f^p is brought to the gesture rate ``fps``; per frame t, ``X_t`` = mean and standard
     deviation of [P, ΔP, I] over the *active* frames of a centred window of ``window_s``
     (default 0.5 s; gap frames, filled with N(0, 1) noise by §2.2, never enter); frames whose
     own prosody is inactive, or whose window has fewer than 3 active frames, are dropped.
@@ -42,7 +42,7 @@ Continuous coupling (:func:`continuous_coupling`)
 What a non-significant result means: the speech and the head of this speaker are no more
 aligned than the same speech played at another time. Stage II can then only learn the
 marginal gesture statistics, and a prosody-driven system cannot be expected to beat its
-shifted-prosody control (:mod:`analysis.evaluation.systems`).
+shifted-prosody control (:mod:`analysis.evaluation.registry`).
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ from analysis.features.prosody import to_gesture_rate
 from analysis.evaluation.metrics import fit_canonical_weights
 
 __all__ = ["mutual_information", "entropy", "shifted_counts", "label_coupling",
-           "continuous_coupling", "coupling_diagnostic"]
+           "continuous_coupling", "coupling_diagnostic", "correlation", "shifted_correlations"]
 
 
 # ---------------------------------------------------------------------------- plug-in MI
@@ -230,7 +230,8 @@ def _gesture_windows(angles: np.ndarray, half: int, fps: float) -> np.ndarray:
     return np.concatenate([f, s / n[:, None]], axis=1)
 
 
-def _to30(features100, active100, n_frames, prosody_rate, fps):
+def _to_gesture_rate(features100, active100, n_frames, prosody_rate, fps):
+    """f^p (linear interpolation) and its active mask (nearest frame) at the gesture rate."""
     pros = to_gesture_rate(np.asarray(features100, dtype=np.float64), n_frames=n_frames,
                            src_rate=prosody_rate, dst_rate=fps, kind="features")
     act = to_gesture_rate(np.asarray(active100, dtype=bool), n_frames=n_frames,
@@ -238,18 +239,37 @@ def _to30(features100, active100, n_frames, prosody_rate, fps):
     return pros, act
 
 
-def _corr(u, v) -> float:
+def correlation(u, v) -> float:
+    """Pearson correlation of two equally long 1-D arrays; 0 where either is constant (the
+    statistic of :func:`continuous_coupling`)."""
     u, v = u - u.mean(), v - v.mean()
     d = np.sqrt((u @ u) * (v @ v))
     return float(u @ v / d) if d > 0 else 0.0
 
 
-def _shifted_corr(u_parts, valid_parts, v_all, shifts) -> np.ndarray:
-    """corr(u, v) over the valid frames with u and its mask rolled by every shift s at once.
+def shifted_correlations(u_parts, valid_parts, v_all, shifts) -> np.ndarray:
+    """:func:`correlation` of u and v over the valid frames, with u and its mask rolled by
+    every shift at once: the shift null of :func:`continuous_coupling`.
 
     Per recording the moments at all circular shifts are cross-correlations (FFT):
     ``Σ_t m[t−s] v[t]``, ``Σ_t m[t−s] v[t]²``, ``Σ_t (m·u)[t−s] v[t]``; the moments of u alone
-    do not depend on s. Identical to ``corr(roll(u, s)[mask], v[mask])`` per shift.
+    do not depend on s. Identical to ``correlation(roll(u, s)[mask], v[mask])`` per shift,
+    with u and the mask rolled within each recording and concatenated.
+
+    Parameters
+    ----------
+    u_parts : list of ndarray, shape (T_r,)
+        The prosody projection of each recording.
+    valid_parts : list of ndarray, shape (T_r,) bool
+        Each recording's valid frames (rolled with u).
+    v_all : ndarray, shape (Σ T_r,)
+        The gesture projection of all recordings, concatenated (never rolled).
+    shifts : ndarray of int, shape (n_shifts,)
+        Circular shifts in frames (taken modulo each recording's length).
+
+    Returns
+    -------
+    ndarray, shape (n_shifts,)
     """
     def cc(x, y):  # out[s] = Σ_t x[t] y[t − s]
         return np.fft.irfft(np.fft.rfft(x) * np.conj(np.fft.rfft(y)), n=x.size)
@@ -304,8 +324,8 @@ def continuous_coupling(train: Sequence, test: Sequence, *, fps: float = 30.0,
         out = []
         for i, (ang, pros, act) in enumerate(items):
             ang = np.asarray(ang, dtype=np.float64)
-            p30, a30 = _to30(pros, act, ang.shape[0], prosody_rate, fps)
-            X, valid = _prosody_windows(p30, a30, half)
+            pros_g, act_g = _to_gesture_rate(pros, act, ang.shape[0], prosody_rate, fps)
+            X, valid = _prosody_windows(pros_g, act_g, half)
             if not valid.any():
                 raise ParameterError(f"{what} recording {i} has no active prosody frames")
             out.append((X, valid, _gesture_windows(ang, half, fps)))
@@ -321,14 +341,14 @@ def continuous_coupling(train: Sequence, test: Sequence, *, fps: float = 30.0,
     u_parts = [X @ w.a for X, _, _ in te]
     valid_parts = [v for _, v, _ in te]
     u_all, valid_all = np.concatenate(u_parts), np.concatenate(valid_parts)
-    rho_test = _corr(u_all[valid_all], v_all[valid_all])
+    rho_test = correlation(u_all[valid_all], v_all[valid_all])
     per, off = {}, 0
     for i, (u, m) in enumerate(zip(u_parts, valid_parts)):
-        per[str(i)] = _corr(u[m], v_all[off:off + u.size][m])
+        per[str(i)] = correlation(u[m], v_all[off:off + u.size][m])
         off += u.size
     T_min = min(u.size for u in u_parts)
     shifts = _null_shifts(T_min, fps, n_shifts, min_shift_s, rng)
-    null = _shifted_corr(u_parts, valid_parts, v_all, shifts)
+    null = shifted_correlations(u_parts, valid_parts, v_all, shifts)
     out = _summary(rho_test, null)
     out["rho_test"] = out.pop("mi")
     out.update(rho_train=float(w.rho), per_recording=per, n_train_frames=int(Xtr.shape[0]),
