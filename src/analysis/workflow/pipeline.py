@@ -14,6 +14,7 @@ from contextlib import nullcontext
 from pathlib import Path
 from typing import Any, Mapping
 
+import papermill as pm
 import yaml
 
 from analysis.demo import resolve_manifest
@@ -22,22 +23,52 @@ from analysis.core.errors import ParameterError, RunError
 from analysis.workflow.notebook_runner import execute_notebook, notebook_path
 from analysis.workflow.runs import new_run, replacing_run
 
-__all__ = ["NOTEBOOKS", "COMMON_PARAMETERS", "notebook_parameters", "parse_overrides", "run_pipeline"]
+__all__ = ["NOTEBOOKS", "COMMON_PARAMETERS", "notebook_parameters", "split_assignment",
+           "fits_declared_type", "parse_overrides", "run_pipeline"]
 
 NOTEBOOKS = ("00_corpus", "01_prosody_features", "02_stage1_patterns", "03_stage2_joint",
              "04_synthesis", "05_evaluation", "05b_beyond")
 COMMON_PARAMETERS = ("manifest", "run_dir", "seed", "smoke")
 
+# the annotations a parameters cell uses (papermill's inferred_type_name) and the values they take
 _TYPES = {"int": int, "float": (int, float), "bool": bool, "str": str}
 
 
 def notebook_parameters(name: str) -> dict[str, dict]:
     """The parameters cell of notebook ``name``: {parameter: {"type": ..., "default": ...}}."""
-    import papermill as pm
-
     params = pm.inspect_notebook(str(notebook_path(name)))
     return {k: {"type": v.get("inferred_type_name", "None"), "default": v.get("default"),
                 "help": v.get("help", "")} for k, v in params.items()}
+
+
+def split_assignment(text: str, option: str, form: str = "key=value") -> tuple[str, str]:
+    """``"key=value"`` → ``("key", "value")``, the key stripped, the value as written.
+
+    The one parser of the command line's ``key=...`` options (``--set``, and ``--grid`` of
+    :mod:`analysis.workflow.sweep`); ``option`` and ``form`` only word the error.
+
+    Raises
+    ------
+    ParameterError
+        No ``=`` in ``text``: ``"<option> '<text>': write <form>"``.
+    """
+    if "=" not in text:
+        raise ParameterError(f"{option} {text!r}: write {form}")
+    key, raw = text.split("=", 1)
+    return key.strip(), raw
+
+
+def _declared_type(type_name: str):
+    return _TYPES.get(str(type_name).split("[")[0].strip())
+
+
+def fits_declared_type(value: Any, type_name: str) -> bool:
+    """Whether ``value`` fits a parameters cell's annotation (``"int"``, ``"float"``, ``"bool"``,
+    ``"str"``; an int fits ``float``, a bool fits only ``bool``; other annotations take anything)."""
+    want = _declared_type(type_name)
+    if want is None:
+        return True
+    return isinstance(value, want) and not (isinstance(value, bool) and want is not bool)
 
 
 def parse_overrides(pairs: list[str] | None, notebooks=NOTEBOOKS) -> dict[str, Any]:
@@ -53,10 +84,7 @@ def parse_overrides(pairs: list[str] | None, notebooks=NOTEBOOKS) -> dict[str, A
             known.setdefault(k, v["type"])
     out: dict[str, Any] = {}
     for pair in pairs or []:
-        if "=" not in pair:
-            raise ParameterError(f"--set {pair!r}: write key=value")
-        key, raw = pair.split("=", 1)
-        key = key.strip()
+        key, raw = split_assignment(pair, "--set")
         if key in COMMON_PARAMETERS:
             raise ParameterError(f"--set {key}=...: use the --{key.replace('_', '-')} option instead")
         if key not in known:
@@ -66,16 +94,14 @@ def parse_overrides(pairs: list[str] | None, notebooks=NOTEBOOKS) -> dict[str, A
             value = yaml.safe_load(raw)
         except yaml.YAMLError:
             value = raw
-        want = _TYPES.get(known[key].split("[")[0].strip())
-        if want is not None:
-            if want is str:
-                value = raw
-            elif isinstance(value, bool) and want is not bool:
-                raise ParameterError(f"--set {key}={raw}: expected {known[key]}")
-            elif not isinstance(value, want):
-                raise ParameterError(f"--set {key}={raw}: expected {known[key]}, got {type(value).__name__}")
-            if want == (int, float):
-                value = float(value)
+        want = _declared_type(known[key])
+        if want is str:
+            value = raw
+        elif not fits_declared_type(value, known[key]):
+            got = "" if isinstance(value, bool) else f", got {type(value).__name__}"
+            raise ParameterError(f"--set {key}={raw}: expected {known[key]}{got}")
+        if want == (int, float):
+            value = float(value)
         out[key] = value
     return out
 
@@ -120,13 +146,12 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
                                      archive_existing=archive_existing))
     with opened as run:
         params["run_dir"] = str(run.path)
-        nb_dir = run.subdir("notebooks")
+        nb_dir = run.subdir(run.layout.notebooks_dir)
         for i, nb in enumerate(notebooks):
             if progress_bar:
                 print(f"[{i + 1}/{len(notebooks)}] {nb}", file=sys.stderr, flush=True)
             execute_notebook(nb, nb_dir, {k: v for k, v in params.items() if k in per_nb[nb]},
                              progress_bar=progress_bar)
-        if "05_evaluation" in notebooks and not (run.path / "metrics.json").is_file():
-            raise RunError(f"notebook 05_evaluation finished but {run.path / 'metrics.json'} "
-                           "is missing")
+        if "05_evaluation" in notebooks and not run.layout.metrics.is_file():
+            raise RunError(f"notebook 05_evaluation finished but {run.layout.metrics} is missing")
     return run.path

@@ -59,8 +59,8 @@ class Run:
     def layout(self) -> RunLayout:
         return RunLayout(self.path)
 
-    def subdir(self, name: str) -> Path:
-        """``<run>/<name>/``, created if missing."""
+    def subdir(self, name: str | Path) -> Path:
+        """``<run>/<name>/`` (a name, or a folder of :attr:`layout`), created if missing."""
         p = self.path / name
         p.mkdir(parents=True, exist_ok=True)
         return p

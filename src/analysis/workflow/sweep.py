@@ -81,11 +81,14 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import yaml
+from scipy.stats import t as student_t
 
-from analysis.demo import resolve_manifest
+from analysis import plots
+from analysis.core.errors import ParameterError, RunError
+from analysis.core.layout import RunLayout, SweepLayout
 from analysis.corpus.manifest import load_manifest
-from analysis.core.errors import AnalysisError, ParameterError, RunError
-from analysis.workflow.pipeline import COMMON_PARAMETERS, NOTEBOOKS, parse_overrides, run_pipeline
+from analysis.demo import resolve_manifest
+from analysis.workflow.pipeline import NOTEBOOKS, parse_overrides, run_pipeline, split_assignment
 from analysis.workflow.runs import run_path
 
 __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "collect",
@@ -94,7 +97,6 @@ __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "coll
 #: Environment every cell runs under (``{n}``: threads per cell).
 THREAD_ENV = ("ANALYSIS_HMM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
               "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-CELL_FILE = "sweep_cell.json"
 SWEEP_VERSION = 1
 
 
@@ -112,6 +114,11 @@ class Cell:
     notebook: str | None = None
     seconds: float | None = None
 
+    @property
+    def layout(self) -> RunLayout:
+        """The files of the cell's run directory."""
+        return RunLayout(self.path)
+
 
 # ------------------------------------------------------------------------- parsing
 def parse_grid(items: Sequence[str] | Mapping[str, Sequence]) -> dict[str, list[str]]:
@@ -122,10 +129,7 @@ def parse_grid(items: Sequence[str] | Mapping[str, Sequence]) -> dict[str, list[
     else:
         grid = {}
         for item in items:
-            if "=" not in item:
-                raise ParameterError(f"--grid {item!r}: write key=v1,v2,...")
-            key, raw = item.split("=", 1)
-            key = key.strip()
+            key, raw = split_assignment(item, "--grid", "key=v1,v2,...")
             if key in grid:
                 raise ParameterError(f"--grid {key}: given twice; list all its values in one --grid")
             grid[key] = [v.strip() for v in raw.split(",")]
@@ -224,7 +228,8 @@ def plan_sweep(manifest: str | Path, out: str | Path, grid, seeds, *, smoke: boo
             # what run_pipeline writes into params.yaml (its gesture_source is the default csv)
             params = {"manifest": str(manifests[s]), "seed": int(s), "smoke": bool(smoke),
                       "gesture_source": "csv", **fixed, **over}
-            cells.append(Cell(cid, {**fixed, **over}, int(s), root / cid, params))
+            cells.append(Cell(cid, {**fixed, **over}, int(s), SweepLayout(root).cell(cid).root,
+                              params))
     ids = [c.id for c in cells]
     if len(set(ids)) != len(ids):
         raise ParameterError(f"grid values give the same cell id once made file-name safe: {ids}")
@@ -236,8 +241,8 @@ def plan_sweep(manifest: str | Path, out: str | Path, grid, seeds, *, smoke: boo
 def _disk_state(cell: Cell) -> str:
     if not cell.path.exists():
         return "missing"
-    have = _read_params(cell.path / "params.yaml")
-    if (cell.path / "metrics.json").is_file():
+    have = _read_params(cell.layout.params)
+    if cell.layout.metrics.is_file():
         have = {k: v for k, v in (have or {}).items() if k != "corpus"}
         if have != cell.params:
             diff = sorted(k for k in set(have) | set(cell.params) if have.get(k) != cell.params.get(k))
@@ -263,7 +268,7 @@ def run_cell(manifest: str, out: str, seed: int, smoke: bool, overrides: dict, n
     """Run one cell (on a Dask worker): the pipeline into ``out``; never raises.
 
     Returns ``{"status": "done" | "failed", "error", "notebook", "seconds", "archived"}``; a
-    failure is also written to ``<out>/sweep_cell.json``.
+    failure is also written to the cell's ``sweep_cell.json`` (:attr:`RunLayout.sweep_cell`).
     """
     for name in THREAD_ENV:
         os.environ[name] = str(threads)
@@ -281,12 +286,15 @@ def run_cell(manifest: str, out: str, seed: int, smoke: bool, overrides: dict, n
     result["seconds"] = round(time.perf_counter() - t0, 3)
     if result["status"] == "failed" or out_path.is_dir():
         out_path.mkdir(parents=True, exist_ok=True)
-        (out_path / CELL_FILE).write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+        RunLayout(out_path).sweep_cell.write_text(json.dumps(result, indent=2, sort_keys=True)
+                                                  + "\n")
     return result
 
 
 # ------------------------------------------------------------------------- the sweep
 def _client(scheduler, workers: int | None, threads: int):
+    # distributed is imported only where cells run: it costs ~1 s, which planning, resuming a
+    # finished sweep and the reports do not need
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -336,7 +344,7 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
         Every cell with its status for this invocation: ``skipped`` (done before), ``done``,
         ``failed`` (with ``error`` and ``notebook``).
     """
-    from distributed import as_completed
+    from distributed import as_completed  # ~1 s to import: only when cells run (see _client)
     from tqdm.auto import tqdm
 
     cells = plan_sweep(manifest, out, grid, seeds, smoke=smoke, overrides=overrides,
@@ -389,9 +397,10 @@ def _write_status(root: Path, meta: dict, cells: Sequence[Cell]) -> None:
     data = {"version": SWEEP_VERSION, **meta, "cells": [
         {"id": c.id, "seed": c.seed, "overrides": c.overrides, "status": c.status, "error": c.error,
          "notebook": c.notebook, "seconds": c.seconds} for c in cells]}
-    tmp = root / "sweep.json.tmp"
+    target = SweepLayout(root).status
+    tmp = target.with_name(target.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=str) + "\n")
-    tmp.replace(root / "sweep.json")
+    tmp.replace(target)
 
 
 # ------------------------------------------------------------------------- results
@@ -414,7 +423,7 @@ def _mean(values) -> float | None:
 def cell_row(cell: Cell) -> dict[str, Any]:
     """One ``sweep.csv`` row from the cell's ``metrics.json`` (status/params only if absent)."""
     row: dict[str, Any] = {"cell": cell.id, "status": cell.status, "seed": cell.seed, **cell.overrides}
-    mfile = cell.path / "metrics.json"
+    mfile = cell.layout.metrics
     if cell.status == "failed" or not mfile.is_file():
         row["error"] = cell.error
         row["failed_notebook"] = cell.notebook
@@ -475,25 +484,22 @@ def _fmt(m: float, sd: float, n: int = 0) -> str:
         return "–"
     if math.isnan(sd) or n < 2:
         return f"{m:.3f}"
-    from scipy.stats import t
-
-    h = float(t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
+    h = float(student_t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
     return f"{m:.3f} ± {sd:.3f} [{m - h:.3f}, {m + h:.3f}]"
 
 
 def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str]) -> dict[str, Path]:
     """``sweep.csv``, ``sweep.md`` and ``figures/sweep_<metric>.png`` from the cells' results."""
-    from analysis import plots
-
+    files = SweepLayout(root)
     rows, columns = collect(cells)
     keys = list(keys)
-    with open(root / "sweep.csv", "w", newline="") as f:
+    with open(files.table, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         w.writeheader()
         for r in rows:
             w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
     summary = _summary(rows, keys, columns)
-    (root / "sweep.md").write_text(_markdown(root, summary, keys, cells))
+    files.report.write_text(_markdown(root, summary, keys, cells))
     figures = {}
     finished = [r for r in rows if r["status"] in ("done", "skipped")]
     metrics = sorted({c.split(".", 1)[1] for c in columns if c.count(".") == 1
@@ -505,7 +511,7 @@ def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str]) -> dic
             fig = plots.sweep_curves(finished, key, metric)
             if fig is None:
                 continue
-            path = root / "figures" / f"sweep_{metric}_vs_{key}.png"
+            path = files.figure(f"sweep_{metric}_vs_{key}.png")
             path.parent.mkdir(exist_ok=True)
             fig.savefig(path, dpi=100)
             figures[f"{metric}_vs_{key}"] = path

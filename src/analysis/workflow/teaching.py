@@ -22,16 +22,19 @@ from __future__ import annotations
 
 import shutil
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import nbformat
 import yaml
 
 from analysis.core import config
 from analysis.core.errors import ParameterError
+from analysis.core.layout import RunLayout
 from analysis.workflow.notebook_runner import execute_notebook, notebook_path
-from analysis.workflow.pipeline import NOTEBOOKS, notebook_parameters
+from analysis.workflow.pipeline import NOTEBOOKS, fits_declared_type, notebook_parameters, run_pipeline
 
 __all__ = ["Exercise", "load_exercises", "exercise_markdown", "sync_notebooks", "run_exercise",
            "EXERCISE_CELL_ID", "NEEDS_RUN"]
@@ -42,7 +45,6 @@ EXERCISE_CELL_ID = "exercises"
 #: (``06_ab_test`` is not part of ``analysis run`` but reads notebooks 00–04's outputs; ``01b`` and
 #: ``07`` build what they need themselves.)
 NEEDS_RUN = tuple(nb for nb in NOTEBOOKS if nb != "00_corpus") + ("06_ab_test",)
-_TYPES = {"int": int, "float": (int, float), "bool": bool, "str": str}
 
 
 @dataclass
@@ -111,9 +113,8 @@ def load_exercises(path: str | Path | None = None) -> dict[str, list[Exercise]]:
                 if key not in declared:
                     raise ParameterError(f"{where}: {nb} has no parameter {key!r}; it takes "
                                          f"{', '.join(sorted(declared))}")
-                want = _TYPES.get(str(declared[key]["type"]).split("[")[0].strip())
-                if key in ("run_dir", "manifest", "smoke") or (want is not None and (
-                        not isinstance(value, want) or (isinstance(value, bool) and want is not bool))):
+                if key in ("run_dir", "manifest", "smoke") or not fits_declared_type(
+                        value, declared[key]["type"]):
                     raise ParameterError(f"{where}: {key}={value!r} does not fit "
                                          f"{declared[key]['type']} (run_dir/manifest/smoke are set by the runner)")
             out[nb].append(Exercise(nb, k, " ".join(str(item["question"]).split()),
@@ -140,8 +141,6 @@ def sync_notebooks(exercises: dict[str, list[Exercise]] | None = None) -> list[s
 
     Run it after editing ``exercises.yaml`` or after merging a branch that appended cells to a
     notebook (the exercises move back to the end; no other cell is touched)."""
-    import nbformat
-
     changed = []
     for nb, items in (exercises or load_exercises()).items():
         path = notebook_path(nb)
@@ -175,31 +174,28 @@ def run_exercise(ex: Exercise, work: str | Path, base_run: str | Path | None = N
         copied first (needed for every notebook of the chain but ``00_corpus``).
     """
     work = Path(work)
-    run = work / "run"
+    run = RunLayout(work / "run")
     if ex.notebook in NEEDS_RUN:
         if base_run is None:
             raise ParameterError(f"{ex.notebook} exercise {ex.k}: pass base_run, a finished smoke run")
         # 05b loads models/step3 when it exists: drop it, so its training parameters take effect
-        skip = ("notebooks", "step3") if ex.notebook == "05b_beyond" else ("notebooks",)
-        shutil.copytree(base_run, run, ignore=shutil.ignore_patterns(*skip))
-    params = {"run_dir": str(run), "smoke": True, **ex.set}
+        skip = (run.notebooks_dir.name,) + ((run.step3_dir.name,) if ex.notebook == "05b_beyond"
+                                            else ())
+        shutil.copytree(base_run, run.root, ignore=shutil.ignore_patterns(*skip))
+    params = {"run_dir": str(run.root), "smoke": True, **ex.set}
     if ex.notebook not in NOTEBOOKS:
         params.setdefault("workers", 2)
     if "seed" in ex.set and ex.notebook in NOTEBOOKS and ex.notebook != "00_corpus":  # 06: its own seed
         raise ParameterError(f"{ex.notebook} exercise {ex.k}: a seed change needs the whole chain")
     execute_notebook(ex.notebook, work / "notebooks", {k: v for k, v in params.items()
                                                        if k in notebook_parameters(ex.notebook)})
-    return run / ex.figure
+    return run.root / ex.figure  # ``figures/<name>.png`` (a sweep's own figures for 07)
 
 
 def _main(argv: list[str]) -> int:
     if "--figures" not in argv:
         print("exercise cells rewritten in:", ", ".join(sync_notebooks()) or "none (up to date)")
         return 0
-    import tempfile
-
-    from analysis.workflow.pipeline import run_pipeline
-
     target = config.notebooks_dir() / "solutions" / "figures"
     target.mkdir(parents=True, exist_ok=True)
     keep = argv[argv.index("--work") + 1] if "--work" in argv else None
