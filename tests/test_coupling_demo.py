@@ -6,16 +6,11 @@ with 95 % intervals that exclude 0. Mismatched: the same corpus with every pose 
 *another* recording's audio has no coupling by construction: the diagnostic must not find any
 (p > 0.05 for most pairings) and no difference against ``shifted_prosody`` may be significant.
 
-Size (measured on 2026-12-16, scripts as in this file): recordings of 40 s (3 train + 1 test),
-one EM start per model, 5 draws, about 12 s of CPU for the whole module. Planted, over demo
-seeds 0–7 at 40 s, all four intervals excluded 0 for 7 of 8 seeds (seed 5: the
-``joint_hmm − random_labels`` intervals reached 0); at 30 s for 4 of 5 seeds; at 60 s for 4 of 6
-(seeds 2 and 5 failed, again against ``random_labels``): the comparison with ``random_labels``
-is the fragile one, since it depends on how well one EM start recovers the planted gestures,
-and longer recordings do not remove that. Label MI p < 0.01 and continuous p < 0.01 on every
-planted run. Mismatched, 40 s, seeds 0–3 × 3 pairings: label-MI p > 0.05 in 12 of 12, no
-``joint_hmm − shifted_prosody`` interval on ε_e or ε_m excluded 0 (12 of 12); the continuous
-CCA's p was < 0.01 once (seed 3, pairing 1), so it is not asserted here.
+Size: recordings of 40 s (3 train + 1 test), one EM start per model, 5 draws (about 12 s of
+CPU for the module). Over demo seeds the ``joint_hmm − random_labels`` intervals are the
+fragile ones (they depend on how well one EM start recovers the planted gestures), and the
+continuous CCA's p-value on mismatched pairs is not asserted: it fell below 0.01 for one
+seed and pairing (the seed sweep is in bench/README.md).
 """
 
 from __future__ import annotations
@@ -30,7 +25,7 @@ from analysis.demo import build_demo_corpus
 from analysis.corpus.manifest import load_manifest
 from analysis.evaluation.crossval import train_bundle
 from analysis.evaluation.coupling import coupling_diagnostic
-from analysis.evaluation.systems import HeldOutRecording, evaluate_systems
+from analysis.evaluation.table1 import HeldOutRecording, evaluate_systems
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import extract_prosody
 

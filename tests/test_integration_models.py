@@ -6,14 +6,21 @@ import json
 
 import numpy as np
 import pytest
+from scipy.ndimage import gaussian_filter1d
 
 from analysis import models
-from analysis.demo import build_demo_corpus
-from analysis.corpus.manifest import load_manifest
+from analysis.__main__ import main
 from analysis.core.errors import AnalysisWarning, ModelError, ParameterError
-from analysis.evaluation.recovery import matched_agreement
-from analysis.evaluation.systems import (METRICS, SYSTEMS, HeldOutRecording, evaluate_systems, format_table1, verdicts)
 from analysis.corpus.bvh import read_bvh
+from analysis.corpus.manifest import load_manifest
+from analysis.demo import build_demo_corpus
+from analysis.evaluation import registry
+from analysis.evaluation.crossval import fold_splits, make_folds, train_bundle
+from analysis.evaluation.recovery import matched_agreement
+from analysis.evaluation.registry import SYSTEMS
+from analysis.evaluation.report import format_table1, verdicts
+from analysis.evaluation.table1 import (METRICS, HeldOutRecording, evaluate_folds, evaluate_systems,
+                                        fit_fixed_cca_weights)
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import extract_prosody
 from analysis.synthesis.generate import generate_angles, random_gesture_labels, synthesize
@@ -236,8 +243,6 @@ def test_corrupt_bundle_json(saved_run):
 
 
 def test_synthesize_cli_reports_a_truncated_model(saved_run, trained, tmp_path, capsys):
-    from analysis.__main__ import main
-
     npz = saved_run / "models" / "lambda_p.npz"
     npz.write_bytes(npz.read_bytes()[:200])
     audio = trained["corpus"].synth[0].audio_path
@@ -248,8 +253,55 @@ def test_synthesize_cli_reports_a_truncated_model(saved_run, trained, tmp_path, 
     assert "Traceback" not in err and not (tmp_path / "o.csv").exists()
 
 
+def _resampled(angles: np.ndarray, src: float, dst: float) -> np.ndarray:
+    """``angles`` at the instants k/dst, k = 0.. within the recording (np.interp per axis: a
+    resampler independent of the package's to_gesture_rate)."""
+    t_src = np.arange(angles.shape[0]) / src
+    t_dst = np.arange(int(np.floor(t_src[-1] * dst + 1e-9)) + 1) / dst
+    return np.stack([np.interp(t_dst, t_src, angles[:, j]) for j in range(angles.shape[1])], 1)
+
+
+def test_a_25_fps_corpus_gets_the_cca_of_its_30_fps_original(trained):
+    """The fixed CCA weights are fitted at the models' frame rate (issue 19: they were fitted at
+    30 fps whatever the corpus, so a 25 fps corpus paired prosody frame k, at k/30 s, with pose
+    frame k, at k/25 s). Oracle: the same recordings resampled from 30 to 25 fps give the same
+    canonical correlation, on the training split and on the held-out recording.
+
+    The angles are first band-limited (Gaussian, σ = 2 frames = 67 ms; its gain at the 12.5 Hz
+    Nyquist rate of 25 fps is ~1e-6): without that, resampling the demo head's frame-to-frame
+    jitter by linear interpolation low-passes the velocity and raises ρ (0.22 → 0.31, as much as
+    a 2-tap average at 30 fps does), a property of resampling, not of the code under test. On
+    the band-limited motion the two rates differ only by their frame grid: measured ≤ 0.003 in
+    ρ (σ = 1–3 frames, 10 s and 25 s demo corpora), so the tolerance 0.02 leaves a 7× margin and
+    stays well below the error of fitting at the wrong rate (0.37 in ρ, 0.10 held out, checked
+    below so the test can fail).
+    """
+    corpus, pf = trained["corpus"], trained["prosody"]
+    smooth = {k: gaussian_filter1d(a, 2.0, axis=0, mode="nearest")
+              for k, a in trained["angles"].items()}
+
+    def held(recs, fps):
+        return [HeldOutRecording(r.id, _resampled(smooth[r.id], 30.0, fps), pf[r.id].features,
+                                 pf[r.id].rate, pf[r.id].active) for r in recs]
+
+    tr30, te30 = held(corpus.train, 30.0), held(corpus.test, 30.0)
+    tr25, te25 = held(corpus.train, 25.0), held(corpus.test, 25.0)
+    assert tr25[0].angles.shape[0] == 250 and tr30[0].angles.shape[0] == 300
+    np.testing.assert_allclose(tr30[0].angles, smooth[corpus.train[0].id])
+    w30, w25 = fit_fixed_cca_weights(tr30, fps=30.0), fit_fixed_cca_weights(tr25, fps=25.0)
+    assert w25.rho == pytest.approx(w30.rho, abs=0.02)
+    assert abs(fit_fixed_cca_weights(tr25, fps=30.0).rho - w30.rho) > 0.2   # the old pairing
+    b25 = train_bundle({h.id: h.angles for h in tr25 + te25}, {h.id: h.prosody for h in tr25},
+                       [h.id for h in tr25], stage1=FIT, stage2=FIT, seed=0, fps=25.0)
+    with pytest.warns(AnalysisWarning, match="shifted controls"):
+        r30 = evaluate_systems(trained["bundle"], te30, train=tr30, n_draws=1, n_boot=100,
+                               systems=("mean_pose",))
+        r25 = evaluate_systems(b25, te25, train=tr25, n_draws=1, n_boot=100,
+                               systems=("mean_pose",))
+    c30, c25 = r30["reference"]["original"]["cca"], r25["reference"]["original"]["cca"]
+    assert c25 == pytest.approx(c30, abs=0.02) and c30 > 0.2
+
 def test_registering_a_prosody_driven_system_adds_its_shifted_control(trained):
-    from analysis.evaluation import systems as S
     b, corpus = trained["bundle"], trained["corpus"]
     seen = []
 
@@ -258,10 +310,10 @@ def test_registering_a_prosody_driven_system_adds_its_shifted_control(trained):
         return inp.prosody_labels % b.lambda_g.n_branches
 
     try:
-        S.register_system("echo", S.label_system(labels), prosody_driven=True)
-        assert S.REGISTRY["echo_shifted"].shifted_of == "echo"
+        registry.register_system("echo", registry.label_system(labels), prosody_driven=True)
+        assert registry.REGISTRY["echo_shifted"].shifted_of == "echo"
         with pytest.raises(ParameterError, match="already registered"):
-            S.register_system("echo", S.label_system(labels), prosody_driven=True)
+            registry.register_system("echo", registry.label_system(labels), prosody_driven=True)
         with pytest.warns(AnalysisWarning):
             res = evaluate_systems(b, _held_out(trained, corpus.test),
                                    train=_held_out(trained, corpus.train), n_draws=2, n_boot=200,
@@ -271,12 +323,11 @@ def test_registering_a_prosody_driven_system_adds_its_shifted_control(trained):
         # the real system sees the real timing, its control a shift of 1/3..2/3 of 10 s
         assert seen[0] == 0 and 333 <= seen[1] <= 667
     finally:
-        S.REGISTRY.pop("echo", None)
-        S.REGISTRY.pop("echo_shifted", None)
+        registry.REGISTRY.pop("echo", None)
+        registry.REGISTRY.pop("echo_shifted", None)
 
 
 def test_fold_splits_hold_every_recording_out_once():
-    from analysis.evaluation.crossval import fold_splits
     ids = [f"r{i}" for i in range(7)]
     for folds in (2, 3, 7, -1):
         splits = fold_splits(ids, folds, seed=3)
@@ -295,8 +346,6 @@ def test_fold_splits_hold_every_recording_out_once():
 def test_two_fold_cross_validation_trains_per_fold_and_pools(trained):
     """Each fold's models are trained on its own recordings only: the held-out recording's
     labels never reach Γ_gp; Table 1 pools all four recordings."""
-    from analysis.evaluation.crossval import make_folds
-    from analysis.evaluation.systems import evaluate_folds
     corpus = trained["corpus"]
     recs = _held_out(trained, corpus.train + corpus.test)
     quick = dict(n_init=1, max_iter=15)

@@ -4,11 +4,12 @@ one recording, speech of another) none does for most seeds.
 
 Reduced demo: 3 × 30 s train + 1 × 30 s test (seed 0), gestures lagging their prosody pattern by
 6 frames (0.2 s); EM with 3 restarts × 30 iterations (Γ_gp_lag: warm-started from Γ_gp, as
-notebook 05b trains it); 5 synthesis draws, 500 bootstrap replicates. About 20 s on the shared
-2-core box (18 s measured).
+notebook 05b trains it); 5 synthesis draws, 500 bootstrap replicates (about 20 s).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -16,7 +17,8 @@ import pytest
 from analysis import models
 from analysis.demo import build_demo_corpus
 from analysis.corpus.manifest import load_manifest
-from analysis.evaluation.systems import HeldOutRecording, REGISTRY, evaluate_systems
+from analysis.evaluation.registry import REGISTRY, SYSTEMS, system_names
+from analysis.evaluation.table1 import HeldOutRecording, evaluate_systems
 from analysis.evaluation.beyond import DEFAULT_VARIANTS, beyond_systems
 from analysis.core.errors import ModelError, ParameterError
 from analysis.features.gesture import gesture_features
@@ -126,14 +128,11 @@ def test_bundle_with_variants_round_trips(lagged, tmp_path):
 
 
 def test_variant_systems_need_step3_and_are_selectable(lagged):
-    import dataclasses
-
     plain = dataclasses.replace(lagged["bundle"], step3=None)
     with pytest.raises(ModelError, match="no step-iii variants"):
         lagged_joint_labels(plain, np.zeros(30, dtype=int))
     assert all(REGISTRY[f"{v}_shifted"].shifted_of == v for v in VARIANTS)
     # registered, but never evaluated by systems=None (notebook 05, other callers)
-    from analysis.evaluation.systems import SYSTEMS, system_names
     assert system_names(default_only=True) == SYSTEMS
     assert {*VARIANTS, *(f"{v}_shifted" for v in VARIANTS)} <= set(system_names())
     assert set(DEFAULT_VARIANTS) <= set(VARIANTS)
