@@ -20,6 +20,20 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis import models
+from analysis.corpus.manifest import load_manifest
+from analysis.demo import build_demo_corpus
+from analysis.evaluation.beyond import beyond_systems
+from analysis.evaluation.coupling import coupling_diagnostic
+from analysis.evaluation.registry import system_names
+from analysis.evaluation.table1 import (HeldOutRecording, collect_system_draws, differences,
+                                        evaluate_systems, fit_fixed_cca_weights)
+from analysis.features.gesture import gesture_features
+from analysis.features.prosody import ProsodyFeatures, extract_prosody, to_gesture_rate
+from analysis.models.variants import VARIANTS, train_step3
+from analysis.synthesis.generate import synthesize
+from analysis.workflow.pipeline import run_pipeline
+
 sys.path.insert(0, str(Path(__file__).parent))
 from _report import cpu_model  # noqa: E402
 
@@ -31,11 +45,6 @@ def _machine() -> str:
 
 def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     """The computations of notebooks 01–05 as library calls; seconds per step."""
-    from analysis import models
-    from analysis.evaluation.systems import HeldOutRecording, evaluate_systems
-    from analysis.features.gesture import gesture_features
-    from analysis.features.prosody import extract_prosody
-
     t = {}
     t0 = time.perf_counter()
     pf = {r.id: extract_prosody(r.audio_path, rng=np.random.default_rng([seed, i]))
@@ -85,20 +94,14 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
     """Issue 11's speed rows: what each step-iii variant adds to the analysis — its training on
     the training split, plus its evaluation (the variant and its shifted control × ``n_draws``,
     with the bootstrap of V − V_shifted). Target: each < 10 % of the paper-scale total."""
-    from analysis.evaluation.systems import evaluate_systems
-    from analysis.evaluation.beyond import beyond_systems
-    from analysis.features.gesture import gesture_features
-    from analysis.features.prosody import to_gesture_rate
-    from analysis.models.variants import VARIANTS, train_step3
-
     tr = [r.id for r in corpus.train]
-    p30 = [to_gesture_rate(held[k].prosody, n_frames=held[k].angles.shape[0], kind="features")
-           for k in tr]
+    pros_g = [to_gesture_rate(held[k].prosody, n_frames=held[k].angles.shape[0],
+                              dst_rate=bundle.fps, kind="features") for k in tr]
     fg = [gesture_features(held[k].angles) for k in tr]
     t, parts = {}, {}
     for v in VARIANTS:
         t0 = time.perf_counter()
-        parts[v] = train_step3([lab[k][0] for k in tr], [lab[k][1] for k in tr], p30, fg,
+        parts[v] = train_step3([lab[k][0] for k in tr], [lab[k][1] for k in tr], pros_g, fg,
                                n_gesture=5, n_prosody=5, variants=(v,), random_state=seed,
                                gamma_gp=bundle.gamma_gp)  # Γ_gp_lag warm-started (issue 11)
         train_s = time.perf_counter() - t0
@@ -118,9 +121,6 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
 def coupling_and_bootstrap(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
     """Issue 8's speed row: the coupling diagnostic (500 shifts) and the bootstrap of the paired
     differences (1000 replicates, every system), timed apart from the synthesis they follow."""
-    from analysis.evaluation import systems as S
-    from analysis.evaluation.coupling import coupling_diagnostic
-
     def inp(r):
         h = held[r.id]
         return {"id": r.id, "gesture_labels": lab[r.id][0], "prosody_labels": lab[r.id][1],
@@ -129,14 +129,15 @@ def coupling_and_bootstrap(bundle, lab, held, corpus, seed: int, n_draws: int) -
     t = {}
     t0 = time.perf_counter()
     coupling_diagnostic([inp(r) for r in corpus.train], [inp(r) for r in corpus.test],
-                        n_shifts=500, seed=seed)
+                        fps=bundle.fps, n_shifts=500, seed=seed)
     t["coupling diagnostic (500 shifts)"] = time.perf_counter() - t0
-    systems = S.system_names(default_only=True)
-    weights = S._weights([held[r.id] for r in corpus.train])
-    collected = [S._collect(bundle, held[r.id], i, weights, systems, n_draws, seed, "sample",
-                            10.0, False) for i, r in enumerate(corpus.test)]
+    systems = system_names(default_only=True)
+    weights = fit_fixed_cca_weights([held[r.id] for r in corpus.train], fps=bundle.fps)
+    collected = [collect_system_draws(bundle, held[r.id], index=i, weights=weights,
+                                      systems=systems, n_draws=n_draws, seed=seed)
+                 for i, r in enumerate(corpus.test)]
     t0 = time.perf_counter()
-    S.differences(collected, systems, n_boot=1000, seed=seed)
+    differences(collected, systems, n_boot=1000, fps=bundle.fps, seed=seed)
     t["bootstrap of the paired differences (1000 replicates)"] = time.perf_counter() - t0
     t["coupling diagnostic + bootstrap (issue 8 target < 5 s)"] = sum(t.values())
     return t
@@ -150,11 +151,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
     os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
-    os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")
-    from analysis.demo import build_demo_corpus
-    from analysis.corpus.manifest import load_manifest
-    from analysis.workflow.pipeline import run_pipeline
-    from analysis.synthesis.generate import synthesize
+    os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")  # read by core.config at each call
 
     rows = []
     print(f"machine: {_machine()}", flush=True)
@@ -180,7 +177,6 @@ def main(argv=None) -> int:
     # synthesis from 60 s of speech, features excluded
     bundle, pf = last["_bundle"], last["_prosody"]
     rec = corpus.test[0]
-    from analysis.features.prosody import ProsodyFeatures  # noqa: F401  (type of pf values)
     feats = pf[rec.id]
     n60 = 6000
     cut = ProsodyFeatures(features=feats.features[:n60], rate=feats.rate, active=feats.active[:n60],

@@ -1,7 +1,7 @@
 """Objective evaluation of synthesised head motion (§5, Table 1, plus distribution metrics).
 
 All functions take Euler angles as arrays of shape (n_frames, 3), degrees, ``[pitch, yaw, roll]``
-at the gesture frame rate (30 fps); arrays of shape (n_frames, D) work the same way and a 1-D
+at the gesture frame rate (``fps``, 30 by default); arrays of shape (n_frames, D) work the same way and a 1-D
 array is one axis. Paired inputs must have the same number of frames
 (:class:`~analysis.core.errors.ParameterError` names both lengths otherwise); NaN/inf is refused.
 
@@ -174,7 +174,7 @@ def cca(prosody, motion, motion_feature: str = "velocity", reg: float = 0.0,
     Parameters
     ----------
     prosody : array_like, shape (n_frames, P)
-        Prosody features at the gesture rate (30 fps), e.g. f^p = [P, ΔP, I] downsampled.
+        Prosody features at the gesture rate of ``motion``, e.g. f^p = [P, ΔP, I] downsampled.
     motion : array_like, shape (n_frames, 3), degrees
         Euler angles, same frames as ``prosody``.
     motion_feature : {"velocity", "angles"}
@@ -294,12 +294,12 @@ def fit_motion_cca(prosody: list, motion: list, active: list | None = None,
     Parameters
     ----------
     prosody : list of ndarray, shape (n_frames_r, 3)
-        f^p of each training recording at 30 fps.
+        f^p of each training recording at the gesture rate of its ``motion``.
     motion : list of ndarray, shape (n_frames_r, 3), degrees
         The training recordings' true angles; paired as in :func:`cca` (angular velocity
         ``θ_k − θ_{k−1}`` with prosody frame k).
     active : list of ndarray (n_frames_r,) bool, optional
-        Active-utterance masks at 30 fps: only active frames are used (the N(0, 1) gap fill of
+        Active-utterance masks at the gesture rate: only active frames are used (the N(0, 1) gap fill of
         §2.2 carries no information about the speech, and a system that follows it must not
         score).
     """
@@ -511,7 +511,7 @@ def evaluate(orig, synth, prosody=None, fps: float = 30.0, cov=None,
     ----------
     orig, synth : array_like, shape (n_frames, 3), degrees
     prosody : array_like, shape (n_frames, P), optional
-        Prosody features at 30 fps for :func:`cca` (of ``synth``); ``cca`` is NaN without it.
+        Prosody features at the gesture rate ``fps`` for :func:`cca` (of ``synth``); ``cca`` is NaN without it.
     fps, cov, window, bins
         Passed to the individual metrics.
 

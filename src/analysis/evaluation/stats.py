@@ -29,13 +29,11 @@ Statistic
     "no difference": ``min(1, 2·min(P*(Δ* ≤ 0), P*(Δ* ≥ 0)))`` with the ``(1 + count) /
     (1 + n_boot)`` convention. An interval that excludes 0 is the same as ``p_value < 0.05``
     up to the percentile rounding.
-Coverage (measured)
-    On AR(1) series (φ = 0.9) with a known mean, 5 draws, blocks of 150 frames, 200
-    replications, 400 bootstrap replicates: the 95 % interval covered the true mean in 92.5 %
-    of them at 3000 frames (20 blocks) and at 6000 (40 blocks), 94.5 % at 12600 (84 blocks,
-    one 7 min recording; binomial sd of these rates ≈ 1.5 %). Below ~40 blocks (~3 min of test
-    speech) the interval is slightly too narrow, as block-bootstrap intervals are known to be;
-    the smoke corpus (10 s, 2 blocks) gives intervals for the schema only.
+Coverage
+    Measured on AR(1) series (the numbers are in bench/README.md): close to 95 % from ~40
+    blocks (~3 min of test speech) on; below that the interval is slightly too narrow, as
+    block-bootstrap intervals are known to be; the smoke corpus (10 s, 2 blocks) gives
+    intervals for the schema only.
 """
 
 from __future__ import annotations
