@@ -10,7 +10,7 @@ from scipy.io import wavfile
 from scipy.signal import lfilter
 
 from analysis.core.errors import AnalysisWarning, AudioError, FeatureError
-from analysis.features.prosody import (DEFAULT_PARAMS, PROSODY_RATE, ProsodyFeatures, _sample_pitch_on_grid, detect_active, extract_prosody, intensity_db, intervals_from_mask, kaiser_window, n_frames_for, speaker_pitch_range, to_gesture_rate, windowed_energy)
+from analysis.features.prosody import (DEFAULT_PARAMS, PROSODY_RATE, ProsodyFeatures, butter_lowpass_response, detect_active, extract_prosody, intensity_db, intervals_from_mask, kaiser_window, mask_runs, n_frames_for, sample_pitch_on_grid, speaker_pitch_range, to_gesture_rate, windowed_energy, zero_phase_lowpass)
 
 SR = 16000
 
@@ -133,12 +133,12 @@ def test_sample_pitch_on_grid_interpolates_when_unaligned():
     xs = np.array([0.005, 0.015, 0.025, 0.035])
     f0 = np.array([100.0, 110.0, 0.0, 130.0])
     grid = np.array([0.001, 0.01, 0.019, 0.024, 0.031, 0.041, 0.05])
-    out = _sample_pitch_on_grid(xs, f0, grid)
+    out = sample_pitch_on_grid(xs, f0, grid)
     # 0.001: before the first frame, nearest is voiced → its value; 0.01: both neighbours
     # voiced → midpoint; 0.019: nearest voiced, other neighbour unvoiced → nearest value;
     # 0.024: nearest unvoiced → NaN; 0.031: nearest (130) voiced; 0.041+: past the last frame
     np.testing.assert_allclose(out, [100.0, 105.0, 110.0, np.nan, 130.0, np.nan, np.nan])
-    aligned = _sample_pitch_on_grid(xs, f0, xs)
+    aligned = sample_pitch_on_grid(xs, f0, xs)
     np.testing.assert_array_equal(aligned, [100.0, 110.0, np.nan, 130.0])
 
 
@@ -515,8 +515,7 @@ def test_continuous_voicing_stays_active():
 
 def _silent_pauses(pf, min_s=0.3):
     """Oracle pauses independent of intensity: runs of ≥ min_s without a voiced frame."""
-    from analysis.features.prosody import _runs
-    s, e = _runs(~pf.voiced)
+    s, e = mask_runs(~pf.voiced)
     return [(a, b) for a, b in zip(s, e) if b - a >= min_s * PROSODY_RATE]
 
 
@@ -546,8 +545,6 @@ def test_real_recordings_pauses_are_found(shared_data, name):
 def test_zero_phase_lowpass_equals_scipy_sosfiltfilt(order, cutoff):
     """Second implementation as oracle: scipy's butter + sosfiltfilt, same padding rule."""
     from scipy.signal import butter, sosfiltfilt
-
-    from analysis.features.prosody import butter_lowpass_response, zero_phase_lowpass
     sos = butter(order, cutoff, btype="low", fs=100.0, output="sos")
     pad = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
     h, gain, n_sections = butter_lowpass_response(order, cutoff, 100.0)
