@@ -44,6 +44,9 @@ from _report import cpu_model, write_readme_section  # noqa: E402
 from scipy.signal import lfilter
 
 from analysis.core import config
+from analysis.corpus.io import read_wav, wav_info
+from analysis.corpus.manifest import load_manifest
+from analysis.demo import build_demo_corpus
 from analysis.features.prosody import extract_prosody
 
 README = Path(__file__).resolve().parent / "README.md"
@@ -96,14 +99,11 @@ def signals(args) -> list[tuple[str, object, float | None, float]]:
     out: list[tuple[str, object, float | None, float]] = [
         ("synthetic-60s", synthetic_speech(60.0, rng), SR, 60.0)]
     if not args.no_demo:
-        from analysis.demo import build_demo_corpus
-        from analysis.corpus.manifest import load_manifest
         corpus = load_manifest(build_demo_corpus(seed=0, duration_s=args.demo_duration))
         for rec in corpus:
             out.append((f"demo/{rec.id}", rec.audio_path, None, rec.duration))
     shared = config.shared_data_dir()
     if shared is not None:
-        from analysis.corpus.io import wav_info
         wavs = sorted((shared / "styletalk-samples" / "wav").glob("*.wav"))
         for wav in wavs:
             out.append((f"real/{wav.stem}", wav, None, wav_info(wav).duration))
@@ -116,8 +116,6 @@ def long_real_recordings(wavs: list[Path], folder: Path) -> list[tuple[str, Path
     """63 s of real speech as a 16 kHz mono and a 44.1 kHz stereo wav (see the module docstring)."""
     from scipy.io import wavfile
     from scipy.signal import resample_poly
-
-    from analysis.corpus.io import read_wav
     if not wavs:
         return []
     x = np.concatenate([read_wav(w)[0] for w in wavs])

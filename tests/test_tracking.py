@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from analysis.core.errors import FeatureError
 from analysis.features.gesture import gesture_features
 from analysis.core.rotations import euler_to_matrix, matrix_to_euler
-from analysis.features.tracking import (CV_TO_PROJECT, StereoCalibration, detect_head_ellipse, kabsch, kalman_smooth, project, ransac_rigid, track_head, triangulate)
+from analysis.features.tracking import (CV_TO_PROJECT, StereoCalibration, detect_head_ellipse, kabsch, kalman_smooth, project, ransac_rigid, track_head, tracking_accuracy, triangulate)
 
 import _stereo_scene as scene
 
@@ -221,7 +221,6 @@ def test_haar_detector_finds_a_real_face(shared_data):
 
 
 def test_tracking_accuracy_on_planted_errors():
-    from analysis.features.tracking import tracking_accuracy
     k = np.arange(300)
     truth = np.column_stack([5 * np.sin(k / 10), 3 * np.cos(k / 7), np.linspace(-2, 2, 300)])
     est = truth + [0.5, -0.25, 0.0]

@@ -2,7 +2,8 @@
 
 Conventions used throughout the package
 ---------------------------------------
-* Angles are in **degrees**, one row per video frame (30 fps), columns
+* Angles are in **degrees**, one row per video frame (at the pose files' frame rate, 30 fps in
+  the paper), columns
   ``[pitch, yaw, roll] = [θ, φ, ψ]``: pitch is the rotation about x (nodding), yaw about y
   (shaking), roll about z (tilting).
 * The rotation matrix of a pose is ``R = Rz(roll) · Ry(yaw) · Rx(pitch)`` acting on column
@@ -81,7 +82,7 @@ def gesture_features(angles) -> np.ndarray:
     Parameters
     ----------
     angles : array_like, shape (n_frames, 3), degrees
-        ``[pitch, yaw, roll]`` per frame (30 fps), relative to the reference frame k_r
+        ``[pitch, yaw, roll]`` per pose frame, relative to the reference frame k_r
         (see :func:`relative_to_reference`).
 
     Returns

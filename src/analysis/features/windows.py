@@ -1,9 +1,10 @@
 """Windowed prosody context at the gesture rate, and delayed label streams.
 
 The paper's step iii sees prosody only through one label per frame (ℓ^p_k). The variants of
-issue 11 (:mod:`analysis.models.variants`) read the prosody *around* each frame instead: f^p brought to the
-gesture rate (30 fps) and stacked over a window of ±0.5 s, optionally delayed by a lag so that
-a gesture may follow (positive lag) or precede (negative lag) the prosody that drives it.
+issue 11 (:mod:`analysis.models.variants`) read the prosody *around* each frame instead: f^p
+brought to the gesture rate (the pose files' frame rate, 30 fps in the paper) and stacked over a
+window of ±0.5 s, optionally delayed by a lag so that a gesture may follow (positive lag) or
+precede (negative lag) the prosody that drives it.
 
 Conventions
 -----------
@@ -23,7 +24,7 @@ __all__ = ["WINDOW_HALF_S", "WINDOW_STRIDE", "window_offsets", "windowed_prosody
 
 #: Half-width of the prosody context window, seconds (issue 11: ±0.5 s).
 WINDOW_HALF_S = 0.5
-#: Step between window taps, frames at 30 fps.
+#: Step between window taps, frames (100 ms at 30 fps).
 WINDOW_STRIDE = 3
 
 
@@ -72,8 +73,8 @@ def windowed_prosody(features, *, half_width: int = 15, stride: int = WINDOW_STR
     Parameters
     ----------
     features : array_like, shape (n_frames, P)
-        Prosody features at the gesture rate (f^p = [P, ΔP, I] resampled to 30 fps with
-        :func:`analysis.features.prosody.to_gesture_rate`, ``kind="features"``).
+        Prosody features at the gesture rate (f^p = [P, ΔP, I] resampled to the pose frame rate
+        with :func:`analysis.features.prosody.to_gesture_rate`, ``kind="features"``).
     half_width : int
         Window half-width in frames; 15 = ±0.5 s at 30 fps (issue 11).
     stride : int
