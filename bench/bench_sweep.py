@@ -33,6 +33,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).parent))
 from _report import cpu_model, write_readme_section  # noqa: E402
 
+from analysis.core.layout import SweepLayout  # noqa: E402
+from analysis.workflow.notebook_runner import ensure_kernel  # noqa: E402
+from analysis.workflow.pipeline import run_pipeline  # noqa: E402
+from analysis.workflow.sweep import plan_sweep, run_sweep  # noqa: E402
+
 GRID = ["gesture_states=6,10,14"]
 SEEDS = "0-3"
 
@@ -44,8 +49,6 @@ def _noop(x):
 def papermill_overhead(tmp: Path, repeats: int = 5) -> float:
     import nbformat
     import papermill as pm
-
-    from analysis.workflow.notebook_runner import ensure_kernel
 
     nb = nbformat.v4.new_notebook()
     cell = nbformat.v4.new_code_cell("seed: int = 0  # a parameter")
@@ -85,16 +88,13 @@ def dask_overhead(workers: int, repeats: int = 20) -> tuple[float, float]:
 
 def one_repeat(tmp: Path, workers: int, sweep_first: bool) -> dict[str, float]:
     """Both ways once; ``sweep_first`` alternates the order between repeats (load drifts)."""
-    from analysis.workflow.pipeline import run_pipeline
-    from analysis.workflow.sweep import plan_sweep, run_sweep
-
     cells = plan_sweep("demo", tmp / "plan", GRID, SEEDS, smoke=True)  # builds the demo corpora
     out: dict[str, float] = {"n": len(cells)}
 
     def sequential():
         t0, l0 = time.perf_counter(), os.getloadavg()[0]
         for c in cells:
-            run_pipeline(c.params["manifest"], tmp / "seq" / c.id, seed=c.seed, smoke=True,
+            run_pipeline(c.params["manifest"], SweepLayout(tmp / "seq").cell(c.id).root, seed=c.seed, smoke=True,
                          overrides=dict(c.overrides), progress_bar=False)
         out.update(sequential=time.perf_counter() - t0, load_seq=(l0 + os.getloadavg()[0]) / 2)
 

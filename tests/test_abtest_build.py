@@ -25,6 +25,7 @@ from analysis.abtest.build import build_abtest, load_run_systems
 from analysis.abtest.protocol import equal_segments
 from analysis.abtest.sheets import read_answer_key, read_responses
 from analysis.core.errors import ABTestError
+from analysis.core.layout import ABTestLayout, RunLayout
 
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
 COUNTS = {"n_drawn": 3, "n_startup": 1, "n_identical": 3}
@@ -79,20 +80,22 @@ def built(smoke_run, systems, tmp_path_factory):
 
 def test_folder_contents(built):
     out, writer, segs = built
-    for f in ("index.html", "answer_key.csv", "stimuli_key.csv", "segments.csv", "build.json",
-              "sheets/s01.html", "sheets/s03.csv"):
-        assert (out / f).is_file(), f
-    key = read_answer_key(out / "answer_key.csv")
+    folder = ABTestLayout(out)
+    for f in (folder.page, folder.answer_key, folder.stimuli_key, folder.segments, folder.build,
+              folder.sheet_html("s01"), folder.sheet_csv("s03")):
+        assert f.is_file(), f
+    key = read_answer_key(folder.answer_key)
     assert len(key) == 3 * (3 * 3 + 1 + 3)
     assert not list(out.parent.glob(".abtest.partial-*"))
 
 
 def test_stimuli_rendered_once_and_match_the_systems(built, systems):
     out, writer, segs = built
-    key = read_answer_key(out / "answer_key.csv")
+    folder = ABTestLayout(out)
+    key = read_answer_key(folder.answer_key)
     needed = {(p.segment, s) for p in key for s in (p.system_a, p.system_b)}
-    assert len(writer.calls) == len(needed) == len(list((out / "stimuli").glob("*.mp4")))
-    with (out / "stimuli_key.csv").open() as fh:
+    assert len(writer.calls) == len(needed) == len(list(folder.stimuli_dir.glob("*.mp4")))
+    with folder.stimuli_key.open() as fh:
         rows = list(csv.DictReader(fh))
     by_file = {Path(r["file"]).name: r for r in rows}
     x, sr = systems["audio"]["story4"]
@@ -118,17 +121,19 @@ def test_iohmm_motion_shares_notebook_04_draws(smoke_run, systems):
     from analysis.synthesis.generate import synthesize
     import yaml
 
-    params = yaml.safe_load((smoke_run / "params.yaml").read_text())
+    files = RunLayout(smoke_run)
+    params = yaml.safe_load(files.params.read_text())
     rec = load_manifest(params["manifest"])["story4"]
-    m = synthesize(rec.audio_path, ModelBundle.load(smoke_run / "models"),
+    m = synthesize(rec.audio_path, ModelBundle.load(files.models_dir),
                    rng=np.random.default_rng([0, 0]), system="joint_hmm")
-    np.testing.assert_allclose(m.angles, read_pose_csv(smoke_run / "synthesis" / "story4.csv")[0],
+    np.testing.assert_allclose(m.angles, read_pose_csv(files.synthesis_csv("story4"))[0],
                                atol=1e-3)
 
 
 def test_page_and_sheets_reveal_no_system(built):
     out, _, _ = built
-    for f in [out / "index.html", *(out / "sheets").iterdir()]:
+    folder = ABTestLayout(out)
+    for f in [folder.page, *folder.sheets_dir.iterdir()]:
         text = f.read_text()
         for secret in ("original", "joint_hmm", "iohmm", "seg0", "identical"):
             assert secret not in text, (f, secret)
@@ -136,11 +141,11 @@ def test_page_and_sheets_reveal_no_system(built):
 
 def test_never_overwrites(built, smoke_run, systems):
     out, _, segs = built
-    before = (out / "answer_key.csv").read_bytes()
+    before = ABTestLayout(out).answer_key.read_bytes()
     with pytest.raises(ABTestError, match="exists"):
         build_abtest(smoke_run, 3, out=out, segments=segs, writer=StandInWriter(),
                      systems=systems, **COUNTS)
-    assert (out / "answer_key.csv").read_bytes() == before
+    assert ABTestLayout(out).answer_key.read_bytes() == before
 
 
 def test_failed_build_leaves_nothing(smoke_run, systems, tmp_path):
@@ -154,18 +159,18 @@ def test_failed_build_leaves_nothing(smoke_run, systems, tmp_path):
 
 
 def test_incomplete_runs_are_clear_errors(smoke_run, tmp_path, capsys):
-    run = tmp_path / "run"
-    run.mkdir()
-    args = ["abtest", "build", "--run", str(run), "--subjects", "2"]
+    run, done = RunLayout(tmp_path / "run"), RunLayout(smoke_run)
+    run.root.mkdir()
+    args = ["abtest", "build", "--run", str(run.root), "--subjects", "2"]
     assert main(args) == 2 and "params.yaml missing" in capsys.readouterr().err
-    shutil.copy(smoke_run / "params.yaml", run / "params.yaml")
+    shutil.copy(done.params, run.params)
     assert main(args) == 2 and "models" in capsys.readouterr().err
-    for sub in ("models", "features"):
-        shutil.copytree(smoke_run / sub, run / sub)
+    for sub in ("models_dir", "features_dir"):
+        shutil.copytree(getattr(done, sub), getattr(run, sub))
     assert main(args) == 2
     assert "synthesis/story4.csv is missing: run notebook 04" in capsys.readouterr().err
     assert main(["abtest", "build", "--run", str(tmp_path / "nope"), "--subjects", "2"]) == 2
-    assert not (run / "abtest").exists()
+    assert not run.abtest_dir.exists()
 
 
 def test_cli_build_with_pause_segments_and_hand_made_list(smoke_run, tmp_path, monkeypatch, capsys):
@@ -278,21 +283,22 @@ def test_notebook_06_smoke(smoke_run, tmp_path):
 
     nb = execute_notebook("06_ab_test", tmp_path, {"run_dir": str(smoke_run), "smoke": True,
                                                    "seed": 1}, progress_bar=False)
-    out = smoke_run / "abtest"
-    key = read_answer_key(out / "answer_key.csv")
-    assert len(key) == 3 * (3 * 2 + 1 + 1) and (out / "index.html").is_file()
-    rows = list(csv.DictReader((out / "stimuli_key.csv").open()))
+    files = RunLayout(smoke_run)
+    out = ABTestLayout(files.abtest_dir)
+    key = read_answer_key(out.answer_key)
+    assert len(key) == 3 * (3 * 2 + 1 + 1) and out.page.is_file()
+    rows = list(csv.DictReader(out.stimuli_key.open()))
     assert len(rows) == len({(p.segment, s) for p in key for s in (p.system_a, p.system_b)})
     for r in rows:  # every stimulus: the segment's frames with its speech muxed in
-        info = probe_video(out / r["file"])
+        info = probe_video(out.root / r["file"])
         assert info["n_frames"] == int(r["n_frames"]) == 30 and info["has_audio"]
         assert info["audio_duration"] == pytest.approx(1.0, abs=1 / 30 + 0.03)
-    rec = json.loads((smoke_run / "abtest_simulated.json").read_text())
+    rec = json.loads(files.abtest_simulated.read_text())
     assert rec["simulated"] is True and rec["folder"] == "abtest"
     assert set(rec["table2"]["pooled"]) == {"original-joint_hmm", "original-iohmm",
                                             "joint_hmm-iohmm", "identical"}
     assert rec["table2"]["pooled"]["original-iohmm"]["n"] == 3 * 2
-    assert "SIMULATED" in (smoke_run / "table2_simulated.md").read_text()
+    assert "SIMULATED" in files.table2_simulated.read_text()
     cells = json.loads(nb.read_text())["cells"]
     assert any("image/png" in o.get("data", {}) for c in cells for o in c.get("outputs", []))
-    assert (smoke_run / "figures" / "abtest_simulated_scores.png").is_file()
+    assert files.figure("abtest_simulated_scores.png").is_file()

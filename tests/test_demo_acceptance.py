@@ -9,6 +9,7 @@ import json
 
 import pytest
 
+from analysis.core.layout import RunLayout
 from analysis.__main__ import main
 
 pytestmark = pytest.mark.slow
@@ -18,7 +19,7 @@ def test_default_demo_meets_the_acceptance_bounds(tmp_path, monkeypatch):
     monkeypatch.setenv("ANALYSIS_DATA_DIR", str(tmp_path / "data"))
     out = tmp_path / "runs" / "demo"
     assert main(["run", "--manifest", "demo", "--out", str(out), "--no-progress"]) == 0
-    m = json.loads((out / "metrics.json").read_text())
+    m = json.loads(RunLayout(out).metrics.read_text())
     checks = m["demo_checks"]
     assert checks["stage1_train_agreement"] >= 0.9
     assert all(v >= 0.9 for v in m["stage1_planted_gesture_agreement"].values())

@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import json
 
+from analysis.core.layout import RunLayout
 from analysis.demo import SMOKE_DURATION_S
 from analysis.workflow.notebook_runner import execute_notebook
 
 
 def test_notebook_00_smoke(tmp_runs):
     run_dir = tmp_runs / "runs" / "nb00"
+    files = RunLayout(run_dir)
     out = execute_notebook("00_corpus", tmp_runs / "executed",
                            {"manifest": "demo", "run_dir": str(run_dir), "seed": 0, "smoke": True})
     assert out.is_file()
-    summary = json.loads((run_dir / "corpus_summary.json").read_text())
+    summary = json.loads(files.corpus_summary.read_text())
     assert summary["name"] == "demo-speaker-seed0"
     assert summary["license"].startswith("CC0 — synthetic demo speaker")
     # the demo corpus was built in the test's data dir, not in the checkout
@@ -27,8 +29,8 @@ def test_notebook_00_smoke(tmp_runs):
         assert recs[rid]["has_labels"] is True and recs[rid]["notes"] == []
     assert recs["synth1"]["n_pose_frames"] is None and recs["synth1"]["fps"] is None
     for name in ("story1_waveform.png", "story1_pose.png"):
-        png = run_dir / "figures" / name
+        png = files.figure(name)
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
-    outputs = json.loads((run_dir / "outputs.json").read_text())
+    outputs = json.loads(files.outputs.read_text())
     assert "corpus_summary.json" in outputs and "figures/story1_pose.png" in outputs
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from analysis.core.layout import RunLayout
 from analysis.demo import _write_video
 from analysis.workflow.notebook_runner import execute_notebook
 
@@ -16,12 +17,13 @@ import _stereo_scene as scene
 
 
 def _check_outputs(run_dir, rid):
-    summary = json.loads((run_dir / "tracking_summary.json").read_text())
-    z = np.load(run_dir / "tracking" / f"{rid}.npz")
+    files = RunLayout(run_dir)
+    summary = json.loads(files.tracking_summary.read_text())
+    z = np.load(files.tracking(rid))
     assert summary["recording"] == rid and z["angles"].shape == (summary["n_frames"], 3)
     assert z["features"].shape == (summary["n_frames"], 6) and np.isfinite(z["angles"]).all()
     for name in ("reference", "error", "diagnostics"):
-        png = run_dir / "figures" / f"tracking_{name}_{rid}.png"
+        png = files.figure(f"tracking_{name}_{rid}.png")
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     return summary, z
 

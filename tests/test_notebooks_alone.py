@@ -6,16 +6,18 @@ from __future__ import annotations
 import pytest
 
 from analysis.core.errors import RunError
+from analysis.core.layout import RunLayout
 from analysis.workflow.notebook_runner import execute_notebook
 from analysis.workflow.runs import new_run, require
 
 
 def test_require_names_the_first_missing_writer(tmp_path):
     run = new_run(tmp_path / "r")
-    (run.path / "models").mkdir()
-    (run.path / "models" / "lambda_g.npz").write_bytes(b"")  # a model saved as .npz + .json
-    (run.path / "models" / "lambda_g.json").write_text("{}")
-    (run.path / "prosody_summary.json").write_text("{}")
+    files = run.layout
+    files.models_dir.mkdir()
+    files.model("lambda_g").with_suffix(".npz").write_bytes(b"")  # a model saved as .npz + .json
+    files.model("lambda_g").with_suffix(".json").write_text("{}")
+    files.prosody_summary.write_text("{}")
     assert require(run, {"01_prosody_features": ["prosody_summary.json"],
                          "02_stage1_patterns": ["models/lambda_g"]}) is run
     with pytest.raises(RunError, match=r"reads models/bundle.json, stage2_summary.json from .*"
@@ -25,6 +27,9 @@ def test_require_names_the_first_missing_writer(tmp_path):
     with pytest.raises(RunError, match="which notebook 01_prosody_features writes"):
         require(str(run.path), ["features/prosody_a.npz", "prosody_summary.json"],
                 notebook="01_prosody_features")
+    # the layout's paths name the same files (relative in the message, as above)
+    with pytest.raises(RunError, match=r"reads features/prosody_a.npz from "):
+        require(run, [files.prosody("a"), files.prosody_summary], notebook="01_prosody_features")
     with pytest.raises(RunError, match="notebook="):
         require(run, ["x"])
 
@@ -39,12 +44,13 @@ def test_require_names_the_first_missing_writer(tmp_path):
 ])
 def test_notebook_alone_stops_in_its_setup_cell(tmp_runs, notebook, first):
     run_dir = tmp_runs / "runs" / "alone"
+    files = RunLayout(run_dir)
     if notebook in ("03_stage2_joint", "06_ab_test"):  # 01 has run, 02 not (06: 01-03, 04 not)
-        (run_dir).mkdir(parents=True)
-        (run_dir / "prosody_summary.json").write_text("{}")
+        run_dir.mkdir(parents=True)
+        files.prosody_summary.write_text("{}")
     if notebook == "06_ab_test":
-        (run_dir / "models").mkdir()
-        (run_dir / "models" / "bundle.json").write_text("{}")
+        files.models_dir.mkdir()
+        files.bundle.write_text("{}")
     with pytest.raises(RunError) as err:
         execute_notebook(notebook, tmp_runs / "out", {"run_dir": str(run_dir)})
     msg = str(err.value)

@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from analysis.__main__ import main
+from analysis.core.layout import RunLayout
 from analysis.corpus.io import read_pose_csv
 from analysis.corpus.manifest import load_manifest
 from analysis.evaluation.systems import METRICS, SYSTEMS
@@ -31,7 +32,7 @@ def smoke_runs(tmp_path_factory):
 
 
 def test_metrics_schema(smoke_runs):
-    m = json.loads((smoke_runs / "runs" / "a" / "metrics.json").read_text())
+    m = json.loads(RunLayout(smoke_runs / "runs" / "a").metrics.read_text())
     assert m["corpus"].startswith("demo") and m["seed"] == 0 and m["n_draws"] == 10
     assert m["test"] == ["story4"]
     # notebook 05's systems, then notebook 05b's step-iii variants with their shifted controls
@@ -43,7 +44,7 @@ def test_metrics_schema(smoke_runs):
             entry = m["systems"][system][metric]
             assert set(entry) == {"mean", "std"} and np.isfinite(entry["mean"])
     # computed values reach the table (not constants the code always prints)
-    table = (smoke_runs / "runs" / "a" / "table1.md").read_text()
+    table = RunLayout(smoke_runs / "runs" / "a").table1.read_text()
     for system in ("joint_hmm", "shifted_prosody", "mean_pose"):
         assert f"{m['systems'][system]['euclidean']['mean']:.3f} ± " in table
     d = m["differences"]["shifted_prosody"]["euclidean"]
@@ -73,16 +74,17 @@ def test_run_directory_contents(smoke_runs):
     run = smoke_runs / "runs" / "a"
     for nb in ("00_corpus", "01_prosody_features", "02_stage1_patterns", "03_stage2_joint",
                "04_synthesis", "05_evaluation", "05b_beyond"):
-        assert (run / "notebooks" / f"{nb}.ipynb").is_file()
-    for f in ("params.yaml", "environment.json", "models/bundle.json", "figures/evaluation_systems.png",
-              "synthesis/story4.csv", "synthesis/synth1.bvh"):
-        assert (run / f).is_file(), f
+        assert RunLayout(run).notebook(nb).is_file()
+    files = RunLayout(run)
+    for f in (files.params, files.environment, files.bundle, files.figure("evaluation_systems.png"),
+              files.synthesis_csv("story4"), files.synthesis_bvh("synth1")):
+        assert f.is_file(), f
 
 
 def test_notebook_05b_adds_the_variants_with_their_shifted_controls(smoke_runs):
     run = smoke_runs / "runs" / "a"
-    m = json.loads((run / "metrics.json").read_text())
-    beyond = json.loads((run / "beyond.json").read_text())
+    m = json.loads(RunLayout(run).metrics.read_text())
+    beyond = json.loads(RunLayout(run).beyond.read_text())
     for v in ("joint_hmm_lag", "prosody_classifier", "prosody_regression"):
         assert {v, f"{v}_shifted"} <= set(m["systems"])
         e = m["differences_vs_shifted"][v]["euclidean"]
@@ -92,21 +94,21 @@ def test_notebook_05b_adds_the_variants_with_their_shifted_controls(smoke_runs):
         assert e["ci_low"] <= e["ci_high"]
         assert beyond["beats_its_shifted_control"][v] == (
             e["ci_high"] < 0 or m["differences_vs_shifted"][v]["mahalanobis"]["ci_high"] < 0)
-    assert (run / "models" / "step3" / "step3.json").is_file()
+    assert (RunLayout(run).step3_dir / "step3.json").is_file()
     assert m["beyond"]["lag_frames"] == beyond["lag_frames"]
-    assert "prosody_classifier_shifted" in (run / "table1_beyond.md").read_text()
+    assert "prosody_classifier_shifted" in RunLayout(run).table1_beyond.read_text()
 
 
 def test_same_seed_gives_byte_identical_metrics(smoke_runs):
-    a = (smoke_runs / "runs" / "a" / "metrics.json").read_bytes()
-    b = (smoke_runs / "runs" / "b" / "metrics.json").read_bytes()
+    a = RunLayout(smoke_runs / "runs" / "a").metrics.read_bytes()
+    b = RunLayout(smoke_runs / "runs" / "b").metrics.read_bytes()
     assert a == b
 
 
 def test_smoke_demo_recovers_planted_gestures(smoke_runs):
     """Smoke size (3 × 10 s of training speech): a looser bound than the 60 s demo's ≥ 0.9
     (see tests/test_demo_acceptance.py, marked slow)."""
-    m = json.loads((smoke_runs / "runs" / "a" / "metrics.json").read_text())
+    m = json.loads(RunLayout(smoke_runs / "runs" / "a").metrics.read_text())
     agreement = m["stage1_planted_gesture_agreement"]
     assert np.mean([agreement[k] for k in ("story1", "story2", "story3")]) >= 0.8
     s = m["systems"]
@@ -117,7 +119,7 @@ def test_synthesize_cli_round_trip(smoke_runs, tmp_path):
     run = smoke_runs / "runs" / "a"
     audio = next((smoke_runs / "data").rglob("synth1.wav"))
     out, bvh = tmp_path / "motion.csv", tmp_path / "motion.bvh"
-    assert main(["synthesize", "--models", str(run / "models"), "--audio", str(audio),
+    assert main(["synthesize", "--models", str(RunLayout(run).models_dir), "--audio", str(audio),
                  "--out", str(out), "--bvh", str(bvh), "--seed", "3"]) == 0
     angles, fps, _ = read_pose_csv(out)
     with wave.open(str(audio)) as w:
@@ -139,7 +141,7 @@ def test_synthesize_cli_round_trip(smoke_runs, tmp_path):
     assert b_angles.shape[0] == angles.shape[0] and b_fps == pytest.approx(30.0)
     # the output exists now: a second call refuses to overwrite it
     before = out.read_bytes()
-    assert main(["synthesize", "--models", str(run / "models"), "--audio", str(audio),
+    assert main(["synthesize", "--models", str(RunLayout(run).models_dir), "--audio", str(audio),
                  "--out", str(out)]) == 2
     assert out.read_bytes() == before
 
@@ -154,7 +156,7 @@ def test_synthesize_bad_input(smoke_runs, tmp_path, capsys):
     with wave.open(str(silent), "wb") as w:
         w.setnchannels(1), w.setsampwidth(2), w.setframerate(16000)
         w.writeframes(np.zeros(16000 * 3, dtype=np.int16).tobytes())
-    assert main(["synthesize", "--models", str(run / "models"), "--audio", str(silent),
+    assert main(["synthesize", "--models", str(RunLayout(run).models_dir), "--audio", str(silent),
                  "--out", str(tmp_path / "m.csv")]) == 2
     err = capsys.readouterr().err
     assert "no active speech" in err and "silent.wav" in err
@@ -163,7 +165,7 @@ def test_synthesize_bad_input(smoke_runs, tmp_path, capsys):
 
 def test_run_refuses_existing_and_unknown_parameters(smoke_runs, capsys):
     run = smoke_runs / "runs" / "a"
-    before = (run / "metrics.json").read_bytes()
+    before = RunLayout(run).metrics.read_bytes()
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("ANALYSIS_DATA_DIR", str(smoke_runs / "data"))
         assert main(["run", "--manifest", "demo", "--out", str(run), "--smoke", "--no-progress"]) == 2
@@ -175,7 +177,7 @@ def test_run_refuses_existing_and_unknown_parameters(smoke_runs, capsys):
         assert main(["run", "--manifest", "demo", "--out", str(smoke_runs / "runs" / "c"),
                      "--smoke", "--set", "gesture_states=many"]) == 2
         assert "expected int" in capsys.readouterr().err
-    assert (run / "metrics.json").read_bytes() == before
+    assert RunLayout(run).metrics.read_bytes() == before
     assert not (smoke_runs / "runs" / "c").exists()
 
 
@@ -195,9 +197,9 @@ def test_failed_notebook_stops_the_run_and_keeps_it(smoke_runs, capsys):
     err = capsys.readouterr().err
     assert code == 2
     assert "02_stage1_patterns" in err and "ModelError" in err and "kept at" in err
-    partial = out / "notebooks" / "02_stage1_patterns.ipynb"
-    assert partial.is_file() and not (out / "notebooks" / "03_stage2_joint.ipynb").exists()
-    assert (out / "features").is_dir()  # the notebooks before the failure wrote their results
+    partial = RunLayout(out).notebook("02_stage1_patterns")
+    assert partial.is_file() and not RunLayout(out).notebook("03_stage2_joint").exists()
+    assert RunLayout(out).features_dir.is_dir()  # the notebooks before the failure wrote their results
 
 
 def test_notebook_05_leave_one_out(smoke_runs, tmp_path):
@@ -211,10 +213,10 @@ def test_notebook_05_leave_one_out(smoke_runs, tmp_path):
     shutil.copytree(smoke_runs / "runs" / "a", run)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("ANALYSIS_DATA_DIR", str(smoke_runs / "data"))
-        execute_notebook("05_evaluation", run / "notebooks",
+        execute_notebook("05_evaluation", RunLayout(run).notebooks_dir,
                          {"manifest": "demo", "run_dir": str(run), "seed": 0, "smoke": True,
                           "folds": -1, "n_draws": 2, "n_boot": 200}, progress_bar=False)
-    m = json.loads((run / "metrics.json").read_text())
+    m = json.loads(RunLayout(run).metrics.read_text())
     ids = {"story1", "story2", "story3", "story4"}
     assert m["folds"] == -1 and sorted(m["test"]) == sorted(ids)
     assert [len(f["test"]) for f in m["per_fold"]] == [1, 1, 1, 1]
@@ -233,7 +235,7 @@ def test_synthesize_cli_writes_mp4_with_the_speech(smoke_runs, tmp_path):
     run = smoke_runs / "runs" / "a"
     audio = next((smoke_runs / "data").rglob("synth1.wav"))
     out, mp4 = tmp_path / "motion.csv", tmp_path / "motion.mp4"
-    assert main(["synthesize", "--models", str(run / "models"), "--audio", str(audio),
+    assert main(["synthesize", "--models", str(RunLayout(run).models_dir), "--audio", str(audio),
                  "--out", str(out), "--mp4", str(mp4), "--seed", "3"]) == 0
     angles, fps, _ = read_pose_csv(out)
     info = probe_video(mp4)
@@ -250,7 +252,7 @@ def test_every_saved_figure_is_displayed(smoke_runs):
 
     run = smoke_runs / "runs" / "a"
     n_images = 0
-    for path in sorted((run / "notebooks").glob("*.ipynb")):
+    for path in sorted(RunLayout(run).notebooks_dir.glob("*.ipynb")):
         for c in nbformat.read(path, 4).cells:
             if c.cell_type != "code":
                 continue
@@ -259,14 +261,14 @@ def test_every_saved_figure_is_displayed(smoke_runs):
             assert images >= saves, f"{path.name}: a cell saves {saves} figure(s) and shows " \
                                     f"{images}:\n{c.source[:300]}"
             n_images += images
-    assert n_images >= len(list((run / "figures").glob("*.png"))) >= 19
+    assert n_images >= len(list(RunLayout(run).figures_dir.glob("*.png"))) >= 19
 
 
 def test_run_writes_side_by_side_videos_with_the_speech(smoke_runs):
     from analysis.render import probe_video
 
     run = smoke_runs / "runs" / "a"
-    videos = sorted((run / "videos").glob("*.mp4"))
+    videos = sorted(RunLayout(run).videos_dir.glob("*.mp4"))
     assert [v.name for v in videos] == ["story4.mp4"]
     audio = next((smoke_runs / "data").rglob("story4.wav"))
     with wave.open(str(audio)) as w:

@@ -22,6 +22,7 @@ import yaml
 
 from analysis.__main__ import main
 from analysis.core.errors import ParameterError, RunError
+from analysis.core.layout import RunLayout, SweepLayout
 from analysis.workflow.sweep import Cell, cell_row, collect, parse_grid, parse_seeds, plan_sweep, run_sweep
 
 FIXED = ["n_draws=2", "n_init=1", "max_iter=10"]
@@ -96,19 +97,19 @@ def test_two_by_two_completes(sweep):
     out = sweep["out"]
     for cid in GOOD:
         assert sweep["cells"][cid].status in ("done", "skipped"), sweep["cells"][cid].error
-        m = json.loads((out / cid / "metrics.json").read_text())
+        m = json.loads(SweepLayout(out).cell(cid).metrics.read_text())
         assert m["systems"]["joint_hmm"]["euclidean"]["mean"] > 0
-        params = yaml.safe_load((out / cid / "params.yaml").read_text())
+        params = yaml.safe_load(SweepLayout(out).cell(cid).params.read_text())
         assert params["seed"] == int(cid[-1]) and params["train_minutes"] == float(cid.split("-")[1].split("__")[0])
         assert params["n_draws"] == 2 and params["smoke"] is True
     # train_minutes reached the notebooks: 0.25 min = 450 frames = story1 whole + 5 s of story2
-    s1 = json.loads((out / "train_minutes-0.25__seed-0" / "stage1_summary.json").read_text())
+    s1 = json.loads(SweepLayout(out).cell("train_minutes-0.25__seed-0").stage1_summary.read_text())
     assert s1["train_seconds"] == {"story1": 10.0, "story2": 5.0}
-    s1 = json.loads((out / "train_minutes-0.5__seed-1" / "stage1_summary.json").read_text())
+    s1 = json.loads(SweepLayout(out).cell("train_minutes-0.5__seed-1").stage1_summary.read_text())
     assert s1["train_seconds"] == {"story1": 10.0, "story2": 10.0, "story3": 10.0}
     # an interrupted attempt is kept under a timestamped name, not overwritten
     partial = [p for p in out.iterdir() if p.is_dir() and "." in p.name.split("__")[-1]]
-    assert all(not (p / "metrics.json").exists() for p in partial)
+    assert all(not RunLayout(p).metrics.exists() for p in partial)
 
 
 def test_failed_cell_reported_and_others_go_on(sweep):
@@ -117,30 +118,30 @@ def test_failed_cell_reported_and_others_go_on(sweep):
         c = sweep["cells"][cid]
         assert c.status == "failed" and c.notebook == "02_stage1_patterns"
         assert "train_minutes=2 exceeds the training split" in c.error
-        rec = json.loads((out / cid / "sweep_cell.json").read_text())
+        rec = json.loads(SweepLayout(out).cell(cid).sweep_cell.read_text())
         assert rec["status"] == "failed" and rec["notebook"] == "02_stage1_patterns"
-    status = json.loads((out / "sweep.json").read_text())
+    status = json.loads(SweepLayout(out).status.read_text())
     assert {c["id"]: c["status"] for c in status["cells"]} == {c.id: c.status for c in sweep["cells"].values()}
-    md = (out / "sweep.md").read_text()
+    md = SweepLayout(out).report.read_text()
     assert "## Failed cells" in md and "train_minutes-2__seed-0 | 02_stage1_patterns" in md
     # a rerun would retry only the failed cells
     assert sweep["replan"] == {**{c: "done" for c in GOOD}, **{c: "retry" for c in BAD}}
 
 
 def test_sweep_csv_one_row_per_cell(sweep):
-    with open(sweep["out"] / "sweep.csv") as f:
+    with open(SweepLayout(sweep["out"]).table) as f:
         rows = list(csv.DictReader(f))
     assert sorted(r["cell"] for r in rows) == sorted(GOOD + BAD)
     by_id = {r["cell"]: r for r in rows}
     for cid in GOOD:
-        m = json.loads((sweep["out"] / cid / "metrics.json").read_text())
+        m = json.loads(SweepLayout(sweep["out"]).cell(cid).metrics.read_text())
         for system, metrics in m["systems"].items():
             for metric, entry in metrics.items():
                 assert float(by_id[cid][f"{system}.{metric}"]) == pytest.approx(entry["mean"], rel=1e-12)
         agree = m["stage1_planted_gesture_agreement"]
         assert float(by_id[cid]["stage1_recovery.test"]) == pytest.approx(agree["story4"])
     assert by_id[BAD[0]]["failed_notebook"] == "02_stage1_patterns" and by_id[BAD[0]]["joint_hmm.euclidean"] == ""
-    figs = sorted(p.name for p in (sweep["out"] / "figures").glob("*.png"))
+    figs = sorted(p.name for p in SweepLayout(sweep["out"]).figures_dir.glob("*.png"))
     assert "sweep_euclidean_vs_train_minutes.png" in figs and "sweep_recovery_vs_train_minutes.png" in figs
 
 
@@ -149,9 +150,9 @@ def test_sweep_md_means_over_seeds(sweep):
     import statistics
 
     out = sweep["out"]
-    vals = [json.loads((out / f"train_minutes-0.25__seed-{s}" / "metrics.json").read_text())
+    vals = [json.loads(SweepLayout(out).cell(f"train_minutes-0.25__seed-{s}").metrics.read_text())
             ["systems"]["joint_hmm"]["euclidean"]["mean"] for s in (0, 1)]
-    line = next(ln for ln in (out / "sweep.md").read_text().splitlines() if ln.startswith("| 0.25 | 2 |"))
+    line = next(ln for ln in SweepLayout(out).report.read_text().splitlines() if ln.startswith("| 0.25 | 2 |"))
     assert f"{statistics.mean(vals):.3f} ± {statistics.stdev(vals):.3f}" in line.split("|")[3]
 
 
@@ -182,8 +183,8 @@ def test_results_made_with_other_parameters_are_refused(tmp_runs):
     cells = plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True)
     cell = cells[0]
     cell.path.mkdir(parents=True)
-    (cell.path / "metrics.json").write_text("{}")
-    (cell.path / "params.yaml").write_text(yaml.safe_dump({**cell.params, "smoke": False}))
+    cell.layout.metrics.write_text("{}")
+    cell.layout.params.write_text(yaml.safe_dump({**cell.params, "smoke": False}))
     with pytest.raises(RunError, match="other parameters .*smoke.*choose another --out"):
         plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True)
 
@@ -192,14 +193,14 @@ def test_cell_row_reads_coupling_defensively(tmp_path):
     metrics = {"test": ["t1"], "systems": {"joint_hmm": {"euclidean": {"mean": 1.5, "std": 0.1}}},
                "stage1_planted_gesture_agreement": {"a": 0.8, "b": 0.6, "t1": 0.5},
                "coupling": {"p_value": 0.03, "cca": {"p": 0.2, "observed": 0.4}, "flag": True}}
-    (tmp_path / "metrics.json").write_text(json.dumps(metrics))
+    RunLayout(tmp_path).metrics.write_text(json.dumps(metrics))
     row = cell_row(Cell("c", {"k": 1}, 0, tmp_path, status="done"))
     assert row["joint_hmm.euclidean"] == 1.5 and row["joint_hmm.euclidean.std"] == 0.1
     assert row["stage1_recovery.train"] == pytest.approx(0.7) and row["stage1_recovery.test"] == 0.5
     assert row["coupling.p_value"] == 0.03 and row["coupling.cca.p"] == 0.2
     assert "coupling.flag" not in row
     del metrics["coupling"]
-    (tmp_path / "metrics.json").write_text(json.dumps(metrics))
+    RunLayout(tmp_path).metrics.write_text(json.dumps(metrics))
     rows, columns = collect([Cell("c", {"k": 1}, 0, tmp_path, status="done")])
     assert not any(c.startswith("coupling") for c in columns) and columns[:4] == ["cell", "status", "seed", "k"]
 
