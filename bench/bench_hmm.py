@@ -29,7 +29,7 @@ Checks printed before the table (one EM E-step from the same parameters):
 Run ``.venv/bin/python bench/bench_hmm.py`` (≈ 15 min on 2 cores); ``--write-readme`` puts the table in
 ``bench/README.md`` under ``## HMM``; ``--smoke`` runs tiny sizes to check the script.
 ``--recovery 10`` adds issue 9's planted-recovery targets (default fits on the generators of
-``tests/planted_hmm.py``, 10 seeds each; section ``## HMM recovery``), ``--recovery-only`` runs only those.
+:mod:`analysis.hmm.planted`, 10 seeds each; section ``## HMM recovery``), ``--recovery-only`` runs only those.
 """
 
 from __future__ import annotations
@@ -49,7 +49,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from _report import cpu_model, write_readme_section  # noqa: E402
 
+from analysis.evaluation.recovery import matched_agreement
 from analysis.hmm.backends import get_backend
+from analysis.hmm.parallel import ParallelHMM
+from analysis.hmm.planted import GENERATORS, branch_labels, draw
 from analysis.hmm.topology import ParallelTopology
 
 README = Path(__file__).resolve().parent / "README.md"
@@ -156,8 +159,6 @@ def run_parallel(problem: Problem, backend: str, max_iter: int):
     last one scoring the final model). ``end="final"`` (a sequence ends in a branch's last state),
     as the backend checks below assume. ``max_iter == 1`` is thus one M-step between two E-steps.
     """
-    from analysis.hmm.parallel import ParallelHMM
-
     top = problem.topology
     model = ParallelHMM.from_params(problem.selfloop, problem.entry, means=problem.means,
                                     covars=problem.covars, n_states=top.n_states, covariance="full",
@@ -168,17 +169,17 @@ def run_parallel(problem: Problem, backend: str, max_iter: int):
     return time.perf_counter() - start, list(model.monitor_)
 
 
+def agreement(model, X, states) -> float:
+    """Matched branch agreement of a fitted model's Viterbi labels with the true branches."""
+    return matched_agreement(*branch_labels(model, X, states), model.n_branches, model.n_branches)[0]
+
+
 def run_recovery(n_seeds: int, lengths, held_out: int, names=None):
-    """Default ``ParallelHMM`` fits on the planted generators of ``tests/planted_hmm.py`` (issue 9).
+    """Default ``ParallelHMM`` fits on the planted generators of :mod:`analysis.hmm.planted` (issue 9).
 
     Per generator and seed: the truth ``gen(seed)``, its sampled training and held-out sequences,
     one default fit (``random_state = seed``): fit seconds, the restarts' final log-likelihoods,
     accepted split-and-merge moves, matched agreement on training and held-out frames."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from planted_hmm import GENERATORS, agreement, draw
-
-    from analysis.hmm.parallel import ParallelHMM
-
     rows = []
     for name, gen in GENERATORS.items():
         if names and name not in names:
@@ -216,7 +217,7 @@ def recovery_section(rows, argv, lengths, held_out, heading="HMM recovery") -> s
                        f"{statistics.median(r['cpu_s'] for r in mine):.1f} s CPU")
     return (f"## {heading}\n\n"
             "`bench/bench_hmm.py --recovery` (issue 9, targets): default `ParallelHMM(M, N, random_state=seed)` "
-            "fits on the planted generators of `tests/planted_hmm.py` (training "
+            "fits on the planted generators of `analysis.hmm.planted` (training "
             f"{' + '.join(map(str, lengths))} frames, {held_out} held out), matched branch agreement "
             "(`analysis.evaluation.recovery.matched_agreement`). Target: >= 0.95 for >= 9 of 10 seeds.\n\n"
             f"Machine: {machine()}.\n"

@@ -9,9 +9,15 @@ import pytest
 
 from analysis.core.errors import ModelError
 from analysis.evaluation.recovery import matched_agreement
-from analysis.hmm.parallel import ParallelHMM, _chain_paths
+from analysis.hmm import init
+from analysis.hmm.init import chain_paths, chain_window
+from analysis.hmm.parallel import ParallelHMM
+from analysis.hmm.planted import branch_labels, draw, prosody_phase
 
-from planted_hmm import agreement, draw, prosody_phase
+
+def agreement(model, X, states):
+    """Matched branch agreement of a fitted model's Viterbi labels with the true branches."""
+    return matched_agreement(*branch_labels(model, X, states), model.n_branches, model.n_branches)[0]
 
 
 def _planted_flow(rng, M, N, inner=100.0, spread=None, noise=3.0):
@@ -36,7 +42,7 @@ def test_chain_paths_recover_planted_chains(seed):
     rng = np.random.default_rng(seed)
     spread = [None, [0.36, 0.24, 0.18, 0.13, 0.09]][seed % 2]
     chains, flow = _planted_flow(rng, 5, 6, spread=spread)
-    paths = _chain_paths(flow, 6)
+    paths = chain_paths(flow, 6)
     assert sorted(map(tuple, paths)) == sorted(map(tuple, chains))
 
 
@@ -47,7 +53,7 @@ def test_chain_paths_cover_every_node_once_and_respect_the_cap():
     for K, cap in ((7, 2), (12, 4), (20, 5)):
         flow = rng.exponential(1.0, (K, K)) * (rng.uniform(size=(K, K)) < 0.5)
         np.fill_diagonal(flow, 0.0)
-        paths = _chain_paths(flow, cap)
+        paths = chain_paths(flow, cap)
         nodes = [k for p in paths for k in p]
         assert sorted(nodes) == list(range(K))
         assert all(1 <= len(p) <= cap for p in paths)
@@ -98,14 +104,12 @@ def test_chain_window_takes_one_window_per_sequence(monkeypatch):
     """Above the frame budget the chain start looks at one window per sequence, its share of the
     budget long, inside the sequence, the data rows those of the window (oracle: the frames
     themselves, which carry their global index)."""
-    import analysis.hmm.parallel as P
-    monkeypatch.setattr(P, "_CHAIN_MAX_FRAMES", 300)
-    model = ParallelHMM(2, 3)
+    monkeypatch.setattr(init, "_CHAIN_MAX_FRAMES", 300)
     lengths = [400, 200, 100]
     bounds = np.concatenate([[0], np.cumsum(lengths)])
     X = np.arange(700, dtype=float)[:, None] * np.ones((1, 2))
     data = {"X": X, "Xs": X.copy(), "Z": np.hstack([np.ones((700, 1)), X]), "_log_b": np.zeros((700, 6))}
-    win, wb = model._chain_window(data, bounds, np.random.default_rng(0))
+    win, wb = chain_window(data, bounds, np.random.default_rng(0), 3)
     assert set(win) == {"X", "Xs", "Z"}
     sizes = np.diff(wb)
     assert sizes.tolist() == [172, 86, 43]  # ceil(len · 300 / 700)
@@ -114,13 +118,13 @@ def test_chain_window_takes_one_window_per_sequence(monkeypatch):
         assert np.all(np.diff(rows) == 1)  # contiguous
         assert bounds[i] <= rows[0] and rows[-1] < bounds[i + 1]  # inside sequence i
     assert np.array_equal(win["Z"][:, 1], win["X"][:, 0])
-    same, sb = model._chain_window(data, np.array([0, 250]), np.random.default_rng(0))
+    same, sb = chain_window(data, np.array([0, 250]), np.random.default_rng(0), 3)
     assert same is data and sb.tolist() == [0, 250]  # under the budget: untouched
 
 
 def test_alternate_falls_back_to_chunks_on_few_frames_per_state():
     """Under 100 training frames per state every restart starts from chunks (the smoke-size
-    failure of the chain start, see ParallelHMM._restart_init); at and above it they alternate."""
+    failure of the chain start, see analysis.hmm.init.restart_method); at and above it they alternate."""
     truth = prosody_phase(2)
     X, *_ = draw(truth, 2, lengths=(1200, 1200), held_out=100)  # 2400 frames, 25 states: 96 / state
     few = ParallelHMM(5, 5, max_iter=3, moves=(), random_state=0).fit(X)

@@ -12,7 +12,12 @@ import pytest
 from scipy.special import logsumexp
 
 from analysis.core.errors import ModelError
+from analysis.hmm.backends import get_backend
+from analysis.hmm.em import EM
+from analysis.hmm.emissions import make_emission
+from analysis.hmm.init import initial_params
 from analysis.hmm.parallel import ParallelHMM
+from analysis.hmm.topology import ParallelTopology
 
 BACKENDS = ["numba", "pomegranate"]
 
@@ -246,10 +251,11 @@ def test_gamma_gp_smoke_crash_regression():
 
 def test_initial_selfloops_never_zero():
     seqs = _label_streams(0)
-    model = ParallelHMM(6, 4, emission="categorical", n_symbols=[5, 5])
-    model._setup_emission_data(np.concatenate(seqs))
-    data = model._prepare(np.concatenate(seqs))
+    emission = make_emission("categorical", n_symbols=[5, 5])
+    emission.setup(np.concatenate(seqs))
+    data = emission.prepare(np.concatenate(seqs))
+    em = EM(ParallelTopology(6, 4), emission, get_backend("numba"), backend_name="numba", end="censored", tol=1e-4)
     bounds = np.cumsum([0] + [len(s) for s in seqs])
     for seed in range(20):
-        params = model._init_params(np.concatenate(seqs), data, bounds, np.random.default_rng(seed))
+        params = initial_params(em, data, bounds, np.random.default_rng(seed))
         assert params["selfloop"].min() >= 0.2

@@ -11,6 +11,9 @@ from scipy.optimize import linear_sum_assignment
 from scipy.stats import multivariate_normal
 
 from analysis.core.errors import AnalysisWarning, ModelError
+from analysis.hmm.em import EM
+from analysis.hmm.emissions import make_emission
+from analysis.hmm.init import chunks as make_chunks
 from analysis.hmm.parallel import ParallelHMM
 
 
@@ -332,15 +335,15 @@ def test_chunk_summaries_equal_per_piece_loop(rng, emission):
     """The vectorised k-means input equals the per-chunk loop it replaced (to rounding)."""
     N = 4
     if emission == "gaussian":
-        model = ParallelHMM(3, N, n_init=1, max_iter=0, random_state=0)
+        component = make_emission("gaussian")
         X = rng.normal(0.0, 2.0, (937, 3))
     else:
-        model = ParallelHMM(3, N, emission="categorical", n_init=1, max_iter=0, random_state=0)
+        component = make_emission("categorical")
         X = np.column_stack([rng.integers(0, 4, 937), rng.integers(0, 3, 937)])
-    model._setup_emission_data(X)
-    data = model._prepare(X)
+    component.setup(X)
+    data = component.prepare(X)
     bounds = np.array([0, 400, 937])
-    chunks = model._chunks(bounds, np.random.default_rng(3), 7)
+    chunks = make_chunks(bounds, np.random.default_rng(3), 7)
     assert chunks[0][0] == 0 and chunks[-1][1] == 937
     assert all(a[1] == b[0] for a, b in zip(chunks[:-1], chunks[1:]))
     pieces = [np.linspace(s, e, N + 1).round().astype(int) for s, e in chunks]
@@ -348,7 +351,7 @@ def test_chunk_summaries_equal_per_piece_loop(rng, emission):
         loop = np.array([np.concatenate([data["Xs"][p[n]:p[n + 1]].mean(0) for n in range(N)]) for p in pieces])
     else:
         loop = np.array([np.concatenate([oh[s:e].mean(0) for oh in data["onehot"]]) for s, e in chunks])
-    got = model._chunk_summaries(data, np.array(pieces))
+    got = component.summaries(data, np.array(pieces))
     np.testing.assert_allclose(got, loop, rtol=1e-14, atol=1e-15)
 
 
@@ -395,16 +398,16 @@ def test_log_emission_in_data_units_after_fit(rng):
 
 # ------------------------------------------------------------------ restart screening
 def _spy_runs(model, monkeypatch):
-    """Record a copy of every restart's monitor after each call of ``_em``."""
+    """Record a copy of every restart's monitor after each EM run (``EM.run``) of the fit."""
     calls = []
-    inner = model._em
+    inner = EM.run
 
-    def spy(run, data, bounds, rng, until):
-        out = inner(run, data, bounds, rng, until)
+    def spy(self, run, data, bounds, rng, until):
+        out = inner(self, run, data, bounds, rng, until)
         calls.append((until, list(out["monitor"]), id(out)))
         return out
 
-    monkeypatch.setattr(model, "_em", spy)
+    monkeypatch.setattr(EM, "run", spy)
     return calls
 
 

@@ -7,9 +7,14 @@ import numpy as np
 import pytest
 
 from analysis.core.errors import ModelError
+from analysis.evaluation.recovery import matched_agreement
 from analysis.hmm.parallel import ParallelHMM
+from analysis.hmm.planted import branch_labels, draw, gesture_neutral, gesture_phase, prosody_phase
 
-from planted_hmm import agreement, draw, gesture_neutral, gesture_phase, prosody_phase
+
+def agreement(model, X, states):
+    """Matched branch agreement of a fitted model's Viterbi labels with the true branches."""
+    return matched_agreement(*branch_labels(model, X, states), model.n_branches, model.n_branches)[0]
 
 
 @pytest.fixture(scope="module")

@@ -28,6 +28,15 @@ model class split into these classes). Both components have the same methods:
     emissions along a state path, in data units.
 ``to_arrays()`` / ``from_arrays(arrays, K, D, where)``
     plain-data persistence (``.npz`` arrays; ``where`` names the file in error messages).
+``inference_view(X, streams, n_features, validate)``
+    one sequence checked for inference on a fitted model: ``(X, used stream columns or None)``.
+``from_user(K, ...)``
+    emission parameters given by hand (``ParallelHMM.from_params``): ``(params, n_features)``.
+``given_params()`` / ``from_given(given)``
+    the fitted parameters in data units, and back in this fit's coordinates (the warm start
+    ``fit(init="given")``); ``fitted_n_symbols(n_symbols)`` the alphabets a warm start keeps.
+``default_init`` / ``clusters_frames``
+    the family's default ``init_method`` and whether the chain start (frame clustering) applies.
 """
 
 from __future__ import annotations
@@ -128,12 +137,41 @@ class GaussianEmission:
     """
 
     kind = "gaussian"
+    default_init = "alternate"  # chain starts for even restarts, chunk starts for odd ones
+    clusters_frames = True  # real-valued frames: the chain start can cluster them
 
     def __init__(self, covariance: str = "full", covar_floor: float = 1e-3):
         self.covariance = covariance
         self.covar_floor = float(covar_floor)
         self.mean = self.scale = None
         self.mu = self.cov = None
+
+    # ---- the estimator's per-family steps
+    def inference_view(self, X, streams, n_features, validate):
+        """``(validate(X, [n_features]), None)``; ``streams`` applies to categorical models only."""
+        if streams is not None:
+            raise ModelError("streams= applies to emission='categorical' only")
+        return validate(X, [n_features]), None
+
+    def from_user(self, K, means=None, covars=None, **_):
+        """Parameters from given means (K, D) and covariances (K, D, D), data units (identity
+        standardisation); returns ``(params, D)``."""
+        means = np.asarray(means, dtype=np.float64)
+        covars = np.asarray(covars, dtype=np.float64)
+        if means.ndim != 2 or means.shape[0] != K or covars.shape != (K, means.shape[1], means.shape[1]):
+            raise ModelError(f"means must be ({K}, D) and covars ({K}, D, D), got {means.shape}, {covars.shape}")
+        D = means.shape[1]
+        self.mean, self.scale = np.zeros(D), np.ones(D)
+        return {"mu": means.copy(), "cov": covars.copy()}, D
+
+    def given_params(self):
+        return {"means": self.means.copy(), "covars": self.covars.copy()}
+
+    def fitted_n_symbols(self, n_symbols):
+        return n_symbols
+
+    def from_given(self, given):
+        return self.from_data_units(given["means"], given["covars"])
 
     def check_values(self, X, i):
         """Sequence ``i`` as float64; ModelError for non-real or non-finite values."""
@@ -232,12 +270,10 @@ class GaussianEmission:
         (:meth:`design_weights`), in fixed blocks of ``_DESIGN_BLOCK`` rows on single-threaded BLAS.
 
         Choice (issue 9, the fit's E-step): this product replaces the Cholesky kernel
-        (:meth:`std_log_density`) at fit time, where the design is in memory for the M-step anyway.
-        Measured on the paper-scale Λ_g (37 800 frames × 50 states, D = 6, full): 4.4 ms against
-        10.9 ms on one thread; both are 1.5–1.6e-11 nats from scipy's ``logpdf``. The expanded form
-        loses at most ~1e-16 · (μᵀPμ + xᵀPx) to cancellation, i.e. < 1e-9 nats even for
-        standardised values of 30 under the covariance floor (P ≤ 1000); tested against the kernel.
-        The blocks are fixed (not one per thread), so every row is the same product whatever
+        (:meth:`std_log_density`) at fit time, where the design is in memory for the M-step anyway
+        (about 2.5× faster; timings in ``bench/README.md``). The expanded form loses at most
+        ~1e-16 · (μᵀPμ + xᵀPx) to cancellation, i.e. < 1e-9 nats even for standardised values of
+        30 under the covariance floor (P ≤ 1000); tested against the kernel. The blocks are fixed (not one per thread), so every row is the same product whatever
         ``n_jobs`` is: a fit is identical on any number of threads. Decoding, scoring and sampling
         keep the kernel, so bundles give the labels they gave."""
         W = self.design_weights()
@@ -391,6 +427,8 @@ class CategoricalEmission:
     """
 
     kind = "categorical"
+    default_init = "chunks"  # Γ_gp's few label combinations give the chain start nothing to cluster
+    clusters_frames = False
 
     def __init__(self, n_symbols=None, stream_weights=None, pseudocount: float = 0.1):
         self.n_symbols = n_symbols
@@ -398,6 +436,53 @@ class CategoricalEmission:
         self.pseudocount = float(pseudocount)
         self.V = self.kappa = None
         self.B = None
+
+    # ---- the estimator's per-family steps
+    def inference_view(self, X, streams, n_features, validate):
+        """Labels of all S streams or of ``streams`` only (the others marginalised): ``X`` may hold
+        all S columns or exactly ``len(streams)``; returns ``(X[:, used], used)``."""
+        S = len(self.B)
+        if streams is None:
+            cols = list(range(S))
+        else:
+            cols = [int(s) for s in np.atleast_1d(streams)]
+            if not cols or min(cols) < 0 or max(cols) >= S or len(set(cols)) != len(cols):
+                raise ModelError(f"streams must be distinct stream indices in 0..{S - 1}, got {streams!r}")
+        X = validate(X, [S, len(cols)])
+        if X.shape[1] == S:
+            X = X[:, cols]
+        for j, s in enumerate(cols):
+            V = self.B[s].shape[1]
+            if X[:, j].max() >= V:
+                raise ModelError(f"stream {s} has label {int(X[:, j].max())}, outside 0..{V - 1} (n_symbols={V})")
+        return X, cols
+
+    def from_user(self, K, emissionprob=None, **_):
+        """Parameters from given tables, one (K, V_s) row-stochastic table per stream; returns
+        ``(params, S)``."""
+        B = [np.asarray(b, dtype=np.float64) for b in emissionprob]
+        if any(b.ndim != 2 or b.shape[0] != K or not np.allclose(b.sum(1), 1.0) for b in B):
+            raise ModelError(f"emissionprob must be a list of ({K}, V) row-stochastic tables")
+        D = len(B)
+        self.V = [b.shape[1] for b in B]
+        kappa = [1.0] * D if self.stream_weights is None else self.stream_weights
+        if len(kappa) != D:
+            raise ModelError(f"stream_weights has {len(kappa)} entries for {D} streams")
+        self.kappa = np.array(kappa, dtype=np.float64)
+        return {"B": B}, D
+
+    def given_params(self):
+        return {"B": [b.copy() for b in self.B]}
+
+    def fitted_n_symbols(self, n_symbols):
+        """A warm start keeps the given alphabets when ``n_symbols`` was not set."""
+        return [b.shape[1] for b in self.B] if n_symbols is None else n_symbols
+
+    def from_given(self, given):
+        if [b.shape[1] for b in given["B"]] != list(self.V):
+            raise ModelError(f"fit(init='given'): the given tables have {[b.shape[1] for b in given['B']]} "
+                             f"symbols per stream, the data needs {list(self.V)}")
+        return {"B": given["B"]}
 
     def check_values(self, X, i):
         """Sequence ``i`` as int64 labels; ModelError for non-integer or negative labels."""
@@ -512,6 +597,8 @@ def make_emission(emission, *, covariance="full", covar_floor=1e-3, n_symbols=No
                   pseudocount=0.1):
     """The component of an ``emission`` name (``"gaussian"`` or ``"categorical"``)."""
     if emission == "gaussian":
+        if n_symbols is not None or stream_weights is not None:
+            raise ModelError("n_symbols and stream_weights apply to emission='categorical' only")
         return GaussianEmission(covariance, covar_floor)
     if emission == "categorical":
         return CategoricalEmission(n_symbols, stream_weights, pseudocount)

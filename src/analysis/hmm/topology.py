@@ -145,3 +145,19 @@ class ParallelTopology:
     def shortest_path(self) -> int:
         """Frames needed to traverse one branch: N."""
         return self.n_states
+
+    def path_segments(self, path) -> list[tuple[int, int, int]]:
+        """Segments ``(start, stop, branch)`` (stop exclusive) of a state path, shape (T,).
+
+        A new segment starts wherever the path re-enters a first state from a last state, so two
+        consecutive passes through the same branch are two segments. Choice: with N = 1 a re-entry
+        into the same branch cannot be told from a self-loop and is merged.
+        """
+        path = np.asarray(path, dtype=np.int64)
+        if path.ndim != 1 or path.size == 0:
+            raise ModelError(f"path must be a non-empty 1-D state sequence, got shape {path.shape}")
+        N = self.n_states
+        new = np.flatnonzero((path[1:] % N == 0) & (path[:-1] % N == N - 1) & (path[1:] != path[:-1])) + 1
+        starts = np.concatenate([[0], new])
+        stops = np.concatenate([new, [path.size]])
+        return [(int(a), int(b), int(path[a] // N)) for a, b in zip(starts, stops)]

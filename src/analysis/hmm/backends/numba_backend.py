@@ -55,6 +55,7 @@ import numpy as np
 from numba import njit
 
 from analysis.core.errors import ModelError
+from analysis.hmm.backends.kernels import logaddexp
 
 __all__ = ["forward_backward", "forward_pass", "backward_pass", "viterbi", "ScratchOverwritten"]
 
@@ -208,16 +209,6 @@ def _backward(out_ptr, out_dst, out_a, end, z, alpha, pred):
 
 
 @njit(cache=True, nogil=True)
-def _lae(a, b):
-    if a == -np.inf:
-        return b
-    if b == -np.inf:
-        return a
-    hi = max(a, b)
-    return hi + np.log1p(np.exp(min(a, b) - hi))
-
-
-@njit(cache=True, nogil=True)
 def _forward_backward_log(log_b, src, dst, log_a, log_start, log_end, gamma):
     """Exact log-domain forward–backward over the plain edge list (the fallback of :func:`forward_pass`).
 
@@ -233,12 +224,12 @@ def _forward_backward_log(log_b, src, dst, log_a, log_start, log_end, gamma):
         for k in range(K):
             la[t, k] = -np.inf
         for e in range(E):
-            la[t, dst[e]] = _lae(la[t, dst[e]], la[t - 1, src[e]] + log_a[e])
+            la[t, dst[e]] = logaddexp(la[t, dst[e]], la[t - 1, src[e]] + log_a[e])
         for k in range(K):
             la[t, k] += log_b[t, k]
     ll = -np.inf
     for k in range(K):
-        ll = _lae(ll, la[T - 1, k] + log_end[k])
+        ll = logaddexp(ll, la[T - 1, k] + log_end[k])
     xi = np.zeros(E)
     if ll == -np.inf:
         return ll, xi
@@ -249,7 +240,7 @@ def _forward_backward_log(log_b, src, dst, log_a, log_start, log_end, gamma):
             lbeta[t, k] = -np.inf
         for e in range(E):
             w = log_a[e] + log_b[t + 1, dst[e]] + lbeta[t + 1, dst[e]]
-            lbeta[t, src[e]] = _lae(lbeta[t, src[e]], w)
+            lbeta[t, src[e]] = logaddexp(lbeta[t, src[e]], w)
             v = la[t, src[e]] + w - ll
             if v > -np.inf:
                 xi[e] += np.exp(v)
