@@ -29,7 +29,7 @@ from analysis.features.prosody import to_gesture_rate
 from analysis.models.variants import VARIANTS
 from analysis.synthesis.beyond import classifier_labels, lagged_joint_labels, regression_angles
 
-__all__ = ["VARIANTS", "DEFAULT_VARIANTS", "prosody30", "beyond_systems"]
+__all__ = ["VARIANTS", "DEFAULT_VARIANTS", "prosody_at_gesture_rate", "beyond_systems"]
 
 #: The variants :func:`beyond_systems` selects by default: those that beat their own shifted
 #: control (95 % interval of V − V_shifted below 0 on ε_e and ε_m) on the demo speaker with a
@@ -42,20 +42,21 @@ __all__ = ["VARIANTS", "DEFAULT_VARIANTS", "prosody30", "beyond_systems"]
 DEFAULT_VARIANTS = ("joint_hmm_lag", "prosody_classifier")
 
 
-def prosody30(inp: SystemInput) -> np.ndarray:
+def prosody_at_gesture_rate(inp: SystemInput) -> np.ndarray:
     """The input's f^p (100 Hz) at the gesture rate, ``(n_frames, 3)`` (linear interpolation)."""
     return to_gesture_rate(inp.prosody, n_frames=inp.n_frames, src_rate=inp.prosody_rate,
                            dst_rate=inp.models.fps, kind="features")
 
 
 def _regression_motion(inp: SystemInput, rng: np.random.Generator) -> np.ndarray:
-    return regression_angles(inp.models, prosody30(inp), rng, method=inp.method)
+    return regression_angles(inp.models, prosody_at_gesture_rate(inp), rng, method=inp.method)
 
 
 _SPECS = {
     "joint_hmm_lag": (label_system(lambda inp: lagged_joint_labels(inp.models, inp.prosody_labels)),
                       "Γ_gp trained and decoded on ℓ^p delayed by the training split's lag"),
-    "prosody_classifier": (label_system(lambda inp: classifier_labels(inp.models, prosody30(inp))),
+    "prosody_classifier": (label_system(
+        lambda inp: classifier_labels(inp.models, prosody_at_gesture_rate(inp))),
                            "windowed-prosody label posteriors through a hybrid Viterbi of Λ_g"),
     "prosody_regression": (_regression_motion,
                            "ridge regression from windowed prosody to f^g, MLPG, step v"),

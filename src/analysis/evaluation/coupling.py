@@ -7,9 +7,9 @@ both streams and breaks only their timing.
 
 Label coupling (:func:`label_coupling`)
     Frame-aligned mutual information I(ℓ^g; ℓ^p) in nats, plug-in estimate from the joint label
-    counts at the gesture rate: ``I = Σ_ij p_ij log(p_ij / (p_i· p_·j))``. The null statistic is the same
-    MI with the prosody labels circularly shifted by ``s`` frames, ``s`` drawn uniformly from
-    ``[min_shift_s, T − min_shift_s]`` (default 2 s: longer than a gesture, so a shift breaks
+    counts at the gesture rate: ``I = Σ_ij p_ij log(p_ij / (p_i· p_·j))``. The null statistic is
+    the same MI with the prosody labels circularly shifted by ``s`` frames, ``s`` drawn uniformly
+    from ``[min_shift_s, T − min_shift_s]`` (default 2 s: longer than a gesture, so a shift breaks
     the alignment of every gesture with its own speech), ``n_shifts`` draws (default 500 ≥ 200),
     seeded. ``p_value = (1 + #{null ≥ mi}) / (1 + n_shifts)`` (one-sided, never 0).
     Pooled over recordings, the joint counts of all recordings are summed at the same shift in
@@ -29,8 +29,8 @@ Continuous coupling (:func:`continuous_coupling`)
     First canonical correlation between windowed prosody and gesture features, with weights
     fitted once on the training recordings and scored on the test recordings (so the value is
     an out-of-sample correlation, not the optimistic in-sample ρ₁). Choices (the issue is
-    silent): prosody f^p is brought to the gesture rate ``fps``; per frame t, ``X_t`` = mean and standard
-    deviation of [P, ΔP, I] over the *active* frames of a centred window of ``window_s``
+    silent): prosody f^p is brought to the gesture rate ``fps``; per frame t, ``X_t`` = mean and
+    standard deviation of [P, ΔP, I] over the *active* frames of a centred window of ``window_s``
     (default 0.5 s; gap frames, filled with N(0, 1) noise by §2.2, never enter); frames whose
     own prosody is inactive, or whose window has fewer than 3 active frames, are dropped.
     ``Y_t`` = the gesture features f^g (§2.1: angles and their first differences) plus the mean
