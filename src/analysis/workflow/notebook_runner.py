@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import sys
+import time
 from pathlib import Path
 from typing import Any, Mapping
+
+import papermill as pm
+from papermill.exceptions import PapermillExecutionError
 
 from analysis.core import config
 from analysis.core.errors import ParameterError, RunError
@@ -72,10 +77,6 @@ def is_kernel_start_failure(exc: BaseException) -> bool:
     (``PapermillExecutionError``) and a kernel that died *during* a cell (nbclient's
     ``DeadKernelError("Kernel died")``) do not.
     """
-    import errno
-
-    from papermill.exceptions import PapermillExecutionError
-
     seen = set()
     while exc is not None and id(exc) not in seen:
         seen.add(id(exc))
@@ -91,7 +92,7 @@ def is_kernel_start_failure(exc: BaseException) -> bool:
 
 
 def _zmq_error() -> type:
-    try:
+    try:  # pyzmq is jupyter_client's dependency, not ours: without it, OSError stands in
         from zmq.error import ZMQError
     except ImportError:  # pragma: no cover - pyzmq comes with jupyter_client
         return OSError
@@ -119,10 +120,6 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
         The notebook failed in a cell (the partially executed notebook is kept and named in the
         message), or its kernel failed to start ``kernel_attempts`` times; ``.notebook`` names it.
     """
-    import time
-
-    import papermill as pm
-
     if isinstance(kernel_attempts, bool) or not isinstance(kernel_attempts, int) \
             or kernel_attempts < 1:
         raise ParameterError(f"execute_notebook(kernel_attempts={kernel_attempts!r}): give a "

@@ -82,6 +82,7 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 from scipy.stats import t as student_t
+from tqdm.auto import tqdm
 
 from analysis import plots
 from analysis.core.errors import ParameterError, RunError
@@ -345,7 +346,6 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
         ``failed`` (with ``error`` and ``notebook``).
     """
     from distributed import as_completed  # ~1 s to import: only when cells run (see _client)
-    from tqdm.auto import tqdm
 
     cells = plan_sweep(manifest, out, grid, seeds, smoke=smoke, overrides=overrides,
                        notebooks=notebooks)
