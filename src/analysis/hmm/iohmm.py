@@ -71,14 +71,15 @@ Example
 from __future__ import annotations
 
 import json
-import math
 import warnings
 from pathlib import Path
 import numpy as np
-from numba import njit
 
 from analysis.core.errors import AnalysisWarning, ModelError
+from analysis.core.rng import as_rng
 from analysis.hmm.emissions import dirichlet_map
+from analysis.hmm.iohmm_kernels import (e_step, forward, output_marginal, predictive_filter, sample_paths,
+                                       viterbi_states)
 
 __all__ = ["IOHMM"]
 
@@ -87,210 +88,6 @@ _FORMAT = "analysis.hmm.iohmm.IOHMM"
 _FORMAT_VERSION = 1
 
 _PREDICT_METHODS = ("filter", "viterbi")
-
-
-# --------------------------------------------------------------------------------------------
-# recursions (numba, one sequence at a time)
-# --------------------------------------------------------------------------------------------
-
-
-@njit(cache=True)
-def _forward(u, b, start, trans):
-    """Scaled forward pass.  Returns (alpha_hat (T, K), log scales (T,)); -inf scale on failure."""
-    T, K = b.shape
-    alpha = np.empty((T, K))
-    logc = np.zeros(T)
-    s = 0.0
-    for k in range(K):
-        v = start[u[0], k] * b[0, k]
-        alpha[0, k] = v
-        s += v
-    if not s > 0.0:
-        logc[0] = -np.inf
-        return alpha, logc
-    for k in range(K):
-        alpha[0, k] /= s
-    logc[0] = math.log(s)
-    for t in range(1, T):
-        A = trans[u[t]]
-        for j in range(K):
-            alpha[t, j] = 0.0
-        for i in range(K):
-            a = alpha[t - 1, i]
-            if a != 0.0:
-                for j in range(K):
-                    alpha[t, j] += a * A[i, j]
-        s = 0.0
-        for j in range(K):
-            v = alpha[t, j] * b[t, j]
-            alpha[t, j] = v
-            s += v
-        if not s > 0.0:
-            logc[t] = -np.inf
-            return alpha, logc
-        for j in range(K):
-            alpha[t, j] /= s
-        logc[t] = math.log(s)
-    return alpha, logc
-
-
-@njit(cache=True)
-def _e_step(u, ue, y, b, start, trans, start_counts, trans_counts, emis_counts):
-    """Forward–backward on one sequence; adds expected counts in place; returns log P(y | u).
-
-    ``ue`` is the input index used by the emission table (``u`` or all zeros).  Returns ``-inf``
-    (and adds nothing) when the sequence has probability zero.
-    """
-    T, K = b.shape
-    alpha, logc = _forward(u, b, start, trans)
-    ll = 0.0
-    for t in range(T):
-        ll += logc[t]
-    if not ll > -np.inf:
-        return -np.inf
-    beta = np.ones(K)
-    prev = np.empty(K)
-    tmp = np.empty(K)
-    # last frame occupancy: gamma_T = alpha_hat_T
-    for j in range(K):
-        g = alpha[T - 1, j]
-        emis_counts[ue[T - 1], j, y[T - 1]] += g
-    for t in range(T - 1, 0, -1):
-        A = trans[u[t]]
-        C = trans_counts[u[t]]
-        inv_c = math.exp(-logc[t])
-        for j in range(K):
-            tmp[j] = b[t, j] * beta[j] * inv_c
-        for i in range(K):
-            a = alpha[t - 1, i]
-            acc = 0.0
-            for j in range(K):
-                w = A[i, j] * tmp[j]
-                acc += w
-                C[i, j] += a * w
-            prev[i] = acc
-        for i in range(K):
-            beta[i] = prev[i]
-            g = alpha[t - 1, i] * prev[i]
-            emis_counts[ue[t - 1], i, y[t - 1]] += g
-            if t == 1:
-                start_counts[u[0], i] += g
-    if T == 1:
-        for j in range(K):
-            start_counts[u[0], j] += alpha[0, j]
-    return ll
-
-
-@njit(cache=True)
-def _predictive_filter(u, start, trans):
-    """P(s_t | u_1..t) for every t (no outputs), shape (T, K)."""
-    T = u.shape[0]
-    K = start.shape[1]
-    p = np.empty((T, K))
-    for k in range(K):
-        p[0, k] = start[u[0], k]
-    for t in range(1, T):
-        A = trans[u[t]]
-        for j in range(K):
-            p[t, j] = 0.0
-        for i in range(K):
-            a = p[t - 1, i]
-            if a != 0.0:
-                for j in range(K):
-                    p[t, j] += a * A[i, j]
-        s = 0.0
-        for j in range(K):
-            s += p[t, j]
-        for j in range(K):  # renormalise rounding drift only (rows sum to one)
-            p[t, j] /= s
-    return p
-
-
-@njit(cache=True)
-def _output_marginal(p, ue, emis):
-    """P(y_t | u) = Σ_s p[t, s] emis[ue_t, s, y], shape (T, n_outputs)."""
-    T, K = p.shape
-    n_out = emis.shape[2]
-    out = np.zeros((T, n_out))
-    for t in range(T):
-        E = emis[ue[t]]
-        for k in range(K):
-            w = p[t, k]
-            if w != 0.0:
-                for y in range(n_out):
-                    out[t, y] += w * E[k, y]
-    return out
-
-
-@njit(cache=True)
-def _viterbi_states(u, log_start, log_trans):
-    """argmax over state paths of P(s_1..T | u_1..T); returns (log_prob, path)."""
-    T = u.shape[0]
-    K = log_start.shape[1]
-    delta = np.empty(K)
-    new = np.empty(K)
-    back = np.empty((T, K), dtype=np.int64)
-    for k in range(K):
-        delta[k] = log_start[u[0], k]
-        back[0, k] = 0
-    for t in range(1, T):
-        L = log_trans[u[t]]
-        for j in range(K):
-            best = -np.inf
-            arg = 0
-            for i in range(K):
-                v = delta[i] + L[i, j]
-                if v > best:
-                    best = v
-                    arg = i
-            new[j] = best
-            back[t, j] = arg
-        for j in range(K):
-            delta[j] = new[j]
-    best = -np.inf
-    arg = 0
-    for k in range(K):
-        if delta[k] > best:
-            best = delta[k]
-            arg = k
-    path = np.empty(T, dtype=np.int64)
-    path[T - 1] = arg
-    for t in range(T - 1, 0, -1):
-        path[t - 1] = back[t, path[t]]
-    return best, path
-
-
-@njit(cache=True)
-def _sample(u, ue, start, trans, emis, r_state, r_out):
-    """Ancestral sampling by inverse CDF from pre-drawn uniforms (T,) and (T,)."""
-    T = u.shape[0]
-    K = start.shape[1]
-    n_out = emis.shape[2]
-    states = np.empty(T, dtype=np.int64)
-    outputs = np.empty(T, dtype=np.int64)
-    for t in range(T):
-        if t == 0:
-            row = start[u[0]]
-        else:
-            row = trans[u[t], states[t - 1]]
-        acc = 0.0
-        s = K - 1
-        for k in range(K):
-            acc += row[k]
-            if r_state[t] < acc:
-                s = k
-                break
-        states[t] = s
-        E = emis[ue[t], s]
-        acc = 0.0
-        o = n_out - 1
-        for y in range(n_out):
-            acc += E[y]
-            if r_out[t] < acc:
-                o = y
-                break
-        outputs[t] = o
-    return states, outputs
 
 
 # --------------------------------------------------------------------------------------------
@@ -354,16 +151,6 @@ def _as_sequence_list(x, name: str) -> list:
         return list(x) if x.dtype == object else [x]
     raise ModelError(f"{name} must be a list of 1-D integer arrays (one per recording), "
                      f"got {type(x).__name__}")
-
-
-def _resolve_rng(random_state) -> np.random.Generator:
-    if isinstance(random_state, np.random.Generator):
-        return random_state
-    if random_state is None or isinstance(random_state, (int, np.integer)) and not isinstance(
-            random_state, bool):
-        return np.random.default_rng(random_state)
-    raise ModelError(f"IOHMM parameter random_state={random_state!r} must be an int, "
-                     "a numpy Generator or None")
 
 
 # --------------------------------------------------------------------------------------------
@@ -444,7 +231,7 @@ class IOHMM:
             raise ModelError("IOHMM parameter output_depends_on_input must be True or False, "
                              f"got {output_depends_on_input!r}")
         self.output_depends_on_input = bool(output_depends_on_input)
-        _resolve_rng(random_state)  # validate early
+        as_rng(random_state, name="IOHMM parameter random_state", error=ModelError)  # validate early
         self.random_state = random_state
 
     # ---------------------------------------------------------------- shapes and parameters
@@ -529,7 +316,7 @@ class IOHMM:
         ll = 0.0
         for u, y in pairs:
             b = self._frame_emissions(u, y, emis3)
-            ll_i = _e_step(u, self._input_index_for_emission(u), y, b, start, trans,
+            ll_i = e_step(u, self._input_index_for_emission(u), y, b, start, trans,
                            start_c, trans_c, emis_c)
             ll += ll_i
         return ll, start_c, trans_c, emis_c.reshape(emis.shape)
@@ -585,7 +372,7 @@ class IOHMM:
             warnings.warn(f"IOHMM.fit: input label(s) {missing} never occur in the training "
                           "inputs; their transition (and emission) rows are left uniform",
                           AnalysisWarning, stacklevel=2)
-        rng = _resolve_rng(self.random_state)
+        rng = as_rng(self.random_state, name="IOHMM parameter random_state", error=ModelError)
         best = None
         screen = min(self.n_screen, self.max_iter) if self.n_init > 1 else self.max_iter
         for _ in range(self.n_init):  # short runs: every restart gets `screen` EM iterations
@@ -621,7 +408,7 @@ class IOHMM:
         emis3 = self._emis3(self.emissionprob_)
         total = 0.0
         for i, (u, y) in enumerate(pairs):
-            _, logc = _forward(u, self._frame_emissions(u, y, emis3), self.startprob_,
+            _, logc = forward(u, self._frame_emissions(u, y, emis3), self.startprob_,
                                self.transmat_)
             ll = float(logc.sum())
             if not np.isfinite(ll):
@@ -638,7 +425,7 @@ class IOHMM:
     def state_proba(self, inputs) -> np.ndarray:
         """``P(s_t | u_1..T) = P(s_t | u_1..t)``, shape (T, n_states): the predictive filter."""
         u = self._check_inputs(inputs)
-        return _predictive_filter(u, self.startprob_, self.transmat_)
+        return predictive_filter(u, self.startprob_, self.transmat_)
 
     def predict_proba(self, inputs) -> np.ndarray:
         """Exact output marginals ``P(y_t | u_1..T)``, shape (T, n_outputs); rows sum to one.
@@ -648,8 +435,8 @@ class IOHMM:
         inputs : ndarray, shape (T,), int in [0, n_inputs)
         """
         u = self._check_inputs(inputs)
-        p = _predictive_filter(u, self.startprob_, self.transmat_)
-        return _output_marginal(p, self._input_index_for_emission(u),
+        p = predictive_filter(u, self.startprob_, self.transmat_)
+        return output_marginal(p, self._input_index_for_emission(u),
                                 self._emis3(self.emissionprob_))
 
     def decode(self, inputs) -> tuple[float, np.ndarray]:
@@ -664,7 +451,7 @@ class IOHMM:
         u = self._check_inputs(inputs)
         with np.errstate(divide="ignore"):
             log_start, log_trans = np.log(self.startprob_), np.log(self.transmat_)
-        log_prob, path = _viterbi_states(u, log_start, log_trans)
+        log_prob, path = viterbi_states(u, log_start, log_trans)
         return float(log_prob), path
 
     def predict(self, inputs, method: str = "filter") -> np.ndarray:
@@ -712,7 +499,7 @@ class IOHMM:
                              "(np.random.default_rng(seed))")
         u = self._check_inputs(inputs)
         r = rng.random((2, u.shape[0]))
-        return _sample(u, self._input_index_for_emission(u), self.startprob_, self.transmat_,
+        return sample_paths(u, self._input_index_for_emission(u), self.startprob_, self.transmat_,
                        self._emis3(self.emissionprob_), r[0], r[1])
 
     # ---------------------------------------------------------------- persistence
