@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.core.errors import FeatureError
+from analysis.core.rotations import axis_angle_to_matrix
 from analysis.features.tracking.calibration import StereoCalibration, triangulate
 
 __all__ = ["kabsch", "ransac_rigid", "RigidFit", "RANSAC_CHUNK"]
@@ -66,22 +67,6 @@ def _reproj_residuals(R, t, X_ref, uv, u_right, calib) -> np.ndarray:
     return np.stack([u - uv[:, 0], v - uv[:, 1], ur - u_right], axis=-1)
 
 
-def _rotvec_to_matrix(w) -> np.ndarray:
-    """Rotation (3, 3) of the axis-angle vector ``w`` (radians): Rodrigues on the unit axis.
-
-    Mathematically :func:`analysis.core.rotations.axis_angle_to_matrix`, which scales the
-    unnormalised axis by ``sin θ / θ`` instead; the two round differently in the last bits and
-    that moved the tracked angles by up to 2e-8° (through the Gauss–Newton steps), so the
-    tracker keeps this form: its output for a given input and seed stays bit for bit.
-    """
-    th = float(np.linalg.norm(w))
-    if th < 1e-12:
-        return np.eye(3)
-    k = np.asarray(w) / th
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
-
-
 def _refine(R, t, X_ref, uv, u_right, calib, iters: int = 3):
     """Gauss–Newton on the reprojection error (left u, v and right u) over (rotation, t)."""
     eps = 1e-6
@@ -92,10 +77,10 @@ def _refine(R, t, X_ref, uv, u_right, calib, iters: int = 3):
             dw = np.zeros(3)
             dt = np.zeros(3)
             (dw if j < 3 else dt)[j % 3] = eps
-            J[:, j] = (_reproj_residuals(_rotvec_to_matrix(dw) @ R, t + dt, X_ref, uv,
+            J[:, j] = (_reproj_residuals(axis_angle_to_matrix(dw) @ R, t + dt, X_ref, uv,
                                          u_right, calib).reshape(-1) - r0) / eps
         step, *_ = np.linalg.lstsq(J, -r0, rcond=None)
-        R = _rotvec_to_matrix(step[:3]) @ R
+        R = axis_angle_to_matrix(step[:3]) @ R
         t = t + step[3:]
         if np.abs(step).max() < 1e-9:
             break
