@@ -16,9 +16,10 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from analysis.corpus import formats as pf
+from analysis.corpus.bvh import parse_bvh
 from analysis.corpus.manifest import load_manifest
 from analysis.core.errors import ManifestError, PoseError
-from analysis.core.rotations import euler_to_matrix, matrix_to_euler
+from analysis.core.rotations import axis_rotation, euler_to_matrix, matrix_to_euler
 
 C = np.diag([1.0, -1.0, -1.0])
 TOL = 1e-6  # degrees
@@ -58,12 +59,38 @@ def manifest_with(folder: Path, pose: dict, seconds: float) -> Path:
     return path
 
 
-def test_local_euler_matches_gesture_module(rng):
-    """The corpus layer's copy of matrix_to_euler agrees with features.gesture's."""
+def _old_corpus_to_euler(R: np.ndarray) -> np.ndarray:
+    """The corpus layer's former private copy of matrix_to_euler (before issue 19), verbatim."""
+    yaw = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
+    locked = np.hypot(R[:, 0, 0], R[:, 1, 0]) < 1e-9
+    pitch = np.where(locked, np.arctan2(-R[:, 1, 2], R[:, 1, 1]),
+                     np.arctan2(R[:, 2, 1], R[:, 2, 2]))
+    roll = np.where(locked, 0.0, np.arctan2(R[:, 1, 0], R[:, 0, 0]))
+    out = np.rad2deg(np.stack([pitch, yaw, roll], axis=1))
+    out[:, [0, 2]] = np.where(out[:, [0, 2]] <= -180.0, out[:, [0, 2]] + 360.0, out[:, [0, 2]])
+    return out
+
+
+def _old_axis(axis: str, a: np.ndarray) -> np.ndarray:
+    """The former private _rx/_ry/_rz, verbatim."""
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    rows = {"X": ([o, z, z], [z, c, -s], [z, s, c]), "Y": ([c, z, s], [z, o, z], [-s, z, c]),
+            "Z": ([c, -s, z], [s, c, z], [z, z, o])}[axis]
+    return np.stack([np.stack(r, -1) for r in rows], -2)
+
+
+def test_core_rotations_are_the_formats_former_copies():
+    """The pose formats now use analysis.core.rotations; it gives bit-identical results to
+    the copies they used to carry (so every format's angles are unchanged)."""
     a = planted(200, 1)
     a[:5, 1] = [90, -90, 89.9999999, 0, 0]  # gimbal lock and near it
     R = euler_to_matrix(a)
-    np.testing.assert_allclose(pf._to_euler(R), matrix_to_euler(R), atol=1e-9)
+    np.testing.assert_array_equal(matrix_to_euler(R), _old_corpus_to_euler(R))
+    rad = np.deg2rad(a[:, 0])
+    for axis in "XYZ":
+        np.testing.assert_array_equal(axis_rotation(axis, rad), _old_axis(axis, rad))
+        np.testing.assert_array_equal(axis_rotation(axis, 0.3), _old_axis(axis, np.float64(0.3)))
 
 
 # --------------------------------------------------------------------------- OpenFace
@@ -380,3 +407,89 @@ def test_unknown_format_and_missing_file(tmp_path):
         pf.read_pose(tmp_path / "x", "c3d")
     with pytest.raises(PoseError, match=r"gone\.bvh does not exist"):
         pf.read_pose(tmp_path / "gone.bvh", "bvh")
+
+
+# --------------------------------------------------------------------------- the registry and floors
+
+def test_corpus_layer_never_imports_features():
+    """The corpus floor reads every format without importing features (nor render, nor demo)."""
+    import subprocess
+    import sys
+    code = ("import sys, analysis.corpus.formats, analysis.corpus.manifest, analysis.corpus.bvh; "
+            "bad = sorted(m for m in sys.modules if m.split('.')[:2] in "
+            "(['analysis', 'features'], ['analysis', 'render'], ['analysis', 'demo'])); "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+class _HalfAngles(pf.PoseFormat):
+    """A made-up format: a csv pose file whose angles are stored doubled."""
+
+    name = "test-doubled"
+    options = {"factor": 2.0}
+
+    def read(self, path, *, factor=2.0):
+        d = pf.read_pose(path, "csv")
+        return pf.PoseData(d.angles / factor, d.fps, d.valid, ["halved"])
+
+
+def test_register_pose_format_reaches_manifests(tmp_path):
+    fmt = pf.register_pose_format(_HalfAngles())
+    try:
+        assert "test-doubled" in pf.POSE_FORMATS and "factor" in pf.OPTION_KEYS
+        with pytest.raises(Exception, match="already registered"):
+            pf.register_pose_format(_HalfAngles())
+        n = 90
+        a = planted(n, 11)
+        np.savetxt(tmp_path / "p.csv", np.column_stack([np.arange(n) / 30, 2 * a]), delimiter=",",
+                   fmt="%.6f", header="time,pitch,yaw,roll", comments="")
+        m = manifest_with(tmp_path, {"path": "p.csv", "format": "test-doubled", "factor": 2},
+                          n / 30)
+        angles, fps = load_manifest(m)["r1"].load_pose()
+        np.testing.assert_allclose(angles, a, atol=1e-6)
+    finally:
+        pf.FORMATS.pop(fmt.name)
+    assert "test-doubled" not in pf.POSE_FORMATS
+
+
+def test_parse_bvh_renumbers_parents_past_end_sites(tmp_path):
+    """An End Site before a later branch must not shift that branch's parent indices."""
+    text = """HIERARCHY
+ROOT Hips
+{
+  OFFSET 0 0 0
+  CHANNELS 3 Zrotation Xrotation Yrotation
+  JOINT Spine
+  {
+    OFFSET 0 10 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    End Site
+    {
+      OFFSET 0 5 0
+    }
+  }
+  JOINT Neck
+  {
+    OFFSET 0 20 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    JOINT Head
+    {
+      OFFSET 0 8 0
+      CHANNELS 3 Zrotation Xrotation Yrotation
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.04
+0 0 0 0 0 0 0 0 0 0 0 10
+0 0 0 0 0 0 0 0 0 0 0 20
+"""
+    p = tmp_path / "branch.bvh"
+    p.write_text(text)
+    bvh = parse_bvh(p)
+    assert bvh.names == ["Hips", "Spine", "Neck", "Head"]
+    assert [j.parent for j in bvh.joints] == [-1, 0, 0, 2]
+    assert bvh.ancestry(3) == [3, 2, 0] and bvh.fps == 25.0
+    d = pf.read_pose(p, "bvh", root="Neck")
+    np.testing.assert_allclose(d.angles[:, 1], [10.0, 20.0], atol=1e-12)   # Yrotation = yaw

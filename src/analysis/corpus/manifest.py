@@ -40,8 +40,9 @@ from analysis.core.errors import AnalysisError, ManifestError
 
 #: Allowed values of ``split``.
 SPLITS = ("train", "test", "synth")
-#: Allowed values of ``pose.format`` (readers in :mod:`analysis.corpus.formats`).
-POSE_FORMATS = pformats.POSE_FORMATS
+#: Built-in values of ``pose.format`` (readers in :mod:`analysis.corpus.formats`; validation
+#: asks the registry, so formats registered later are accepted too).
+POSE_FORMATS = pformats.pose_formats()
 #: Largest allowed difference between pose and audio durations (seconds).
 MAX_DURATION_MISMATCH_S = 1.0
 
@@ -49,7 +50,7 @@ TOP_KEYS = {"name": True, "description": False, "license": True, "recordings": T
 RECORDING_KEYS = ("id", "split", "audio", "pose", "labels")
 FILE_KEYS = ("path", "sha256")
 #: ``pose`` keys: the file, then every format's options (each format checks its own).
-POSE_KEYS = ("path", "format", "sha256") + pformats.OPTION_KEYS
+POSE_KEYS = ("path", "format", "sha256") + pformats.option_keys()
 
 _ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _SHA_RE = re.compile(r"^[0-9a-fA-F]{64}$")
@@ -536,21 +537,23 @@ def _parse_recording(raw: Any, index: int, root: Path, mpath: Path, problems: _P
         raw_pose = raw["pose"]
         if isinstance(raw_pose, dict) and "left" in raw_pose and "path" not in raw_pose:
             raw_pose = {("path" if k == "left" else k): v for k, v in raw_pose.items()}
-        pose = _file_entry(raw_pose, "pose", POSE_KEYS, rid, problems)
+        pose_keys = ("path", "format", "sha256") + pformats.option_keys()
+        pose = _file_entry(raw_pose, "pose", pose_keys, rid, problems)
     if pose:
         pose_path = _resolve(root, pose["path"])
         pose_format = pose.get("format")
         if pose_format is None:
             pose_format = pformats.infer_format(pose_path)
         pose_options = {k: v for k, v in pose.items() if k not in ("path", "format", "sha256")}
-        if pose_format in POSE_FORMATS:
+        if pose_format in pformats.FORMATS:
             for k in pformats.FORMATS[pose_format].path_options:
                 if isinstance(pose_options.get(k), str):
                     pose_options[k] = str(_resolve(root, pose_options[k]))
-        if pose_format not in POSE_FORMATS:
+        else:
             problems.add(rid, f"unknown pose format {pose_format!r}; supported formats: "
-                              f"{', '.join(POSE_FORMATS)} (write format: csv)")
-        elif _check_file(pose_path, pose.get("sha256"), "pose", rid, problems):
+                              f"{', '.join(pformats.FORMATS)} (write format: csv)")
+        if pose_format in pformats.FORMATS and _check_file(pose_path, pose.get("sha256"),
+                                                           "pose", rid, problems):
             try:
                 n_frames, fps, pnotes = pformats.probe_pose(pose_path, pose_format,
                                                             **pose_options)
