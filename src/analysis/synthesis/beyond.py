@@ -115,18 +115,18 @@ def lagged_joint_labels(models: "ModelBundle", prosody_labels) -> np.ndarray:
     return np.asarray(s3.gamma_gp_lag.most_likely_symbols(path, stream=0), dtype=np.int64)
 
 
-def classifier_labels(models: "ModelBundle", prosody30) -> np.ndarray:
+def classifier_labels(models: "ModelBundle", prosody_at_gesture_rate) -> np.ndarray:
     """``prosody_classifier``: hybrid Viterbi of the posteriors through Λ_g's branches."""
     s3 = _step3(models)
     if s3.classifier is None:
         raise ModelError("the bundle's step-iii variants lack the classifier: retrain with "
                          "'prosody_classifier' in variants")
-    post = s3.classifier.predict_proba(prosody30)
+    post = s3.classifier.predict_proba(prosody_at_gesture_rate)
     _, path = hybrid_viterbi(models.lambda_g, post, s3.classifier.prior_)
     return path // int(models.lambda_g.n_states)
 
 
-def regression_angles(models: "ModelBundle", prosody30, rng, method: str = "sample", *,
+def regression_angles(models: "ModelBundle", prosody_at_gesture_rate, rng, method: str = "sample", *,
                       median_frames: int = MEDIAN_FRAMES, gaussian_frames: int = GAUSSIAN_FRAMES
                       ) -> np.ndarray:
     """``prosody_regression``: Euler angles (n_frames, 3), MLPG from the regression, then step v."""
@@ -136,7 +136,7 @@ def regression_angles(models: "ModelBundle", prosody30, rng, method: str = "samp
                          "'prosody_regression' in variants")
     if method not in ("sample", "mlpg"):
         raise ParameterError(f"method={method!r}: choose 'sample' or 'mlpg'")
-    mu = s3.regression.predict(prosody30)
+    mu = s3.regression.predict(prosody_at_gesture_rate)
     C = s3.regression.residual_cov_
     T, D2 = mu.shape
     if method == "sample":
@@ -154,12 +154,12 @@ def regression_angles(models: "ModelBundle", prosody30, rng, method: str = "samp
     return smooth_angles(raw, median_frames=median_frames, gaussian_frames=gaussian_frames)
 
 
-def variant_labels(models: "ModelBundle", system: str, prosody_labels, prosody30) -> np.ndarray:
+def variant_labels(models: "ModelBundle", system: str, prosody_labels, prosody_at_gesture_rate) -> np.ndarray:
     """Gesture labels ℓ^g (30 fps) of a label-producing variant."""
     if system == "joint_hmm_lag":
         return lagged_joint_labels(models, prosody_labels)
     if system == "prosody_classifier":
-        return classifier_labels(models, prosody30)
+        return classifier_labels(models, prosody_at_gesture_rate)
     raise ParameterError(f"{system!r} is not a label-producing step-iii variant: use "
                          "'joint_hmm_lag' or 'prosody_classifier' (prosody_regression gives "
                          "angles: regression_angles)")

@@ -26,7 +26,7 @@ Choices where the paper is silent (step iv):
   but the MLPG mean trajectory from the state means — smooth, less varied (an addition beyond
   the paper: Tokuda et al. 2000).
 
-Label sources for the systems compared in :mod:`analysis.evaluation.systems`:
+Label sources for the systems compared in :mod:`analysis.evaluation.registry`:
 ``joint_hmm`` (step iii with Γ_gp), ``iohmm`` (the IOHMM's predicted labels replace step iii),
 ``random_labels`` (segments drawn from the training segment statistics, no prosody),
 ``oracle_labels`` (labels given by the caller, e.g. Λ_g's labels of the test recording).

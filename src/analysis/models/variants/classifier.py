@@ -69,17 +69,17 @@ class ProsodyClassifier:
     prior_: np.ndarray | None = None
     C_: float | None = None
 
-    def _X(self, prosody30) -> np.ndarray:
-        return windowed_prosody(prosody30, half_width=self.half_width, stride=self.stride,
+    def _X(self, prosody_at_gesture_rate) -> np.ndarray:
+        return windowed_prosody(prosody_at_gesture_rate, half_width=self.half_width, stride=self.stride,
                                 lag=self.lag)
 
-    def fit(self, prosody30: Sequence[np.ndarray], gesture_labels: Sequence[np.ndarray]
+    def fit(self, prosody_at_gesture_rate: Sequence[np.ndarray], gesture_labels: Sequence[np.ndarray]
             ) -> "ProsodyClassifier":
         """Fit on training recordings: prosody (T, 3) at 30 fps and ℓ^g (T,) of the same frames."""
         from sklearn.linear_model import LogisticRegressionCV
 
-        check_pairs(prosody30, gesture_labels, "ProsodyClassifier.fit")
-        X = np.concatenate([self._X(p) for p in prosody30])
+        check_pairs(prosody_at_gesture_rate, gesture_labels, "ProsodyClassifier.fit")
+        X = np.concatenate([self._X(p) for p in prosody_at_gesture_rate])
         y = np.concatenate([np.asarray(g, dtype=np.int64) for g in gesture_labels])
         if y.min() < 0 or y.max() >= self.n_labels:
             raise ParameterError(f"gesture labels must lie in 0..{self.n_labels - 1} "
@@ -120,11 +120,11 @@ class ProsodyClassifier:
         self.intercept_[classes] = b
         return self
 
-    def predict_proba(self, prosody30) -> np.ndarray:
+    def predict_proba(self, prosody_at_gesture_rate) -> np.ndarray:
         """P(ℓ^g_t = m | prosody window), shape (n_frames, n_labels); rows sum to 1."""
         if self.coef_ is None:
             raise ModelError("ProsodyClassifier is not fitted: call fit() or load()")
-        X = self._X(prosody30)
+        X = self._X(prosody_at_gesture_rate)
         if X.shape[1] != self.coef_.shape[1]:
             raise ParameterError(f"prosody has {X.shape[1]} windowed columns, the classifier "
                                  f"was trained on {self.coef_.shape[1]}")

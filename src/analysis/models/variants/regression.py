@@ -55,17 +55,17 @@ class ProsodyRegression:
     alpha_: float | None = None
     residual_cov_: np.ndarray | None = None
 
-    def _X(self, prosody30) -> np.ndarray:
-        return windowed_prosody(prosody30, half_width=self.half_width, stride=self.stride,
+    def _X(self, prosody_at_gesture_rate) -> np.ndarray:
+        return windowed_prosody(prosody_at_gesture_rate, half_width=self.half_width, stride=self.stride,
                                 lag=self.lag)
 
-    def fit(self, prosody30: Sequence[np.ndarray], gesture_features: Sequence[np.ndarray]
+    def fit(self, prosody_at_gesture_rate: Sequence[np.ndarray], gesture_features: Sequence[np.ndarray]
             ) -> "ProsodyRegression":
         """Fit on training recordings: prosody (T, 3) at 30 fps, f^g (T, 6) of the same frames."""
         from sklearn.linear_model import RidgeCV
 
-        check_pairs(prosody30, gesture_features, "ProsodyRegression.fit")
-        X = np.concatenate([self._X(p) for p in prosody30])
+        check_pairs(prosody_at_gesture_rate, gesture_features, "ProsodyRegression.fit")
+        X = np.concatenate([self._X(p) for p in prosody_at_gesture_rate])
         Y = np.concatenate([np.asarray(y, dtype=np.float64) for y in gesture_features])
         if len(X) < 2 * self.n_folds:
             raise ParameterError(f"{len(X)} training frames are too few for {self.n_folds}-fold CV")
@@ -84,11 +84,11 @@ class ProsodyRegression:
     def predict_features_std(self, Xs: np.ndarray) -> np.ndarray:
         return Xs @ self.coef_.T + self.intercept_
 
-    def predict(self, prosody30) -> np.ndarray:
+    def predict(self, prosody_at_gesture_rate) -> np.ndarray:
         """Conditional mean of f^g, shape (n_frames, 6), for prosody (n_frames, 3) at 30 fps."""
         if self.coef_ is None:
             raise ModelError("ProsodyRegression is not fitted: call fit() or load()")
-        X = self._X(prosody30)
+        X = self._X(prosody_at_gesture_rate)
         if X.shape[1] != self.coef_.shape[1]:
             raise ParameterError(f"prosody has {X.shape[1]} windowed columns, the regression "
                                  f"was trained on {self.coef_.shape[1]}")

@@ -119,7 +119,7 @@ def _load_hmm(base: Path) -> ParallelHMM:
 
 
 def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[np.ndarray],
-                prosody30: Sequence[np.ndarray], gesture_features: Sequence[np.ndarray], *,
+                prosody_at_gesture_rate: Sequence[np.ndarray], gesture_features: Sequence[np.ndarray], *,
                 n_gesture: int, n_prosody: int, variants=VARIANTS, lag: int | None = None,
                 max_lag: int = DEFAULT_MAX_LAG, positions: bool = False,
                 joint_branches: int = 6, joint_states: int = 4, n_init: int = 3,
@@ -132,7 +132,7 @@ def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[n
     ----------
     gesture_labels, prosody_labels : list of ndarray, shape (T_r,)
         Stage-I labels ℓ^g, ℓ^p (30 fps) of every training recording.
-    prosody30 : list of ndarray, shape (T_r, 3)
+    prosody_at_gesture_rate : list of ndarray, shape (T_r, 3)
         f^p of the same recordings resampled to 30 fps.
     gesture_features : list of ndarray, shape (T_r, 6)
         f^g of the same recordings.
@@ -207,8 +207,8 @@ def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[n
             out.gamma_gp_lag_init = "restarts"
     if "prosody_classifier" in variants:
         out.classifier = ProsodyClassifier(n_labels=n_gesture, half_width=half_width,
-                                           stride=stride, lag=out.lag).fit(prosody30, gesture_labels)
+                                           stride=stride, lag=out.lag).fit(prosody_at_gesture_rate, gesture_labels)
     if "prosody_regression" in variants:
         out.regression = ProsodyRegression(half_width=half_width, stride=stride,
-                                           lag=out.lag).fit(prosody30, gesture_features)
+                                           lag=out.lag).fit(prosody_at_gesture_rate, gesture_features)
     return out
