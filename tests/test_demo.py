@@ -3,16 +3,24 @@
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from analysis import demo
-from analysis.corpus import load_manifest
-from analysis.demo import (GESTURE_PATTERNS, JOINT_PATTERNS, JOINT_TRANSITIONS, PROSODY_PATTERNS, SMOKE_DURATION_S, build_demo_corpus, generate_recording, resolve_manifest)
 from analysis.core.errors import AnalysisWarning, ManifestError, ParameterError
+from analysis.corpus import load_manifest
+from analysis.demo import (
+    GESTURE_PATTERNS,
+    JOINT_PATTERNS,
+    JOINT_TRANSITIONS,
+    PROSODY_PATTERNS,
+    SMOKE_DURATION_S,
+    build_demo_corpus,
+    generate_recording,
+    resolve_manifest,
+)
+from analysis.demo import build as demo_build
 
 G = {n: i for i, n in enumerate(GESTURE_PATTERNS)}
 P = {n: i for i, n in enumerate(PROSODY_PATTERNS)}
@@ -106,7 +114,7 @@ def test_cache_default_root_and_no_rebuild(tmp_runs, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("rebuilt a complete corpus")
 
-    monkeypatch.setattr(demo, "_write_corpus", boom)
+    monkeypatch.setattr(demo_build, "_write_corpus", boom)
     assert resolve_manifest("DEMO", seed=3, smoke=True) == path
     assert _hashes(path.parent) == before
     assert {p: p.stat().st_mtime_ns for p in path.parent.rglob("*")} == mtimes
@@ -149,7 +157,7 @@ def test_empty_folder_is_filled(tmp_path):
 
 def test_crash_during_build_leaves_nothing(tmp_path, monkeypatch):
     calls = []
-    real = demo.generate_recording
+    real = demo_build.generate_recording
 
     def crash_second(duration_s, rng):
         calls.append(1)
@@ -157,7 +165,7 @@ def test_crash_during_build_leaves_nothing(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(duration_s, rng)
 
-    monkeypatch.setattr(demo, "generate_recording", crash_second)
+    monkeypatch.setattr(demo_build, "generate_recording", crash_second)
     with pytest.raises(KeyboardInterrupt):
         build_demo_corpus(0, 4.0, root=tmp_path / "c")
     assert list(tmp_path.iterdir()) == []
@@ -165,7 +173,7 @@ def test_crash_during_build_leaves_nothing(tmp_path, monkeypatch):
 
 def test_corpus_from_another_generator_version_warns(tmp_path, monkeypatch):
     path = build_demo_corpus(0, 4.0, root=tmp_path / "c")
-    monkeypatch.setattr(demo, "GENERATOR_VERSION", demo.GENERATOR_VERSION + 1)
+    monkeypatch.setattr(demo_build, "GENERATOR_VERSION", demo_build.GENERATOR_VERSION + 1)
     with pytest.warns(AnalysisWarning, match="another version.*delete the folder"):
         assert build_demo_corpus(0, 4.0, root=tmp_path / "c") == path
 

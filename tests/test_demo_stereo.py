@@ -10,10 +10,17 @@ import numpy as np
 import pytest
 import yaml
 
-from analysis.demo import (SMOKE_DURATION_S, _write_video, build_demo_corpus, build_demo_stereo, resolve_manifest, stereo_cameras)
+from analysis.core.errors import ManifestError, ParameterError, PoseError
 from analysis.corpus.io import read_pose_csv
 from analysis.corpus.manifest import load_manifest
-from analysis.core.errors import ManifestError, ParameterError
+from analysis.demo import (
+    SMOKE_DURATION_S,
+    build_demo_corpus,
+    build_demo_stereo,
+    resolve_manifest,
+    stereo_cameras,
+    write_video,
+)
 from analysis.features.gesture import relative_to_reference
 from analysis.features.tracking import StereoCalibration, track_head
 
@@ -71,8 +78,8 @@ def test_gesture_source_parameter():
 
 def test_stereo_video_manifest_bad_input(smoke_corpus, tmp_path):
     frames = np.random.default_rng(0).integers(0, 255, (6, 48, 64, 3), dtype=np.uint8)
-    _write_video(tmp_path / "l.mkv", frames, 30.0)
-    _write_video(tmp_path / "r.mkv", frames[:5], 30.0)
+    write_video(tmp_path / "l.mkv", frames, 30.0)
+    write_video(tmp_path / "r.mkv", frames[:5], 30.0)
     (tmp_path / "cal.yaml").write_text("fx: 100\nfy: 100\ncx: 32\ncy: 24\nbaseline: 0.1\n")
     audio = smoke_corpus.parent / "audio" / "story4.wav"
 
@@ -93,3 +100,22 @@ def test_stereo_video_manifest_bad_input(smoke_corpus, tmp_path):
     (tmp_path / "cal.yaml").write_text("fx: -1\nfy: 100\ncx: 32\ncy: 24\nbaseline: 0.1\n")
     with pytest.raises(ManifestError, match=r"cal\.yaml.*focal length fx=-1.0 must be positive"):
         load_manifest(manifest(dict(pose, right="l.mkv")))
+
+
+def test_stereo_video_needs_a_registered_tracker(tmp_path, monkeypatch):
+    """The corpus's stereo-video format borrows the tracker from above; without it, a clear
+    error names the import (analysis.demo imports it, so it is registered here)."""
+    from analysis.corpus import formats
+    from analysis.corpus.formats import stereo
+    from analysis.features import stereo_format
+
+    assert formats.stereo_tracker() is stereo_format.STEREO_TRACKER
+    assert stereo_format.STEREO_TRACKER.track is track_head
+    frames = np.random.default_rng(0).integers(0, 255, (4, 48, 64, 3), dtype=np.uint8)
+    write_video(tmp_path / "l.mkv", frames, 30.0)
+    (tmp_path / "cal.yaml").write_text("fx: 100\nfy: 100\ncx: 32\ncy: 24\nbaseline: 0.1\n")
+    monkeypatch.setattr(stereo, "_TRACKER", None)
+    with pytest.raises(PoseError, match=r"no stereo tracker is registered.*"
+                                        r"import analysis\.features\.stereo_format"):
+        formats.read_pose(tmp_path / "l.mkv", "stereo-video", right=str(tmp_path / "l.mkv"),
+                          calibration=str(tmp_path / "cal.yaml"))
