@@ -119,7 +119,8 @@ def _load_hmm(base: Path) -> ParallelHMM:
 
 
 def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[np.ndarray],
-                prosody_at_gesture_rate: Sequence[np.ndarray], gesture_features: Sequence[np.ndarray], *,
+                prosody_at_gesture_rate: Sequence[np.ndarray],
+                gesture_features: Sequence[np.ndarray], *,
                 n_gesture: int, n_prosody: int, variants=VARIANTS, lag: int | None = None,
                 max_lag: int = DEFAULT_MAX_LAG, positions: bool = False,
                 joint_branches: int = 6, joint_states: int = 4, n_init: int = 3,
