@@ -38,8 +38,9 @@ _BANDWIDTHS_HZ = np.array([80.0, 100.0, 140.0])
 
 @lru_cache(maxsize=1)
 def _resonator_kernel():
-    """The resonator cascade, compiled once (numba: a ~1 s import, only needed to synthesise)."""
-    import numba  # late: see the docstring
+    """The resonator cascade, compiled once per process (numba is imported here, late: a ~0.2 s
+    import plus the compilation, needed only when speech is synthesised)."""
+    import numba
 
     @numba.njit(cache=True)
     def cascade(x, a1, a2, b0):  # pragma: no cover - compiled

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import yaml
 
@@ -47,7 +48,6 @@ def stereo_cameras(size=STEREO_SIZE, baseline: float = STEREO_BASELINE_M):
 def write_video(path: Path, frames: np.ndarray, fps: float) -> None:
     """Lossless FFV1 in Matroska (OpenCV's FFmpeg backend): the frames are ground truth for
     the tracker, so compression artefacts must not be mixed into its error."""
-    import cv2  # late: OpenCV is a heavy import that only writing video needs
     h, w = frames.shape[1:3]
     vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), float(fps), (w, h))
     if not vw.isOpened():

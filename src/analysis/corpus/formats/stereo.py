@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+import cv2
 import numpy as np
 
 from analysis.core.errors import FeatureError, PoseError
@@ -87,7 +88,6 @@ def _require_tracker(path: Path) -> StereoTracker:
 
 def _probe_video(path: Path) -> tuple[int, tuple[int, int], float]:
     """``(n_frames, (width, height), fps)`` of a video, reading its first frame."""
-    import cv2  # late: OpenCV is a heavy import that only this format needs
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened() or not cap.read()[0]:
