@@ -464,3 +464,20 @@ def test_threaded_e_step_gives_identical_fit(rng):
     np.testing.assert_array_equal(a.log_emission(seqs[0]), b.log_emission(seqs[0]))
     with pytest.raises(ModelError, match="n_jobs must be None or a positive integer"):
         ParallelHMM(2, 3, n_jobs=0)
+
+
+def test_fit_records_fps_and_saves_it(rng, tmp_path):
+    """fit(fps=) records the training frame rate as fps_ (None without it); save/load keep it, and
+    a file written before fps_ existed loads with None."""
+    X, _ = planted_gaussian(rng, 2, 3, 2).sample(400, rng)
+    assert ParallelHMM(2, 3, n_init=1, max_iter=2, random_state=0).fit(X).fps_ is None
+    model = ParallelHMM(2, 3, n_init=1, max_iter=2, random_state=0).fit(X, fps=25)
+    assert model.fps_ == 25.0
+    model.save(tmp_path / "m")
+    assert ParallelHMM.load(tmp_path / "m").fps_ == 25.0
+    meta = json.loads((tmp_path / "m.json").read_text())
+    del meta["fps"]
+    (tmp_path / "m.json").write_text(json.dumps(meta))
+    assert ParallelHMM.load(tmp_path / "m").fps_ is None
+    with pytest.raises(ModelError, match="fps must be a positive frame rate"):
+        ParallelHMM(2, 3, n_init=1, max_iter=2).fit(X, fps=0)

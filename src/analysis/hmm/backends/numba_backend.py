@@ -35,10 +35,8 @@ another sequence's forward pass runs on another thread.
 Choice: predicted masses below ``1e-300`` (relative to the frame's total) are set to zero, i.e.
 paths whose posterior weight is below 1e-300 are dropped; this keeps ``u`` finite. For the same
 reason terms ``pred_t(k) b̂_t(k)`` and posteriors γ_t(k) at or below 1e-300 are set to zero: they
-would otherwise be subnormal numbers, whose arithmetic x86 CPUs run in microcode. Measured on the
-paper-scale Λ_g E-step (5 × 10 states, 12 600 frames per sequence): 2.3 % of γ was subnormal and
-made the M-step product γᵀZ 2.9× slower (7.2 → 2.5 ms) and a forward–backward pass 1.4× slower;
-log-likelihood and ξ were unchanged to the last digit, γ moved by at most 2e-299.
+would otherwise be subnormal numbers, whose arithmetic x86 CPUs run in microcode (the M-step
+product γᵀZ and the passes slowed down measurably, the results did not change: ``bench/README.md``).
 
 Log-space fallback (issue 9): dropping those masses can lose *every* path that ends where the
 sequence may end: e.g. a sequence cut mid-branch under end weights that allow only a branch's last
