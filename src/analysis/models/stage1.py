@@ -115,9 +115,7 @@ def train_gesture_model(angles: Sequence[np.ndarray], *, fps: float | Sequence[f
     feats = [gesture_features(a) for a in angles]
     model = ParallelHMM(n_branches, n_states, emission="gaussian", covariance=covariance,
                         **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend))
-    model = model.fit(feats)
-    model.fps_ = rate
-    return model
+    return model.fit(feats, fps=rate)
 
 
 def train_prosody_model(features: Sequence[np.ndarray], *, n_branches: int = 5, n_states: int = 5,
