@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import cpu_model, write_readme_section  # noqa: E402
+from _report import write_readme_section  # noqa: E402
 from scipy.signal import lfilter
 
 from analysis.core import config

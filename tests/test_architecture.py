@@ -7,6 +7,7 @@ source with :mod:`ast`, so a later change that breaks one fails here with the pl
 from __future__ import annotations
 
 import ast
+import re
 import shutil
 import subprocess
 import sys
@@ -104,18 +105,33 @@ def test_bench_scripts_use_no_private_names():
             if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
                 if isinstance(node.value, ast.Name) and node.value.id in {"S", "systems", "table1", "registry"}:
                     crossing.append(f"{p.name}:{node.lineno} {node.value.id}.{node.attr}")
-        src = p.read_text(encoding="utf-8")
-        if "sys.path" in src and "tests" in src:
-            crossing.append(f"{p.name}: puts tests/ on sys.path")
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call) and "sys.path" in ast.unparse(node.func) and "tests" in ast.unparse(node):
+                crossing.append(f"{p.name}:{node.lineno} puts tests/ on sys.path")
     assert not crossing, "\n".join(crossing)
 
 
+#: What a measurement log is made of: timings, seed counts, speed-ups, "measured".
+MEASUREMENT = re.compile(r"\d+(\.\d+)?\s?(ms|s)\b|\b\d+ of 10\b|\d+(\.\d+)?\s?× (hmmlearn|faster|slower)"
+                         r"|\bmeasured\b")
+
+
 def test_class_docstrings_are_not_measurement_logs():
-    """Measurement logs belong in bench/README.md: a class docstring stays under 80 lines."""
-    long = []
+    """Measurement logs belong in bench/README.md (its History): a class docstring may give a
+    reason with a figure or two, never a log (issue 19 found a 168-line one)."""
+    logs = []
     for p, _, tree in _modules():
         for node in ast.walk(tree):
             if isinstance(node, ast.ClassDef) and (doc := ast.get_docstring(node)):
-                if len(doc.splitlines()) > 80:
-                    long.append(f"{p.relative_to(SRC)}:{node.lineno} {node.name} ({len(doc.splitlines())} lines)")
-    assert not long, "\n".join(long)
+                hits = [m.group(0) for m in MEASUREMENT.finditer(doc)]
+                if len(hits) > 4:
+                    logs.append(f"{p.relative_to(SRC)}:{node.lineno} {node.name}: {hits[:8]}")
+    assert not logs, "move these measurements to bench/README.md:\n" + "\n".join(logs)
+
+
+def test_measurement_pattern_recognises_a_log():
+    """Oracle for the rule above: the ParallelHMM docstring as it was before the re-floor."""
+    old = ("3 of 10 single restarts reached matched agreement; restarts converge in 20–56 "
+           "iterations (median fit 4.7 / 6.6 / 2.1 s wall on 2 cores); 29 of 30 ... measured "
+           "on the planted generator: 0.5 s each, 1.5 s in all")
+    assert len(MEASUREMENT.findall(old)) > 4

@@ -16,7 +16,6 @@ from analysis.corpus.manifest import load_manifest
 from analysis.demo import build_demo_corpus
 from analysis.evaluation import registry
 from analysis.evaluation.crossval import fold_splits, make_folds, train_bundle
-from analysis.evaluation.recovery import matched_agreement
 from analysis.evaluation.registry import SYSTEMS
 from analysis.evaluation.report import format_table1, verdicts
 from analysis.evaluation.table1 import (METRICS, HeldOutRecording, evaluate_folds, evaluate_systems,

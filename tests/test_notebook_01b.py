@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from analysis.core.layout import RunLayout
-from analysis.demo import _write_video
+from analysis.demo import write_video
 from analysis.workflow.notebook_runner import execute_notebook
 
 import _stereo_scene as scene
@@ -36,8 +36,8 @@ def test_notebook_01b_own_stereo_manifest(tmp_runs):
     k = np.arange(45)
     truth = np.column_stack([6 * np.sin(k / 8), 9 * np.sin(k / 11), 4 * np.sin(k / 9)])
     left, right = scene.render_pair(truth, cal, 240, 180)
-    _write_video(folder / "l.mkv", left, 30.0)
-    _write_video(folder / "r.mkv", right, 30.0)
+    write_video(folder / "l.mkv", left, 30.0)
+    write_video(folder / "r.mkv", right, 30.0)
     (folder / "cal.yaml").write_text(yaml.safe_dump(cal.to_dict()))
     for name, sr in (("a.wav", 16000), ("b.wav", 22050)):  # a test recording has its own speech
         with wave.open(str(folder / name), "wb") as w:

@@ -14,7 +14,8 @@ from analysis.__main__ import main
 from analysis.core.layout import RunLayout
 from analysis.corpus.io import read_pose_csv
 from analysis.corpus.manifest import load_manifest
-from analysis.evaluation.systems import METRICS, SYSTEMS
+from analysis.evaluation.registry import SYSTEMS
+from analysis.evaluation.table1 import METRICS
 from analysis.corpus.bvh import read_bvh
 
 

@@ -7,7 +7,6 @@ head angles are known (tests/_stereo_scene.py, not analysis.render).
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -96,5 +96,3 @@ __all__ = [
     "write_video", "build_demo_corpus", "resolve_manifest", "generate_recording", "default_root",
 ]
 
-#: Former name of :func:`write_video`, kept while tests/test_notebook_01b.py imports it.
-_write_video = write_video

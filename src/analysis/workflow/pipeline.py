@@ -17,9 +17,11 @@ from typing import Any, Mapping
 import papermill as pm
 import yaml
 
-from analysis.demo import resolve_manifest
-from analysis.corpus.manifest import load_manifest
+# the tracker, handed to the corpus's stereo-video format (a manifest may name stereo video)
+import analysis.features.stereo_format  # noqa: F401
 from analysis.core.errors import ParameterError, RunError
+from analysis.corpus.manifest import load_manifest
+from analysis.demo import resolve_manifest
 from analysis.workflow.notebook_runner import execute_notebook, notebook_path
 from analysis.workflow.runs import new_run, replacing_run
 
