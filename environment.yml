@@ -36,6 +36,7 @@ dependencies:
   - pytest >=7.4
   - hmmlearn >=0.3.2
   - selenium >=4.15
+  - import-linter >=2.1
   - pip:
       # not on conda-forge under this name (conda-forge's opencv is a different build)
       - opencv-contrib-python-headless>=4.8
