@@ -135,3 +135,59 @@ def test_measurement_pattern_recognises_a_log():
            "iterations (median fit 4.7 / 6.6 / 2.1 s wall on 2 cores); 29 of 30 ... measured "
            "on the planted generator: 0.5 s each, 1.5 s in all")
     assert len(MEASUREMENT.findall(old)) > 4
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Module → the package modules it imports, anywhere in it (a late import inside a function
+    closes a cycle as surely as one at the top: issue 19's stages ↔ step3 was one)."""
+    names = {name for _, name, _ in _modules()}
+    graph = {}
+    for path, name, tree in _modules():
+        deps = set()
+        package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+        for st in ast.walk(tree):
+            if isinstance(st, ast.ImportFrom) and (st.level or (st.module or "").startswith("analysis")):
+                base = package.split(".")[: len(package.split(".")) - st.level + 1] if st.level else []
+                module = ".".join(base + ([st.module] if st.module else [])) if st.level else st.module
+                deps.add(module)
+                deps.update(f"{module}.{a.name}" for a in st.names)
+            elif isinstance(st, ast.Import):
+                deps.update(a.name for a in st.names if a.name.startswith("analysis"))
+        graph[name] = {d for d in deps if d in names and d != name}
+    return graph
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    state, stack = {}, []
+
+    def visit(n):
+        state[n] = 1
+        stack.append(n)
+        for m in sorted(graph[n]):
+            if state.get(m) == 1:
+                return stack[stack.index(m):] + [m]
+            if m not in state and (found := visit(m)):
+                return found
+        state[n] = 2
+        stack.pop()
+        return None
+
+    for n in sorted(graph):
+        if n not in state and (found := visit(n)):
+            return found
+    return None
+
+
+def test_no_import_cycle():
+    """A package's __init__ importing its own submodules is not a cycle by itself; a submodule
+    importing back through a chain that reaches it is."""
+    graph = _module_graph()
+    for name, deps in graph.items():  # a package's __init__ and its submodules: edges into the
+        pkg = name.rsplit(".", 1)[0]   # package from its own submodules are imports of siblings
+        graph[name] = {d for d in deps if not (d == pkg and name.startswith(pkg + "."))}
+    assert _cycle(graph) is None, " -> ".join(_cycle(graph))
+
+
+def test_cycle_finder_finds_a_cycle():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": set()}) is None
