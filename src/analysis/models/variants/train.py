@@ -171,13 +171,8 @@ def train_step3(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequence[n
         from scratch, as before. How Γ_gp_lag was trained is recorded in
         :attr:`Step3Models.gamma_gp_lag_init`.
 
-        Cost (issue 11's speed target), measured at that paper scale on the shared 2-core box:
-        Γ_gp_lag 0.85 s warm-started instead of 4.58 s from scratch (3 restarts to convergence +
-        merge-split moves), log-likelihood of the lagged training streams −0.447 vs
-        −0.501 nats/frame (the warm start ended higher). On the paper-scale demo without a
-        planted lag (``bench/bench_pipeline.py``'s corpus, seed 0) the chosen lag is 0: Γ_gp_lag
-        is Γ_gp, 0.04 s instead of 9.6 s (a from-scratch fit there is Γ_gp's own fit again, the
-        same log-likelihood to the last digit).
+        Cost: the warm start is several times cheaper than a fit from scratch and ended higher
+        at paper scale (the figures are in bench/README.md, History).
     """
 
 
