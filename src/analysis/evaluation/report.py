@@ -24,6 +24,12 @@ _LABELS = {"euclidean": "ε_e (deg) ↓", "mahalanobis": "ε_m ↓",
            "velocity_hellinger": "velocity Hellinger ↓", "frechet": "pose-window Fréchet ↓"}
 
 
+#: short column heads of the systems table (the full names are listed under it)
+_COLUMNS = {"euclidean": "ε_e (deg) ↓", "mahalanobis": "ε_m ↓", "cca": "CCA",
+            "cca_gap": "CCA gap ↓", "jerk": "jerk (deg/s³)", "velocity_hellinger": "vel. Hellinger ↓",
+            "frechet": "Fréchet (deg²) ↓"}
+
+
 def _excludes_zero(d: dict) -> bool:
     return bool(np.isfinite(d["ci_low"]) and (d["ci_low"] > 0 or d["ci_high"] < 0))
 
@@ -53,7 +59,9 @@ def verdicts(result: dict, metrics=("euclidean", "mahalanobis")) -> list[str]:
 def format_table1(result: dict, corpus_name: str = "") -> str:
     """Markdown: the paper's Table 1 beside ours (mean ± std over draws), the originals, and
     the paired differences with their 95 % intervals. ``*`` after a control's value: the
-    interval of ``joint_hmm − control`` on that metric excludes 0."""
+    interval of ``joint_hmm − control`` on that metric excludes 0. The systems table has one
+    row per system (and the original last), one column per metric: with the step-iii variants
+    (``table1_beyond.md``, 14 systems) it stays 8 columns wide."""
     systems = list(result["systems"])
     diffs = result.get("differences", {})
     ref = result.get("reference", {}).get("original", {})
@@ -66,21 +74,24 @@ def format_table1(result: dict, corpus_name: str = "") -> str:
              f"| ε_e | {PAPER_TABLE1['joint_hmm']['euclidean']} | {PAPER_TABLE1['iohmm']['euclidean']} |",
              f"| ε_m | {PAPER_TABLE1['joint_hmm']['mahalanobis']} | {PAPER_TABLE1['iohmm']['mahalanobis']} |",
              "", "## This run, with controls", "",
-             "| metric | " + " | ".join(systems) + " | original |",
-             "|---|" + "---|" * (len(systems) + 1)]
+             "| system | " + " | ".join(_COLUMNS[m] for m in METRICS) + " |",
+             "|---|" + "---|" * len(METRICS)]
     orig = {"euclidean": "0", "mahalanobis": "0", "cca_gap": "0", "velocity_hellinger": "0",
             "frechet": "0"}
     if "cca" in ref:
         orig["cca"] = f"{ref['cca']:.3f}"
     if "jerk" in ref:
         orig["jerk"] = f"{ref['jerk']:.1f} raw / {ref.get('jerk_smoothed', float('nan')):.1f} smoothed"
-    for m in METRICS:
+    for s in systems:  # one row per system: a table of many systems still reads in a terminal
         cells = []
-        for s in systems:
+        for m in METRICS:
             e = result["systems"][s][m]
             star = "*" if m in diffs.get(s, {}) and _excludes_zero(diffs[s][m]) else ""
             cells.append(f"{e['mean']:.3f} ± {e['std']:.3f}{star}")
-        lines.append(f"| {_LABELS[m]} | " + " | ".join(cells) + f" | {orig.get(m, '')} |")
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    lines.append("| original | " + " | ".join(orig.get(m, "") for m in METRICS) + " |")
+    lines += ["", "Columns: " + "; ".join(f"{_COLUMNS[m]} = {_LABELS[m]}" for m in METRICS
+                                          if _COLUMNS[m] != _LABELS[m]) + "."]
     lines += ["", "`*`: the 95 % interval of `joint_hmm` − that system excludes 0 (below).", ""]
     for title, block in (("joint_hmm − control", diffs),
                          ("system − its shifted-prosody control",

@@ -11,20 +11,23 @@ One module per notebook topic: :mod:`.corpus` (00), :mod:`.prosody` (01), :mod:`
 """
 
 
-from analysis.plots.common import (ANGLE_NAMES, LABEL_COLORS, label_colour, label_runs,
-                                   save_figure, shade_labels)
+from analysis.plots.common import (ANGLE_NAMES, LABEL_COLORS, METRIC_LABELS, SYSTEM_NAMES,
+                                   label_colour, label_runs, metric_label, save_figure,
+                                   shade_labels, system_name)
 from analysis.plots.corpus import plot_pose_angles, plot_waveform
 from analysis.plots.prosody import (plot_pitch_activity, plot_prosody_features,
                                     plot_waveform_envelope, prosody_figure)
 from analysis.plots.tracking import tracking_diagnostics, tracking_error, tracking_reference
-from analysis.plots.models import (branch_means, joint_patterns, log_likelihood_curves,
+from analysis.plots.models import (GESTURE_WORDS, branch_means, gesture_branch_names, joint_patterns, log_likelihood_curves,
                                    parallel_hmm_topology, restart_log_likelihoods, segmentation)
 from analysis.plots.evaluation import (coupling_nulls, motion_comparison, paired_differences,
                                        system_comparison, variations)
 from analysis.plots.abtest import abtest_scores
 from analysis.plots.sweeps import sweep_curves
 
-__all__ = ["ANGLE_NAMES", "LABEL_COLORS", "abtest_scores", "branch_means", "coupling_nulls",
+__all__ = ["ANGLE_NAMES", "GESTURE_WORDS", "LABEL_COLORS", "METRIC_LABELS", "SYSTEM_NAMES",
+           "abtest_scores", "branch_means", "coupling_nulls", "gesture_branch_names",
+           "metric_label", "system_name",
            "joint_patterns", "label_colour", "label_runs", "log_likelihood_curves",
            "motion_comparison", "paired_differences", "parallel_hmm_topology",
            "plot_pitch_activity", "plot_pose_angles", "plot_prosody_features", "plot_waveform",

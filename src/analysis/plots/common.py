@@ -80,6 +80,40 @@ def shade_labels(ax, labels, rate: float, names: Sequence[str] | None = None, *,
 ANGLE_NAMES = ("pitch", "yaw", "roll")
 
 
+#: how a figure names each system of :data:`analysis.evaluation.registry.SYSTEMS` (and the
+#: step-iii variants); an unknown name is shown with its underscores as spaces
+SYSTEM_NAMES = {"joint_hmm": "joint HMM (Γ$_{gp}$)", "iohmm": "IOHMM", "iohmm_shifted": "IOHMM, shifted",
+                "shifted_prosody": "joint HMM, shifted", "mean_pose": "mean pose",
+                "random_labels": "random labels", "oracle_labels": "oracle labels",
+                "original": "original"}
+
+#: title and axis label (with unit) of each Table 1 metric, for figures
+METRIC_LABELS = {
+    "euclidean": (r"$\varepsilon_e$: mean angle distance", r"$\varepsilon_e$ (deg)"),
+    "mahalanobis": (r"$\varepsilon_m$: mean Mahalanobis distance",
+                    r"$\varepsilon_m$ (units of the original's std)"),
+    "cca": ("CCA of motion with prosody", "canonical correlation ρ (unitless)"),
+    "cca_gap": ("CCA gap to the original", r"|ρ − ρ$_{original}$| (unitless)"),
+    "jerk": ("mean jerk", "jerk (deg/s³)"),
+    "velocity_hellinger": ("angular-speed distribution vs original", "Hellinger distance (0–1)"),
+    "frechet": ("pose-window Fréchet distance", "Fréchet distance (deg²)"),
+}
+
+
+def system_name(system: str) -> str:
+    """A system's name as a figure shows it (no snake_case).
+
+    >>> system_name("joint_hmm"), system_name("prosody_classifier_shifted")
+    ('joint HMM (Γ$_{gp}$)', 'prosody classifier shifted')
+    """
+    return SYSTEM_NAMES.get(system, system.replace("_", " "))
+
+
+def metric_label(metric: str) -> tuple[str, str]:
+    """``(title, axis label with unit)`` of a metric; unknown ones get their name, no unit."""
+    return METRIC_LABELS.get(metric, (metric.replace("_", " "), metric.replace("_", " ")))
+
+
 def label_colour(k: int) -> str:
     return LABEL_COLORS[int(k) % len(LABEL_COLORS)]
 

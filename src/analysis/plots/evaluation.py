@@ -5,16 +5,23 @@ from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 
-from analysis.plots.common import ANGLE_NAMES, label_colour, shade_labels
+from analysis.plots.common import (ANGLE_NAMES, label_colour, metric_label, shade_labels,
+                                   system_name)
 
 
 def motion_comparison(original, synthesised, fps: float = 30.0, labels=None,
-                      title: str = "") -> Figure:
-    """Original and synthesised angles, one panel per axis (synthesised gesture runs shaded)."""
+                      title: str = "", label_names=None) -> Figure:
+    """Original and synthesised angles, one panel per axis, the background shaded by the
+    synthesised motion's gesture labels (step iii), with a legend of the bands.
+
+    ``label_names``: name of each gesture label (e.g. from :func:`gesture_branch_names`);
+    default ``"branch k"``.
+    """
     original, synthesised = np.asarray(original), np.asarray(synthesised)
-    fig = Figure(figsize=(10, 5.5), layout="constrained")
+    fig = Figure(figsize=(10, 6.0), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
     for d, ax in enumerate(axes):
         if labels is not None:
@@ -27,6 +34,15 @@ def motion_comparison(original, synthesised, fps: float = 30.0, labels=None,
     axes[0].legend(fontsize="small", loc="upper right")
     axes[0].set_title(title)
     axes[-1].set_xlabel("time (s)")
+    if labels is not None and np.size(labels):
+        present = sorted({int(v) for v in np.unique(labels)})
+        names = label_names if label_names is not None else [f"branch {m}" for m in
+                                                             range(max(present) + 1)]
+        handles = [Patch(color=label_colour(v), alpha=0.36,
+                         label=names[v] if v < len(names) else f"branch {v}") for v in present]
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles),
+                   fontsize="small", title="background: gesture pattern chosen for the "
+                   "synthesised motion (step iii)", title_fontsize="small", frameon=False)
     return fig
 
 
@@ -48,17 +64,36 @@ def variations(motions, fps: float = 30.0, title: str = "") -> Figure:
 
 def system_comparison(result: dict,
                       metrics=("euclidean", "mahalanobis", "cca", "velocity_hellinger")) -> Figure:
-    """Bars (mean ± std over draws) of every system of :func:`evaluate_systems` for a few metrics."""
+    """Bars (mean ± std over draws) of every system of :func:`evaluate_systems` for a few metrics.
+
+    Titles and axis labels say what each metric is and its unit; the CCA panel also marks the
+    original motion's own CCA with prosody (``result["reference"]["original"]["cca"]``): a
+    system's CCA score is its gap to that line, not its height.
+    """
     systems = list(result["systems"])
-    fig = Figure(figsize=(3.2 * len(metrics), 3.4), layout="constrained")
+    ref = result.get("reference", {}).get("original", {})
+    fig = Figure(figsize=(3.4 * len(metrics), 3.8), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(metrics)))
     x = np.arange(len(systems))
     for ax, m in zip(axes, metrics):
         ax.bar(x, [result["systems"][s][m]["mean"] for s in systems],
                yerr=[result["systems"][s][m]["std"] for s in systems],
                color=[label_colour(i) for i in x])
-        ax.set_xticks(x, systems, rotation=45, ha="right", fontsize="small")
-        ax.set_title(m)
+        ax.set_xticks(x, [system_name(s) for s in systems], rotation=45, ha="right",
+                      fontsize="small")
+        title, ylabel = metric_label(m)
+        if m == "cca" and "cca" in ref:
+            ax.axhline(ref["cca"], color="k", ls="--", lw=1.2,
+                       label=f"original: ρ = {ref['cca']:.3f}")
+            ax.legend(fontsize="small", loc="best", title="score = gap to the original",
+                      title_fontsize="x-small")
+        else:
+            title += " (↓ better)" if m in ("euclidean", "mahalanobis", "velocity_hellinger",
+                                             "frechet", "cca_gap") else ""
+        ax.set_title(title, fontsize="medium")
+        ax.set_ylabel(ylabel)
+    fig.suptitle("Systems on the held-out recordings (bars: mean ± std over synthesis draws)",
+                 fontsize="medium")
     return fig
 
 
@@ -105,8 +140,10 @@ def coupling_nulls(coupling: dict) -> Figure:
 
 def paired_differences(result: dict, metrics=("euclidean", "mahalanobis", "cca_gap")) -> Figure:
     """Forest plot: ``joint_hmm − control`` and ``V − V_shifted`` with their 95 % intervals."""
-    rows = [(f"joint_hmm − {c}", d) for c, d in result.get("differences", {}).items()]
-    rows += [(f"{v} − shifted", d) for v, d in result.get("differences_vs_shifted", {}).items()]
+    rows = [(f"{system_name('joint_hmm')} − {system_name(c)}", d)
+            for c, d in result.get("differences", {}).items()]
+    rows += [(f"{system_name(v)} − its shifted control", d)
+             for v, d in result.get("differences_vs_shifted", {}).items()]
     fig = Figure(figsize=(3.6 * len(metrics), 0.45 * len(rows) + 1.4), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(metrics), sharey=True))
     y = np.arange(len(rows))[::-1]
@@ -119,6 +156,7 @@ def paired_differences(result: dict, metrics=("euclidean", "mahalanobis", "cca_g
                                              [max(0.0, e["ci_high"] - e["mean"])]],
                         fmt="o", color="tab:red" if sig else "0.4", capsize=3)
         ax.axvline(0, color="k", lw=0.8)
-        ax.set_title(f"{m} (< 0: joint_hmm / V better)", fontsize="medium")
+        ax.set_title(f"{metric_label(m)[0]}\n(< 0: the first system is better)", fontsize="medium")
+        ax.set_xlabel(f"difference in {metric_label(m)[1]}")
     axes[0].set_yticks(y, [r[0] for r in rows], fontsize="small")
     return fig

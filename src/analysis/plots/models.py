@@ -11,6 +11,98 @@ from analysis.core.errors import ParameterError
 from analysis.plots.common import ANGLE_NAMES, label_colour, shade_labels
 
 
+#: the words of :func:`gesture_branch_names`: axis → (back-and-forth, one-sided +, one-sided −).
+#: Signs follow the pose convention of :mod:`analysis.render.head` (+pitch nose down, +yaw nose
+#: to the speaker's left, +roll top of the head to the speaker's right), named from the
+#: speaker's side.
+GESTURE_WORDS = {0: ("repeated nod", "nod", "head up"),
+                 1: ("shake", "turn left", "turn right"),
+                 2: ("rock", "tilt right", "tilt left")}
+
+
+def _axis_word(x: np.ndarray, d: int, amp: float, swing: float) -> str:
+    """The word of one axis's trajectory ``x`` (degrees) of peak deviation ``amp``."""
+    both = x.max() > swing * amp and x.min() < -swing * amp
+    back_and_forth, plus, minus = GESTURE_WORDS[d]
+    if both:
+        return back_and_forth
+    return plus if x[np.argmax(np.abs(x))] > 0 else minus
+
+
+def gesture_branch_names(means, *, still_deg: float = 1.5, mixed_ratio: float = 0.5,
+                         swing: float = 0.35) -> list[str]:
+    """Name each Stage-I gesture branch from the shape of its mean trajectory.
+
+    A reader recognises "nod", "shake", "tilt", not "branch 3". Each branch's state means of
+    the three angles (in state order: the branch's mean trajectory, Λ_g of §3.1) are read as
+    deviations from the rest pose (0°):
+
+    * the **size** of an axis is its root-mean-square deviation over the states (a branch that
+      only drifts off in its last state, on its way to the next pattern, stays small);
+    * every axis's size below ``still_deg`` → ``"still"``;
+    * otherwise the **dominant axis** is the one of largest size, and its **shape**
+      decides the word (:data:`GESTURE_WORDS`): a trajectory that swings to both sides (beyond
+      ``swing`` × its peak on each side) is back-and-forth — a *shake* in yaw, a *repeated nod*
+      in pitch, a *rock* in roll; a one-sided one is a *nod* / *head up* (pitch), a *turn
+      left/right* (yaw) or a *tilt left/right* (roll), by the sign of its peak;
+    * a second axis whose size is at least ``mixed_ratio`` of the dominant one's (and above
+      ``still_deg``) is added: ``"turn left + head up"`` (a diagonal drift);
+    * names that come out equal are numbered in branch order: ``"nod"``, ``"nod 2"``.
+
+    Parameters
+    ----------
+    means : array_like, shape (n_branches, n_states, ≥ 3), degrees, or a fitted ParallelHMM
+        The branches' state means; only the first three features (pitch, yaw, roll) are read.
+        A model is reshaped from its ``means_`` (``n_branches``, ``n_states``).
+    still_deg, mixed_ratio, swing : float
+        The thresholds above (choices: 1.5° is below what a viewer sees on the 3-D head at
+        the preset camera; 0.5 and 0.35 separate the demo's planted shapes with a wide margin).
+
+    Returns
+    -------
+    list of str, one per branch
+
+    Examples
+    --------
+    >>> u = np.linspace(0, 1, 10)
+    >>> nod = np.stack([8 * np.sin(np.pi * u), 0 * u, 0 * u], axis=1)
+    >>> shake = np.stack([0 * u, 9 * np.sin(4 * np.pi * u) * np.sin(np.pi * u), 0 * u], axis=1)
+    >>> gesture_branch_names([nod, shake, 0.2 * nod])
+    ['nod', 'shake', 'still']
+    """
+    if hasattr(means, "means_"):
+        means = np.asarray(means.means_).reshape(means.n_branches, means.n_states, -1)
+    m = np.asarray(means, dtype=np.float64)
+    if m.ndim != 3 or m.shape[2] < 3 or m.shape[1] < 1:
+        raise ParameterError(f"means must have shape (n_branches, n_states, >= 3) with pitch, "
+                             f"yaw, roll first (degrees), got {m.shape}")
+    if not np.isfinite(m).all():
+        raise ParameterError("means contain NaN or inf; pass a fitted model's state means")
+    for name, v in (("still_deg", still_deg), ("mixed_ratio", mixed_ratio), ("swing", swing)):
+        if not v > 0:
+            raise ParameterError(f"{name}={v!r} must be positive")
+    names = []
+    for branch in m[:, :, :3]:
+        size = np.sqrt(np.mean(branch ** 2, axis=0))
+        peak = np.abs(branch).max(axis=0)
+        order = np.argsort(-size, kind="stable")
+        top = int(order[0])
+        if size[top] < still_deg:
+            names.append("still")
+            continue
+        name = _axis_word(branch[:, top], top, peak[top], swing)
+        second = int(order[1])
+        if size[second] >= max(mixed_ratio * size[top], still_deg):
+            name += " + " + _axis_word(branch[:, second], second, peak[second], swing)
+        names.append(name)
+    seen: dict[str, int] = {}
+    out = []
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+        out.append(n if seen[n] == 1 else f"{n} {seen[n]}")
+    return out
+
+
 def log_likelihood_curves(models: dict) -> Figure:
     """EM total log-likelihood against iteration for each named model (its ``monitor_``)."""
     fig = Figure(figsize=(6, 3.2), layout="constrained")
@@ -52,10 +144,12 @@ def restart_log_likelihoods(models: dict) -> Figure:
 
 
 def segmentation(values, labels, rate: float = 30.0, title: str = "", names=ANGLE_NAMES,
-                 ylabel: str = "angle (deg)") -> Figure:
+                 ylabel: str = "angle (deg)", label_names=None) -> Figure:
     """A stream (n_frames, d) over time, shaded by a frame-label stream (eq. 6 segments).
 
     Angles at 30 fps by default; for prosody pass ``rate=100``, ``names=("P", "ΔP", "I")``.
+    ``label_names``: the name of each label (e.g. :func:`gesture_branch_names`); default
+    ``"branch k"``.
     """
     values = np.asarray(values)
     fig = Figure(figsize=(10, 3.5), layout="constrained")
@@ -66,16 +160,19 @@ def segmentation(values, labels, rate: float = 30.0, title: str = "", names=ANGL
         ax.plot(t, values[:, d], lw=1, color=greys[d % len(greys)], label=name)
     ax.add_artist(ax.legend(loc="upper left", fontsize="small"))
     n_labels = int(np.max(labels)) + 1 if np.size(labels) else 0
-    shade_labels(ax, labels, rate, names=[f"branch {m}" for m in range(n_labels)])
+    shade_labels(ax, labels, rate, names=list(label_names) if label_names is not None else
+                 [f"branch {m}" for m in range(n_labels)])
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     return fig
 
 
-def branch_means(model, names=ANGLE_NAMES, ylabel: str = "mean angle (deg)") -> Figure:
+def branch_means(model, names=ANGLE_NAMES, ylabel: str = "mean angle (deg)",
+                 branch_names=None) -> Figure:
     """Each branch's state means of the first ``len(names)`` features, state by state: the
-    branch's mean trajectory (Λ_g: the three angles; Λ_p: ``names=("P", "ΔP", "I")``)."""
+    branch's mean trajectory (Λ_g: the three angles; Λ_p: ``names=("P", "ΔP", "I")``).
+    ``branch_names``: panel titles (e.g. :func:`gesture_branch_names`); default ``"branch m"``."""
     M, N = model.n_branches, model.n_states
     means = np.asarray(model.means_).reshape(M, N, -1)
     fig = Figure(figsize=(2.4 * M, 2.6), layout="constrained")
@@ -83,7 +180,7 @@ def branch_means(model, names=ANGLE_NAMES, ylabel: str = "mean angle (deg)") -> 
     for m, ax in enumerate(axes):
         for d, name in enumerate(names):
             ax.plot(np.arange(N), means[m, :, d], marker=".", label=name)
-        ax.set_title(f"branch {m}")
+        ax.set_title(branch_names[m] if branch_names is not None else f"branch {m}")
         ax.set_xlabel("state")
     axes[0].set_ylabel(ylabel)
     axes[-1].legend(fontsize="small")

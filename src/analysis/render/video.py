@@ -79,17 +79,30 @@ def audio_duration(path) -> float:
 
 
 def label_frame(frame: np.ndarray, text: str) -> np.ndarray:
-    """Draw ``text`` in the top-left corner on a dark box (in place; returns the frame)."""
+    """Draw ``text`` near the top-left corner on a dark box (in place; returns the frame).
+
+    The box keeps a margin (2 % of the height, ≥ 2 px) from the frame's edges, and the text is
+    scaled down until the whole box fits inside the frame, so a caption is never cut at the
+    edge (of a side-by-side panel, or of the video).
+    """
     import cv2
 
-    h = frame.shape[0]
+    h, w = frame.shape[:2]
+    margin = max(2, int(round(0.02 * h)))
     scale = max(0.4, h / 480 * 0.9)
-    thick = max(1, int(round(scale * 2)))
-    (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
-    pad = max(3, int(6 * scale))
-    cv2.rectangle(frame, (0, 0), (tw + 2 * pad, th + base + 2 * pad), (30, 30, 30), -1)
-    cv2.putText(frame, text, (pad, pad + th), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255),
-                thick, cv2.LINE_AA)
+    while True:
+        thick = max(1, int(round(scale * 2)))
+        (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+        pad = max(3, int(6 * scale))
+        box_w, box_h = tw + 2 * pad, th + base + 2 * pad
+        if (box_w + 2 * margin <= w and box_h + 2 * margin <= h) or scale < 0.15:
+            break
+        scale *= 0.9
+    x0, y0 = margin, margin
+    x1, y1 = min(w - 1 - margin, x0 + box_w), min(h - 1 - margin, y0 + box_h)
+    cv2.rectangle(frame, (x0, y0), (x1, y1), (30, 30, 30), -1)
+    cv2.putText(frame, text, (x0 + pad, y0 + pad + th), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                (255, 255, 255), thick, cv2.LINE_AA)
     return frame
 
 
