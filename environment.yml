@@ -30,6 +30,8 @@ dependencies:
   - trame >=3.5
   - trame-vtk >=2.8
   - trame-vuetify >=2.4
+  - trame-pyvista >=0.3.6
+  - anywidget >=0.9
   - dask >=2024.1
   - distributed >=2024.1
   # tests ([project.optional-dependencies] test)

@@ -13,6 +13,7 @@ that a stored notebook cannot keep.
 from __future__ import annotations
 
 import os
+from functools import lru_cache
 
 import numpy as np
 
@@ -22,7 +23,33 @@ from analysis.render.camera import resolve_camera
 from analysis.render.frames import check_angles, render_frames
 from analysis.render.head import build_head, landmarks_world
 
-__all__ = ["preview", "key_frames", "strip_figure", "interactive_plotter", "trame_available"]
+__all__ = ["preview", "key_frames", "strip_figure", "interactive_plotter", "trame_available",
+           "show_interactive", "TRAME_MISSING_NOTE"]
+
+
+@lru_cache(maxsize=1)
+def _display_figure_class():
+    """:class:`DisplayFigure`, built on first use (matplotlib is imported late: the renderer
+    alone does not need it)."""
+    import io
+
+    from matplotlib.figure import Figure
+
+    class DisplayFigure(Figure):
+        """A matplotlib Figure that shows itself as a PNG in any IPython front end.
+
+        Without ``%matplotlib inline`` IPython has no formatter for a bare
+        :class:`~matplotlib.figure.Figure` and prints ``<Figure size … with 6 Axes>``;
+        ``_repr_png_`` makes the strip display as an image either way (where the inline
+        backend is active its own formatter is used instead, so it shows once).
+        """
+
+        def _repr_png_(self) -> bytes:
+            buf = io.BytesIO()
+            self.savefig(buf, format="png", dpi=100)
+            return buf.getvalue()
+
+    return DisplayFigure
 
 
 def key_frames(n_frames: int, n_key: int) -> np.ndarray:
@@ -52,13 +79,11 @@ def strip_figure(frames: np.ndarray, times, angles, *, title: str | None = None,
     times : array_like, shape (n_key,), seconds
     angles : ndarray, shape (n_rows, n_key, 3) or (n_key, 3), degrees
     """
-    from matplotlib.figure import Figure
-
     frames = np.asarray(frames)
     if frames.ndim == 4:
         frames, angles = frames[None], np.asarray(angles)[None]
     n_rows, n_key, h, w = frames.shape[:4]
-    fig = Figure(figsize=(1.9 * n_key, 1.9 * n_rows * h / w + 0.45 * n_rows + 0.3),
+    fig = _display_figure_class()(figsize=(1.9 * n_key, 1.9 * n_rows * h / w + 0.45 * n_rows + 0.3),
                  layout="constrained")
     axes = np.atleast_2d(fig.subplots(n_rows, n_key, squeeze=False))
     for r in range(n_rows):
@@ -76,14 +101,49 @@ def strip_figure(frames: np.ndarray, times, angles, *, title: str | None = None,
 
 
 def trame_available() -> bool:
-    """Whether pyvista's trame Jupyter backend can be imported here."""
-    try:
-        import ipywidgets  # noqa: F401
-        import trame  # noqa: F401
-        import trame_vtk  # noqa: F401
-        import trame_vuetify  # noqa: F401
-    except ImportError:
+    """Whether pyvista can show the interactive trame view here.
+
+    Found the way pyvista itself finds it (pyvista ≥ 0.49 moved the trame backends into the
+    separate ``trame-pyvista`` package): a handler named ``"trame"`` in the
+    ``pyvista.jupyter_backends`` entry-point group, plus ipywidgets for the widget it returns.
+    Only the entry point's metadata is read here (loading it imports trame, ~1 s).
+    """
+    from importlib.metadata import entry_points
+    from importlib.util import find_spec
+
+    if find_spec("ipywidgets") is None:
         return False
+    return any(ep.name.lower() == "trame"
+               for ep in entry_points(group="pyvista.jupyter_backends"))
+
+
+#: the one-line note printed when the interactive view cannot be shown
+TRAME_MISSING_NOTE = ("interactive 3-D view needs pyvista's trame backend (pip install "
+                      "trame-pyvista anywidget ipywidgets); showing key frames only")
+
+
+def show_interactive(pl) -> bool:
+    """Display the trame view of ``pl`` in the notebook; ``False`` (and the one-line note,
+    pyvista's own warning swallowed) where pyvista fell back to a static image instead.
+
+    pyvista's ``show(jupyter_backend="trame")`` does not raise when it has no trame handler: it
+    warns ("No handler registered …") and returns a static :class:`IPython.display.Image`.
+    Both signs are checked.
+    """
+    import warnings
+
+    from IPython.display import Image, display
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        view = pl.show(jupyter_backend="trame", return_viewer=True)
+    fell_back = isinstance(view, Image) or any(
+        "falling back" in str(w.message).lower() or "no handler registered" in str(w.message).lower()
+        for w in caught)
+    if fell_back:
+        print(TRAME_MISSING_NOTE)
+        return False
+    display(view)
     return True
 
 
@@ -185,16 +245,13 @@ def preview(angles, *, fps: float = 30.0, n_key: int = 6, size=(240, 180), camer
     live = _in_live_kernel()
     if trame_available() and (live or interactive is True):
         try:
-            from IPython.display import display
-
             pl, _ = interactive_plotter(a, fps=fps, camera=camera, seed=seed)
-            display(pl.show(jupyter_backend="trame", return_viewer=True))
+            show_interactive(pl)
         except Exception as exc:  # a backend problem must not hide the strip
             print(f"interactive 3-D view unavailable ({type(exc).__name__}: {exc}); "
                   "showing key frames only")
     elif not trame_available():
-        print("interactive 3-D view needs pyvista's trame backend (pip install trame trame-vtk "
-              "trame-vuetify ipywidgets); showing key frames only")
+        print(TRAME_MISSING_NOTE)
     else:
         print("not a live Jupyter kernel (batch run): key frames only; open the notebook in "
               "JupyterLab (`make lab`) for the interactive 3-D view")
@@ -223,8 +280,6 @@ def pattern_strip(patterns, *, names=None, n_key: int = 5, size=(160, 120), came
     -------
     matplotlib.figure.Figure
     """
-    from matplotlib.figure import Figure
-
     pats = [check_angles(p, f"patterns[{i}]") for i, p in enumerate(patterns)]
     if not pats:
         raise RenderError("patterns is empty; pass at least one (n_frames, 3) motion")
@@ -233,7 +288,7 @@ def pattern_strip(patterns, *, names=None, n_key: int = 5, size=(160, 120), came
         raise RenderError(f"names has {len(names)} entries for {len(pats)} patterns")
     w, h = size
     n_cols = max(len(key_frames(len(p), n_key)) for p in pats)
-    fig = Figure(figsize=(1.7 * n_cols, len(pats) * (1.7 * h / w + 0.4) + 0.3),
+    fig = _display_figure_class()(figsize=(1.7 * n_cols, len(pats) * (1.7 * h / w + 0.4) + 0.3),
                  layout="constrained")
     axes = fig.subplots(len(pats), n_cols, squeeze=False)
     for r, p in enumerate(pats):
@@ -268,10 +323,8 @@ def conventions_figure(size=(320, 240), seed: int = 0):
     z blue, 8 cm, projected with :meth:`CameraSpec.project`); the other columns draw an arrow
     from the nose tip's (pitch, yaw) or the forehead's (roll) rest position to its posed one.
     """
-    from matplotlib.figure import Figure
 
-
-    fig = Figure(figsize=(4 * 2.6, 2 * 2.6 * size[1] / size[0] + 0.9), layout="constrained")
+    fig = _display_figure_class()(figsize=(4 * 2.6, 2 * 2.6 * size[1] / size[0] + 0.9), layout="constrained")
     axes = fig.subplots(2, 4)
     for r, cam_name in enumerate(("front", "three_quarter")):
         cam = resolve_camera(cam_name, size)
