@@ -96,7 +96,8 @@ def render_stimuli(needed: Iterable[tuple[str, str]], segments: Sequence[Segment
     writer : callable, optional
         ``writer(angles, path, audio=wav_path, fps=fps, **writer_kwargs)``; default
         :func:`analysis.render.to_video`. Extra ``writer_kwargs`` (e.g. ``size``) are passed only
-        when the writer accepts them.
+        when the writer accepts them; ``style="stimulus"`` (the head a subject should judge:
+        plain skin, framed larger, speaking and blinking) is passed unless they set ``style``.
 
     Returns
     -------
@@ -104,7 +105,7 @@ def render_stimuli(needed: Iterable[tuple[str, str]], segments: Sequence[Segment
         ``{"file", "segment", "system", "recording", "start_s", "stop_s", "n_frames"}``.
     """
     writer = writer or default_writer()
-    kwargs = dict(writer_kwargs or {})
+    kwargs = {"style": "stimulus", **dict(writer_kwargs or {})}  # plain skin, speaking, blinking head
     try:
         accepted = inspect.signature(writer).parameters
         if not any(p.kind is p.VAR_KEYWORD for p in accepted.values()):

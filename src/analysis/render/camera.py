@@ -43,6 +43,13 @@ _THREE_QUARTER_AZIMUTH = 35.0
 #: the three-quarter camera looks slightly down from above eye level, degrees
 _THREE_QUARTER_ELEVATION = 8.0
 
+#: the close framing of stimuli (``close=True``): aimed at the middle of the head (between
+#: the chin and the crown) with a longer focal length, so that the head, not the shoulders,
+#: fills the frame (~0.28 m vertically at the head instead of ~0.34 m, the head ~80 % of the
+#: height; a ±20° turn still stays inside)
+_CLOSE_TARGET = (0.0, 0.07, 0.03)
+_CLOSE_FOCAL_PER_HEIGHT = 3.6
+
 CAMERA_PRESETS = ("front", "three_quarter")
 
 
@@ -151,18 +158,22 @@ class CameraSpec:
                    (h - 1) / 2 if cy is None else cy, tuple(C), (tuple(right), tuple(down), tuple(f)))
 
     @classmethod
-    def front(cls, size=(640, 480)) -> "CameraSpec":
-        """The neutral front view: 1 m in front of the face, on its axis, looking along −z."""
-        t = np.asarray(_TARGET)
-        return cls.look_at(size, t + np.array([0.0, 0.0, _DISTANCE]), t)
+    def front(cls, size=(640, 480), *, close: bool = False) -> "CameraSpec":
+        """The neutral front view: 1 m in front of the face, on its axis, looking along −z.
+
+        ``close=True``: the stimulus framing (aimed at the middle of the head, longer focal
+        length: the head fills the frame)."""
+        t = np.asarray(_CLOSE_TARGET if close else _TARGET)
+        return cls.look_at(size, t + np.array([0.0, 0.0, _DISTANCE]), t, fx=_focal(size, close))
 
     @classmethod
-    def three_quarter(cls, size=(640, 480)) -> "CameraSpec":
-        """35° to the speaker's left (the viewer's right, +x) and 8° above, 1 m from the head."""
+    def three_quarter(cls, size=(640, 480), *, close: bool = False) -> "CameraSpec":
+        """35° to the speaker's left (the viewer's right, +x) and 8° above, 1 m from the head
+        (``close``: as in :meth:`front`)."""
         az, el = np.deg2rad(_THREE_QUARTER_AZIMUTH), np.deg2rad(_THREE_QUARTER_ELEVATION)
         d = np.array([np.sin(az) * np.cos(el), np.sin(el), np.cos(az) * np.cos(el)])
-        t = np.asarray(_TARGET)
-        return cls.look_at(size, t + _DISTANCE * d, t)
+        t = np.asarray(_CLOSE_TARGET if close else _TARGET)
+        return cls.look_at(size, t + _DISTANCE * d, t, fx=_focal(size, close))
 
     def with_size(self, size) -> "CameraSpec":
         """The same camera with the image rescaled to ``size`` (intrinsics scaled with it)."""
@@ -261,12 +272,17 @@ def _size(size) -> tuple[int, int]:
 DEFAULT_SIZE = (640, 480)
 
 
-def resolve_camera(camera, size=None) -> CameraSpec:
+def _focal(size, close: bool) -> float:
+    return (_CLOSE_FOCAL_PER_HEIGHT if close else _FOCAL_PER_HEIGHT) * _size(size)[1]
+
+
+def resolve_camera(camera, size=None, *, close: bool = False) -> CameraSpec:
     """``"front"``, ``"three_quarter"`` or a :class:`CameraSpec` → a CameraSpec of ``size``.
 
     ``size=None`` means 640×480 for the presets and the camera's own size for a CameraSpec; a
     CameraSpec whose size differs from an explicit ``size`` is rescaled with
-    :meth:`CameraSpec.with_size` (same field of view).
+    :meth:`CameraSpec.with_size` (same field of view). ``close``: the presets' stimulus
+    framing (:meth:`CameraSpec.front`); a CameraSpec is used as given.
     """
     if isinstance(camera, CameraSpec):
         if size is None:
@@ -274,7 +290,7 @@ def resolve_camera(camera, size=None) -> CameraSpec:
         return camera if camera.size == _size(size) else camera.with_size(size)
     size = DEFAULT_SIZE if size is None else size
     if camera == "front":
-        return CameraSpec.front(size)
+        return CameraSpec.front(size, close=close)
     if camera == "three_quarter":
-        return CameraSpec.three_quarter(size)
+        return CameraSpec.three_quarter(size, close=close)
     raise RenderError(f"camera must be 'front', 'three_quarter' or a CameraSpec, got {camera!r}")

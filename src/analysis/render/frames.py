@@ -21,9 +21,15 @@ import numpy as np
 from analysis.core.errors import RenderError
 from analysis.core.rotations import euler_to_matrix
 from analysis.render.camera import CameraSpec, resolve_camera
-from analysis.render.head import build_head
+from analysis.render.head import build_head, jaw_matrix, mouth_matrix
 
-__all__ = ["HeadRenderer", "render_frames", "render_stereo", "check_angles", "BACKGROUND"]
+__all__ = ["HeadRenderer", "render_frames", "render_stereo", "check_angles", "BACKGROUND",
+           "STYLES"]
+
+#: what a render is for: ``"tracking"`` (the default: mottled skin for optical flow, the
+#: preset framing with the shoulders) or ``"stimulus"`` (what a subject of the A-B test sees:
+#: plain shaded skin, the head framed larger, a jaw that opens with the speech and blinks)
+STYLES = ("tracking", "stimulus")
 
 #: background colour (RGB, 0–255)
 BACKGROUND = (128, 128, 128)
@@ -80,25 +86,46 @@ class HeadRenderer:
     markers : bool
         Also draw small unlit spheres of pure colour at the landmarks of
         :data:`analysis.render.head.MARKER_COLOURS` (for tests and tracker checks).
+    style : "tracking" or "stimulus"
+        See :data:`STYLES`. ``"stimulus"``: an untextured head
+        (``build_head(texture=False, animated=True)``), the presets' close framing
+        (``resolve_camera(..., close=True)``; a CameraSpec is used as given) and a slightly
+        stronger highlight for the shading; :meth:`render` then takes ``mouth`` and
+        ``eyes_closed``. The head's rotation is the same in both styles (the lower lip, the
+        mouth and the lids are moved by the head's matrix times their own).
 
     Use as a context manager, or call :meth:`close`.
     """
 
-    def __init__(self, size=None, camera="front", *, seed: int = 0, markers: bool = False):
+    def __init__(self, size=None, camera="front", *, seed: int = 0, markers: bool = False,
+                 style: str = "tracking"):
         import pyvista as pv
 
-        self.camera: CameraSpec = resolve_camera(camera, size)
-        model = build_head(seed)
+        if style not in STYLES:
+            raise RenderError(f"style must be one of {STYLES}, got {style!r}")
+        self.style = style
+        stimulus = style == "stimulus"
+        self.camera: CameraSpec = resolve_camera(camera, size, close=stimulus)
+        model = build_head(seed, texture=not stimulus, animated=stimulus)
         _quiet_vtk()
         w, h = self.camera.size
         self._pl = pv.Plotter(off_screen=True, window_size=(w, h), lighting="none")
         self._pl.ren_win.SetMultiSamples(0)
         self._pl.set_background(np.asarray(BACKGROUND) / 255.0)
         common = dict(scalars="rgb", rgb=True, smooth_shading=True, show_scalar_bar=False)
-        self._head = self._pl.add_mesh(model.head, specular=0.08, specular_power=12,
-                                       diffuse=0.8, ambient=0.22, **common)
+        skin = dict(specular=0.18, specular_power=18) if stimulus else dict(specular=0.08,
+                                                                             specular_power=12)
+        self._head = self._pl.add_mesh(model.head, diffuse=0.8, ambient=0.22, **skin, **common)
         self._pl.add_mesh(model.body, specular=0.03, diffuse=0.8, ambient=0.22, **common)
         self._actors = [self._head]
+        self._jaw = self._mouth = self._lids = None
+        if stimulus:
+            self._jaw = self._pl.add_mesh(model.jaw, diffuse=0.8, ambient=0.22, **skin, **common)
+            self._mouth = self._pl.add_mesh(model.mouth, diffuse=0.6, ambient=0.3, specular=0.0,
+                                            **common)
+            self._lids = self._pl.add_mesh(model.lids, diffuse=0.8, ambient=0.22, **skin,
+                                           **common)
+            self._lids.SetVisibility(False)
         if markers:
             m = self._pl.add_mesh(model.markers, scalars="rgb", rgb=True, lighting=False,
                                   show_scalar_bar=False)
@@ -133,8 +160,11 @@ class HeadRenderer:
         vc.SetUseExplicitProjectionTransformMatrix(True)
         vc.SetClippingRange(0.05, 20.0)  # as in the explicit matrix (which VTK uses as is)
 
-    def render(self, pose) -> np.ndarray:
-        """One frame, shape (H, W, 3) uint8, for one pose ``[pitch, yaw, roll]`` (degrees)."""
+    def render(self, pose, *, mouth: float = 0.0, eyes_closed: bool = False) -> np.ndarray:
+        """One frame, shape (H, W, 3) uint8, for one pose ``[pitch, yaw, roll]`` (degrees).
+
+        ``mouth`` (jaw opening in [0, 1]) and ``eyes_closed`` only with ``style="stimulus"``.
+        """
         if self._closed:
             raise RenderError("this HeadRenderer is closed; create a new one")
         from vtkmodules.util.numpy_support import vtk_to_numpy
@@ -143,6 +173,17 @@ class HeadRenderer:
         M[:3, :3] = euler_to_matrix(np.asarray(pose, dtype=np.float64))
         for a in self._actors:
             a.user_matrix = M
+        if self._jaw is None:
+            if mouth != 0.0 or eyes_closed:
+                raise RenderError("mouth and eyes_closed need HeadRenderer(style='stimulus'); "
+                                  "the tracking head has a fixed face")
+        else:
+            if not np.isfinite(mouth) or not 0.0 <= mouth <= 1.0:
+                raise RenderError(f"mouth must be a jaw opening in [0, 1], got {mouth!r}")
+            self._jaw.user_matrix = M @ jaw_matrix(mouth)
+            self._mouth.user_matrix = M @ mouth_matrix(mouth)
+            self._lids.user_matrix = M
+            self._lids.SetVisibility(bool(eyes_closed))
         rw = self._pl.ren_win
         rw.Render()
         w, h = self.camera.size
@@ -174,7 +215,8 @@ class HeadRenderer:
 
 
 def render_frames(angles, *, size=None, camera="front", fps: float = 30.0, seed: int = 0,
-                  markers: bool = False) -> np.ndarray:
+                  markers: bool = False, style: str = "tracking", mouth=None,
+                  eyes_closed=None) -> np.ndarray:
     """Render a head motion offscreen.
 
     Parameters
@@ -196,6 +238,13 @@ def render_frames(angles, *, size=None, camera="front", fps: float = 30.0, seed:
         Seed of the head's skin texture.
     markers : bool
         Draw pure-colour landmark markers (see :class:`HeadRenderer`).
+    style : "tracking" or "stimulus"
+        See :data:`STYLES` and :class:`HeadRenderer`.
+    mouth : array_like, shape (T,), optional
+        Jaw opening per frame in [0, 1] (``style="stimulus"``; e.g.
+        :func:`analysis.render.face.mouth_opening`). Default closed.
+    eyes_closed : array_like of bool, shape (T,), optional
+        Blink frames (``style="stimulus"``; e.g. :func:`analysis.render.face.blinks`).
 
     Returns
     -------
@@ -205,11 +254,16 @@ def render_frames(angles, *, size=None, camera="front", fps: float = 30.0, seed:
     a = check_angles(angles)
     if not np.isfinite(fps) or fps <= 0:
         raise RenderError(f"fps must be a positive frame rate, got {fps!r}")
-    with HeadRenderer(size, camera, seed=seed, markers=markers) as r:
+    mouth = np.zeros(a.shape[0]) if mouth is None else np.asarray(mouth, dtype=np.float64)
+    eyes = np.zeros(a.shape[0], bool) if eyes_closed is None else np.asarray(eyes_closed, bool)
+    if mouth.shape != (a.shape[0],) or eyes.shape != (a.shape[0],):
+        raise RenderError(f"mouth and eyes_closed must have one value per frame ({a.shape[0]}), "
+                          f"got shapes {mouth.shape} and {eyes.shape}")
+    with HeadRenderer(size, camera, seed=seed, markers=markers, style=style) as r:
         w, h = r.camera.size
         out = np.empty((a.shape[0], h, w, 3), dtype=np.uint8)
         for k, pose in enumerate(a):
-            out[k] = r.render(pose)
+            out[k] = r.render(pose, mouth=float(mouth[k]), eyes_closed=bool(eyes[k]))
     return out
 
 

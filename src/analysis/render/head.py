@@ -33,7 +33,7 @@ from analysis.core.errors import RenderError
 from analysis.core.rotations import euler_to_matrix
 
 __all__ = ["HeadModel", "build_head", "LANDMARKS", "MARKER_COLOURS", "head_to_world",
-           "landmarks_world"]
+           "landmarks_world", "jaw_matrix", "mouth_matrix", "JAW_DROP_M"]
 
 #: named points of the head in head coordinates (metres, origin at the pivot); "left"/"right"
 #: are the speaker's own (the speaker's left eye is at +x, on the viewer's right)
@@ -94,12 +94,19 @@ class HeadModel:
         Small spheres at the landmarks of :data:`MARKER_COLOURS`, coloured exactly so.
     seed : int
         Seed of the skin texture.
+    jaw, mouth, lids : pyvista.PolyData or None
+        Only for an ``animated`` head (stimuli): the lower lip (moved by :func:`jaw_matrix`,
+        not part of ``head`` then), the dark mouth opening behind the lips
+        (:func:`mouth_matrix`) and the two closed upper eyelids (shown during a blink).
     """
 
     head: object
     body: object
     markers: object
     seed: int
+    jaw: object = None
+    mouth: object = None
+    lids: object = None
 
 
 def _rot(axis: str, deg: float) -> np.ndarray:
@@ -187,6 +194,47 @@ def _conformed(center, radii, res, colour, lift: float, rot=None):
     return m
 
 
+#: the lower lip (raw centre (x, y) on the face, radii) and the mouth opening behind the lips
+_LOWER_LIP = ((0.0, 0.0200), (0.018, 0.0055, 0.0045))
+_MOUTH = ((0.0, 0.0243), (0.0165, 0.0045, 0.0030))
+_MOUTH_COLOUR = (52, 20, 24)
+#: how far the lower lip drops when the jaw is fully open (``opening = 1``), metres: a
+#: speaking mouth opens ~5–10 mm at the lips; the chin and face stay (a choice: only what
+#: a viewer reads as "talking", the lips parting over a dark mouth, is animated)
+JAW_DROP_M = 0.008
+
+
+def _closed_lids():
+    """Skin-coloured shells over the whole front of each eye (a closed upper eyelid)."""
+    return [_ellipsoid((sx * 0.032, 0.1000, 0.0755), (0.0140, 0.0136, 0.0162), res=(32, 24))
+            for sx in (1, -1)]
+
+
+def jaw_matrix(opening: float) -> np.ndarray:
+    """4×4 head-frame transform of the lower lip at jaw ``opening`` in [0, 1]: down by
+    ``opening · JAW_DROP_M`` and along the face's front surface (so it neither floats nor sinks)."""
+    d = float(np.clip(opening, 0.0, 1.0)) * JAW_DROP_M
+    (x0, y0), _ = _LOWER_LIP
+    dz = float(_front_z(np.array([x0]), np.array([y0 - d]))[0] - _front_z(np.array([x0]),
+                                                                          np.array([y0]))[0])
+    M = np.eye(4)
+    M[1, 3], M[2, 3] = -d, dz
+    return M
+
+
+def mouth_matrix(opening: float) -> np.ndarray:
+    """4×4 head-frame transform of the mouth opening: stretched down from its top edge so that
+    its bottom follows the dropped lower lip (``opening = 0``: identity, hidden by the lips)."""
+    d = float(np.clip(opening, 0.0, 1.0)) * JAW_DROP_M
+    (_, cy), (_, ry, _) = _MOUTH
+    top = cy + ry + _OFFSET[1]
+    s = (2 * ry + d) / (2 * ry)
+    M = np.eye(4)
+    M[1, 1] = s
+    M[1, 3] = top * (1 - s)
+    return M
+
+
 def _parts(seed: int):
     """The parts of the head that turn with it: (name, mesh), raw coordinates."""
     parts = []
@@ -225,8 +273,7 @@ def _parts(seed: int):
     # lips, laid on the face
     parts.append(("lip", _conformed((0.0, 0.0285), (0.021, 0.0050, 0.0045), (36, 20), _LIP,
                                     0.0012)))
-    parts.append(("lip", _conformed((0.0, 0.0200), (0.018, 0.0055, 0.0045), (36, 20), _LIP,
-                                    0.0008)))
+    parts.append(("lower_lip", _conformed(_LOWER_LIP[0], _LOWER_LIP[1], (36, 20), _LIP, 0.0008)))
     return parts
 
 
@@ -274,9 +321,15 @@ def _cull_hidden(name: str, mesh):
     return out
 
 
-@lru_cache(maxsize=4)
-def build_head(seed: int = 0) -> HeadModel:
+@lru_cache(maxsize=8)
+def build_head(seed: int = 0, *, texture: bool = True, animated: bool = False) -> HeadModel:
     """Build the head mesh (deterministic for a given texture ``seed``; cached).
+
+    ``texture=True`` (tracking renders): the mottled solid texture on skin, hair and clothes,
+    for optical flow and stereo matching. ``texture=False`` (stimuli): plain colours, shaded
+    only by the lights, so that a viewer attends to the motion, not to the skin.
+    ``animated=True``: the lower lip, a mouth opening and closed eyelids as separate meshes
+    (:attr:`HeadModel.jaw`, ``mouth``, ``lids``), for speech and blinks.
 
     Mesh resolution (choice, measured on the shared 2-core box, Mesa llvmpipe, one render
     thread): the per-frame cost is dominated by vertex work, so the parts' resolutions are
@@ -292,7 +345,7 @@ def build_head(seed: int = 0) -> HeadModel:
 
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise RenderError(f"head texture seed must be an integer, got {seed!r}")
-    pieces = []
+    pieces, jaw = [], []
     for name, mesh in _parts(int(seed)):
         mesh = _cull_hidden(name, mesh)
         mesh.points = np.asarray(mesh.points) + _OFFSET
@@ -303,17 +356,27 @@ def build_head(seed: int = 0) -> HeadModel:
         if name == "cranium":
             hair = _hair_mask(pts - _OFFSET)
             rgb[hair] = _HAIR
-        if name not in ("eye",):
+        if texture and name not in ("eye",):
             rgb *= _solid_texture(pts, seed)[:, None]
         mesh.point_data["rgb"] = np.clip(rgb, 0, 255).astype(np.uint8)
-        pieces.append(mesh)
+        (jaw if animated and name == "lower_lip" else pieces).append(mesh)
     head = pieces[0].merge(pieces[1:])
+    extra = {}
+    if animated:
+        mouth = _conformed(_MOUTH[0], _MOUTH[1], (36, 20), _MOUTH_COLOUR, 0.0002)
+        lids = _closed_lids()
+        for m in [mouth] + lids:
+            m.points = np.asarray(m.points) + _OFFSET
+        extra = dict(jaw=jaw[0].compute_normals(auto_orient_normals=True),
+                     mouth=mouth.compute_normals(auto_orient_normals=True),
+                     lids=lids[0].compute_normals(auto_orient_normals=True).merge(
+                         lids[1].compute_normals(auto_orient_normals=True)))
     body = [
         _ellipsoid((0.0, -0.075, -0.018), (0.050, 0.110, 0.048), res=(64, 48),
                    direction=(0.0, 1.0, 0.0)),  # poles hidden in the head and the shoulders
         _ellipsoid((0.0, -0.195, -0.030), (0.200, 0.072, 0.110), res=(72, 48), colour=_SHIRT),
     ]
-    for b in body:
+    for b in body if texture else ():
         b.point_data["rgb"] = np.clip(b.point_data["rgb"] * _solid_texture(np.asarray(b.points),
                                       seed + 1)[:, None], 0, 255).astype(np.uint8)
     body = body[0].compute_normals(auto_orient_normals=True).merge(
@@ -324,7 +387,8 @@ def build_head(seed: int = 0) -> HeadModel:
                       phi_resolution=12)
         m.point_data["rgb"] = np.tile(np.asarray(colour, dtype=np.uint8), (m.n_points, 1))
         markers.append(m)
-    return HeadModel(head=head, body=body, markers=markers[0].merge(markers[1:]), seed=int(seed))
+    return HeadModel(head=head, body=body, markers=markers[0].merge(markers[1:]), seed=int(seed),
+                     **extra)
 
 
 def head_to_world(points_head, angles) -> np.ndarray:

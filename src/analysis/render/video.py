@@ -11,6 +11,9 @@ Choices (where the issue is silent)
   is trimmed or padded with silence. A larger mismatch is an error unless ``pad="hold"``:
   then a motion shorter than the audio holds its last pose to the audio's end, and audio
   shorter than the motion is padded with silence.
+* ``style="stimulus"`` (the A-B test's clips): the head of ``HeadRenderer(style="stimulus")``,
+  its jaw opening with the intensity of ``audio`` (:func:`analysis.render.face.mouth_opening`)
+  and blinking by ``seed`` (:func:`analysis.render.face.blinks`), the same in both panels.
 * The file is written to a temporary name beside the target and moved into place only when
   ffmpeg succeeded, so a failed run leaves nothing half-written and an existing file is never
   replaced unless ``overwrite=True``.
@@ -29,9 +32,11 @@ from pathlib import Path
 import numpy as np
 
 from analysis.core.errors import RenderError
-from analysis.render.frames import HeadRenderer, check_angles
+from analysis.render.face import blinks, mouth_opening
+from analysis.render.frames import STYLES, HeadRenderer, check_angles
 
-__all__ = ["to_video", "ffmpeg_exe", "audio_duration", "probe_video", "label_frame"]
+__all__ = ["to_video", "ffmpeg_exe", "audio_duration", "probe_video", "label_frame",
+           "read_audio_mono"]
 
 
 def ffmpeg_exe() -> str:
@@ -76,6 +81,39 @@ def audio_duration(path) -> float:
                           "pass a wav/mp3/flac file with an audio stream")
     h, mi, s = m.groups()
     return int(h) * 3600 + int(mi) * 60 + float(s)
+
+
+def read_audio_mono(path, sr: int = 16000) -> tuple[np.ndarray, int]:
+    """The speech of ``path`` as mono float samples in ±1 and its rate.
+
+    A PCM wav is read directly (8-bit unsigned, 16/24/32-bit signed; channels averaged, at its
+    own rate); anything else is decoded by the bundled ffmpeg at ``sr`` Hz.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RenderError(f"audio file {path} does not exist; pass the speech wav of this motion")
+    try:
+        with wave.open(str(path), "rb") as w:
+            width, ch, rate = w.getsampwidth(), w.getnchannels(), w.getframerate()
+            raw = w.readframes(w.getnframes())
+        if width == 1:
+            x = (np.frombuffer(raw, np.uint8).astype(np.float64) - 128.0) / 128.0
+        elif width == 3:
+            b = np.frombuffer(raw, np.uint8).reshape(-1, 3).astype(np.int32)
+            v = b[:, 0] | (b[:, 1] << 8) | (b[:, 2] << 16)
+            x = np.where(v >= 1 << 23, v - (1 << 24), v) / float(1 << 23)
+        else:
+            x = np.frombuffer(raw, {2: "<i2", 4: "<i4"}[width]).astype(np.float64)
+            x /= float(1 << (8 * width - 1))
+        return x.reshape(-1, ch).mean(axis=1), int(rate)
+    except (wave.Error, EOFError, KeyError):
+        pass
+    out = subprocess.run([ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-i", str(path),
+                          "-f", "f32le", "-ac", "1", "-ar", str(int(sr)), "-"], capture_output=True)
+    if out.returncode != 0:
+        raise RenderError(f"cannot decode audio {path} with ffmpeg: "
+                          f"{out.stderr.decode(errors='replace').strip()[-300:]}")
+    return np.frombuffer(out.stdout, "<f4").astype(np.float64), int(sr)
 
 
 def label_frame(frame: np.ndarray, text: str) -> np.ndarray:
@@ -130,7 +168,7 @@ def _hold(a: np.ndarray, n: int) -> np.ndarray:
 
 def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, labels=None,
              size=None, camera="front", pad: str | None = None, overwrite: bool = False,
-             seed: int = 0, crf: int = 18) -> Path:
+             seed: int = 0, crf: int = 18, style: str = "tracking") -> Path:
     """Write head motion as an H.264 mp4, with the speech muxed in as AAC.
 
     Parameters
@@ -162,6 +200,10 @@ def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, 
         Texture seed of the head.
     crf : int
         x264 constant rate factor (0 lossless … 51 worst; 18 is visually lossless).
+    style : "tracking" or "stimulus"
+        ``"stimulus"`` for clips a viewer judges (the A-B test): plain shaded skin, the head
+        framed larger, the jaw opening with ``audio``'s intensity, seeded blinks (``seed``);
+        see :class:`analysis.render.HeadRenderer`. Default: the tracking head, unchanged.
 
     Returns
     -------
@@ -179,6 +221,8 @@ def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, 
         raise RenderError(f"fps must be a positive frame rate, got {fps!r}")
     if pad not in (None, "hold"):
         raise RenderError(f"pad must be None or 'hold', got {pad!r}")
+    if style not in STYLES:
+        raise RenderError(f"style must be one of {STYLES}, got {style!r}")
     path = Path(path).expanduser()
     _check_output(path, overwrite)
     motions = [a]
@@ -213,7 +257,13 @@ def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, 
     if labels and len(labels) != len(motions):
         raise RenderError(f"labels must give one caption per panel ({len(motions)}), got {labels!r}")
 
-    renderers = [HeadRenderer(size, camera, seed=seed) for _ in motions]
+    mouth, eyes = np.zeros(n), np.zeros(n, dtype=bool)
+    if style == "stimulus":
+        if audio is not None:
+            x, sr = read_audio_mono(audio)
+            mouth = mouth_opening(x, sr, n, fps)
+        eyes = blinks(n, fps, seed=seed)
+    renderers = [HeadRenderer(size, camera, seed=seed, style=style) for _ in motions]
     try:
         w, h = renderers[0].camera.size
         W, H = w * len(motions), h
@@ -240,7 +290,7 @@ def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, 
             try:
                 for k in range(n):
                     for i, (r, m) in enumerate(zip(renderers, motions)):
-                        panel = r.render(m[k])
+                        panel = r.render(m[k], mouth=float(mouth[k]), eyes_closed=bool(eyes[k]))
                         if labels:
                             label_frame(panel, labels[i])
                         frame[:H, i * w:(i + 1) * w] = panel
