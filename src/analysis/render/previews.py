@@ -2,12 +2,13 @@
 
 :func:`preview` always returns a matplotlib figure (a strip of ``n_key`` key frames with
 their times and angles), which shows inline and is saved in executed notebooks. Where the
-notebook runs in a live Jupyter kernel with pyvista's trame backend (``trame``,
-``trame-vtk``, ``trame-vuetify``, ``ipywidgets``), it also displays an interactive 3-D view of
-the head with a time slider. Batch runs (:mod:`analysis.workflow.notebook_runner` sets
+notebook runs in a live Jupyter kernel with pyvista's trame backend (``trame-pyvista``, which
+registers it for pyvista ≥ 0.49, with ``anywidget`` and ``ipywidgets``), it also displays an
+interactive 3-D view of the head with a time slider. Batch runs (:mod:`analysis.workflow.notebook_runner` sets
 ``ANALYSIS_BATCH=1`` for the kernels it starts, e.g. ``make demo``) and kernels without trame
 fall back to the strip alone with a one-line note: an interactive view needs a live server
-that a stored notebook cannot keep.
+that a stored notebook cannot keep. The strips are :class:`DisplayFigure`\ s: they show as an
+image in any IPython front end, with or without ``%matplotlib inline``.
 """
 
 from __future__ import annotations
