@@ -7,7 +7,7 @@ registers it for pyvista ≥ 0.49, with ``anywidget`` and ``ipywidgets``), it al
 interactive 3-D view of the head with a time slider. Batch runs (:mod:`analysis.workflow.notebook_runner` sets
 ``ANALYSIS_BATCH=1`` for the kernels it starts, e.g. ``make demo``) and kernels without trame
 fall back to the strip alone with a one-line note: an interactive view needs a live server
-that a stored notebook cannot keep. The strips are :class:`DisplayFigure`\ s: they show as an
+that a stored notebook cannot keep. The strips are DisplayFigure objects: they show as an
 image in any IPython front end, with or without ``%matplotlib inline``.
 """
 
