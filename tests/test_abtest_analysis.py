@@ -73,7 +73,8 @@ def test_planted_listener_recovered_under_random_sides():
     for c, v in pref.items():
         r = res["pooled"][c]
         assert r["mean"] == v and r["ci_low"] == v == r["ci_high"] and r["n"] == 32
-        assert r["p_value"] < 1e-6
+        # every replicate is v ≠ 0: the bootstrap p is its floor 2 / (1 + n_boot); Wilcoxon's is tiny
+        assert r["p_value"] == pytest.approx(2 / 501) and r["p_wilcoxon"] < 1e-6
     assert res["pooled"]["identical"]["mean"] == 0 and res["pooled"]["identical"]["p_value"] == 1.0
 
 

@@ -12,13 +12,18 @@ Choices where the paper is silent (it reports bare means, 15 subjects):
   *subject* (a cluster bootstrap: all of a resampled subject's answers go in together), because
   one listener's answers are not independent of each other; with a single subject it falls back
   to resampling answers. Per subject, answers are resampled.
-* **Test**: Wilcoxon signed-rank test of the oriented scores against 0
-  (:func:`scipy.stats.wilcoxon`, two-sided, ``zero_method="wilcox"``: "no preference" answers
+* **Test** (the verdict): ``p_value`` comes from the same bootstrap replicates as the interval,
+  by the one inference rule of :mod:`analysis.evaluation.stats` (:func:`~analysis.evaluation.
+  stats.inference`), so "the 95 % interval excludes 0" ⇔ "p < 0.05" and the verdict is the
+  interval's. When every answer is 0 there is no evidence of a preference and ``p = 1``.
+* **Rank tests beside it** (not the verdict): ``p_wilcoxon``, the Wilcoxon signed-rank test of
+  the oriented scores against 0 over all pooled answers (as the paper pooled its answers;
+  :func:`scipy.stats.wilcoxon`, two-sided, ``zero_method="wilcox"``: "no preference" answers
   carry no sign and are dropped, the standard treatment; exact null distribution without ties,
-  else the normal approximation with the tie correction — see :func:`wilcoxon_p`). ``p_value`` is over all pooled answers (as
-  the paper pooled its answers); ``p_value_subject_means`` repeats the test on the per-subject
-  means (subjects as the unit, the conservative reading). When every answer is 0 there is no
-  evidence of a preference and ``p = 1``.
+  else the normal approximation with the tie correction — see :func:`wilcoxon_p`), and
+  ``p_value_subject_means``, the same test on the per-subject means (subjects as the unit, the
+  conservative reading). They answer other questions (answers as independent, or subjects as
+  the unit) and may disagree with the interval; the table prints them apart from the verdict.
 """
 
 from __future__ import annotations
@@ -34,11 +39,12 @@ from scipy.stats import wilcoxon
 from analysis.core.errors import ABTestError, ParameterError
 from analysis.abtest.protocol import COMPARISONS, IDENTICAL, STARTUP, Pair
 from analysis.abtest.sheets import Response, read_answer_key, read_responses
+from analysis.evaluation.stats import format_p, inference
 from analysis.plots import abtest_scores
 
 __all__ = ["PAPER_TABLE2", "ROWS", "oriented_scores", "analyse", "format_table2", "table2_json",
            "write_table2",
-           "bootstrap_ci", "wilcoxon_p"]
+           "bootstrap_ci", "bootstrap_means", "wilcoxon_p"]
 
 #: Table 2 of the paper: mean preference per comparison (15 subjects).
 PAPER_TABLE2 = {"original-joint_hmm": -0.23, "original-iohmm": -0.83, "joint_hmm-iohmm": -0.56,
@@ -125,11 +131,20 @@ def bootstrap_ci(groups: Sequence[Sequence[float]], rng: np.random.Generator, n_
                  level: float = 0.95) -> tuple[float, float]:
     """Percentile bootstrap CI of the mean of all values, resampling whole groups.
 
-    With one group its values are resampled (ordinary bootstrap of the mean).
+    With one group its values are resampled (ordinary bootstrap of the mean). The interval is
+    that of :func:`analysis.evaluation.stats.inference` on :func:`bootstrap_means`.
     """
+    lo, hi, _ = inference(bootstrap_means(groups, rng, n_boot), level)
+    return lo, hi
+
+
+def bootstrap_means(groups: Sequence[Sequence[float]], rng: np.random.Generator,
+                    n_boot: int = 10_000) -> np.ndarray:
+    """The bootstrap replicates of the mean of all values, resampling whole groups (one group:
+    its values); empty when there are no values."""
     groups = [np.asarray(g, dtype=np.float64) for g in groups if len(g)]
     if not groups:
-        return float("nan"), float("nan")
+        return np.empty(0)
     if len(groups) == 1:
         x = groups[0]
         means = x[rng.integers(0, x.size, (n_boot, x.size))].mean(axis=1)
@@ -138,9 +153,7 @@ def bootstrap_ci(groups: Sequence[Sequence[float]], rng: np.random.Generator, n_
         counts = np.array([g.size for g in groups], dtype=np.float64)
         idx = rng.integers(0, len(groups), (n_boot, len(groups)))
         means = sums[idx].sum(axis=1) / counts[idx].sum(axis=1)
-    alpha = (1 - level) / 2
-    lo, hi = np.quantile(means, [alpha, 1 - alpha])
-    return float(lo), float(hi)
+    return means
 
 
 def wilcoxon_p(x: Sequence[float]) -> float:
@@ -165,10 +178,10 @@ def wilcoxon_p(x: Sequence[float]) -> float:
 
 def _summary(groups: dict[str, list[int]], rng, n_boot: int) -> dict:
     values = [v for g in groups.values() for v in g]
-    lo, hi = bootstrap_ci(list(groups.values()), rng, n_boot)
+    lo, hi, p = inference(bootstrap_means(list(groups.values()), rng, n_boot))
     subject_means = [float(np.mean(g)) for g in groups.values() if g]
     return {"mean": float(np.mean(values)) if values else float("nan"), "ci_low": lo,
-            "ci_high": hi, "p_value": wilcoxon_p(values), "n": len(values),
+            "ci_high": hi, "p_value": p, "p_wilcoxon": wilcoxon_p(values), "n": len(values),
             "n_subjects": len(subject_means),
             "p_value_subject_means": wilcoxon_p(subject_means) if len(subject_means) > 1
             else float("nan"),
@@ -190,7 +203,7 @@ def analyse(responses: Iterable, answer_key: Sequence[Pair], *, seed: int = 0,
     Returns
     -------
     dict
-        ``pooled``: {comparison: {mean, ci_low, ci_high, p_value, n, n_subjects,
+        ``pooled``: {comparison: {mean, ci_low, ci_high, p_value, p_wilcoxon, n, n_subjects,
         p_value_subject_means, histogram}}; ``per_subject``: {subject: {comparison: {...}}};
         ``paper``: :data:`PAPER_TABLE2`; ``subjects``; ``seed``; ``n_boot``; ``scores``: the
         oriented scores {comparison: {subject: [...]}}.
@@ -229,15 +242,17 @@ def format_table2(result: dict, title: str = "", note: str = "") -> str:
     lines += ["Score < 0 favours the first system of a comparison (the paper's scale: −2 A much "
               "better … +2 B much better, oriented per comparison). Start-up pairs dropped. "
               f"95 % cluster-bootstrap CI over subjects ({result['n_boot']} resamples, seed "
-              f"{result['seed']}); p: Wilcoxon signed-rank test against 0 over all answers "
-              "(p subj.: over per-subject means).", "",
-              "| comparison | mean | 95 % CI | p | p subj. | n answers | subjects | paper | verdict |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              f"{result['seed']}); p: from the same bootstrap replicates, so the interval "
+              "excludes 0 exactly when p < 0.05 (the verdict). Beside it, not the verdict: "
+              "Wilcoxon signed-rank tests against 0 over all answers (W) and over per-subject "
+              "means (W subj.).", "",
+              "| comparison | mean | 95 % CI | p | W | W subj. | n answers | subjects | paper | verdict |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for comp, r in result["pooled"].items():
         paper = result["paper"].get(comp)
         lines.append(f"| {_LABELS.get(comp, comp)} | {_fmt(r['mean'])} | "
-                     f"[{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}] | {r['p_value']:.3g} | "
-                     f"{r['p_value_subject_means']:.3g} | {r['n']} | {r['n_subjects']} | "
+                     f"[{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}] | {format_p(r['p_value'])} | "
+                     f"{r['p_wilcoxon']:.3g} | {r['p_value_subject_means']:.3g} | {r['n']} | {r['n_subjects']} | "
                      f"{_fmt(paper) if paper is not None else '–'} | {_verdict(comp, r)} |")
     lines += ["", "Identical pairs are the control: a comparison's mean means little unless it "
               "stands clear of the identical pairs' mean and CI.", "",
@@ -245,7 +260,7 @@ def format_table2(result: dict, title: str = "", note: str = "") -> str:
               "| subject | " + " | ".join(_LABELS.get(c, c) for c in result["pooled"]) + " |",
               "|---|" + "---|" * len(result["pooled"])]
     for s, rows in result["per_subject"].items():
-        cells = [f"{_fmt(r['mean'])} [{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}] p={r['p_value']:.2g}"
+        cells = [f"{_fmt(r['mean'])} [{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}] p={format_p(r['p_value'])}"
                  for r in rows.values()]
         lines.append(f"| {s} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from analysis.evaluation.stats import format_p
 from analysis.evaluation.table1 import DIFFERENCE_METRICS, METRICS
 
 __all__ = ["PAPER_TABLE1", "verdicts", "format_table1"]
@@ -25,6 +26,8 @@ _LABELS = {"euclidean": "ε_e (deg) ↓", "mahalanobis": "ε_m ↓",
 
 
 def _excludes_zero(d: dict) -> bool:
+    """The interval excludes 0 — the same as ``p_value < 0.05`` (the one rule of
+    :mod:`analysis.evaluation.stats`)."""
     return bool(np.isfinite(d["ci_low"]) and (d["ci_low"] > 0 or d["ci_high"] < 0))
 
 
@@ -96,7 +99,7 @@ def format_table1(result: dict, corpus_name: str = "") -> str:
                 d = row[m]
                 mark = " **≠0**" if _excludes_zero(d) else ""
                 cells.append(f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}], "
-                             f"p={d['p_value']:.3f}{mark}")
+                             f"p={format_p(d['p_value'])}{mark}")
             lines.append(f"| {s} | " + " | ".join(cells) + " |")
         lines.append("")
     words = verdicts(result)

@@ -24,11 +24,23 @@ One bootstrap replicate
     draw weights are used for every column, so paired systems stay paired.
     The replicate value is the column mean pooled over recordings, frames and draws.
 Statistic
-    ``mean`` is the statistic on the full data; ``ci_low``/``ci_high`` the 2.5 % / 97.5 %
-    percentiles of its bootstrap replicates; ``p_value`` the two-sided bootstrap p-value of
-    "no difference": ``min(1, 2·min(P*(Δ* ≤ 0), P*(Δ* ≥ 0)))`` with the ``(1 + count) /
-    (1 + n_boot)`` convention. An interval that excludes 0 is the same as ``p_value < 0.05``
-    up to the percentile rounding.
+    ``mean`` is the statistic on the full data; ``ci_low``/``ci_high`` and ``p_value`` follow the
+    one inference rule below, from the same replicates.
+One inference rule (the only one in the package for bootstrapped differences)
+    Of the ``n`` finite replicates Δ*, sorted ``r_(1) ≤ … ≤ r_(n)``, let ``c₋ = #{Δ* ≤ 0}`` and
+    ``c₊ = #{Δ* ≥ 0}``. The two-sided p-value of "no difference" is
+    ``p = min(1, 2·(1 + min(c₋, c₊)) / (1 + n))`` (the ``(1 + count) / (1 + n)`` convention: never
+    0); the ``level`` (default 95 %) interval is ``[r_(j), r_(n+1−j)]`` with
+    ``j = ⌈α(1 + n)/2 − 1⌉``, ``α = 1 − level`` — the percentile interval, its order statistic
+    chosen so that **the interval excludes 0 exactly when p < α** (``r_(j) > 0`` ⇔ ``c₋ < j`` ⇔
+    ``p < α``; the same on the upper side). With n = 1000, j = 25: ``[r_(25), r_(976)]``. An
+    interpolated quantile (``np.quantile``) with that p-value can disagree: an interval
+    [+0.020, +1.674] beside p = 0.052 (25 replicates ≤ 0 of 1000) is what it gave. Fewer than
+    ``2/α`` replicates cannot reach p < α and are refused. ``α`` is rounded to 12 decimals, so
+    that ``p < α`` means what it says for ``level = 0.95``. Every table that prints a verdict
+    (Table 1, notebook 05b, ``metrics.json``; Table 2 with its cluster bootstrap) takes both
+    numbers from :func:`inference`, and prints p with :func:`format_p`, which never rounds a
+    p-value across α.
 Coverage
     Measured on AR(1) series (the numbers are in bench/README.md): close to 95 % from ~40
     blocks (~3 min of test speech) on; below that the interval is slightly too narrow, as
@@ -45,7 +57,8 @@ from scipy import sparse
 
 from analysis.core.errors import ParameterError
 
-__all__ = ["moving_block_bootstrap", "difference_summary", "bootstrap_statistic"]
+__all__ = ["moving_block_bootstrap", "inference", "format_p", "difference_summary",
+           "bootstrap_statistic"]
 
 
 def moving_block_bootstrap(series: Sequence[np.ndarray], *, block: int = 150, n_boot: int = 1000,
@@ -112,18 +125,61 @@ def moving_block_bootstrap(series: Sequence[np.ndarray], *, block: int = 150, n_
     return point, sums / (D * frames)
 
 
-def difference_summary(point: float, reps: np.ndarray) -> dict:
-    """``{mean, ci_low, ci_high, p_value}`` of one bootstrapped difference (module docstring)."""
-    reps = np.asarray(reps, dtype=np.float64)
-    reps = reps[np.isfinite(reps)]
-    if reps.size == 0:
-        return {"mean": float(point), "ci_low": float("nan"), "ci_high": float("nan"),
-                "p_value": float("nan")}
-    lo, hi = np.quantile(reps, [0.025, 0.975])
-    n = reps.size
-    p = 2 * min((1 + np.sum(reps <= 0)) / (1 + n), (1 + np.sum(reps >= 0)) / (1 + n))
-    return {"mean": float(point), "ci_low": float(lo), "ci_high": float(hi),
-            "p_value": float(min(1.0, p))}
+def inference(reps, level: float = 0.95) -> tuple[float, float, float]:
+    """``(ci_low, ci_high, p_value)`` of bootstrap replicates by the one rule of the module
+    docstring: the interval excludes 0 if and only if ``p_value < 1 − level``.
+
+    Parameters
+    ----------
+    reps : array_like, shape (n,)
+        The replicates of the statistic (non-finite ones are dropped).
+    level : float
+        The interval's coverage, in (0, 1).
+
+    Returns
+    -------
+    ci_low, ci_high, p_value : float
+        ``nan`` for all three when no replicate is finite.
+
+    Raises
+    ------
+    ParameterError
+        ``level`` outside (0, 1), or fewer finite replicates than ``2 / (1 − level)``.
+    """
+    if not 0 < level < 1:
+        raise ParameterError(f"level={level!r}: give the interval's coverage in (0, 1), e.g. 0.95")
+    r = np.asarray(reps, dtype=np.float64).ravel()
+    r = np.sort(r[np.isfinite(r)])
+    n = r.size
+    if n == 0:
+        return float("nan"), float("nan"), float("nan")
+    alpha = round(1.0 - level, 12)  # 1 − 0.95 is 0.05000000000000004 in floating point
+    j = int(np.ceil(alpha * (1 + n) / 2 - 1 - 1e-9))
+    if j < 1:
+        raise ParameterError(f"{n} bootstrap replicates cannot decide at level {level}: give "
+                             f"n_boot ≥ {int(np.ceil(2 / alpha))}")
+    c_le = int(np.sum(r <= 0))
+    c_ge = int(np.sum(r >= 0))
+    p = min(1.0, 2 * (1 + min(c_le, c_ge)) / (1 + n))
+    return float(r[j - 1]), float(r[n - j]), float(p)
+
+
+def format_p(p: float, alpha: float = 0.05) -> str:
+    """``p`` with 3 decimals, more where 3 would round it across ``alpha`` (0.04995 → ``0.04995``,
+    not ``0.050``), ``–`` when not finite: a printed p agrees with the interval beside it."""
+    if not np.isfinite(p):
+        return "–"
+    for digits in range(3, 8):
+        text = f"{p:.{digits}f}"
+        if (float(text) < alpha) == (p < alpha):
+            return text
+    return f"{p:.3g}"
+
+
+def difference_summary(point: float, reps: np.ndarray, level: float = 0.95) -> dict:
+    """``{mean, ci_low, ci_high, p_value}`` of one bootstrapped difference (:func:`inference`)."""
+    lo, hi, p = inference(reps, level)
+    return {"mean": float(point), "ci_low": lo, "ci_high": hi, "p_value": p}
 
 
 def bootstrap_statistic(statistic: Callable[[np.ndarray], np.ndarray], point: np.ndarray,
