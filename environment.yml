@@ -37,6 +37,9 @@ dependencies:
   - hmmlearn >=0.3.2
   - selenium >=4.15
   - import-linter >=2.1
+  - pytest-timeout >=2.2
+  - pytest-xdist >=3.5
+  - filelock >=3.12
   - pip:
       # not on conda-forge under this name (conda-forge's opencv is a different build)
       - opencv-contrib-python-headless>=4.8

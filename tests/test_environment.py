@@ -90,7 +90,7 @@ def environment_requirements() -> tuple[dict[str, str], dict[str, str], list[str
 
 def test_regex_fallback_agrees_with_tomllib():
     if sys.version_info < (3, 11):
-        pytest.skip("tomllib needs Python 3.11")
+        pytest.skip("tomllib needs Python 3.11 (skip allowed in CI)")
     text = (ROOT / "pyproject.toml").read_text()
     full = pyproject_requirements()
     assert pyproject_requirements_regex(text) == {k: full[k] for k in ("dependencies", "test")}
