@@ -1,11 +1,55 @@
-"""Shared fixtures: a fixed-seed rng, the shared real-data folder, a scratch runs dir."""
+"""Shared fixtures: a fixed-seed rng, the shared real-data folder, a scratch runs dir, and ONE
+smoke demo run of the whole chain shared by every test that only reads it.
+
+CI fails instead of skipping (issue 20): with ``CI=true`` in the environment (``.ci/run`` sets
+it), a test that skips — Chromium missing, ``../shared/data`` absent, an optional import that
+does not import — fails, with its skip reason, instead of vanishing from the report. A skip that
+is right in CI too (the tomllib cross-check on Python < 3.11) says :data:`CI_MAY_SKIP` in its
+reason.
+
+The shared demo run under pytest-xdist: a session fixture runs once per *worker*, so
+:func:`demo_run` builds the run under ``tmp_path_factory.getbasetemp().parent`` (the folder the
+workers share, one per session) behind a :class:`filelock.FileLock`: the first worker builds
+it, the others wait and read it (pytest-xdist's documented recipe); without xdist it lives in the
+session's own basetemp. Tests must not write into it; a test that
+changes a run copies it first (``shutil.copytree``).
+"""
 
 from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from analysis.core import config
+
+#: The words a skip reason carries when the skip is legitimate in CI as well.
+CI_MAY_SKIP = "(skip allowed in CI)"
+
+
+def in_ci() -> bool:
+    """``CI`` is ``true``/``1``/``yes`` (GitHub Actions, GitLab and .ci/run set it)."""
+    return os.environ.get("CI", "").strip().lower() in ("true", "1", "yes")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Under CI, a skipped test (not an xfail) is reported as failed, naming why it skipped."""
+    outcome = yield
+    rep = outcome.get_result()
+    if not (in_ci() and rep.skipped and not hasattr(rep, "wasxfail")):
+        return
+    reason = rep.longrepr[2] if isinstance(rep.longrepr, tuple) else str(rep.longrepr)
+    if CI_MAY_SKIP in reason:
+        return
+    rep.outcome = "failed"
+    rep.longrepr = (f"CI=true and {item.nodeid} skipped: {reason}\nCI must run every test: "
+                    "install what the reason names (.ci/run installs chromium + chromium-driver), "
+                    "put ../shared/data beside the clone (or set ANALYSIS_SHARED_DATA), or, if the "
+                    f"skip is right in CI too, say {CI_MAY_SKIP!r} in its reason")
 
 
 @pytest.fixture
@@ -15,10 +59,11 @@ def rng() -> np.random.Generator:
 
 @pytest.fixture
 def shared_data():
-    """``../shared/data`` or skip."""
+    """``../shared/data`` (or ``$ANALYSIS_SHARED_DATA``), or skip — a failure under CI."""
     path = config.shared_data_dir()
     if path is None:
-        pytest.skip("../shared/data is absent")
+        pytest.skip("../shared/data is absent (put it beside the checkout or set "
+                    "ANALYSIS_SHARED_DATA)")
     return path
 
 
@@ -28,3 +73,41 @@ def tmp_runs(tmp_path, monkeypatch):
     monkeypatch.setenv("ANALYSIS_RUNS_DIR", str(tmp_path / "runs"))
     monkeypatch.setenv("ANALYSIS_DATA_DIR", str(tmp_path / "data"))
     return tmp_path
+
+
+def _build_demo_run(root: Path) -> None:
+    from analysis.__main__ import main
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ANALYSIS_DATA_DIR", str(root / "data"))
+        mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
+        code = main(["run", "--manifest", "demo", "--out", str(root / "runs" / "a"), "--smoke",
+                     "--seed", "0", "--no-progress"])
+    if code != 0:
+        raise RuntimeError(f"the shared smoke demo run failed (exit {code}); see "
+                           f"{root / 'runs' / 'a'}")
+
+
+@pytest.fixture(scope="session")
+def demo_run(tmp_path_factory) -> dict[str, Path]:
+    """ONE smoke run of the whole chain (``analysis run --manifest demo --smoke --seed 0``),
+    shared by the session and by every xdist worker: ``{"root", "run", "data"}`` — the folder,
+    the run directory (``<root>/runs/a``, complete) and the demo corpus's data dir. Read only."""
+    from filelock import FileLock
+
+    from analysis.workflow.runs import completion
+
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:  # one process: its own basetemp
+        root = tmp_path_factory.mktemp("shared-demo-run")
+    else:  # the session's folder above every worker's basetemp (pytest-N/popen-gwK)
+        root = tmp_path_factory.getbasetemp().parent / "shared-demo-run"
+        root.mkdir(exist_ok=True)
+    with FileLock(str(root) + ".lock"):
+        run = root / "runs" / "a"
+        if completion(run) is None:
+            if run.exists():  # a worker died half-way: nothing reads an unfinished run
+                raise RuntimeError(f"{run} is unfinished (no complete.json): delete "
+                                   f"{root} and rerun")
+            _build_demo_run(root)
+        json.loads((run / "metrics.json").read_text())  # readable, whoever built it
+    return {"root": root, "run": run, "data": root / "data"}

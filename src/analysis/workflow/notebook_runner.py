@@ -35,9 +35,17 @@ def ensure_kernel() -> str:
     }
     target = spec_dir / "kernel.json"
     try:
-        if not target.is_file() or json.loads(target.read_text()) != spec:
+        try:
+            current = json.loads(target.read_text())
+        except (OSError, ValueError):
+            current = None
+        if current != spec:
+            # written aside and renamed: processes starting kernels at once (pytest-xdist
+            # workers, Dask workers) never read a half-written spec
             spec_dir.mkdir(parents=True, exist_ok=True)
-            target.write_text(json.dumps(spec, indent=1))
+            tmp = spec_dir / f"kernel.json.{os.getpid()}.tmp"
+            tmp.write_text(json.dumps(spec, indent=1))
+            tmp.replace(target)
     except OSError:
         return "python3"
     return KERNEL_NAME
