@@ -7,7 +7,7 @@ import yaml
 from analysis.core.errors import RunError
 from analysis.core.layout import ABTestLayout, RunLayout, SweepLayout
 from analysis.demo import build_demo_corpus
-from analysis.workflow.runs import new_run, replacing_run, require
+from analysis.workflow.runs import completion, mark_complete, new_run, replacing_run, require
 
 
 def test_new_run_writes_params_and_environment(tmp_runs):
@@ -23,6 +23,22 @@ def test_new_run_refuses_existing_and_keeps_its_files(tmp_runs):
     with pytest.raises(RunError, match="already exists"):
         new_run("r1")
     assert (run.path / "result.txt").read_text() == "precious"
+
+
+def test_completion_record_marks_a_finished_run_and_only_that(tmp_runs):
+    run = new_run("r1", {"seed": 0})
+    run.layout.metrics.write_text("{}")  # an output of 05 does not make the run complete
+    assert completion(run) is None
+    with pytest.raises(RunError, match="holds an unfinished run.*--force.*--archive-existing"):
+        new_run("r1")
+    run.layout.complete.write_text('{"notebooks": ["00_c')  # cut short by a kill: still unfinished
+    assert completion(run.path) is None
+    mark_complete(run, ("00_corpus", "05_evaluation"))
+    assert completion(run)["notebooks"] == ["00_corpus", "05_evaluation"]
+    assert "complete.json" in json.loads(run.layout.outputs.read_text())
+    with pytest.raises(RunError, match="already exists: pass a new name") as err:
+        new_run("r1")
+    assert "unfinished" not in str(err.value)
 
 
 def test_archive_existing_keeps_the_old_run(tmp_runs):

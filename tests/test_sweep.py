@@ -1,5 +1,6 @@
 """Parameter sweeps on Dask (analysis.workflow.sweep): a 2 × 2 smoke sweep on a 2-worker LocalCluster,
-killed after its first cell and resumed; a cell that fails at run time; sweep.csv/md.
+killed while a cell is between notebook 05 and the end of 05b, and resumed; a cell that fails at
+run time; sweep.csv/md.
 
 One shared fixture runs everything once (cells at the smallest settings: smoke corpus, notebooks
 00 and 04 left out, one EM restart of ≤ 10 iterations, 2 synthesis draws).
@@ -23,11 +24,13 @@ import yaml
 from analysis.__main__ import main
 from analysis.core.errors import ParameterError, RunError
 from analysis.core.layout import RunLayout, SweepLayout
+from analysis.evaluation.registry import SYSTEMS
 from analysis.workflow.sweep import Cell, cell_row, collect, parse_grid, parse_seeds, plan_sweep, run_sweep
 
 FIXED = ["n_draws=2", "n_init=1", "max_iter=10"]
 FIXED_TYPED = {"n_draws": 2, "n_init": 1, "max_iter": 10}
-NOTEBOOKS = ("01_prosody_features", "02_stage1_patterns", "03_stage2_joint", "05_evaluation")
+NOTEBOOKS = ("01_prosody_features", "02_stage1_patterns", "03_stage2_joint", "05_evaluation",
+             "05b_beyond")
 
 
 def _checksums(folder: Path) -> dict[str, str]:
@@ -35,11 +38,23 @@ def _checksums(folder: Path) -> dict[str, str]:
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+def _in_05b(out: Path) -> list[Path]:
+    """Cells past notebook 05 (``metrics.json`` written) but not finished (no ``complete.json``)."""
+    return sorted(p.parent for p in out.glob("*/metrics.json")
+                  if not RunLayout(p.parent).complete.exists())
+
+
+def _complete(out: Path) -> list[Path]:
+    return sorted(p.parent for p in out.glob("*/complete.json"))
+
+
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
     """Phase A: the CLI sweep (2 × 2 cells, 2 workers) in its own process group, killed as soon
-    as one cell has its metrics.json. Phase B: the same sweep resumed in-process with a third
-    grid value (train_minutes=2 > the smoke split's 0.5 min, an error only a run can find)."""
+    as one cell is complete and another is between notebook 05 (its ``metrics.json`` is there)
+    and the end of 05b (no completion record yet). Phase B: the same sweep resumed in-process
+    with a third grid value (train_minutes=2 > the smoke split's 0.5 min, an error only a run
+    can find)."""
     root = tmp_path_factory.mktemp("sweep")
     out = root / "runs" / "lc"
     env = {**os.environ, "ANALYSIS_DATA_DIR": str(root / "data"),
@@ -53,30 +68,32 @@ def sweep(tmp_path_factory):
         cmd += ["--set", f]
     proc = subprocess.Popen(cmd, env=env, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    first = None
-    deadline = time.time() + 300
-    while first is None and time.time() < deadline and proc.poll() is None:
-        done = sorted(out.glob("*/metrics.json"))
-        first = done[0].parent if done else None
-        time.sleep(0.2)
-    assert first is not None, proc.communicate()[0].decode()[-3000:]
-    time.sleep(0.5)  # metrics.json is written, table1.md follows at once
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None:
+        if _complete(out) and _in_05b(out):
+            break
+        time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     time.sleep(2)  # orphaned kernels notice their parent is gone (ipykernel's parent poller)
-    finished_a = sorted(p.parent.name for p in out.glob("*/metrics.json"))
-    before = _checksums(first)
+    killed = [p.name for p in _in_05b(out)]
+    finished_a = [p.name for p in _complete(out)]
+    assert killed and finished_a, proc.communicate()[0].decode()[-3000:]
+    before = {name: _checksums(out / name) for name in finished_a}
     seen = []
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("ANALYSIS_DATA_DIR", str(root / "data"))
         mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
+        planned = {c.id: c.status for c in plan_sweep(
+            "demo", out, ["train_minutes=0.25,0.5"], "0-1", smoke=True, overrides=FIXED_TYPED,
+            notebooks=NOTEBOOKS)}
         cells = run_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0-1", smoke=True,
                           overrides=FIXED_TYPED, workers=2, notebooks=NOTEBOOKS,
                           progress_bar=False, on_result=seen.append)
         replan = plan_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0-1", smoke=True,
                             overrides=FIXED_TYPED, notebooks=NOTEBOOKS)
-    return {"out": out, "first": first, "before": before, "finished_a": finished_a,
-            "cells": {c.id: c for c in cells}, "ran": [c.id for c in seen],
+    return {"out": out, "before": before, "finished_a": finished_a, "killed": killed,
+            "planned": planned, "cells": {c.id: c for c in cells}, "ran": [c.id for c in seen],
             "replan": {c.id: c.status for c in replan}}
 
 
@@ -86,11 +103,30 @@ BAD = [f"train_minutes-2__seed-{s}" for s in (0, 1)]
 
 def test_interrupted_sweep_resumes_only_the_rest(sweep):
     cells = sweep["cells"]
-    assert sweep["finished_a"] and len(sweep["finished_a"]) < 4  # killed mid-sweep
+    assert len(sweep["finished_a"]) < 4  # killed mid-sweep
     for cid in sweep["finished_a"]:
         assert cells[cid].status == "skipped"
+        assert _checksums(sweep["out"] / cid) == sweep["before"][cid]  # not a byte touched
     assert sorted(sweep["ran"]) == sorted(set(GOOD + BAD) - set(sweep["finished_a"]))
-    assert _checksums(sweep["first"]) == sweep["before"]  # not a byte touched
+
+
+def test_cell_killed_in_05b_is_rerun_to_the_end(sweep):
+    """A cell killed after notebook 05 wrote metrics.json, before 05b finished, is not done:
+    the resumed sweep runs it again, to its completion record and 05b's outputs."""
+    out = sweep["out"]
+    for cid in sweep["killed"]:
+        assert sweep["planned"][cid] == "retry"
+        assert cid in sweep["ran"] and sweep["cells"][cid].status == "done", sweep["cells"][cid].error
+        files = SweepLayout(out).cell(cid)
+        assert json.loads(files.complete.read_text())["notebooks"] == list(NOTEBOOKS)
+        assert files.beyond.is_file() and files.table1_beyond.is_file()
+        m, beyond = (json.loads(f.read_text()) for f in (files.metrics, files.beyond))
+        variants = set(beyond["systems"]) - set(SYSTEMS)
+        assert variants and variants <= set(m["systems"])  # 05b's rows reached metrics.json
+        # the interrupted attempt is kept beside it, without a completion record
+        attempts = [p for p in out.iterdir() if p.name.startswith(cid + ".")]
+        assert attempts and all(RunLayout(p).metrics.is_file() and not RunLayout(p).complete.exists()
+                                for p in attempts)
 
 
 def test_two_by_two_completes(sweep):
@@ -109,7 +145,7 @@ def test_two_by_two_completes(sweep):
     assert s1["train_seconds"] == {"story1": 10.0, "story2": 10.0, "story3": 10.0}
     # an interrupted attempt is kept under a timestamped name, not overwritten
     partial = [p for p in out.iterdir() if p.is_dir() and "." in p.name.split("__")[-1]]
-    assert all(not RunLayout(p).metrics.exists() for p in partial)
+    assert partial and all(not RunLayout(p).complete.exists() for p in partial)
 
 
 def test_failed_cell_reported_and_others_go_on(sweep):
@@ -180,13 +216,22 @@ def test_grid_validated_before_anything_starts(tmp_runs, capsys, grid, message):
 
 
 def test_results_made_with_other_parameters_are_refused(tmp_runs):
+    from analysis.workflow.pipeline import NOTEBOOKS as ALL
+
     cells = plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True)
     cell = cells[0]
     cell.path.mkdir(parents=True)
     cell.layout.metrics.write_text("{}")
     cell.layout.params.write_text(yaml.safe_dump({**cell.params, "smoke": False}))
+    # metrics.json without the completion record: an unfinished attempt, rerun whatever it holds
+    assert plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True)[0].status == "retry"
+    cell.layout.complete.write_text(json.dumps({"notebooks": list(ALL)}))
     with pytest.raises(RunError, match="other parameters .*smoke.*choose another --out"):
         plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True)
+    cell.layout.params.write_text(yaml.safe_dump(cell.params))
+    assert plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True)[0].status == "done"
+    with pytest.raises(RunError, match="complete run of the notebooks .*--skip"):
+        plan_sweep("demo", "s", ["gesture_states=4"], "0", smoke=True, notebooks=NOTEBOOKS)
 
 
 def test_cell_row_reads_coupling_defensively(tmp_path):

@@ -7,6 +7,7 @@ hand, so that the run's shape is written down once::
 
     <run>/
       params.yaml, environment.json, outputs.json      the run's parameters and provenance
+      complete.json                                     written last, once the whole chain ran
       notebooks/<notebook>.ipynb                        the executed notebooks
       corpus_summary.json                               00
       features/prosody_<id>.npz, prosody_summary.json   01 (§2.2: P, ΔP, I at 100 Hz)
@@ -125,6 +126,13 @@ class RunLayout:
     def outputs(self) -> Path:
         """``outputs.json``: the run's recorded outputs, relative paths."""
         return self.root / "outputs.json"
+
+    @property
+    def complete(self) -> Path:
+        """``complete.json``: the completion record, written last by ``analysis run`` once every
+        notebook of its chain has run (:func:`analysis.workflow.runs.mark_complete`); a run
+        without it is unfinished, whatever else it holds."""
+        return self.root / "complete.json"
 
     @property
     def sweep_cell(self) -> Path:

@@ -4,7 +4,9 @@
 existing one unless told to), executes each notebook into ``<out>/notebooks/`` with the shared
 parameters (``manifest``, ``run_dir``, ``seed``, ``smoke``) plus any ``--set key=value`` overrides
 that the notebook declares, and stops at the first failing notebook (the partially executed
-notebook is kept and named in the error).
+notebook is kept and named in the error). Only when every notebook has run does it write the
+completion record ``complete.json`` (:func:`analysis.workflow.runs.mark_complete`), last: a run
+without it is unfinished (a sweep reruns such a cell; ``analysis run`` into it says so).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from analysis.core.errors import ParameterError, RunError
 from analysis.corpus.manifest import load_manifest
 from analysis.demo import resolve_manifest
 from analysis.workflow.notebook_runner import execute_notebook, notebook_path
-from analysis.workflow.runs import new_run, replacing_run
+from analysis.workflow.runs import mark_complete, new_run, replacing_run
 
 __all__ = ["NOTEBOOKS", "COMMON_PARAMETERS", "notebook_parameters", "split_assignment",
            "fits_declared_type", "parse_overrides", "run_pipeline"]
@@ -156,4 +158,5 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
                              progress_bar=progress_bar)
         if "05_evaluation" in notebooks and not run.layout.metrics.is_file():
             raise RunError(f"notebook 05_evaluation finished but {run.layout.metrics} is missing")
+        mark_complete(run, notebooks)  # last: the run is complete only now
     return run.path

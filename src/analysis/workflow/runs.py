@@ -16,6 +16,13 @@ A run is never deleted and never silently overwritten:
 
 ``new_run(name, exist_ok=True)`` writes into an existing directory and keeps its other files:
 use it only for a run you are extending step by step (a notebook's ``run_dir``), not to redo one.
+
+Finished means finished: a run is complete only when its whole chain has run. ``analysis run``
+writes the completion record ``complete.json`` (:attr:`RunLayout.complete`, via
+:func:`mark_complete`) as its very last step, naming the notebooks that ran; a folder without
+it — a run killed in notebook 05b, say, which already holds 05's ``metrics.json`` — is
+unfinished (:func:`completion` returns ``None``), a sweep reruns it, and ``new_run`` refuses to
+write into it with a message that says it is unfinished and how to go on.
 """
 
 from __future__ import annotations
@@ -141,6 +148,15 @@ def new_run(name: str | Path, params: Mapping[str, Any] | None = None, *, seed: 
         if archive_existing:
             path.rename(_sibling(path, ""))
         elif not exist_ok:
+            if completion(path) is None and RunLayout(path).params.is_file():
+                ran = sorted(p.stem for p in RunLayout(path).notebooks_dir.glob("*.ipynb"))
+                raise RunError(
+                    f"run directory {path} already exists and holds an unfinished run (no "
+                    f"{RunLayout(path).complete.name}: its chain was interrupted or failed"
+                    + (f"; executed notebooks there: {', '.join(ran)}" if ran else "")
+                    + "): rerun the same command with --force to redo it (the unfinished run is "
+                    "kept until the new one succeeds), or with --archive-existing to keep it "
+                    "under a timestamped name, or pass a new --out")
             raise RunError(
                 f"run directory {path} already exists: pass a new name, or replace it with "
                 "replacing_run (CLI: --force; the old run is kept until the new one succeeds), or "
@@ -206,6 +222,29 @@ def replacing_run(name: str | Path, params: Mapping[str, Any] | None = None, *,
         raise
     if previous is not None:
         shutil.rmtree(previous)
+
+
+def mark_complete(run: Run, notebooks) -> Path:
+    """Write the completion record ``complete.json``: the notebooks that ran, in order, and the
+    UTC time. Call it last, after every notebook of the chain has finished and its outputs are
+    checked; nothing may be written into the run after it."""
+    return run.write_json(run.layout.complete, {
+        "notebooks": list(notebooks),
+        "finished_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")})
+
+
+def completion(run: Run | str | Path) -> dict | None:
+    """The completion record of a run (``{"notebooks": [...], "finished_utc": ...}``), or
+    ``None`` when the run is unfinished: no ``complete.json``, or one that cannot be read or
+    names no notebooks (a record cut short by a kill counts as absent)."""
+    path = run.path if isinstance(run, Run) else Path(run)
+    try:
+        data = json.loads(RunLayout(path).complete.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or not isinstance(data.get("notebooks"), list):
+        return None
+    return data
 
 
 def open_run(name: str | Path, root: Path | None = None) -> Run:

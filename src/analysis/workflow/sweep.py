@@ -36,14 +36,17 @@ Scheduling (no home-made pool)
     ``run_sweep(..., scheduler=cluster.scheduler_address)``; a ``distributed.Client`` is accepted too.
 
 Resuming
-    A cell whose ``metrics.json`` exists and whose ``params.yaml`` matches the cell's parameters is
-    skipped. A cell directory without ``metrics.json`` (a failed or interrupted attempt) is run
-    again; the old attempt is first renamed to ``<cell-id>.<UTC timestamp>`` (nothing written is
-    lost; those folders are not cells of the sweep). A cell whose ``metrics.json`` was made with
-    *other* parameters (another manifest, ``--smoke``, ``--set``) stops the sweep before anything
-    runs: choose another ``--out``. A failed cell is recorded — its error and the notebook that
-    failed — in ``<cell>/sweep_cell.json`` and ``sweep.json``; the other cells go on. Rerunning the
-    same command retries only failed or missing cells.
+    A cell is done only when its run is complete: its completion record ``complete.json``
+    (written last by the pipeline, :func:`analysis.workflow.runs.completion`) exists, names the
+    sweep's notebooks, and its ``params.yaml`` matches the cell's parameters; such a cell is
+    skipped. A cell directory without the record (a failed or interrupted attempt — one killed in
+    05b already holds 05's ``metrics.json``) is run again; the old attempt is first renamed to
+    ``<cell-id>.<UTC timestamp>`` (nothing written is lost; those folders are not cells of the
+    sweep). A cell whose complete run was made with *other* parameters (another manifest,
+    ``--smoke``, ``--set``) or other notebooks stops the sweep before anything runs: choose
+    another ``--out``. A failed cell is recorded — its error and the notebook that failed — in
+    ``<cell>/sweep_cell.json`` and ``sweep.json``; the other cells go on. Rerunning the same
+    command retries only failed, unfinished or missing cells.
 
 Outputs in ``runs/<sweep>/``
     ``sweep.json`` (the plan and every cell's status), ``sweep.csv`` (one row per cell: id, status,
@@ -90,7 +93,7 @@ from analysis.core.layout import RunLayout, SweepLayout
 from analysis.corpus.manifest import load_manifest
 from analysis.demo import resolve_manifest
 from analysis.workflow.pipeline import NOTEBOOKS, parse_overrides, run_pipeline, split_assignment
-from analysis.workflow.runs import run_path
+from analysis.workflow.runs import completion, run_path
 
 __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "collect",
            "write_reports", "THREAD_ENV"]
@@ -235,15 +238,22 @@ def plan_sweep(manifest: str | Path, out: str | Path, grid, seeds, *, smoke: boo
     if len(set(ids)) != len(ids):
         raise ParameterError(f"grid values give the same cell id once made file-name safe: {ids}")
     for c in cells:
-        c.status = _disk_state(c)
+        c.status = _disk_state(c, notebooks)
     return cells
 
 
-def _disk_state(cell: Cell) -> str:
+def _disk_state(cell: Cell, notebooks: Sequence[str] = NOTEBOOKS) -> str:
+    """``missing`` (no folder), ``done`` (its run is complete, made with these parameters and
+    notebooks) or ``retry`` (anything else: an attempt that failed or was interrupted)."""
     if not cell.path.exists():
         return "missing"
     have = _read_params(cell.layout.params)
-    if cell.layout.metrics.is_file():
+    record = completion(cell.path)
+    if record is not None:
+        if list(record["notebooks"]) != list(notebooks):
+            raise RunError(f"{cell.path} holds a complete run of the notebooks "
+                           f"{record['notebooks']}, this sweep runs {list(notebooks)}: choose "
+                           "another --out, or the same --skip options as before")
         have = {k: v for k, v in (have or {}).items() if k != "corpus"}
         if have != cell.params:
             diff = sorted(k for k in set(have) | set(cell.params) if have.get(k) != cell.params.get(k))
