@@ -81,8 +81,9 @@
     figure: figures/synthesis_variations.png
 05_evaluation:
   - question: >-
-      Set `method="mlpg"`. Which systems improve on ε_e, and does any of them now beat
-      `mean_pose`? What does that tell you about the metric?
+      Set `method="mlpg"`. Which systems improve on ε_e? If a system that did not beat
+      `mean_pose` in the default run now does (or one that did no longer does), what changed;
+      if none changes side, what does that tell you about the metric?
     set: {method: mlpg}
     figure: figures/evaluation_systems.png
   - question: >-

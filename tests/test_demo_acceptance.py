@@ -1,7 +1,8 @@
 """The method works on the default-size demo speaker (3 × 60 s train, 1 × 60 s test).
 
-Slow (a few minutes): run with ``python -m pytest -m slow``. The default suite checks the same
-things at smoke size with looser bounds (tests/test_pipeline.py)."""
+Slow (a few minutes): run with ``python -m pytest -m slow``. The default suite holds the
+claims themselves on five smaller demo speakers with ≥ 40 bootstrap blocks
+(tests/test_claims.py); tests/test_pipeline.py checks the smoke run's plumbing."""
 
 from __future__ import annotations
 

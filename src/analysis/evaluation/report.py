@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from analysis.evaluation.registry import REGISTRY
 from analysis.evaluation.stats import format_p
 from analysis.evaluation.table1 import DIFFERENCE_METRICS, METRICS
 
-__all__ = ["PAPER_TABLE1", "verdicts", "format_table1"]
+__all__ = ["PAPER_TABLE1", "DISTRIBUTION_METRICS", "verdicts", "format_table1"]
 
 #: Table 1 of the paper (MVGL-MASAL corpus, one test story).
 PAPER_TABLE1 = {"joint_hmm": {"euclidean": 12.518, "mahalanobis": 1.798},
@@ -31,16 +32,28 @@ def _excludes_zero(d: dict) -> bool:
     return bool(np.isfinite(d["ci_low"]) and (d["ci_low"] > 0 or d["ci_high"] < 0))
 
 
-def verdicts(result: dict, metrics=("euclidean", "mahalanobis")) -> list[str]:
-    """One plain sentence per comparison of the paper's distances: does ``joint_hmm`` (or V)
-    beat the control, lose to it, or neither, judged by the 95 % interval."""
+#: The distribution metrics (lower is better, no bootstrap interval in ``differences``): "In
+#: words" compares their means and says that it has no interval.
+DISTRIBUTION_METRICS = ("velocity_hellinger", "frechet")
+
+
+def verdicts(result: dict, metrics=("euclidean", "mahalanobis", "cca_gap")) -> list[str]:
+    """One plain sentence per comparison: does ``joint_hmm`` (or V) beat the control, lose to
+    it, or neither — judged by the 95 % interval on the metrics of ``metrics`` that have one
+    (ε_e, ε_m, the CCA gap), and by the means, said so, on :data:`DISTRIBUTION_METRICS`
+    (velocity Hellinger, Fréchet) where the run has them."""
     out = []
-    names = {"euclidean": "ε_e", "mahalanobis": "ε_m", "cca_gap": "the CCA gap"}
-    pairs = [("joint_hmm", c, d) for c, d in result.get("differences", {}).items()]
-    pairs += [(v, f"{v}'s shifted control", d)
+    names = {"euclidean": "ε_e", "mahalanobis": "ε_m", "cca_gap": "the CCA gap",
+             "velocity_hellinger": "velocity Hellinger", "frechet": "pose-window Fréchet"}
+    systems = result.get("systems", {})
+    pairs = [("joint_hmm", c, c, d) for c, d in result.get("differences", {}).items()]
+    pairs += [(v, f"{v}'s shifted control", next((t for t in systems if t in REGISTRY
+                                                  and REGISTRY[t].shifted_of == v), None), d)
               for v, d in result.get("differences_vs_shifted", {}).items() if v != "joint_hmm"]
-    for a, c, row in pairs:
+    for a, c, control, row in pairs:
         for m in metrics:
+            if m not in row:
+                continue
             d = row[m]
             if d["ci_high"] < 0:
                 verdict = "beats"
@@ -50,7 +63,32 @@ def verdicts(result: dict, metrics=("euclidean", "mahalanobis")) -> list[str]:
                 verdict = "does NOT beat (interval includes 0)"
             out.append(f"{a} {verdict} {c} on {names[m]}: {d['mean']:+.3f} "
                        f"[{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]")
+        for m in DISTRIBUTION_METRICS:
+            try:
+                va, vc = systems[a][m]["mean"], systems[control][m]["mean"]
+            except KeyError:
+                continue
+            if not (np.isfinite(va) and np.isfinite(vc)):
+                continue
+            side = "lower (better) than" if va < vc else "higher (worse) than" if va > vc else "equal to"
+            out.append(f"{a} is {side} {c} on {names[m]}: {va:.3f} vs {vc:.3f} "
+                       "(means over draws; no interval)")
     return out
+
+
+def _mean_pose_note(result: dict) -> str:
+    """The footnote on ``mean_pose``, as this run's ε_e interval says (not as expected)."""
+    d = result.get("differences", {}).get("mean_pose", {}).get("euclidean")
+    what = "`mean_pose` is a motionless head at the training mean pose"
+    if d is None or not np.isfinite(d["ci_low"]):
+        return what + "."
+    if d["ci_low"] > 0:
+        return (what + "; in this run it beats `joint_hmm` on ε_e (a still head at the average "
+                "pose is close to any motion under a frame-wise distance), which is why ε_e alone "
+                "does not rank systems.")
+    if d["ci_high"] < 0:
+        return what + "; in this run `joint_hmm` beats it even on ε_e."
+    return what + "; in this run `joint_hmm` and it do not differ on ε_e (the interval holds 0)."
 
 
 def format_table1(result: dict, corpus_name: str = "") -> str:
@@ -110,7 +148,7 @@ def format_table1(result: dict, corpus_name: str = "") -> str:
               f"and draws, {b.get('n_boot', '?')} replicates. Negative is better for ε_e, ε_m "
               "and the CCA gap. `shifted_prosody` is `joint_hmm` fed its own speech shifted by "
               "≥ 10 s: where `joint_hmm` does not beat it, the model does not use the timing of "
-              "the prosody. `mean_pose` is a motionless head (it wins on ε_e by construction); "
+              f"the prosody. {_mean_pose_note(result)} "
               "`oracle_labels` uses the test recording's own Stage-I labels (an upper bound for "
               "step iii); `random_labels` ignores prosody. The original's jerk is given raw and "
               "after the systems' step-v smoothing."]
