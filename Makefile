@@ -10,6 +10,10 @@ PY := $(VENV)/bin/python
 PIP_ARGS ?=
 STAMP := $(VENV)/.bootstrapped
 PYTEST_ARGS ?=
+# the suite on every core (pytest-xdist); whole test files per worker (--dist loadfile), so a
+# file's module fixtures run once; the shared demo run is built once for all workers
+# (tests/conftest.py). PYTEST_WORKERS=0 runs in one process.
+PYTEST_WORKERS ?= auto
 
 .PHONY: demo test lab bootstrap bench clean-venv
 
@@ -25,7 +29,7 @@ demo: $(STAMP)
 	$(PY) -m analysis run --manifest demo --out runs/demo --archive-existing
 
 test: $(STAMP)
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m pytest -n $(PYTEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 lab: $(STAMP)
 	$(PY) -c "from analysis.workflow.notebook_runner import ensure_kernel; ensure_kernel()"

@@ -54,14 +54,9 @@ class StandInWriter:
 
 
 @pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory):
-    root = tmp_path_factory.mktemp("abtest")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("ANALYSIS_DATA_DIR", str(root / "data"))
-        mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
-        assert main(["run", "--manifest", "demo", "--out", str(root / "runs" / "smoke"),
-                     "--smoke", "--seed", "0", "--no-progress"]) == 0
-    return root / "runs" / "smoke"
+def smoke_run(demo_run):
+    """The session's shared smoke demo run (tests/conftest.py): read, never written here."""
+    return demo_run["run"]
 
 
 @pytest.fixture(scope="module")
@@ -277,13 +272,14 @@ def test_chromium_end_to_end(chrome, built):
 
 
 def test_notebook_06_smoke(smoke_run, tmp_path):
-    pytest.importorskip("analysis.render", reason="notebook 06 renders with analysis.render")
     from analysis.workflow.notebook_runner import execute_notebook
     from analysis.render import probe_video
 
-    nb = execute_notebook("06_ab_test", tmp_path, {"run_dir": str(smoke_run), "smoke": True,
+    run = tmp_path / "run"  # notebook 06 writes into its run: a copy of the shared one
+    shutil.copytree(smoke_run, run)
+    nb = execute_notebook("06_ab_test", tmp_path, {"run_dir": str(run), "smoke": True,
                                                    "seed": 1}, progress_bar=False)
-    files = RunLayout(smoke_run)
+    files = RunLayout(run)
     out = ABTestLayout(files.abtest_dir)
     key = read_answer_key(out.answer_key)
     assert len(key) == 3 * (3 * 2 + 1 + 1) and out.page.is_file()

@@ -20,15 +20,19 @@ from analysis.corpus.bvh import read_bvh
 
 
 @pytest.fixture(scope="module")
-def smoke_runs(tmp_path_factory):
-    """Two smoke runs of the whole chain with the same seed."""
+def smoke_runs(tmp_path_factory, demo_run):
+    """Two smoke runs of the whole chain with the same seed: ``runs/a`` is the session's shared
+    demo run (tests/conftest.py; never written here), ``runs/b`` a second one made here from the
+    same demo corpus, for the byte-identity check. ``data`` is that corpus."""
     root = tmp_path_factory.mktemp("pipeline")
+    (root / "runs").mkdir()
+    (root / "runs" / "a").symlink_to(demo_run["run"], target_is_directory=True)
+    (root / "data").symlink_to(demo_run["data"], target_is_directory=True)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("ANALYSIS_DATA_DIR", str(root / "data"))
+        mp.setenv("ANALYSIS_DATA_DIR", str(demo_run["data"]))
         mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
-        for name in ("a", "b"):
-            assert main(["run", "--manifest", "demo", "--out", str(root / "runs" / name),
-                         "--smoke", "--seed", "0", "--no-progress"]) == 0
+        assert main(["run", "--manifest", "demo", "--out", str(root / "runs" / "b"),
+                     "--smoke", "--seed", "0", "--no-progress"]) == 0
     return root
 
 
@@ -80,6 +84,22 @@ def test_run_directory_contents(smoke_runs):
     for f in (files.params, files.environment, files.bundle, files.figure("evaluation_systems.png"),
               files.synthesis_csv("story4"), files.synthesis_bvh("synth1")):
         assert f.is_file(), f
+    # finished means finished: the completion record names the whole chain and is written last
+    record = json.loads(files.complete.read_text())
+    assert record["notebooks"] == ["00_corpus", "01_prosody_features", "02_stage1_patterns",
+                                   "03_stage2_joint", "04_synthesis", "05_evaluation", "05b_beyond"]
+    last = max((p for p in run.rglob("*") if p.is_file()), key=lambda p: p.stat().st_mtime_ns)
+    assert last.name in (files.complete.name, files.outputs.name)
+    assert files.complete.stat().st_mtime_ns >= files.beyond.stat().st_mtime_ns
+    # the executed notebooks' links to the exercise answers resolve from runs/<run>/notebooks/
+    import re
+
+    for nb in record["notebooks"]:
+        text = files.notebook(nb).read_text()
+        links = re.findall(r"\]\(([^)#\s]*solutions/[^)#\s]+)\)", text)
+        assert links, nb
+        for link in links:
+            assert (files.notebooks_dir / link).resolve().is_file(), (nb, link)
 
 
 def test_notebook_05b_adds_the_variants_with_their_shifted_controls(smoke_runs):
@@ -201,6 +221,14 @@ def test_failed_notebook_stops_the_run_and_keeps_it(smoke_runs, capsys):
     partial = RunLayout(out).notebook("02_stage1_patterns")
     assert partial.is_file() and not RunLayout(out).notebook("03_stage2_joint").exists()
     assert RunLayout(out).features_dir.is_dir()  # the notebooks before the failure wrote their results
+    # an unfinished run: no completion record, and running into it again says so and how to go on
+    assert not RunLayout(out).complete.exists()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ANALYSIS_DATA_DIR", str(smoke_runs / "data"))
+        assert main(["run", "--manifest", "demo", "--out", str(out), "--smoke", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "holds an unfinished run" in err and "--force" in err and "--archive-existing" in err
+    assert "02_stage1_patterns" in err  # the notebooks that ran there are named
 
 
 def test_notebook_05_leave_one_out(smoke_runs, tmp_path):

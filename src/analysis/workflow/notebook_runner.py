@@ -170,4 +170,17 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
             os.environ.pop("ANALYSIS_BATCH", None)
         else:
             os.environ["ANALYSIS_BATCH"] = batch_before
+    _relink_solutions(out, src.parent)
     return out
+
+
+def _relink_solutions(out: Path, notebooks: Path) -> None:
+    """Point an executed notebook's links to ``solutions/`` (the exercise cells) at the
+    checkout's ``notebooks/solutions/``, relative to where the executed copy lives
+    (``runs/<run>/notebooks/``), so that they resolve there too."""
+    if out.parent.resolve() == notebooks.resolve():
+        return
+    rel = Path(os.path.relpath(notebooks.resolve() / "solutions", out.parent.resolve())).as_posix()
+    text = out.read_text()
+    if "](solutions/" in text:
+        out.write_text(text.replace("](solutions/", f"]({rel}/"))
