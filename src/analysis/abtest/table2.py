@@ -13,9 +13,9 @@ Choices where the paper is silent (it reports bare means, 15 subjects):
   one listener's answers are not independent of each other; with a single subject it falls back
   to resampling answers. Per subject, answers are resampled.
 * **Test** (the verdict): ``p_value`` comes from the same bootstrap replicates as the interval,
-  by the one inference rule of :mod:`analysis.evaluation.stats` (:func:`~analysis.evaluation.
-  stats.inference`), so "the 95 % interval excludes 0" ⇔ "p < 0.05" and the verdict is the
-  interval's. When every answer is 0 there is no evidence of a preference and ``p = 1``.
+  by the one inference rule of :mod:`analysis.evaluation.stats`
+  (:func:`~analysis.evaluation.stats.inference`), so "the 95 % interval excludes 0" ⇔
+  "p < 0.05" and the verdict is the interval's. When every answer is 0 there is no evidence of a preference and ``p = 1``.
 * **Rank tests beside it** (not the verdict): ``p_wilcoxon``, the Wilcoxon signed-rank test of
   the oriented scores against 0 over all pooled answers (as the paper pooled its answers;
   :func:`scipy.stats.wilcoxon`, two-sided, ``zero_method="wilcox"``: "no preference" answers
