@@ -27,9 +27,14 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)
 
+# JupyterLab refuses to start as root without --allow-root (containers, lab machines); its root
+# is the checkout, so both notebooks/ and the runs' executed notebooks (runs/<run>/notebooks/)
+# are reachable; it opens on notebooks/.
+LAB_ARGS ?= $(if $(filter 0,$(shell id -u)),--allow-root,)
+
 lab: $(STAMP)
 	$(PY) -c "from analysis.workflow.notebook_runner import ensure_kernel; ensure_kernel()"
-	$(VENV)/bin/jupyter lab notebooks/
+	$(VENV)/bin/jupyter lab --ServerApp.root_dir="$(CURDIR)" --LabApp.default_url=/lab/tree/notebooks $(LAB_ARGS)
 
 bench: $(STAMP)
 	$(PY) bench/bench_prosody.py

@@ -37,3 +37,68 @@ def test_license_is_an_spdx_string_and_setuptools_does_not_warn(tmp_path):
     assert "deprecat" not in (r.stdout + r.stderr).lower(), (r.stdout + r.stderr)[-3000:]
     meta = next(tmp_path.glob("*.dist-info/METADATA")).read_text()
     assert "License-Expression: MIT" in meta
+
+
+def _make_lab_command(tmp_path: Path) -> list[str]:
+    """The jupyter command line ``make lab`` runs (``make -n`` with a bootstrapped stand-in venv)."""
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    (venv / ".bootstrapped").touch()
+    r = subprocess.run(["make", "-s", "-n", "lab", f"VENV={venv}"], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    line = next(ln for ln in r.stdout.splitlines() if "jupyter lab" in ln)
+    import shlex
+    cmd = shlex.split(line)
+    assert cmd[0] == str(venv / "bin" / "jupyter")
+    return cmd
+
+
+def test_make_lab_allows_root_and_serves_the_runs(tmp_path):
+    """As root JupyterLab refuses to start without --allow-root; its root must be the checkout
+    (runs/<run>/notebooks/ reachable), opening on notebooks/. The command is started for real."""
+    pytest.importorskip("jupyterlab")
+    if not Path("/usr/bin/make").exists() and not any(
+            (Path(d) / "make").exists() for d in os.environ.get("PATH", "").split(os.pathsep)):
+        pytest.skip("make is not installed")
+    cmd = _make_lab_command(tmp_path)
+    assert ("--allow-root" in cmd) == (os.geteuid() == 0)
+    assert f"--ServerApp.root_dir={ROOT}" in cmd
+    assert "--LabApp.default_url=/lab/tree/notebooks" in cmd
+    jupyter = Path(sys.executable).with_name("jupyter")
+    if not jupyter.exists():
+        pytest.skip("no jupyter beside this interpreter")
+    import socket
+    import time
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = tmp_path / "lab.log"
+    env = {**os.environ, "JUPYTER_RUNTIME_DIR": str(tmp_path / "rt"),
+           "JUPYTER_CONFIG_DIR": str(tmp_path / "cfg")}
+    with log.open("w") as fh:
+        proc = subprocess.Popen([str(jupyter), *cmd[1:], "--no-browser", f"--ServerApp.port={port}",
+                                 "--ServerApp.ip=127.0.0.1", "--IdentityProvider.token=t22"],
+                                stdout=fh, stderr=subprocess.STDOUT, env=env)
+    try:
+        t0, body = time.monotonic(), None
+        while body is None:
+            assert proc.poll() is None, log.read_text()[-3000:]
+            assert time.monotonic() - t0 < 90, log.read_text()[-3000:]
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/contents?token=t22",
+                                            timeout=5) as resp:
+                    body = resp.read().decode()
+            except OSError:
+                time.sleep(0.5)
+        import json
+        names = {c["name"] for c in json.loads(body)["content"]}
+        assert {"notebooks", "src", "Makefile"} <= names  # the checkout, so runs/ when it exists
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            proc.kill()
