@@ -592,3 +592,68 @@ def test_first_call_imports_neither_scipy_signal_nor_scipy_io(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+def _write_pcm8(path, x, sr):
+    import wave
+
+    pcm = np.clip(np.round(x * 128) + 128, 0, 255).astype(np.uint8)
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(1)
+        w.setframerate(sr)
+        w.writeframes(pcm.tobytes())
+    return path
+
+
+def test_8bit_wav_is_judged_on_its_own_quantisation(tmp_path):
+    """An 8-bit wav dwells several samples within one step (1/128) of its peak by quantisation
+    alone: no clipping warning for it; a really clipped 8-bit wav (long plateaus) still warns."""
+    import warnings
+
+    t = np.arange(2 * SR) / SR
+    phase = 2 * np.pi * np.cumsum(110.0 + 15 * t) / SR  # a smooth voiced tone, 110-140 Hz
+    x = 0.6 * (np.sin(phase) + 0.2 * np.sin(2 * phase)) / 1.1
+    clean = _write_pcm8(tmp_path / "clean8.wav", x, SR)
+    # oracle: the plain ≥ 3-samples-at-the-peak rule does fire on this file (the false alarm)
+    from analysis.corpus.io import read_wav
+    from analysis.features.prosody.activity import mask_runs
+    y = read_wav(clean)[0]
+    starts, stops = mask_runs(y >= y.max())
+    assert np.any(stops - starts >= 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", AnalysisWarning)
+        extract_prosody(clean)
+    hot = _write_pcm8(tmp_path / "hot8.wav", np.clip(4 * x, -1, 1), SR)
+    with pytest.warns(AnalysisWarning, match="hot8.wav looks clipped"):
+        extract_prosody(hot)
+    # the same quiet voice as 16-bit PCM: fine quantisation, no false alarm either
+    from analysis.features.prosody.audio import quantisation_step
+    assert quantisation_step(clean) == 2 ** -7
+    assert quantisation_step((x * 32767).astype(np.int16)) == 2 ** -15
+    assert quantisation_step(x) == 0.0
+
+
+def test_cli_prints_analysis_warnings_without_source_lines(tmp_path):
+    """At the command line a warning is its message, not a line of the package's code."""
+    import subprocess
+    import sys
+
+    code = ("import warnings; from analysis.core.errors import AnalysisWarning, "
+            "show_warnings_plainly; show_warnings_plainly(); show_warnings_plainly(); "
+            "warnings.warn('audio x.wav looks clipped', AnalysisWarning); "
+            "warnings.warn('other', DeprecationWarning)")
+    r = subprocess.run([sys.executable, "-W", "always", "-c", code], capture_output=True,
+                       text=True, timeout=60)
+    lines = r.stderr.splitlines()
+    assert lines[0] == "warning: audio x.wav looks clipped"
+    assert "warnings.warn" not in lines[0] and "DeprecationWarning: other" in r.stderr
+    assert sum("looks clipped" in ln for ln in lines) == 1
+    # the command line installs it: a failing call, then a warning in the same process
+    code = ("import warnings; from analysis.__main__ import main; "
+            f"main(['synthesize', '--models', {str(tmp_path)!r}, '--audio', 'nope.wav', "
+            "'--out', 'x.csv']); from analysis.core.errors import AnalysisWarning; "
+            "warnings.warn('audio y.wav looks clipped', AnalysisWarning)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                       cwd=tmp_path)
+    assert r.stderr.splitlines()[-1] == "warning: audio y.wav looks clipped", r.stderr

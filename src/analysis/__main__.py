@@ -33,7 +33,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from analysis.core.errors import AnalysisError, ParameterError
+from analysis.core.errors import AnalysisError, ParameterError, show_warnings_plainly
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -243,6 +243,7 @@ def _abtest(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    show_warnings_plainly()
     args = _parser().parse_args(argv)
     try:
         if hasattr(args, "handler"):

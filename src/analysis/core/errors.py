@@ -49,3 +49,22 @@ class ABTestError(AnalysisError, ValueError):
 
 class AnalysisWarning(UserWarning):
     """Something looks off but analysis can continue (e.g. clipped audio)."""
+
+
+def show_warnings_plainly() -> None:
+    """Print an :class:`AnalysisWarning` as ``warning: <message>`` — no file, line number or
+    source line of the package's code, which tell a user nothing; other warnings keep Python's
+    format. Installed by the command line (:mod:`analysis.__main__`); idempotent."""
+    import warnings
+
+    current = warnings.formatwarning
+    if getattr(current, "_analysis_plain", False):
+        return
+
+    def formatwarning(message, category, filename, lineno, line=None):
+        if isinstance(category, type) and issubclass(category, AnalysisWarning):
+            return f"warning: {message}\n"
+        return current(message, category, filename, lineno, line)
+
+    formatwarning._analysis_plain = True
+    warnings.formatwarning = formatwarning

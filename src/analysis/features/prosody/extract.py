@@ -16,7 +16,7 @@ import numpy as np
 
 from analysis.core.errors import AnalysisWarning, AudioError, FeatureError
 from analysis.features.prosody.activity import detect_active, intervals_from_mask, mask_runs
-from analysis.features.prosody.audio import check_samples, load_audio
+from analysis.features.prosody.audio import check_samples, load_audio, quantisation_step
 from analysis.features.prosody.container import ProsodyFeatures
 from analysis.features.prosody.intensity import (INTENSITY_FLOOR_DB, INTENSITY_WINDOW_S,
                                                  KAISER_BETA, intensity_db, kaiser_window)
@@ -79,7 +79,7 @@ def extract_prosody(audio: Any, sr: float | None = None, rng: np.random.Generato
     """
     p = resolve_params(params)
     x, sr_f, name, notes = load_audio(audio, sr)
-    check_samples(x, sr_f, name)
+    check_samples(x, sr_f, name, quantisation_step(audio))
     if rng is None:
         rng = np.random.default_rng(0)
     elif not isinstance(rng, np.random.Generator):

@@ -22,7 +22,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from analysis.core.errors import AnalysisWarning, FeatureError
-from analysis.features.prosody.audio import check_samples, load_audio
+from analysis.features.prosody.audio import check_samples, load_audio, quantisation_step
 from analysis.features.prosody.params import HOP_S, resolve_params
 
 __all__ = ["AUTO_FIRST_PASS", "aligned_sound", "praat_pitch", "sample_pitch_on_grid",
@@ -176,7 +176,7 @@ def speaker_pitch_range(audios: Any, sr: float | None = None, **params: Any
     voiced = []
     for a in audios:
         x, sr_f, name, _ = load_audio(a, sr)
-        check_samples(x, sr_f, name)
+        check_samples(x, sr_f, name, quantisation_step(a))
         sound = aligned_sound(x, sr_f, (6.0 if p["very_accurate"] else 3.0) / AUTO_FIRST_PASS[0])
         _, f0 = praat_pitch(sound, AUTO_FIRST_PASS[0], AUTO_FIRST_PASS[1],
                             float(p["auto_time_step"]), p, name)
