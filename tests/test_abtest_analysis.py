@@ -198,3 +198,39 @@ def test_json_responses_in_every_documented_shape(tmp_path):
     p.write_text("{not json")
     with pytest.raises(ABTestError, match="not valid json"):
         read_responses(p)
+
+
+@pytest.mark.parametrize("n_subjects", [1, 15])
+def test_table2_shows_n_on_every_row_and_flags_an_underpowered_panel(n_subjects, tmp_path, capsys):
+    """n beside every row (counted here from the key, the oracle); below the paper's 15
+    subjects a line says the verdicts are not yet powered, and each verdict says so."""
+    from analysis.abtest.table2 import format_table2, table2_json
+
+    key = make_answer_key(n_subjects, SEGS, seed=5)
+    rng = np.random.default_rng(1)
+    answers = [(p.subject, p.pair, int(rng.integers(-2, 3))) for p in key]
+    res = analyse(answers, key, n_boot=200)
+    md = format_table2(res)
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[1:-1]]
+            for line in md.splitlines() if line.startswith("| ")}
+    labels = {"original-joint_hmm": "Original – Γ_gp", "original-iohmm": "Original – IOHMM",
+              "joint_hmm-iohmm": "Γ_gp – IOHMM", "identical": "identical pairs"}
+    header = rows["comparison"]
+    for comp, label in labels.items():
+        n = sum(p.comparison == comp for p in key)
+        subj = len({p.subject for p in key if p.comparison == comp})
+        cells = dict(zip(header, rows[label]))
+        assert (int(cells["n answers"]), int(cells["subjects"])) == (n, subj)
+        assert cells["verdict"].endswith("(not yet powered)") == (n_subjects < 15)
+    for s in {p.subject for p in key}:
+        per = rows[s][1:]
+        mine = [sum(p.subject == s and p.comparison == c for p in key) for c in labels]
+        assert [int(c.rsplit("n=", 1)[1]) for c in per] == mine
+    flagged = "Not yet powered: 1 subject(s), the paper had 15" in md
+    assert flagged == (n_subjects < 15)
+    assert table2_json(res)["powered"] == (n_subjects >= 15)
+    kp = write_answer_key(tmp_path / "answer_key.csv", key)
+    rp = write_responses(tmp_path / "responses.csv", answers)
+    assert main(["abtest", "analyse", "--key", str(kp), "--responses", str(rp), "--out",
+                 str(tmp_path / "t2.md"), "--n-boot", "200"]) == 0
+    assert ("not yet powered" in capsys.readouterr().out) == (n_subjects < 15)

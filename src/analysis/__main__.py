@@ -30,6 +30,7 @@ Build the subjective A-B test of §5 for 15 subjects, then analyse the collected
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -231,6 +232,9 @@ def _abtest(args) -> int:
         md, js = write_table2(args.key, args.responses, args.out, seed=args.seed,
                               n_boot=args.n_boot)
         print(f"Table 2 written to {md}, {js} and {md.with_name(md.stem + '_scores.png')}")
+        n = len(json.loads(Path(js).read_text())["subjects"])
+        if n < 15:
+            print(f"{n} subject(s), the paper had 15: its verdicts are not yet powered")
         return 0
     from analysis.abtest.build import build_abtest, parse_size
     out = build_abtest(args.run, args.subjects, out=args.out, seed=args.seed,

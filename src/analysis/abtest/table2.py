@@ -19,6 +19,11 @@ Choices where the paper is silent (it reports bare means, 15 subjects):
   the paper pooled its answers); ``p_value_subject_means`` repeats the test on the per-subject
   means (subjects as the unit, the conservative reading). When every answer is 0 there is no
   evidence of a preference and ``p = 1``.
+* **Power**: every row shows its n (answers and subjects). With fewer subjects than the
+  paper's 15 (:data:`PAPER_SUBJECTS`) a line under the table says that the verdicts are not yet
+  powered — a cluster bootstrap over a handful of listeners, or one listener's answers, says
+  little about listeners in general — and each verdict carries "(not yet powered)";
+  ``table2.json`` records ``powered``.
 """
 
 from __future__ import annotations
@@ -38,7 +43,10 @@ from analysis.plots import abtest_scores
 
 __all__ = ["PAPER_TABLE2", "ROWS", "oriented_scores", "analyse", "format_table2", "table2_json",
            "write_table2",
-           "bootstrap_ci", "wilcoxon_p"]
+           "bootstrap_ci", "wilcoxon_p", "PAPER_SUBJECTS"]
+
+#: Subjects of the paper's test (§5); fewer and the verdicts are flagged as not yet powered.
+PAPER_SUBJECTS = 15
 
 #: Table 2 of the paper: mean preference per comparison (15 subjects).
 PAPER_TABLE2 = {"original-joint_hmm": -0.23, "original-iohmm": -0.83, "joint_hmm-iohmm": -0.56,
@@ -233,20 +241,28 @@ def format_table2(result: dict, title: str = "", note: str = "") -> str:
               "(p subj.: over per-subject means).", "",
               "| comparison | mean | 95 % CI | p | p subj. | n answers | subjects | paper | verdict |",
               "|---|---|---|---|---|---|---|---|---|"]
+    n_subj = len(result["subjects"])
+    powered = n_subj >= PAPER_SUBJECTS
     for comp, r in result["pooled"].items():
         paper = result["paper"].get(comp)
+        verdict = _verdict(comp, r) + ("" if powered else " (not yet powered)")
         lines.append(f"| {_LABELS.get(comp, comp)} | {_fmt(r['mean'])} | "
                      f"[{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}] | {r['p_value']:.3g} | "
                      f"{r['p_value_subject_means']:.3g} | {r['n']} | {r['n_subjects']} | "
-                     f"{_fmt(paper) if paper is not None else '–'} | {_verdict(comp, r)} |")
+                     f"{_fmt(paper) if paper is not None else '–'} | {verdict} |")
+    if not powered:
+        lines += ["", f"**Not yet powered: {n_subj} subject(s), the paper had {PAPER_SUBJECTS}.** "
+                  "These verdicts describe these listeners only; collect answers from at least "
+                  f"{PAPER_SUBJECTS} subjects before reading them as a result."]
     lines += ["", "Identical pairs are the control: a comparison's mean means little unless it "
               "stands clear of the identical pairs' mean and CI.", "",
-              "### Per subject (mean, 95 % bootstrap CI over that subject's answers, p)", "",
+              "### Per subject (mean, 95 % bootstrap CI over that subject's answers, p, n answers)",
+              "",
               "| subject | " + " | ".join(_LABELS.get(c, c) for c in result["pooled"]) + " |",
               "|---|" + "---|" * len(result["pooled"])]
     for s, rows in result["per_subject"].items():
-        cells = [f"{_fmt(r['mean'])} [{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}] p={r['p_value']:.2g}"
-                 for r in rows.values()]
+        cells = [f"{_fmt(r['mean'])} [{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}] "
+                 f"p={r['p_value']:.2g} n={r['n']}" for r in rows.values()]
         lines.append(f"| {s} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -260,7 +276,8 @@ def table2_json(result: dict) -> dict:
             "per_subject": {s: {c: clean(r) for c, r in rows.items()}
                             for s, rows in result["per_subject"].items()},
             "paper": result["paper"], "subjects": result["subjects"], "seed": result["seed"],
-            "n_boot": result["n_boot"]}
+            "n_boot": result["n_boot"], "n_subjects_paper": PAPER_SUBJECTS,
+            "powered": len(result["subjects"]) >= PAPER_SUBJECTS}
 
 
 def write_table2(key_path, responses_path, out, *, seed: int = 0, n_boot: int = 10_000,
