@@ -102,3 +102,34 @@ def test_make_lab_allows_root_and_serves_the_runs(tmp_path):
             proc.wait(timeout=20)
         except subprocess.TimeoutExpired:  # pragma: no cover
             proc.kill()
+
+
+def _subparsers(parser):
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield name, sub
+                for inner, subsub in _subparsers(sub):
+                    yield f"{name} {inner}", subsub
+
+
+def test_every_subcommand_help_shows_its_defaults():
+    """``--help`` of every subcommand names each option's default (issue 22): the oracle is the
+    parser's own ``default`` of every option that has one."""
+    import argparse
+
+    from analysis.__main__ import _parser
+
+    subs = dict(_subparsers(_parser()))
+    assert {"run", "synthesize", "render", "sweep", "abtest build", "abtest analyse"} <= set(subs)
+    for name, sub in subs.items():
+        text = " ".join(sub.format_help().split())
+        for a in sub._actions:
+            if (not a.option_strings or a.default is None or a.default is False
+                    or a.default is argparse.SUPPRESS or a.default == []):
+                continue
+            shown = f"default: {a.default}" in text or (
+                a.help and "default" in a.help and str(a.default) in text)
+            assert shown, f"`{name} --help` does not show {a.option_strings[0]}'s default {a.default!r}"

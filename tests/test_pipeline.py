@@ -277,3 +277,26 @@ def test_run_writes_side_by_side_videos_with_the_speech(smoke_runs):
     info = probe_video(videos[0])
     assert info["has_audio"] and abs(info["audio_duration"] - duration) <= 1 / 30 + 0.03
     assert abs(info["n_frames"] - 30 * duration) <= 1 and info["width"] == 2 * info["height"] * 4 / 3
+
+
+def test_synthesize_cli_reports_each_step_and_names_its_own_arguments(smoke_runs, tmp_path,
+                                                                       capsys):
+    """Progress per step (features, labels, motion), then the last line; a missing --audio is
+    named as the argument it is (synthesize takes no manifest)."""
+    run = smoke_runs / "runs" / "a"
+    audio = next((smoke_runs / "data").rglob("synth1.wav"))
+    models = str(RunLayout(run).models_dir)
+    assert main(["synthesize", "--models", models, "--audio", str(audio),
+                 "--out", str(tmp_path / "p.csv")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [ln[:5] for ln in lines[:3]] == ["[1/3]", "[2/3]", "[3/3]"]
+    assert "prosody features" in lines[0] and "gesture labels (joint_hmm" in lines[1]
+    assert "head motion (sample" in lines[2] and "previous step" in lines[2]
+    assert lines[3].endswith(f"written to {tmp_path / 'p.csv'}") and len(lines) == 4
+    assert main(["synthesize", "--models", models, "--audio", str(audio),
+                 "--out", str(tmp_path / "q.csv"), "--no-progress"]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 1
+    assert main(["synthesize", "--models", models, "--audio", str(tmp_path / "nope.wav"),
+                 "--out", str(tmp_path / "r.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "--audio" in err and "nope.wav does not exist" in err and "manifest" not in err

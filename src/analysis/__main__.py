@@ -37,14 +37,33 @@ from pathlib import Path
 from analysis.core.errors import AnalysisError, ParameterError, show_warnings_plainly
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` shows every default (``(default: 0)``), except for flags (off unless given),
+    options without a default and help texts that already say theirs."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if (action.default is None or action.default is False or action.required
+                or action.default is argparse.SUPPRESS or "default" in text
+                or isinstance(action.default, list) and not action.default):
+            return text
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m analysis",
-                                description="Prosody-driven head-gesture animation (Sargin et al. 2007)")
-    sub = p.add_subparsers(dest="command", required=True)
+    p = _Parser(prog="python -m analysis",
+                description="Prosody-driven head-gesture animation (Sargin et al. 2007)")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="execute notebooks 00→05 into a run directory")
     r.add_argument("--manifest", required=True, help="corpus manifest (.yaml) or 'demo'")
     r.add_argument("--out", required=True, help="run directory (a bare name goes under runs/)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=int, default=0, help="seed of every random step")
     r.add_argument("--smoke", action="store_true", help="small sizes for a quick check")
     r.add_argument("--gesture-source", choices=("csv", "video"), default="csv",
                    help="demo speaker: head angles from the pose csv (default) or tracked from "
@@ -56,17 +75,20 @@ def _parser() -> argparse.ArgumentParser:
                    "the new one succeeds, and restored if it fails)")
     g.add_argument("--archive-existing", action="store_true",
                    help="rename an existing run directory to <out>.<timestamp> first")
-    r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--no-progress", action="store_true", help="no progress bars")
     s = sub.add_parser("synthesize", help="head motion for new speech from trained models")
     s.add_argument("--models", required=True, help="the models/ folder of a finished run")
     s.add_argument("--audio", required=True, help="speech wav")
     s.add_argument("--out", required=True, help="output pose csv (time,pitch,yaw,roll)")
     s.add_argument("--bvh", help="also write a single-joint BVH here")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--method", choices=("sample", "mlpg"), default="sample")
-    s.add_argument("--system", choices=("joint_hmm", "iohmm", "random_labels"), default="joint_hmm")
+    s.add_argument("--seed", type=int, default=0, help="seed of the gap fill and the motion draws")
+    s.add_argument("--method", choices=("sample", "mlpg"), default="sample",
+                   help="step iv: draw from the branch HMMs, or their most likely trajectory")
+    s.add_argument("--system", choices=("joint_hmm", "iohmm", "random_labels"), default="joint_hmm",
+                   help="where step iii's gesture labels come from")
     s.add_argument("--force", action="store_true", help="overwrite existing output files")
     s.add_argument("--mp4", help="also render the motion with the speech as an H.264 mp4 here")
+    s.add_argument("--no-progress", action="store_true", help="print only the last line")
     _add_render_parser(sub)
     _abtest_parser(sub)
     _sweep_parser(sub)
@@ -82,7 +104,8 @@ def _add_render_parser(sub) -> None:
     v.add_argument("--side-by-side", dest="side_by_side", metavar="POSE_CSV",
                    help="a second pose csv of the same speech, shown to the right")
     v.add_argument("--labels", help="panel captions, comma-separated (default A,B side by side)")
-    v.add_argument("--camera", choices=("front", "three_quarter"), default="front")
+    v.add_argument("--camera", choices=("front", "three_quarter"), default="front",
+                   help="camera of the 3-D head")
     v.add_argument("--size", default="640x480", help="panel size WIDTHxHEIGHT (default 640x480)")
     v.add_argument("--pad", choices=("hold",), help="hold the last pose / pad silence when "
                    "motion and audio differ by more than one frame")
@@ -160,7 +183,7 @@ def _sweep_parser(sub) -> None:
                    help="threads each cell's HMMs may use (default 1)")
     w.add_argument("--skip", action="append", default=[], metavar="NOTEBOOK",
                    help="leave a notebook out of each cell (only 00_corpus or 04_synthesis)")
-    w.add_argument("--no-progress", action="store_true")
+    w.add_argument("--no-progress", action="store_true", help="no progress bar")
     w.set_defaults(handler=_sweep)
 
 
@@ -201,22 +224,47 @@ def _run(args) -> int:
 
 
 def _synthesize(args) -> int:
+    import time
+
     from analysis.models.bundle import ModelBundle
     from analysis.synthesis.generate import synthesize
 
+    audio, models_dir = Path(args.audio), Path(args.models)
+    if not audio.is_file():
+        raise ParameterError(f"--audio {audio} does not exist: give the path of a speech wav")
+    if not models_dir.is_dir():
+        raise ParameterError(f"--models {models_dir} does not exist: give the models/ folder "
+                             "of a finished run (e.g. runs/demo/models)")
     outs = [Path(args.out)] + [Path(o) for o in (args.bvh, args.mp4) if o]
     for o in outs:
         if o.exists() and not args.force:
             raise ParameterError(f"{o} exists: choose another path or pass --force to overwrite it")
-    models = ModelBundle.load(args.models)
-    audio = Path(args.audio)
-    motion = synthesize(audio, models, rng=args.seed, method=args.method, system=args.system)
+    steps = ["features", "labels", "motion"] + (["render"] if args.mp4 else [])
+    what = {"features": f"prosody features of {audio} (§4 i)",
+            "labels": f"gesture labels ({args.system}, §4 ii–iii)",
+            "motion": f"head motion ({args.method}, §4 iv–v)",
+            "render": f"3-D head video {args.mp4}"}
+    clock = {"t": time.monotonic()}
+
+    def progress(step: str) -> None:
+        if args.no_progress:
+            return
+        now = time.monotonic()
+        k = steps.index(step)
+        done = f" (previous step {now - clock['t']:.1f} s)" if k else ""
+        clock["t"] = now
+        print(f"[{k + 1}/{len(steps)}] {what[step]}{done}", flush=True)
+
+    models = ModelBundle.load(models_dir)
+    motion = synthesize(audio, models, rng=args.seed, method=args.method, system=args.system,
+                        progress=progress)
     motion.to_csv(args.out, overwrite=args.force)
     if args.bvh:
         motion.to_bvh(args.bvh, overwrite=args.force)
     if args.mp4:
         from analysis.render import to_video
 
+        progress("render")
         # the motion was made from this speech: its length differs from the audio's only by the
         # prosody analysis' frame rounding, so a shorter/longer end is held/padded
         to_video(motion.angles, args.mp4, audio=audio, fps=motion.fps, overwrite=args.force,

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -182,8 +183,8 @@ def synthesize_from_labels(models: ModelBundle, gesture_labels: np.ndarray, rng,
 
 def synthesize(audio, models: ModelBundle, rng=None, method: str = "sample", *, sr: int | None = None,
                system: str = "joint_hmm", n_frames: int | None = None, prosody=None,
-               median_frames: int = MEDIAN_FRAMES, gaussian_frames: int = GAUSSIAN_FRAMES
-               ) -> HeadMotion:
+               median_frames: int = MEDIAN_FRAMES, gaussian_frames: int = GAUSSIAN_FRAMES,
+               progress: Callable[[str], None] | None = None) -> HeadMotion:
     """Head motion for any speech (§4 i–v).
 
     Parameters
@@ -200,19 +201,26 @@ def synthesize(audio, models: ModelBundle, rng=None, method: str = "sample", *, 
         Output length at ``models.fps``; default floor(duration · fps).
     prosody : ProsodyFeatures, optional
         Precomputed features of ``audio`` (skips step i).
+    progress : callable, optional
+        Called with ``"features"``, ``"labels"`` and ``"motion"`` as each step begins (the
+        command line prints them); it never changes the result.
     """
     rng = _rng(rng)
     rng_features, rng_labels, rng_motion = rng.spawn(3)
+    step = progress or (lambda name: None)
     if prosody is None:
+        step("features")
         prosody = extract_prosody(audio, sr=sr, rng=rng_features, **models.prosody_params)
     if n_frames is None:
         n_frames = int(np.floor(prosody.features.shape[0] / prosody.rate * models.fps + 1e-9))
+    step("labels")
     lp = prosody_labels_at_gesture_rate(models.lambda_p, prosody.features, n_frames,
                                         prosody_rate=prosody.rate, fps=models.fps)
     if system == "random_labels":
         lg = random_gesture_labels(models.label_stats, n_frames, rng_labels)
     else:
         lg = predict_gesture_labels(models, lp, system=system)
+    step("motion")
     return synthesize_from_labels(models, lg, rng_motion, method=method, system=system,
                                   prosody_labels=lp, median_frames=median_frames,
                                   gaussian_frames=gaussian_frames)
