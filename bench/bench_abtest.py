@@ -83,7 +83,7 @@ def main(argv=None) -> int:
         def one():
             with tempfile.TemporaryDirectory() as d:
                 render_stimuli([("seg01", "original")], [seg], angles, audio, Path(d) / "stimuli",
-                               salt="bench", writer_kwargs={"size": (640, 480)})
+                               seed=0, writer_kwargs={"size": (640, 480)})
         rows["stimulus (12 s, 640×480, with speech)"] = _time(one, args.stimulus_repeats)
     load = os.getloadavg()[0]
     lines = ["## A-B test", "",

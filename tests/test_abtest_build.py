@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import shutil
 import tempfile
 import time
@@ -97,11 +98,11 @@ def test_stimuli_rendered_once_and_match_the_systems(built, systems):
     assert len(writer.calls) == len(needed) == len(list(folder.stimuli_dir.glob("*.mp4")))
     with folder.stimuli_key.open() as fh:
         rows = list(csv.DictReader(fh))
-    by_file = {Path(r["file"]).name: r for r in rows}
     x, sr = systems["audio"]["story4"]
     seg = {s.id: s for s in segs}
-    for call in writer.calls:
-        r = by_file[call["path"].name]
+    assert len(rows) == len(writer.calls)
+    for call, r in zip(writer.calls, rows):  # rendered in the stimuli key's order
+        assert (out / r["file"]).is_file() and r["file"].startswith("page/stimuli/")
         f0, f1 = seg[r["segment"]].frames(30.0)
         truth = systems["angles"][r["system"]]["story4"][f0:f1]
         np.testing.assert_array_equal(call["angles"], truth)  # the right system's frames
@@ -180,7 +181,7 @@ def test_cli_build_with_pause_segments_and_hand_made_list(smoke_run, tmp_path, m
     assert main(["abtest", "build", "--run", str(smoke_run), "--subjects", "2", "--out",
                  str(tmp_path / "p"), "--n-segments", "2", "--segment-s", "5", "--n-drawn", "2",
                  "--n-startup", "0", "--n-identical", "1"]) == 0
-    segs = (tmp_path / "p" / "segments.csv").read_text().splitlines()
+    segs = ABTestLayout(tmp_path / "p").segments.read_text().splitlines()
     assert len(segs) == 3 and segs[1].startswith("seg01,story4,0.0000,")
     table = tmp_path / "segs.csv"
     table.write_text("recording,start_s,stop_s\n" + "".join(
@@ -188,7 +189,7 @@ def test_cli_build_with_pause_segments_and_hand_made_list(smoke_run, tmp_path, m
     assert main(["abtest", "build", "--run", str(smoke_run), "--subjects", "1", "--out",
                  str(tmp_path / "h"), "--segments", str(table), "--n-drawn", "3",
                  "--n-startup", "1"]) == 0
-    assert len(read_answer_key(tmp_path / "h" / "answer_key.csv")) == 13
+    assert len(read_answer_key(ABTestLayout(tmp_path / "h").answer_key)) == 13
     assert main(["abtest", "build", "--run", str(smoke_run), "--subjects", "1", "--out",
                  str(tmp_path / "x"), "--n-segments", "15"]) == 2
     assert "n_segments=15" in capsys.readouterr().err
@@ -232,15 +233,31 @@ def _wait_for(path: Path, timeout: float = 10.0) -> Path:
     return path
 
 
+def _fast(chrome):
+    """Play every clip at 16× (Chromium's cap) so that a test watches 13 pairs in seconds; the
+    page's gate still waits for both clips' ``ended``."""
+    chrome.execute_script("for (const v of [videoA, videoB]) { v.defaultPlaybackRate = 16; "
+                          "v.playbackRate = 16; }")
+
+
+def _wait_until_open(chrome, timeout: float = 20.0):
+    t0 = time.monotonic()
+    while chrome.execute_script("return document.getElementById('score0').disabled"):
+        assert time.monotonic() - t0 < timeout, chrome.execute_script(
+            "return [document.getElementById('gate').textContent, videoA.ended, videoB.ended, videoA.currentTime]")
+        time.sleep(0.05)
+
+
 def test_chromium_end_to_end(chrome, built):
     from selenium.webdriver.common.by import By
 
     out, _, _ = built
-    key = read_answer_key(out / "answer_key.csv")
+    folder = ABTestLayout(out)
+    key = read_answer_key(folder.answer_key)
     mine = [p for p in key if p.subject == "s02"]
-    files = {Path(r["file"]).name: r for r in csv.DictReader((out / "stimuli_key.csv").open())}
+    files = {Path(r["file"]).name: r for r in csv.DictReader(folder.stimuli_key.open())}
     clicks = {p.pair: int(s) for p, s in zip(mine, np.random.default_rng(3).integers(-2, 3, len(mine)))}
-    chrome.get((out / "index.html").resolve().as_uri() + "#s02")
+    chrome.get(folder.page.resolve().as_uri() + "#s02")
     chrome.find_element(By.ID, "begin").click()
     # the pair plays A, then B: B starts once A has ended
     t0 = time.monotonic()
@@ -248,10 +265,13 @@ def test_chromium_end_to_end(chrome, built):
     while not (chrome.execute_script(state)[0] and chrome.execute_script(state)[1] > 0):
         assert time.monotonic() - t0 < 20, chrome.execute_script(state)
         time.sleep(0.2)
+    _fast(chrome)
     for n, p in enumerate(mine):
         if n == 5:  # a reload keeps the answers and resumes at the first unanswered pair
             chrome.refresh()
+            _fast(chrome)
             chrome.find_element(By.ID, "begin").click()
+        _wait_until_open(chrome)
         assert chrome.find_element(By.ID, "progress").text.startswith(f"Pair {p.pair} of {len(mine)}")
         # the page shows this pair's stimuli, A and B as the key says
         srcs = [chrome.find_element(By.ID, f"video{w}").get_attribute("src") for w in "AB"]
@@ -270,6 +290,120 @@ def test_chromium_end_to_end(chrome, built):
     assert [(r.subject, r.pair, r.score) for r in got_json] == expected
     res = analyse(got_csv, key, n_boot=200)  # the export is what the analysis reads
     assert res["subjects"] == ["s02"]
+
+
+def test_chromium_answers_open_only_after_both_clips_played_to_their_end(chrome, built):
+    """At normal speed: clicking an answer before clip B has ended does nothing; replaying A
+    alone does not open them; once A and B have both ended (``ended`` events), they open."""
+    from selenium.webdriver.common.by import By
+
+    folder = ABTestLayout(built[0])
+    chrome.execute_script("localStorage.clear()")
+    chrome.get(folder.page.resolve().as_uri() + "#s03")
+    chrome.execute_script("localStorage.clear()")
+    chrome.refresh()
+    chrome.find_element(By.ID, "begin").click()
+    state = ("return {a: videoA.ended, b: videoB.ended, bt: videoB.currentTime, "
+             "dis: [...document.querySelectorAll('#scale button')].map(b => b.disabled), "
+             "gate: document.getElementById('gate').textContent, next: document.getElementById('next').disabled}")
+    s = chrome.execute_script(state)
+    assert all(s["dis"]) and s["next"] and "Watch both clips" in s["gate"]
+    chrome.find_element(By.ID, "score1").click()  # too early: nothing recorded
+    assert chrome.execute_script("return Object.keys(answers).length") == 0
+    t0 = time.monotonic()
+    while not chrome.execute_script(state)["a"]:  # A plays to its end, then B starts
+        assert time.monotonic() - t0 < 20
+        time.sleep(0.05)
+    s = chrome.execute_script(state)
+    if not s["b"]:  # B is playing or about to: still closed, and a replay of A does not open it
+        assert all(s["dis"]) and "clip B" in s["gate"]
+        chrome.find_element(By.ID, "playA").click()
+        assert all(chrome.execute_script(state)["dis"])
+        chrome.find_element(By.ID, "playB").click()
+    while not chrome.execute_script(state)["b"]:
+        assert time.monotonic() - t0 < 40
+        time.sleep(0.05)
+    s = chrome.execute_script(state)
+    assert not any(s["dis"]) and s["gate"] == ""
+    chrome.find_element(By.ID, "score1").click()
+    assert chrome.execute_script("return answers") == {"1": 1}
+    assert not chrome.execute_script(state)["next"]
+    chrome.find_element(By.ID, "next").click()  # the next pair starts closed again
+    assert all(chrome.execute_script(state)["dis"])
+    chrome.find_element(By.ID, "prev").click()  # an answered pair stays open
+    assert not any(chrome.execute_script(state)["dis"])
+
+
+class LeakyWriter(StandInWriter):
+    """A writer that tags its mp4 with what a subject must not see (title, comment, a stream
+    tag): the build must strip them."""
+
+    def __call__(self, angles, path, audio=None, fps=30):
+        import imageio_ffmpeg
+
+        self.calls.append({"path": Path(path)})
+        gen = imageio_ffmpeg.write_frames(
+            str(path), (32, 32), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
+            audio_path=str(audio), audio_codec="aac", macro_block_size=16,
+            ffmpeg_log_level="error",
+            output_params=["-metadata", "title=joint_hmm original iohmm",
+                           "-metadata", "comment=seg01 story4", "-metadata:s:v:0",
+                           "title=iohmm", "-metadata:s:a:0", "title=original"])
+        gen.send(None)
+        for a in angles:
+            gen.send(np.full((32, 32, 3), np.clip(128 + 4 * np.asarray(a), 0, 255), np.uint8))
+        gen.close()
+
+
+#: What a subject must not learn from anything in page/: systems, segments, recordings, runs.
+SECRETS = ("original", "joint", "iohmm", "gamma", "seg0", "story", "identical", "smoke",
+           "answer_key", "stimuli_key")
+
+
+def _ffmpeg_tags(path: Path) -> str:
+    """Every metadata line the bundled ffmpeg reports for ``path`` (global and per stream)."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    r = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)],
+                       capture_output=True, text=True)
+    return r.stderr.replace(str(path), "<file>")
+
+
+def test_page_bundle_names_no_system_and_key_lives_apart(smoke_run, systems, tmp_path):
+    segs = equal_segments([("story4", systems["durations"]["story4"])], n_segments=5,
+                          segment_s=1.0)
+    leaky = LeakyWriter()
+    out = build_abtest(smoke_run, 2, out=tmp_path / "abtest", seed=3, segments=segs,
+                       writer=leaky, systems=systems, **COUNTS)
+    folder = ABTestLayout(out)
+    page_files = sorted(p.relative_to(folder.page_dir).as_posix()
+                        for p in folder.page_dir.rglob("*") if p.is_file())
+    assert page_files[0] == "index.html" and len(page_files) == len(leaky.calls) + 1
+    clips = page_files[1:]
+    assert all(re.fullmatch(r"stimuli/\d{3}\.mp4", f) for f in clips), page_files
+    for f in (folder.answer_key, folder.stimuli_key, folder.segments, folder.build):
+        assert f.is_file() and folder.key_dir in f.parents  # the experimenter's, apart
+    source = folder.page.read_text().lower()
+    tags = {f: _ffmpeg_tags(folder.page_dir / f) for f in clips}
+    raw = {f: (folder.page_dir / f).read_bytes().lower() for f in clips}
+    for secret in SECRETS:
+        assert secret not in source, secret
+        assert secret not in " ".join(page_files), secret
+        for f in tags:
+            assert secret not in tags[f].lower(), (f, secret, tags[f])
+            assert secret.encode() not in raw[f], (f, secret)
+    assert "title" not in " ".join(tags.values()).lower()
+    # the leaky writer's tags really were there before the build stripped them
+    probe = tmp_path / "leak.mp4"
+    leaky(np.zeros((30, 3)), probe, audio=next((smoke_run.parent.parent / "data").rglob(
+        "story4.wav")))
+    assert "title           : joint_hmm" in _ffmpeg_tags(probe)
+    # the same clips: stripping changed no frame count (stimuli key ↔ the files)
+    from analysis.render import probe_video
+    for r in csv.DictReader(folder.stimuli_key.open()):
+        assert probe_video(out / r["file"])["n_frames"] == int(r["n_frames"]) == 30
 
 
 # --------------------------------------------------------------------------------------------

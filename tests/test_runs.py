@@ -146,8 +146,8 @@ def test_layout_names_the_files_every_notebook_and_reader_expects():
     assert [p.relative_to("a").as_posix() for p in (ab.page, ab.answer_key, ab.stimuli_key,
                                                     ab.segments, ab.build, ab.sheet_html("s01"),
                                                     ab.sheet_csv("s01"), ab.stimuli_dir)] == [
-        "index.html", "answer_key.csv", "stimuli_key.csv", "segments.csv", "build.json",
-        "sheets/s01.html", "sheets/s01.csv", "stimuli"]
+        "page/index.html", "key/answer_key.csv", "key/stimuli_key.csv", "key/segments.csv",
+        "key/build.json", "sheets/s01.html", "sheets/s01.csv", "page/stimuli"]
 
 
 def test_run_writes_and_records_layout_paths(tmp_runs):

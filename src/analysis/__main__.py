@@ -23,7 +23,7 @@ Render a pose csv as an mp4 of the 3-D head with the speech::
 Build the subjective A-B test of §5 for 15 subjects, then analyse the collected answers::
 
     python -m analysis abtest build --run runs/try1 --subjects 15
-    python -m analysis abtest analyse --key runs/try1/abtest/answer_key.csv \\
+    python -m analysis abtest analyse --key runs/try1/abtest/key/answer_key.csv \\
         --responses responses.csv --out table2.md
 """
 
@@ -144,15 +144,21 @@ def _abtest_parser(sub) -> None:
     a = sub.add_parser("abtest", help="subjective A-B test (§5): build it, analyse its answers")
     a.set_defaults(handler=_abtest)
     asub = a.add_subparsers(dest="abtest_command", required=True)
-    b = asub.add_parser("build", help="stimuli, answer key, sheets and index.html from a run")
+    b = asub.add_parser("build", help="stimuli, answer key, sheets and index.html from a run",
+                        description="Writes <out>/page/ (index.html and the stimuli: the "
+                                    "subject's bundle), <out>/key/ (answer key, stimuli key, "
+                                    "segments, build.json: the experimenter's) and <out>/sheets/.")
     b.add_argument("--run", required=True, help="a finished run directory (notebooks 00→04)")
     b.add_argument("--subjects", type=int, required=True, help="number of subjects (15 in §5)")
     b.add_argument("--out", help="output folder (default <run>/abtest); never overwritten")
     b.add_argument("--seed", type=int, default=0, help="seed of the sheets (the IOHMM motion uses the run's seed)")
     b.add_argument("--segments", help="hand-made segment list (csv: recording,start_s,stop_s)")
-    b.add_argument("--n-segments", type=int, default=15, help="segments cut at pauses")
-    b.add_argument("--segment-s", type=float, default=12.0, help="target segment length (s)")
-    b.add_argument("--n-drawn", type=int, default=8, help="segments drawn per subject")
+    b.add_argument("--n-segments", type=int, help="segments cut at pauses (default: the "
+                   "paper's 15 when the test speech holds them, else as many as it gives, ≤ 15)")
+    b.add_argument("--segment-s", type=float, help="target segment length in s (default: the "
+                   "paper's 12 when the speech is long enough, else the longest, ≥ 4, that "
+                   "gives n_drawn + n_startup segments; printed)")
+    b.add_argument("--n-drawn", type=int, help="segments drawn per subject (default: 8)")
     b.add_argument("--n-startup", type=int, default=3, help="start-up pairs (answers dropped)")
     b.add_argument("--n-identical", type=int, default=3, help="identical-algorithm pairs")
     b.add_argument("--size", default="640x480", help="video size WxH")
@@ -285,12 +291,14 @@ def _abtest(args) -> int:
             print(f"{n} subject(s), the paper had 15: its verdicts are not yet powered")
         return 0
     from analysis.abtest.build import build_abtest, parse_size
+    from analysis.core.layout import ABTestLayout
     out = build_abtest(args.run, args.subjects, out=args.out, seed=args.seed,
                        segments=args.segments, n_segments=args.n_segments,
                        segment_s=args.segment_s, n_drawn=args.n_drawn, n_startup=args.n_startup,
-                       n_identical=args.n_identical, size=parse_size(args.size))
-    print(f"A-B test written to {out}: open {out / 'index.html'} in a browser; keep "
-          f"{out / 'answer_key.csv'} away from the subjects")
+                       n_identical=args.n_identical, size=parse_size(args.size), progress=True)
+    layout = ABTestLayout(out)
+    print(f"A-B test written to {out}: give the subjects {layout.page_dir}/ only (open "
+          f"{layout.page}#s01 in a browser); keep {layout.key_dir}/ away from them")
     return 0
 
 

@@ -1,14 +1,27 @@
 """``python -m analysis abtest build``: the whole A-B test folder from a finished run.
 
-``build_abtest(run_dir, n_subjects)`` writes ``<run>/abtest/`` (or ``out``)::
+``build_abtest(run_dir, n_subjects)`` writes ``<run>/abtest/`` (or ``out``), laid out by
+:class:`analysis.core.layout.ABTestLayout`::
 
-    index.html            the test page (open in any browser, no server)
-    stimuli/<hex>.mp4     one video per (segment, system) used by some sheet
+    page/                 the subject's bundle: send or serve this folder alone
+      index.html          the test page (open in any browser, no server)
+      stimuli/NNN.mp4     one video per (segment, system) used by some sheet, neutral names
+    key/                  the experimenter's files: keep them away from the subjects
+      answer_key.csv      which system is A and B in every pair
+      stimuli_key.csv     which system every stimulus shows
+      segments.csv        the test segments
+      build.json          parameters, counts and environment that made the folder
     sheets/<subject>.html printable answer sheets (and .csv to type a paper sheet in)
-    segments.csv          the test segments
-    answer_key.csv        operator file: which system is A and B in every pair
-    stimuli_key.csv       operator file: which system every stimulus shows
-    build.json            parameters, counts and environment that made the folder
+
+Nothing under ``page/`` names a system or a segment: not a file name, not the page source (its
+storage id is a hash of the answer key, not the run's name or seed), not the mp4 metadata
+(:mod:`analysis.abtest.stimuli`).
+
+Counts: ``n_segments``, ``segment_s`` and ``n_drawn`` left as ``None`` are derived from the
+test speech (:func:`analysis.abtest.protocol.plan_segments`): the paper's 15 × ≈ 12 s and 8
+when the speech is long enough, fewer and shorter segments on the 60 s demo story; the
+derived values are printed (``progress=True``) and recorded in ``key/build.json``. Counts that
+cannot be met give one error listing every constraint.
 
 Where the motion comes from: ``original`` is the test recording's pose; ``joint_hmm`` is the
 motion notebook 04 wrote (``synthesis/<id>.csv``); ``iohmm`` is synthesised here from the run's
@@ -41,10 +54,10 @@ from analysis.features.prosody import ProsodyFeatures
 from analysis.models.bundle import ModelBundle
 from analysis.synthesis.generate import synthesize
 from analysis.abtest.page import write_page
-from analysis.abtest.protocol import (COMPARISONS, STARTUP, make_answer_key, read_segment_table,
-                                      segments_from_utterances)
+from analysis.abtest.protocol import (COMPARISONS, PAPER_COUNTS, STARTUP, check_counts,
+                                      make_answer_key, plan_segments, read_segment_table)
 from analysis.abtest.sheets import write_answer_key, write_sheet_csv, write_sheet_html
-from analysis.abtest.stimuli import render_stimuli, stimulus_name, write_stimuli_key
+from analysis.abtest.stimuli import render_stimuli, stimulus_names, write_stimuli_key
 
 __all__ = ["build_abtest", "load_run_systems", "parse_size", "write_segments"]
 
@@ -130,8 +143,9 @@ def write_segments(path: Path, segments) -> Path:
 
 
 def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None = None,
-                 seed: int = 0, segments=None, n_segments: int = 15, segment_s: float = 12.0,
-                 n_drawn: int = 8, n_startup: int = 3, n_identical: int = 3,
+                 seed: int = 0, segments=None, n_segments: int | None = None,
+                 segment_s: float | None = None, n_drawn: int | None = None, n_startup: int = 3,
+                 n_identical: int = 3,
                  size: tuple[int, int] = (640, 480), writer: Callable | None = None,
                  systems: Mapping | None = None, archive_existing: bool = False,
                  progress: bool = False) -> Path:
@@ -150,8 +164,10 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
     segments : path or list of Segment, optional
         A hand-made segment list (csv, see :func:`~analysis.abtest.protocol.read_segment_table`)
         instead of cutting at detected pauses into ``n_segments`` of ≈ ``segment_s``.
-    n_drawn, n_startup, n_identical : int
-        Protocol counts (8, 3, 3 in §5).
+    n_segments, segment_s, n_drawn : optional
+        ``None`` (default): derived from the test speech (module docstring); 15, 12 s, 8 in §5.
+    n_startup, n_identical : int
+        Protocol counts (3, 3 in §5).
     size : (width, height)
         Video size, passed to the writer when it takes ``size``.
     writer : callable, optional
@@ -179,42 +195,57 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
         out.rename(target)
     fps = data["fps"]
     if segments is None:
-        segs = segments_from_utterances(
+        segs, plan = plan_segments(
             [(r, data["utterances"][r], data["durations"][r]) for r in data["recordings"]],
-            n_segments=n_segments, segment_s=segment_s, fps=fps)
-    elif isinstance(segments, (str, Path)):
-        segs = read_segment_table(segments, data["durations"], fps=fps)
+            n_segments=n_segments, segment_s=segment_s, n_drawn=n_drawn, n_startup=n_startup,
+            n_identical=n_identical, fps=fps)
+        n_drawn, segment_s = plan["n_drawn"], plan["segment_s"]
+        if progress:
+            print(f"abtest: {plan['note']}" if plan["note"] else
+                  f"abtest: the paper's counts: {plan['n_segments']} segments of ≈ "
+                  f"{plan['segment_s']:g} s, {plan['n_drawn']} drawn per subject", flush=True)
     else:
-        segs = list(segments)
+        segs = (read_segment_table(segments, data["durations"], fps=fps)
+                if isinstance(segments, (str, Path)) else list(segments))
+        n_drawn = PAPER_COUNTS["n_drawn"] if n_drawn is None else n_drawn
+        check_counts(n_segments=len(segs), n_drawn=n_drawn, n_startup=n_startup,
+                     n_identical=n_identical,
+                     suggestion=f"The segment list gives {len(segs)} segment(s).")
+        segment_s = float(np.mean([s.duration_s for s in segs]))
     key = make_answer_key(n_subjects, [s.id for s in segs], seed, n_drawn=n_drawn,
                           n_startup=n_startup, n_identical=n_identical)
-    salt = f"{run.resolve().name}:{seed}"
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_dir = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
     tmp = ABTestLayout(tmp_dir)
     try:
         needed = {(p.segment, s) for p in key for s in (p.system_a, p.system_b)}
+        names = stimulus_names(needed, seed)
         rows = render_stimuli(needed, segs, data["angles"], data["audio"], tmp.stimuli_dir,
-                              salt=salt, fps=fps, writer=writer, writer_kwargs={"size": size},
-                              progress=progress)
+                              names=names, fps=fps, writer=writer, writer_kwargs={"size": size},
+                              progress=progress, relative_to=tmp_dir)
+        tmp.key_dir.mkdir()
         write_answer_key(tmp.answer_key, key)
         write_stimuli_key(tmp.stimuli_key, rows)
         write_segments(tmp.segments, segs)
-        stimuli = tmp.stimuli_dir.name  # the page links the clips relative to the folder
+        # the page links the clips relative to itself
+        stimuli = tmp.stimuli_dir.relative_to(tmp.page_dir).as_posix()
         subjects: dict[str, list] = {}
         for p in key:
             subjects.setdefault(p.subject, []).append(
-                (p.pair, f"{stimuli}/{stimulus_name(salt, p.segment, p.system_a)}",
-                 f"{stimuli}/{stimulus_name(salt, p.segment, p.system_b)}"))
+                (p.pair, f"{stimuli}/{names[(p.segment, p.system_a)]}",
+                 f"{stimuli}/{names[(p.segment, p.system_b)]}"))
+        tmp.sheets_dir.mkdir()
         for s, pairs in subjects.items():
             write_sheet_html(tmp.sheet_html(s), s, len(pairs))
             write_sheet_csv(tmp.sheet_csv(s), s, len(pairs))
         # the page's storage id changes with the sheets: answers kept in a browser from another
-        # build (other counts, other seed) are never offered for this one
-        key_hash = hashlib.sha256(tmp.answer_key.read_bytes()).hexdigest()[:10]
-        write_page(tmp.page, subjects, test_id=f"{salt}:{key_hash}", n_startup=n_startup)
+        # build (other counts, other seed) are never offered for this one; a hash of the key
+        # says nothing of the run's name or seed
+        key_hash = hashlib.sha256(tmp.answer_key.read_bytes()).hexdigest()[:12]
+        write_page(tmp.page, subjects, test_id=key_hash, n_startup=n_startup)
         info = {"run": str(run.resolve()), "seed": int(seed), "n_subjects": int(n_subjects),
                 "n_segments": len(segs), "segment_s": float(segment_s),
+                "derived": plan["derived"] if segments is None else [],
                 "segments_from": str(segments) if isinstance(segments, (str, Path)) else
                 ("pauses" if segments is None else "list"),
                 "n_drawn": n_drawn, "n_startup": n_startup, "n_identical": n_identical,

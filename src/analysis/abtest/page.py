@@ -3,7 +3,10 @@
 The page embeds, per subject, only the display order of the pairs and the two opaque stimulus
 file names of each (never systems, segments or comparisons). The operator opens
 ``index.html#s03`` (or picks the subject from the list); for every pair the page plays clip A,
-then clip B (each can be replayed), and takes one answer on the −2..2 scale; answers are kept in
+then clip B (each can be replayed), and takes one answer on the −2..2 scale. The answer buttons
+stay closed until *both* clips of the pair have played to their end once (as HEMVIP and
+webMUSHRA require; the videos have no controls, so a clip cannot be skipped to its end); a pair
+answered before (going back, or after a reload) stays open. Answers are kept in
 the browser's ``localStorage`` so that a reload loses nothing. At the end (or at any time) it
 exports the answers as ``responses_<subject>.csv`` (``subject,pair,score``) and ``.json``, both
 of which :func:`analysis.abtest.sheets.read_responses` reads.
@@ -35,6 +38,8 @@ body { font-family: sans-serif; max-width: 1100px; margin: 1em auto; padding: 0 
 .scale button { flex: 1; padding: .8em .2em; font-size: 1em; border: 2px solid #888;
   background: #f4f4f4; cursor: pointer; }
 .scale button.chosen { background: #2a6; color: #fff; border-color: #174; }
+.scale button:disabled { opacity: .45; cursor: not-allowed; }
+#gate { color: #555; min-height: 1.2em; }
 .nav { display: flex; gap: 1em; align-items: center; }
 .hidden { display: none; }
 pre { background: #f4f4f4; padding: .5em; max-height: 20em; overflow: auto; }
@@ -56,6 +61,7 @@ natural with the speech. The first __NSTARTUP__ pair(s) are practice.</p>
   <button id="playB">replay B</button></div>
 </div>
 <p><button id="playAB">play A then B</button></p>
+<p id="gate"></p>
 <div class="scale" id="scale"></div>
 <div class="nav"><button id="prev">previous pair</button><button id="next" disabled>next pair</button>
 <span id="answered"></span></div>
@@ -74,6 +80,7 @@ natural with the speech. The first __NSTARTUP__ pair(s) are practice.</p>
 const TEST = JSON.parse(document.getElementById("test-data").textContent);
 const $ = (id) => document.getElementById(id);
 let subject = null, pairs = [], index = 0, answers = {};
+let seen = {A: false, B: false}, chainB = false;
 
 function storageKey() { return "abtest:" + TEST.id + ":" + subject; }
 function save() { try { localStorage.setItem(storageKey(), JSON.stringify(answers)); } catch (e) {} }
@@ -111,9 +118,27 @@ function stopAll() {
 }
 function playAB() {
   stopAll();
-  const a = play("A");
-  a.onended = () => { $("clipA").classList.remove("playing"); a.onended = null; play("B"); };
-  a.onerror = a.onended;
+  chainB = true;
+  play("A");
+}
+function isOpen() { return (seen.A && seen.B) || (pairs[index].pair in answers); }
+function gate() {
+  const open = isOpen();
+  for (const b of document.querySelectorAll("#scale button")) b.disabled = !open;
+  const left = ["A", "B"].filter(w => !seen[w]);
+  $("gate").textContent = open ? "" : "Watch " + (left.length === 2 ? "both clips" : "clip " + left[0]) +
+    " to the end to answer.";
+}
+function ended(which) {
+  $("clip" + which).classList.remove("playing");
+  seen[which] = true;
+  gate();
+  if (which === "A" && chainB) { chainB = false; play("B"); }
+}
+function failed(which) {
+  $("clip" + which).classList.remove("playing");
+  chainB = false;
+  $("gate").textContent = "Clip " + which + " could not be played: please tell the experimenter.";
 }
 
 function show() {
@@ -121,8 +146,9 @@ function show() {
   const p = pairs[index];
   const practice = index < TEST.n_startup ? " (practice)" : "";
   $("progress").textContent = "Pair " + p.pair + " of " + pairs.length + practice;
+  seen = {A: false, B: false};
   $("videoA").src = p.a; $("videoB").src = p.b;
-  $("videoB").onended = () => $("clipB").classList.remove("playing");
+  gate();
   for (const b of document.querySelectorAll("#scale button"))
     b.classList.toggle("chosen", answers[p.pair] === Number(b.dataset.score));
   $("next").disabled = !(p.pair in answers);
@@ -132,6 +158,7 @@ function show() {
   playAB();
 }
 function choose(score) {
+  if (!isOpen()) return;
   answers[pairs[index].pair] = score; save();
   for (const b of document.querySelectorAll("#scale button"))
     b.classList.toggle("chosen", Number(b.dataset.score) === score);
@@ -168,9 +195,13 @@ for (const [score, label] of TEST.scale) {
   b.onclick = () => choose(score);
   $("scale").appendChild(b);
 }
+for (const w of ["A", "B"]) {
+  $("video" + w).addEventListener("ended", () => ended(w));
+  $("video" + w).addEventListener("error", () => failed(w));
+}
 $("begin").onclick = begin;
-$("playA").onclick = () => { stopAll(); play("A"); };
-$("playB").onclick = () => { stopAll(); play("B"); };
+$("playA").onclick = () => { stopAll(); chainB = false; play("A"); };
+$("playB").onclick = () => { stopAll(); chainB = false; play("B"); };
 $("playAB").onclick = playAB;
 $("prev").onclick = () => { if (index > 0) { index--; show(); } };
 $("next").onclick = () => { if (index < pairs.length - 1) { index++; show(); } else finish(); };
@@ -190,7 +221,7 @@ def write_page(path: str | Path, subjects: Mapping[str, Sequence[tuple[int, str,
     path : path
         Never replaced when it exists.
     subjects : {subject: [(pair, file_a, file_b), ...]} in display order
-        ``file_a``/``file_b`` relative to the page (``stimuli/<hex>.mp4``).
+        ``file_a``/``file_b`` relative to the page (``stimuli/NNN.mp4``).
     test_id : str
         Names the test in the browser's storage and in the json export.
     n_startup : int

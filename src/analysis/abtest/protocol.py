@@ -32,6 +32,13 @@ Choices where the paper is silent (all counts are parameters with the paper's va
 * **Order**: start-up pairs first, then the 24 + 3 others in one uniform random permutation.
 * **Seeds**: subject ``k`` (0-based) draws from ``default_rng([seed, k])``, so a subject's sheet
   does not depend on how many subjects were generated.
+* **Counts for short speech** (:func:`plan_segments`): a count left unset is derived from the
+  test speech. The paper's 15 segments of ≈ 12 s need ≈ 3 min of it; on shorter speech (the
+  60 s demo story) the target length is lowered on a 0.5 s grid, no further than
+  :data:`MIN_SEGMENT_S`, until the pauses give ``n_drawn + n_startup`` pieces — so that the
+  start-up pairs still meet no test segment — or, failing that, ``n_drawn`` pieces; all the
+  pieces (at most 15) are kept. ``n_drawn`` (8) is never lowered on its own: it sets the pairs
+  per subject and so the test's power. Whatever is derived is returned for printing.
 """
 
 from __future__ import annotations
@@ -47,7 +54,7 @@ from analysis.core.errors import ABTestError, ParameterError
 
 __all__ = ["SYSTEMS", "COMPARISONS", "STARTUP", "IDENTICAL", "KEY_COLUMNS", "SCALE",
            "Segment", "Pair", "cut_at_pauses", "select_segments", "segments_from_utterances",
-           "equal_segments",
+           "equal_segments", "plan_segments", "check_counts", "PAPER_COUNTS",
            "read_segment_table", "make_sheet", "make_answer_key", "subject_ids"]
 
 #: Systems shown in the test: the test recording's own angles, Γ_gp (§3.2) and the IOHMM.
@@ -58,6 +65,12 @@ STARTUP = "startup"
 IDENTICAL = "identical"
 #: Columns of ``answer_key.csv``.
 KEY_COLUMNS = ("subject", "pair", "segment", "comparison", "system_a", "system_b")
+#: The paper's counts (§5): segments, their target length (s), drawn per subject, start-up and
+#: identical-algorithm pairs.
+PAPER_COUNTS = {"n_segments": 15, "segment_s": 12.0, "n_drawn": 8, "n_startup": 3, "n_identical": 3}
+#: The shortest target segment length :func:`plan_segments` derives (s): shorter clips leave a
+#: subject too little head motion to judge.
+MIN_SEGMENT_S = 4.0
 #: The answer scale: score → label.
 SCALE = {-2: "A much better", -1: "A better", 0: "no preference", 1: "B better",
          2: "B much better"}
@@ -198,6 +211,131 @@ def segments_from_utterances(recordings: Iterable[tuple[str, np.ndarray, float]]
         pauses = 0.5 * (utt[:-1, 1] + utt[1:, 0]) if len(utt) > 1 else np.zeros(0)
         pieces += [(rid, a, b) for a, b in cut_at_pauses(pauses, dur, segment_s=segment_s, fps=fps)]
     return select_segments(pieces, n_segments)
+
+
+def check_counts(*, n_segments, n_drawn, n_startup, n_identical, segment_s=None,
+                 n_pieces: int | None = None, speech: str = "", suggestion: str = "") -> None:
+    """One :class:`ABTestError` that lists every constraint of the protocol's counts, each marked
+    met or not, when any is broken (nothing is raised when all hold).
+
+    Constraints: ``n_segments ≥ 1``, ``n_drawn ≥ 1``, ``n_startup ≥ 0``, ``n_identical ≥ 0``,
+    ``segment_s > 0``, ``n_drawn ≤ n_segments`` (a subject's segments are distinct) and, when the
+    segments are cut from speech, ``n_segments ≤ n_pieces`` (the pieces its pauses give).
+    """
+    def is_int(v, low):
+        return not isinstance(v, bool) and isinstance(v, (int, np.integer)) and v >= low
+
+    checks = [(is_int(n_segments, 1), f"n_segments={n_segments!r} is a positive integer"),
+              (is_int(n_drawn, 1), f"n_drawn={n_drawn!r} is a positive integer"),
+              (is_int(n_startup, 0), f"n_startup={n_startup!r} is a non-negative integer"),
+              (is_int(n_identical, 0), f"n_identical={n_identical!r} is a non-negative integer")]
+    if segment_s is not None:
+        ok = isinstance(segment_s, (int, float, np.number)) and np.isfinite(segment_s) \
+            and segment_s > 0
+        checks.append((bool(ok), f"segment_s={segment_s!r} is a positive length in seconds"))
+    ints = is_int(n_segments, 1) and is_int(n_drawn, 1)
+    checks.append((ints and n_drawn <= n_segments,
+                   f"n_drawn={n_drawn} ≤ n_segments={n_segments} (a subject's segments differ)"))
+    if n_pieces is not None:
+        checks.append((is_int(n_segments, 1) and n_segments <= n_pieces,
+                       f"n_segments={n_segments} ≤ {n_pieces}, the pieces {speech or 'the speech'}"
+                       f" gives when cut at pauses into ≈ {segment_s:g} s"))
+    if all(ok for ok, _ in checks):
+        return
+    lines = "\n".join(f"  {'ok ' if ok else 'NOT'} {text}" for ok, text in checks)
+    raise ABTestError("the A-B test's counts do not fit together; every constraint:\n" + lines
+                      + (f"\n{suggestion}" if suggestion else "")
+                      + "\nFix the ones marked NOT (leave --n-segments/--segment-s out to have "
+                        "them derived from the speech), or give a hand-made --segments list.")
+
+
+def plan_segments(recordings: Sequence[tuple[str, np.ndarray, float]], *,
+                  n_segments: int | None = None, segment_s: float | None = None,
+                  n_drawn: int | None = None, n_startup: int = 3, n_identical: int = 3,
+                  fps: float = 30.0) -> tuple[list[Segment], dict]:
+    """Segments cut at pauses with every unset count derived from the speech (module docstring).
+
+    Parameters
+    ----------
+    recordings : sequence of (recording id, utterances (n, 2) s, duration_s)
+    n_segments, segment_s, n_drawn : optional
+        ``None``: derived (the paper's 15, 12 s, 8 when the speech is long enough).
+    n_startup, n_identical : int
+
+    Returns
+    -------
+    segments : list of Segment
+    plan : dict
+        ``n_segments, segment_s, n_drawn, n_startup, n_identical`` as used, ``derived`` (the
+        names that were derived), ``n_pieces`` and ``note`` (a sentence to print; "" when
+        nothing had to change from the paper's counts).
+
+    Raises
+    ------
+    ABTestError
+        The counts cannot be met: one message with every constraint (:func:`check_counts`).
+    """
+    recordings = [(r, np.asarray(u, dtype=np.float64).reshape(-1, 2), float(d))
+                  for r, u, d in recordings]
+    total = sum(d for _, _, d in recordings)
+    speech = (f"{', '.join(r for r, _, _ in recordings)} ({total:.1f} s, "
+              f"{sum(max(len(u) - 1, 0) for _, u, _ in recordings)} pauses)")
+
+    def pieces(s: float) -> list[tuple[str, float, float]]:
+        out = []
+        for rid, utt, dur in recordings:
+            pauses = 0.5 * (utt[:-1, 1] + utt[1:, 0]) if len(utt) > 1 else np.zeros(0)
+            out += [(rid, a, b) for a, b in cut_at_pauses(pauses, dur, segment_s=s, fps=fps)]
+        return out
+
+    derived = [k for k, v in (("n_segments", n_segments), ("segment_s", segment_s),
+                              ("n_drawn", n_drawn)) if v is None]
+    drawn = PAPER_COUNTS["n_drawn"] if n_drawn is None else n_drawn
+    def is_int(v, low):
+        return not isinstance(v, bool) and isinstance(v, (int, np.integer)) and v >= low
+
+    if not (all(is_int(v, 1) for v in (drawn, n_segments or 1)) and is_int(n_startup, 0)
+            and is_int(n_identical, 0) and (segment_s is None or (
+                isinstance(segment_s, (int, float, np.number)) and np.isfinite(segment_s)
+                and segment_s > 0))):  # types and signs first: nothing to cut with
+        check_counts(n_segments=drawn if n_segments is None else n_segments, n_drawn=drawn,
+                     n_startup=n_startup, n_identical=n_identical, segment_s=segment_s)
+    counts = [(float(s), len(pieces(float(s))))
+              for s in np.arange(PAPER_COUNTS["segment_s"], MIN_SEGMENT_S - 1e-9, -0.5)]
+    wants = [PAPER_COUNTS["n_segments"], drawn + n_startup, drawn]
+    best = next(((s, n) for want in wants for s, n in counts if n >= want), None)
+    if segment_s is None:
+        chosen = best if n_segments is None else next(
+            ((s, n) for s, n in counts if n >= n_segments), None)
+        segment_s = chosen[0] if chosen else counts[-1][0]
+    cut = pieces(segment_s)
+    if n_segments is None:
+        n_segments = min(PAPER_COUNTS["n_segments"], len(cut))
+    lengths = [b - a for _, a, b in cut]
+    works = (f"--segment-s {best[0]:g} --n-segments {min(best[1], PAPER_COUNTS['n_segments'])} "
+             f"--n-drawn {drawn}") if best and best[1] >= drawn else ""
+    check_counts(n_segments=n_segments, n_drawn=drawn, n_startup=n_startup,
+                 n_identical=n_identical, segment_s=segment_s, n_pieces=len(cut), speech=speech,
+                 suggestion=f"A combination that works on this speech: {works}" if works else
+                 f"No cutting of this speech at pauses gives {drawn} segments of ≈ "
+                 f"{MIN_SEGMENT_S:g} s or more: lower --n-drawn, or give a hand-made --segments "
+                 "list.")
+    segs = select_segments(cut, n_segments)
+    changed = {k: v for k, v in (("n_segments", n_segments), ("segment_s", segment_s),
+                                 ("n_drawn", drawn)) if k in derived and v != PAPER_COUNTS[k]}
+    note = ""
+    if changed:
+        kept = [s.duration_s for s in segs]
+        note = (f"the test speech, {speech}, is too short for the paper's "
+                f"{PAPER_COUNTS['n_segments']} segments of ≈ {PAPER_COUNTS['segment_s']:g} s; "
+                f"derived: --segment-s {segment_s:g} --n-segments {n_segments} --n-drawn {drawn} "
+                f"(segments of {min(kept):.1f}–{max(kept):.1f} s"
+                + ("" if n_segments >= drawn + n_startup else
+                   f"; the {n_startup} start-up pairs reuse test segments") + ")")
+    return segs, {"n_segments": int(n_segments), "segment_s": float(segment_s),
+                  "n_drawn": int(drawn), "n_startup": int(n_startup),
+                  "n_identical": int(n_identical), "derived": derived, "n_pieces": len(cut),
+                  "piece_lengths_s": [min(lengths), max(lengths)], "note": note}
 
 
 def equal_segments(recordings: Iterable[tuple[str, float]], *, n_segments: int = 15,

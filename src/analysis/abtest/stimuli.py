@@ -3,9 +3,16 @@
 Each stimulus is the segment's frames of a system's Euler angles (original = the test recording's
 own angles) rendered by :func:`analysis.render.to_video` with the segment's samples of the speech
 muxed in. A stimulus is rendered once and shared by every subject (and both sides of an
-identical pair). File names are opaque (``stimuli/<12 hex>.mp4``, a hash of the build's salt,
-segment and system) so that the page never tells a subject which system a clip shows; the mapping
-is ``stimuli_key.csv``, an operator file like ``answer_key.csv``.
+identical pair). Nothing a subject receives names a system or a segment:
+
+* **file names** are neutral numbers (``page/stimuli/017.mp4``) in a random order drawn from the
+  build's seed (:func:`stimulus_names`) — no hash of a guessable salt (the run's name and seed
+  once made ``sha256`` names a subject could recompute), no order that follows the systems; the
+  mapping is ``key/stimuli_key.csv``, an experimenter's file like ``key/answer_key.csv``;
+* **mp4 metadata**: the writer's output is remuxed (stream copy, no re-encode) with the bundled
+  ffmpeg, dropping every global, stream and chapter tag (``-map_metadata -1``) and the muxer's
+  encoder tag (``-fflags +bitexact``), so the clip carries no title, comment or file name a
+  writer may have put there; the temporary file the writer wrote is named neutrally too.
 
 Choices: the video and audio of a segment are cut on the 30 fps grid — frames
 ``[round(start·fps), round(stop·fps))`` and samples ``[round(f0·sr/fps), round(f1·sr/fps))`` —
@@ -18,8 +25,8 @@ frames every system has.
 from __future__ import annotations
 
 import csv
-import hashlib
 import inspect
+import subprocess
 import tempfile
 import wave
 from pathlib import Path
@@ -31,13 +38,44 @@ from analysis.core.errors import ABTestError, RunError
 from analysis.abtest.protocol import Segment
 from analysis.render import to_video
 
-__all__ = ["stimulus_name", "segment_clip", "render_stimuli", "default_writer"]
+__all__ = ["stimulus_names", "strip_metadata", "segment_clip", "render_stimuli",
+           "default_writer"]
 
 
-def stimulus_name(salt: str, segment: str, system: str) -> str:
-    """Opaque, stable file name of a stimulus: ``<12 hex>.mp4``."""
-    h = hashlib.sha256(f"{salt}\0{segment}\0{system}".encode()).hexdigest()[:12]
-    return f"{h}.mp4"
+def stimulus_names(needed: Iterable[tuple[str, str]], seed: int = 0) -> dict[tuple[str, str], str]:
+    """Neutral file names ``001.mp4`` … for every (segment, system), numbered in a random order.
+
+    The order is a permutation drawn from ``default_rng(SeedSequence(seed, spawn_key=(1,)))`` —
+    a stream of its own, apart from the sheets' ``default_rng([seed, k])`` — of the sorted
+    (segment, system) pairs, so a name says nothing about either. Same seed → same names.
+    """
+    todo = sorted(set(needed))
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(1,)))
+    width = max(3, len(str(len(todo))))
+    return {item: f"{int(k) + 1:0{width}d}.mp4"
+            for item, k in zip(todo, rng.permutation(len(todo)))}
+
+
+def strip_metadata(src: str | Path, dst: str | Path) -> Path:
+    """Copy the mp4 ``src`` to ``dst`` without any metadata (stream copy, bundled ffmpeg).
+
+    Drops global, per-stream and chapter tags and the muxer's encoder tag; the pictures and
+    the sound are the same bytes. ``dst`` must not exist.
+    """
+    import imageio_ffmpeg  # the ffmpeg binary bundled with the PyPI wheel (a package dependency)
+
+    dst = Path(dst)
+    if dst.exists():
+        raise ABTestError(f"{dst} exists: stimuli are never overwritten")
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-nostdin", "-v", "error", "-i", str(src),
+           "-map", "0", "-c", "copy", "-map_metadata", "-1", "-map_metadata:s", "-1",
+           "-map_chapters", "-1", "-fflags", "+bitexact", "-flags:v", "+bitexact",
+           "-flags:a", "+bitexact", "-f", "mp4", str(dst)]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0 or not dst.is_file():
+        dst.unlink(missing_ok=True)
+        raise RunError(f"ffmpeg could not copy {src} without its metadata: {r.stderr.strip()}")
+    return dst
 
 
 def default_writer() -> Callable:
@@ -79,8 +117,10 @@ def _write_wav(path: Path, x: np.ndarray, sr: int) -> Path:
 def render_stimuli(needed: Iterable[tuple[str, str]], segments: Sequence[Segment],
                    angles: Mapping[str, Mapping[str, np.ndarray]],
                    audio: Mapping[str, tuple[np.ndarray, int]], out_dir: str | Path, *,
-                   salt: str, fps: float = 30.0, writer: Callable | None = None,
-                   writer_kwargs: Mapping | None = None, progress: bool = False) -> list[dict]:
+                   names: Mapping[tuple[str, str], str] | None = None, seed: int = 0,
+                   fps: float = 30.0, writer: Callable | None = None,
+                   writer_kwargs: Mapping | None = None, progress: bool = False,
+                   relative_to: str | Path | None = None) -> list[dict]:
     """Render every needed (segment, system) once into ``out_dir``.
 
     Parameters
@@ -91,12 +131,16 @@ def render_stimuli(needed: Iterable[tuple[str, str]], segments: Sequence[Segment
     audio : {recording: (samples float ±1, sr)}
     out_dir : path
         ``stimuli/``; an existing file is never replaced.
-    salt : str
-        Makes the file names opaque (:func:`stimulus_name`).
+    names : {(segment id, system): file name}, optional
+        Default :func:`stimulus_names` of ``needed`` with ``seed``.
     writer : callable, optional
         ``writer(angles, path, audio=wav_path, fps=fps, **writer_kwargs)``; default
         :func:`analysis.render.to_video`. Extra ``writer_kwargs`` (e.g. ``size``) are passed only
-        when the writer accepts them.
+        when the writer accepts them. Its file is then copied without metadata
+        (:func:`strip_metadata`).
+    relative_to : path, optional
+        The ``file`` column is relative to this folder (the A-B test folder); default
+        ``stimuli/<name>``.
 
     Returns
     -------
@@ -116,7 +160,8 @@ def render_stimuli(needed: Iterable[tuple[str, str]], segments: Sequence[Segment
     by_id = {s.id: s for s in segments}
     rows = []
     todo = sorted(set(needed))
-    with tempfile.TemporaryDirectory(prefix="abtest-audio-") as tmp:
+    names = dict(names) if names is not None else stimulus_names(todo, seed)
+    with tempfile.TemporaryDirectory(prefix="abtest-") as tmp:
         for k, (sid, system) in enumerate(todo):
             seg = by_id[sid]
             if system not in angles or seg.recording not in angles[system]:
@@ -124,17 +169,23 @@ def render_stimuli(needed: Iterable[tuple[str, str]], segments: Sequence[Segment
             x, sr = audio[seg.recording]
             clip_angles, clip_audio = segment_clip(seg, angles[system][seg.recording], x, sr, fps,
                                                    system)
-            name = stimulus_name(salt, sid, system)
+            name = names[(sid, system)]
             target = out_dir / name
             if target.exists():
                 raise ABTestError(f"{target} exists: stimuli are never overwritten")
-            wav = _write_wav(Path(tmp) / f"{sid}.wav", clip_audio, sr)
+            wav = _write_wav(Path(tmp) / "speech.wav", clip_audio, sr)
+            raw = Path(tmp) / f"clip{k}.mp4"
             if progress:
                 print(f"[{k + 1}/{len(todo)}] {sid} {system} → {name}", flush=True)
-            writer(clip_angles, target, audio=wav, fps=fps, **kwargs)
-            if not target.is_file():
-                raise RunError(f"the video writer returned without writing {target}")
-            rows.append({"file": f"{out_dir.name}/{name}", "segment": sid, "system": system,
+            writer(clip_angles, raw, audio=wav, fps=fps, **kwargs)
+            if not raw.is_file():
+                raise RunError(f"the video writer returned without writing {raw}")
+            strip_metadata(raw, target)
+            raw.unlink()
+            wav.unlink()
+            rel = (target.relative_to(relative_to).as_posix() if relative_to is not None
+                   else f"{out_dir.name}/{name}")
+            rows.append({"file": rel, "segment": sid, "system": system,
                          "recording": seg.recording, "start_s": seg.start_s,
                          "stop_s": seg.start_s + clip_angles.shape[0] / fps,
                          "n_frames": int(clip_angles.shape[0])})

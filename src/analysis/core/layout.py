@@ -299,7 +299,13 @@ class SweepLayout:
 
 @dataclass(frozen=True)
 class ABTestLayout:
-    """Where the files of an A-B test folder live (:func:`analysis.abtest.build.build_abtest`)."""
+    """Where the files of an A-B test folder live (:func:`analysis.abtest.build.build_abtest`).
+
+    Two bundles that never mix: ``page/`` is what a subject is sent or served — ``index.html``
+    and ``stimuli/`` with neutral names, nothing that names a system or a segment — and ``key/``
+    is the experimenter's (answer key, stimuli key, segments, build record). The printable
+    ``sheets/`` (pair numbers only) sit beside them.
+    """
 
     root: Path
 
@@ -307,14 +313,24 @@ class ABTestLayout:
         object.__setattr__(self, "root", Path(self.root))
 
     @property
+    def page_dir(self) -> Path:
+        """``page/``: the subject's bundle (send or serve this folder alone)."""
+        return self.root / "page"
+
+    @property
     def page(self) -> Path:
-        """``index.html``: the test page."""
-        return self.root / "index.html"
+        """``page/index.html``: the test page."""
+        return self.page_dir / "index.html"
 
     @property
     def stimuli_dir(self) -> Path:
-        """``stimuli/``: one video per (segment, system)."""
-        return self.root / "stimuli"
+        """``page/stimuli/``: one video per (segment, system), neutral names."""
+        return self.page_dir / "stimuli"
+
+    @property
+    def key_dir(self) -> Path:
+        """``key/``: the experimenter's files; keep them away from the subjects."""
+        return self.root / "key"
 
     @property
     def sheets_dir(self) -> Path:
@@ -331,20 +347,20 @@ class ABTestLayout:
 
     @property
     def segments(self) -> Path:
-        """``segments.csv``."""
-        return self.root / "segments.csv"
+        """``key/segments.csv``."""
+        return self.key_dir / "segments.csv"
 
     @property
     def answer_key(self) -> Path:
-        """``answer_key.csv``: operator file."""
-        return self.root / "answer_key.csv"
+        """``key/answer_key.csv``: which system is A and B in every pair."""
+        return self.key_dir / "answer_key.csv"
 
     @property
     def stimuli_key(self) -> Path:
-        """``stimuli_key.csv``: operator file."""
-        return self.root / "stimuli_key.csv"
+        """``key/stimuli_key.csv``: which (segment, system) every stimulus shows."""
+        return self.key_dir / "stimuli_key.csv"
 
     @property
     def build(self) -> Path:
-        """``build.json``: parameters, counts and environment of the build."""
-        return self.root / "build.json"
+        """``key/build.json``: parameters, counts and environment of the build."""
+        return self.key_dir / "build.json"
