@@ -133,3 +133,14 @@ def test_every_subcommand_help_shows_its_defaults():
             shown = f"default: {a.default}" in text or (
                 a.help and "default" in a.help and str(a.default) in text)
             assert shown, f"`{name} --help` does not show {a.option_strings[0]}'s default {a.default!r}"
+
+
+def test_project_root_is_the_checkout_whatever_the_cwd(tmp_path, monkeypatch):
+    """data/ and runs/ belong to the checkout, not to wherever a command is typed (config.py
+    moved into core/ in the re-floor and had fallen back to the cwd)."""
+    from analysis.core import config
+
+    monkeypatch.delenv("ANALYSIS_ROOT", raising=False)
+    monkeypatch.chdir(tmp_path)
+    assert config.project_root() == Path(config.__file__).resolve().parents[3]
+    assert (config.project_root() / "pyproject.toml").is_file()

@@ -27,8 +27,8 @@ def project_root() -> Path:
     if env:
         return Path(env).expanduser().resolve()
     here = Path(__file__).resolve()
-    # src/analysis/config.py -> checkout root (editable install)
-    candidate = here.parents[2]
+    # src/analysis/core/config.py -> checkout root (editable install)
+    candidate = here.parents[3]
     if (candidate / "pyproject.toml").is_file() and (candidate / "src" / "analysis").is_dir():
         return candidate
     return Path.cwd().resolve()
