@@ -235,7 +235,7 @@ def test_make_lab_runs_jupyterlab_from_the_venv():
 
     make = (config.project_root() / "Makefile").read_text()
     m = re.search(r"^lab: \$\(STAMP\)\n((?:\t.*\n)+)", make, re.M)
-    assert m and "jupyter lab notebooks/" in m.group(1)
+    assert m and "jupyter lab" in m.group(1) and "/lab/tree/notebooks" in m.group(1)
     assert "make lab" in (config.project_root() / "README.md").read_text()
     import jupyterlab  # noqa: F401
 
