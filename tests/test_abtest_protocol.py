@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+import re
 from collections import Counter
 
 import numpy as np
@@ -200,3 +201,66 @@ def test_segments_of_real_speech_cut_in_pauses(shared_data):
             if 0 < k < pf.n_frames - 1:  # an inner cut: not inside an active utterance
                 assert not pf.active[k]
                 assert pf.intensity_db[k] < pf.params["intensity_threshold_db"] + 1e-9
+
+
+# --------------------------------------------------------------------------------------------
+# counts derived from the speech, one error for every constraint (issue 22 item 2)
+
+
+def _utterances(pauses, duration):
+    """Active intervals with a 0.4 s gap centred on every pause instant."""
+    edges = [0.0] + [x for p in pauses for x in (p - 0.2, p + 0.2)] + [duration]
+    return np.array(edges).reshape(-1, 2)
+
+
+def test_plan_keeps_the_papers_counts_on_long_speech():
+    from analysis.abtest.protocol import plan_segments
+
+    utt = _utterances(np.arange(3.0, 240.0, 3.0), 240.0)
+    segs, plan = plan_segments([("long", utt, 240.0)])
+    assert (plan["n_segments"], plan["segment_s"], plan["n_drawn"]) == (15, 12.0, 8)
+    assert plan["note"] == "" and len(segs) == 15
+    assert all(s.duration_s == pytest.approx(12.0) for s in segs)  # pauses every 3 s: exact
+
+
+def test_plan_derives_shorter_segments_on_the_demo_sized_story():
+    """60 s with 11 pauses (the demo's test story): the longest target on the 0.5 s grid whose
+    cutting gives n_drawn + n_startup = 11 pieces — found here by brute force over the grid."""
+    from analysis.abtest.protocol import cut_at_pauses, plan_segments
+
+    rng = np.random.default_rng(4)
+    pauses = np.linspace(5, 55, 11) + rng.uniform(-1.5, 1.5, 11)
+    utt = _utterances(pauses, 60.0)
+    segs, plan = plan_segments([("story", utt, 60.0)])
+    mids = 0.5 * (utt[:-1, 1] + utt[1:, 0])
+    grid = np.arange(12.0, 3.99, -0.5)
+    n_pieces = {s: len(cut_at_pauses(mids, 60.0, segment_s=s)) for s in grid}
+    assert max(n_pieces.values()) >= 11  # this story can give the start-up pairs their own
+    expect = next(s for s in grid if n_pieces[s] >= 11)
+    assert plan["segment_s"] == expect and plan["n_drawn"] == 8
+    assert plan["n_segments"] == len(segs) == len(cut_at_pauses(mids, 60.0, segment_s=expect))
+    assert f"--segment-s {expect:g}" in plan["note"] and "too short" in plan["note"]
+    key = make_answer_key(15, [s.id for s in segs], seed=0, n_drawn=plan["n_drawn"])
+    assert len(key) == 15 * 30  # the paper's 30 pairs per subject, on this speech
+
+
+def test_one_error_names_every_constraint():
+    from analysis.abtest.protocol import check_counts, plan_segments
+
+    with pytest.raises(ABTestError) as e:
+        check_counts(n_segments=15, n_drawn=20, n_startup=-1, n_identical=3, segment_s=3.0)
+    msg = str(e.value)
+    assert msg.count("\n  NOT ") == 2 and msg.count("\n  ok  ") == 4
+    for text in ("n_startup=-1", "n_drawn=20 ≤ n_segments=15", "segment_s=3.0"):
+        assert text in msg
+    # the issue's sequence on 60 s of speech: each attempt used to name only its first problem
+    utt = _utterances(np.linspace(5, 55, 11), 60.0)
+    for kw in ({"n_segments": 15}, {"n_segments": 5}, {"n_segments": 5, "segment_s": 3.0}):
+        with pytest.raises(ABTestError) as e:
+            plan_segments([("story", utt, 60.0)], **kw)
+        msg = str(e.value)
+        assert "n_drawn=8 ≤ n_segments" in msg and "the pieces story" in msg
+        assert "A combination that works on this speech: --segment-s" in msg
+        works = re.search(r"--segment-s (\S+) --n-segments (\d+) --n-drawn (\d+)", msg)
+        plan_segments([("story", utt, 60.0)], segment_s=float(works.group(1)),
+                      n_segments=int(works.group(2)), n_drawn=int(works.group(3)))  # it works
