@@ -177,9 +177,15 @@ def test_stimulus_video_speaks_with_its_audio(tmp_path):
     assert min(dark[22:]) >= max(dark[:15]) + 12  # silent first half shut, the tone opens it
 
 
-def test_abtest_stimuli_ask_the_writer_for_the_stimulus_head(tmp_path):
+def test_abtest_stimuli_ask_the_writer_for_the_stimulus_head(tmp_path, monkeypatch):
+    import shutil
+
+    from analysis.abtest import stimuli
     from analysis.abtest.protocol import Segment
     from analysis.abtest.stimuli import render_stimuli
+
+    # these writers write no real mp4: copy instead of remuxing without metadata
+    monkeypatch.setattr(stimuli, "strip_metadata", lambda src, dst: shutil.copy(src, dst))
 
     calls = []
 
@@ -193,7 +199,7 @@ def test_abtest_stimuli_ask_the_writer_for_the_stimulus_head(tmp_path):
 
     seg = Segment("s1", "rec", 0.0, 1.0)
     args = dict(segments=[seg], angles={"A": {"rec": np.zeros((30, 3))}},
-                audio={"rec": (np.zeros(16000), 16000)}, salt="x")
+                audio={"rec": (np.zeros(16000), 16000)}, seed=0)
     render_stimuli([("s1", "A")], out_dir=tmp_path / "a", writer=writer, **args)
     render_stimuli([("s1", "A")], out_dir=tmp_path / "b", writer=old_writer, **args)
     render_stimuli([("s1", "A")], out_dir=tmp_path / "c", writer=writer,
