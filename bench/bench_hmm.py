@@ -190,11 +190,18 @@ def run_recovery(n_seeds: int, lengths, held_out: int, names=None):
             start, cpu = time.perf_counter(), time.process_time()
             model = ParallelHMM(truth.n_branches, truth.n_states, random_state=seed).fit(X)
             sec, cpu = time.perf_counter() - start, time.process_time() - cpu
+            n_frames = sum(len(x) for x in X)
             row = {"generator": name, "seed": seed, "fit_s": sec, "cpu_s": cpu, "ll_true": truth.score(X),
                    "ll_fit": model.monitor_[-1], "restarts": [r["ll_final"] for r in model.restarts_],
+                   "hits": model.optimum_hits(),
+                   "accepted": [m["move"] for m in model.moves_ if m.get("accepted")],
                    "moves": sum(bool(m.get("accepted")) for m in model.moves_), "n_moves": len(model.moves_),
                    "train": agreement(model, X, S), "held_out": agreement(model, Xt, St)}
+            row["gap"] = (row["ll_fit"] - row["ll_true"]) / n_frames
+            row["gap_held_out"] = (model.score(Xt) - truth.score(Xt)) / len(Xt)
             rows.append(row)
+            print(f"  {name} seed {seed}: gap {row['gap']:+.4f} nats/frame (held out {row['gap_held_out']:+.4f}),"
+                  f" moves {', '.join(row['accepted']) or '-'}", flush=True)
             print(f"  {name} seed {seed}: {sec:.1f} s (CPU {cpu:.1f} s), LL {row['ll_fit']:.0f} (true {row['ll_true']:.0f}), "
                   f"agreement {row['train']:.3f} / {row['held_out']:.3f}, moves {row['moves']}/{row['n_moves']}",
                   flush=True)
@@ -202,24 +209,32 @@ def run_recovery(n_seeds: int, lengths, held_out: int, names=None):
 
 
 def recovery_section(rows, argv, lengths, held_out, heading="HMM recovery") -> str:
-    lines = ["| generator | seed | fit wall (s) | fit CPU (s) | restarts' final LL | moves accepted / tried | LL fit (true) | "
-             "agreement train | held-out |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| generator | seed | fit wall (s) | fit CPU (s) | restarts' final LL (at the best) | moves accepted / tried | "
+             "LL fit (true) | LL gap (nats/frame) train / held-out | agreement train | held-out |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lls = ", ".join(f"{v:.0f}" for v in r["restarts"])
-        lines.append(f"| {r['generator']} | {r['seed']} | {r['fit_s']:.1f} | {r['cpu_s']:.1f} | {lls} | {r['moves']} / {r['n_moves']} | "
-                     f"{r['ll_fit']:.0f} ({r['ll_true']:.0f}) | {r['train']:.3f} | {r['held_out']:.3f} |")
+        lines.append(f"| {r['generator']} | {r['seed']} | {r['fit_s']:.1f} | {r['cpu_s']:.1f} | {lls} ({r['hits']}) | "
+                     f"{r['moves']} / {r['n_moves']} | {r['ll_fit']:.0f} ({r['ll_true']:.0f}) | "
+                     f"{r['gap']:+.4f} / {r['gap_held_out']:+.4f} | {r['train']:.3f} | {r['held_out']:.3f} |")
     summary = []
     for name in dict.fromkeys(r["generator"] for r in rows):
         mine = [r for r in rows if r["generator"] == name]
         ok = sum(r["train"] >= 0.95 and r["held_out"] >= 0.95 for r in mine)
-        summary.append(f"- {name}: {ok} of {len(mine)} seeds ≥ 0.95 (train and held-out); median fit "
+        gaps = sorted(r["gap"] for r in mine)
+        summary.append(f"- {name}: {ok} of {len(mine)} seeds ≥ 0.95 (train and held-out); LL gap median "
+                       f"{statistics.median(gaps):+.4f} nats/frame (min {gaps[0]:+.4f}, max {gaps[-1]:+.4f}, "
+                       f"{sum(g >= -0.02 for g in gaps)} of {len(gaps)} ≥ −0.02); median fit "
                        f"{statistics.median(r['fit_s'] for r in mine):.1f} s wall, "
                        f"{statistics.median(r['cpu_s'] for r in mine):.1f} s CPU")
     return (f"## {heading}\n\n"
-            "`bench/bench_hmm.py --recovery` (issue 9, targets): default `ParallelHMM(M, N, random_state=seed)` "
+            "`bench/bench_hmm.py --recovery` (issues 9 and 21, targets): default `ParallelHMM(M, N, random_state=seed)` "
             "fits on the planted generators of `analysis.hmm.planted` (training "
             f"{' + '.join(map(str, lengths))} frames, {held_out} held out), matched branch agreement "
-            "(`analysis.evaluation.recovery.matched_agreement`). Target: >= 0.95 for >= 9 of 10 seeds.\n\n"
+            "(`analysis.evaluation.recovery.matched_agreement`) and the LL gap (fit − planted truth, "
+            "training frames, per frame; a maximum-likelihood fit scores at or above the truth). Targets (issue 21): "
+            ">= 0.95 for >= 9 of 10 seeds, median LL gap >= −0.02 nats/frame, per generator. \"restarts' final LL\": "
+            "each restart's, in brackets how many ended at the best of them (`ParallelHMM.optimum_hits`).\n\n"
             f"Machine: {machine()}.\n"
             f"Command: `.venv/bin/python bench/bench_hmm.py {' '.join(argv if argv is not None else sys.argv[1:])}`\n\n"
             + "\n".join(lines) + "\n\n" + "\n".join(summary) + "\n")
@@ -289,7 +304,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     if args.recovery or args.recovery_only:
-        lengths, held = ((2000, 2000), 2000) if args.smoke else ((7000, 7000, 7000), 7000)
+        lengths, held = ((2000, 2000), 2000) if args.smoke else ((7000, 7000, 7000), 5000)
         names = [n for n in args.recovery_generators.split(",") if n]
         heading = "HMM recovery" + (f" ({', '.join(names)})" if names else "")
         rec = run_recovery(args.recovery or 1, lengths, held, names)

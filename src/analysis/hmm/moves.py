@@ -1,11 +1,16 @@
-"""Moves after EM converged (issue 9: a stronger start where it pays): split-and-merge of branches.
+"""Moves after EM converged (issue 9: a stronger start where it pays; issue 21: the truth's basin).
 
 Ueda et al. (2000)'s split-and-merge, at the level of Viterbi segments of the parallel HMM Λ
 (§3.1): merge two branches (a nearly empty one first, else the pair whose posterior occupancies
 overlap most: Ueda's J_merge, normalised) and split a third in two (2-means on its segments' N-piece
 summaries; the branch whose segments that separates most first), refit from that hard segmentation
 (:func:`analysis.hmm.init.params_from_segments`). ``"shift"`` moves every branch boundary by one
-state instead. :func:`refine` tries the candidates of :func:`move_candidates` greedily. Every
+state instead. Two moves at the level of states (Gaussian emissions; issue 21), each a new hard
+state path refit by :func:`analysis.hmm.init.params_from_states`: :func:`state_move` merges two
+neighbouring states of a branch and splits another in time (EM cannot move a state past its
+neighbours), :func:`rest_state_move` shares a boundary's rest frames between the branch that
+ends and the one that starts (gestures that leave from rest and return to it). :func:`refine`
+tries the candidates of :func:`move_candidates` greedily. Every
 function takes the fit's :class:`analysis.hmm.em.EM` as ``em``. Measurements behind the choices:
 ``bench/README.md`` (HMM history).
 """
@@ -17,14 +22,14 @@ import warnings
 import numpy as np
 from scipy.cluster.vq import kmeans2
 
-from analysis.hmm.init import params_from_segments
+from analysis.hmm.init import params_from_segments, params_from_states
 
-__all__ = ["MOVES", "merge_split_move", "move_candidates", "refine", "shift_move", "split_gain",
-           "viterbi_segments"]
+__all__ = ["MOVES", "hard_loglik", "merge_split_move", "move_candidates", "refine", "rest_state_move",
+           "shift_move", "split_gain", "state_move", "viterbi_segments"]
 
 #: the values of ``ParallelHMM(moves=...)``
-MOVES = ("shift", "merge_split")
-_MOVE_ROUNDS = 6  # rounds of moves after convergence (each stops at the first winner)
+MOVES = ("shift", "merge_split", "states", "rest_states")
+_MOVE_ROUNDS = 10  # rounds of moves after convergence (each stops at the first winner)
 
 
 def viterbi_segments(em, params, data, bounds):
@@ -63,6 +68,133 @@ def shift_move(segs, path, direction, n_states):
             a[1] = b[0] = cut
         out.append([tuple(x) for x in seq])
     return out
+
+
+def hard_loglik(X, floor):
+    """Log-likelihood of the frames ``X`` (n, D) under their own ML Gaussian (covariance
+    eigenvalues floored at ``floor``): the cost of one state in a hard assignment."""
+    n, D = X.shape
+    if n == 0:
+        return 0.0
+    d = X - X.mean(0)
+    w = np.linalg.eigvalsh(d.T @ d / n)
+    return float(-0.5 * n * (np.log(np.maximum(w, floor)).sum() + D * (1.0 + np.log(2 * np.pi))))
+
+
+def _best_state_pair(Xs, frames, second, floor):
+    """The (merge j into t, split k) of one branch with the largest gain of hard log-likelihood,
+    ``(gain, (j, t, k))``; gain 0 and None when no pair gains."""
+    N = len(frames)
+    own = np.array([hard_loglik(Xs[f], floor) for f in frames])
+    split = np.array([hard_loglik(Xs[f[~second[f]]], floor) + hard_loglik(Xs[f[second[f]]], floor) - own[n]
+                      for n, f in enumerate(frames)])
+    best = (0.0, None)
+    for j in range(N):
+        for t in (j - 1, j + 1):
+            if not 0 <= t < N:
+                continue
+            loss = hard_loglik(Xs[np.r_[frames[j], frames[t]]], floor) - own[j] - own[t]
+            for k in range(N):
+                if k not in (j, t) and split[k] + loss > best[0]:
+                    best = (split[k] + loss, (j, t, k))
+    return best
+
+
+def _second_halves(path):
+    """Whether each frame lies in the second half of its run of equal states."""
+    run_start = np.r_[True, path[1:] != path[:-1]]
+    run_id = np.cumsum(run_start) - 1
+    starts = np.flatnonzero(run_start)
+    lengths = np.diff(np.r_[starts, len(path)])
+    return (np.arange(len(path)) - starts[run_id]) >= (lengths[run_id] + 1) // 2
+
+
+def state_move(em, path, data, max_steps=None):
+    """Within-branch merge–split of states (issue 21), a hard local search: in every branch,
+    merge a state into a neighbour and split another one in time (the first half of each of its
+    runs stays, the second half becomes a new state just after it; the states between move by one
+    place), taking the (merge, split) pair with the largest gain of hard log-likelihood (each
+    state's frames under their own ML Gaussian, :func:`hard_loglik`), and repeat while a pair gains
+    (at most ``max_steps`` times per branch, default N). EM from a hard segmentation leaves a
+    branch with states aligned unlike the truth's — a state squeezed to one frame per visit beside
+    one that spans several planted states — and EM cannot move a state past its neighbours; this
+    move can. Returns the new state path, or None when no branch gains."""
+    M, N = em.n_branches, em.n_states
+    Xs = data["Xs"]
+    floor = getattr(em.emission, "covar_floor", 1e-3)
+    new = path.copy()
+    changed = False
+    for m in range(M):
+        for _ in range(N if max_steps is None else max_steps):
+            second = _second_halves(new)
+            frames = [np.flatnonzero(new == m * N + n) for n in range(N)]
+            if any(len(f) == 0 for f in frames):
+                break
+            gain, pair = _best_state_pair(Xs, frames, second, floor)
+            if pair is None:
+                break
+            j, t, k = pair
+            order = [n for n in range(N) if n != j]  # old state (or its half) at each new position
+            pos = order.index(k)
+            order[pos:pos + 1] = [k, -1 - k]  # -1 - k: the second halves of k's runs
+            for new_n, old in enumerate(order):
+                if old >= 0:
+                    sel = frames[old] if old != k else frames[k][~second[frames[k]]]
+                    if old == t:
+                        sel = np.r_[sel, frames[j]]
+                else:
+                    sel = frames[k][second[frames[k]]]
+                new[sel] = m * N + new_n
+            changed = True
+    return new if changed else None
+
+
+def rest_state_move(em, path, data, bounds, which, share=0.5):
+    """Rest at both ends of every branch, at the level of states (issue 21).
+
+    ``which = "last"``: the model holds a boundary's rest frames in the last state of the branch
+    before it (and has a spare state inside every branch). The second half of every run of
+    last-state frames becomes the first state of the next segment; in every branch the states
+    move one place on, and the pair of neighbours (j − 1, j), j < N − 1, whose merge loses the
+    least hard log-likelihood (:func:`hard_loglik`) becomes one state. ``"first"`` is the mirror
+    image (the rest held in first states: the first half of their runs closes the segment
+    before). ``share = 1``: the whole run moves and every branch's states move one place, with
+    no merge (a model that holds a boundary's two rest states both at the start of the next
+    branch: the first of them becomes the last state of the branch before). Returns the new state
+    path (the fit then starts from it, :func:`analysis.hmm.init.params_from_states`)."""
+    M, N = em.n_branches, em.n_states
+    Xs = data["Xs"]
+    floor = getattr(em.emission, "covar_floor", 1e-3)
+    rev = which == "first"
+    local = (N - 1 - path % N) if rev else path % N  # positions in the "last" orientation
+    branch = path // N
+    old_to_new = np.empty((M, N), dtype=np.int64)
+    for m in range(M):
+        frames = [np.flatnonzero((branch == m) & (local == n)) for n in range(N)]
+        own = [hard_loglik(Xs[f], floor) for f in frames]
+        loss = [(hard_loglik(Xs[np.r_[frames[j - 1], frames[j]]], floor) - own[j - 1] - own[j], j)
+                for j in range(1, N - 1)]
+        j = N - 1 if share >= 1 else (max(loss)[1] if loss else 1)
+        old_to_new[m] = [n + 1 if n < j else n for n in range(N)]  # old j - 1 and j both land on j
+    new_local = old_to_new[branch, local]
+    for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+        idx = np.arange(a, b)[::-1] if rev else np.arange(a, b)
+        loc, br = local[idx], branch[idx]
+        out = new_local[idx]
+        # segment starts (in this orientation): a first state after a last state
+        starts = np.flatnonzero((loc[1:] == 0) & (loc[:-1] == N - 1)) + 1
+        for t in starts:
+            e = t
+            while e - 1 > 0 and loc[e - 1] == N - 1 and br[e - 1] == br[t - 1]:
+                e -= 1
+            half = (t - e) if share >= 1 else (t - e) // 2  # of the run loc[e:t] of the last state
+            if half > 0:
+                out[t - half:t] = 0
+                br[t - half:t] = br[t]
+        new_local[idx] = out
+        branch[idx] = br
+    new_local = (N - 1 - new_local) if rev else new_local
+    return branch * N + new_local
 
 
 def merge_split_move(em, segs, data, i, j, k, rng):
@@ -123,7 +255,7 @@ def split_gain(em, segs, data, m, rng) -> float:
     return float(sse1 - sse2)
 
 
-def move_candidates(em, gamma, segs, path, data, rng, *, moves, n_moves):
+def move_candidates(em, gamma, segs, path, data, bounds, rng, *, moves, n_moves):
     """Candidate segmentations ``(name, segs)`` from the converged model's, most promising first.
 
     Merge–split ranking (issue 9): a pair holding a nearly empty branch (under a quarter of its
@@ -133,6 +265,16 @@ def move_candidates(em, gamma, segs, path, data, rng, *, moves, n_moves):
     combinations are tried in order of rank sum, so the best pairs of several splits come before
     the worse pairs of the first; at most ``n_moves`` merge–split candidates."""
     cands = []
+    gaussian = "Xs" in data  # the state-level moves score frames under Gaussians
+    if "states" in moves and gaussian:
+        new = state_move(em, path, data)
+        if new is not None:
+            cands.append(("states", new))
+    if "rest_states" in moves and gaussian:
+        cands += [("rest-states-last", rest_state_move(em, path, data, bounds, "last")),
+                  ("rest-states-first", rest_state_move(em, path, data, bounds, "first")),
+                  ("rest-shift-last", rest_state_move(em, path, data, bounds, "last", 1.0)),
+                  ("rest-shift-first", rest_state_move(em, path, data, bounds, "first", 1.0))]
     if "shift" in moves:
         cands += [("shift+1", shift_move(segs, path, +1, em.n_states)),
                   ("shift-1", shift_move(segs, path, -1, em.n_states))]
@@ -191,8 +333,12 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
         segs, path = viterbi_segments(em, run["params"], data, bounds)
         won = False
         gamma = run["stats"]["gamma"]
-        for name, new in move_candidates(em, gamma, segs, path, data, rng, moves=moves, n_moves=n_moves):
-            cand = em.start(params_from_segments(em, new, data, n_frames), data, bounds)
+        for name, new in move_candidates(em, gamma, segs, path, data, bounds, rng, moves=moves, n_moves=n_moves):
+            if isinstance(new, np.ndarray):  # a state path
+                spans = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+                cand = em.start(params_from_states(em, new, spans, data), data, bounds)
+            else:
+                cand = em.start(params_from_segments(em, new, data, n_frames), data, bounds)
             cand = em.run(cand, data, bounds, rng, screen)
             entry = {"move": name, "ll_after_screen": float(cand["monitor"][-1]), "ll_final": None}
             if cand["monitor"][-1] > current:

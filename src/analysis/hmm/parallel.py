@@ -21,7 +21,9 @@ decoding, sampling and persistence.
 Issue 9 in short: a sequence may end in any state (``end="censored"``, the default; a recording is
 cut wherever the speaker happened to be); restarts draw everything from their own seeds and are
 recorded in ``restarts_``; every restart runs to the end and split-and-merge moves follow
-(``moves_``); ``fit(X, init="given")`` is the public warm start.
+(``moves_``); ``fit(X, init="given")`` is the public warm start. Issue 21: moves at the level of
+states follow too (within-branch merge–split, rest frames shared at branch boundaries), so that
+the fit reaches the planted truth's basin, not only its branches.
 """
 
 from __future__ import annotations
@@ -142,14 +144,23 @@ class ParallelHMM:
     n_keep : int
         With screening: how many of the best screened restarts continue to the end (the best final
         log-likelihood among them wins).
-    moves : tuple of {"merge_split", "shift"}
-        Moves tried after the kept restart converged (:mod:`analysis.hmm.moves`):
-        ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
+    moves : tuple of {"states", "rest_states", "merge_split", "shift"}
+        Moves tried after the kept restart converged (:mod:`analysis.hmm.moves`), candidates of a
+        round in this order: ``"states"`` (Gaussian only, issue 21) — in every branch, merge two
+        neighbouring states and split another in time where that raises the hard log-likelihood
+        of the Viterbi path (:func:`analysis.hmm.moves.state_move`; EM cannot move a state past
+        its neighbours, and a fit from a hard segmentation ends with states squeezed to one frame
+        beside states spanning several planted ones); ``"rest_states"`` (Gaussian only) — four
+        candidates that move the frames at branch boundaries between the branch that ends and the
+        one that starts (half or all of a boundary's first- or last-state run,
+        :func:`analysis.hmm.moves.rest_state_move`): a model that keeps the rest pose of gestures
+        that leave from and return to it at one end of its branches only. Both start EM from the
+        new state path. ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
         merge two branches and split a third in two, refit from that hard segmentation;
         ``n_moves`` candidates per round (ranking in :func:`analysis.hmm.moves.move_candidates`),
         each screened for ``n_screen`` iterations (8 when ``n_screen >= max_iter``), the first that
         beats the current model after that continues to the end and replaces it if its final
-        log-likelihood is higher; rounds repeat (at most 6) while one wins; ``moves_`` records
+        log-likelihood is higher; rounds repeat (at most 10) while one wins; ``moves_`` records
         every candidate. ``"shift"`` — move every branch boundary by one state (a pose shared by
         all branches put at their ends instead of their starts); not a default: where branches
         share a start pose, that pose's owner is decided by dwell times alone, and the shift raised
@@ -224,7 +235,7 @@ class ParallelHMM:
         n_jobs: int | None = None,
         end: str = "censored",
         n_keep: int = 1,
-        moves=("merge_split",),
+        moves=("states", "rest_states", "merge_split"),
         n_moves: int = 4,
         init_method: str | None = None,
     ):
