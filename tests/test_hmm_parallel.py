@@ -430,7 +430,7 @@ def test_screening_keeps_best_short_run_and_continues_it(rng, monkeypatch):
 
 def test_screening_at_max_iter_is_best_of_full_runs(rng, monkeypatch):
     X, _ = planted_gaussian(rng, 2, 3, 2).sample(600, rng)
-    model = ParallelHMM(2, 3, n_init=3, n_screen=6, max_iter=6, tol=0.0, random_state=1)
+    model = ParallelHMM(2, 3, n_init=3, n_screen=6, max_iter=6, tol=0.0, random_state=1, moves=())
     calls = _spy_runs(model, monkeypatch)
     model.fit(X)
     assert all(len(c[1]) == 7 for c in calls)
@@ -439,8 +439,9 @@ def test_screening_at_max_iter_is_best_of_full_runs(rng, monkeypatch):
 
 def test_single_restart_ignores_n_screen(rng):
     X, _ = planted_gaussian(rng, 2, 3, 2).sample(600, rng)
-    a = ParallelHMM(2, 3, n_init=1, n_screen=0, max_iter=7, random_state=5).fit(X)
-    b = ParallelHMM(2, 3, n_init=1, n_screen=50, max_iter=7, random_state=5).fit(X)
+    # moves=(): n_screen is also the move candidates' screening (the restart is what is compared)
+    a = ParallelHMM(2, 3, n_init=1, n_screen=0, max_iter=7, random_state=5, moves=()).fit(X)
+    b = ParallelHMM(2, 3, n_init=1, n_screen=50, max_iter=7, random_state=5, moves=()).fit(X)
     assert a.monitor_ == b.monitor_
     np.testing.assert_array_equal(a.means_, b.means_)
 

@@ -70,7 +70,7 @@ def test_moves_never_lower_the_kept_restart(small):
     plain = ParallelHMM(3, 4, n_init=1, max_iter=40, random_state=3, moves=()).fit(X)
     assert model.restarts_ == plain.restarts_
     assert model.monitor_[-1] >= plain.monitor_[-1] - 1e-9 * abs(plain.monitor_[-1])
-    assert model.moves_ and all(m["move"].startswith("merge") for m in model.moves_)
+    assert model.moves_ and all(m["move"].startswith(("merge", "states", "rest-")) for m in model.moves_)
     won = [m for m in model.moves_ if m.get("accepted")]
     if won:
         assert model.monitor_[-1] == pytest.approx(won[-1]["ll_final"])
