@@ -266,15 +266,6 @@ def move_candidates(em, gamma, segs, path, data, bounds, rng, *, moves, n_moves)
     the worse pairs of the first; at most ``n_moves`` merge–split candidates."""
     cands = []
     gaussian = "Xs" in data  # the state-level moves score frames under Gaussians
-    if "states" in moves and gaussian:
-        new = state_move(em, path, data)
-        if new is not None:
-            cands.append(("states", new))
-    if "rest_states" in moves and gaussian:
-        cands += [("rest-states-last", rest_state_move(em, path, data, bounds, "last")),
-                  ("rest-states-first", rest_state_move(em, path, data, bounds, "first")),
-                  ("rest-shift-last", rest_state_move(em, path, data, bounds, "last", 1.0)),
-                  ("rest-shift-first", rest_state_move(em, path, data, bounds, "first", 1.0))]
     if "shift" in moves:
         cands += [("shift+1", shift_move(segs, path, +1, em.n_states)),
                   ("shift-1", shift_move(segs, path, -1, em.n_states))]
@@ -313,6 +304,15 @@ def move_candidates(em, gamma, segs, path, data, bounds, rng, *, moves, n_moves)
             if new is not None:
                 cands.append((f"merge{a}{b}-split{kk}", new))
                 tried += 1
+    if "states" in moves and gaussian:
+        new = state_move(em, path, data)
+        if new is not None:
+            cands.append(("states", new))
+    if "rest_states" in moves and gaussian:
+        cands += [("rest-states-last", rest_state_move(em, path, data, bounds, "last")),
+                  ("rest-states-first", rest_state_move(em, path, data, bounds, "first")),
+                  ("rest-shift-last", rest_state_move(em, path, data, bounds, "last", 1.0)),
+                  ("rest-shift-first", rest_state_move(em, path, data, bounds, "first", 1.0))]
     return cands
 
 

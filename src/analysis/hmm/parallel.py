@@ -146,7 +146,8 @@ class ParallelHMM:
         log-likelihood among them wins).
     moves : tuple of {"states", "rest_states", "merge_split", "shift"}
         Moves tried after the kept restart converged (:mod:`analysis.hmm.moves`), candidates of a
-        round in this order: ``"states"`` (Gaussian only, issue 21) — in every branch, merge two
+        round in this order (whatever the order of the tuple): ``"merge_split"`` (below), then
+        ``"states"`` (Gaussian only, issue 21) — in every branch, merge two
         neighbouring states and split another in time where that raises the hard log-likelihood
         of the Viterbi path (:func:`analysis.hmm.moves.state_move`; EM cannot move a state past
         its neighbours, and a fit from a hard segmentation ends with states squeezed to one frame
@@ -155,7 +156,8 @@ class ParallelHMM:
         one that starts (half or all of a boundary's first- or last-state run,
         :func:`analysis.hmm.moves.rest_state_move`): a model that keeps the rest pose of gestures
         that leave from and return to it at one end of its branches only. Both start EM from the
-        new state path. ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
+        new state path. Choice: all three (the measurements and the ideas dropped are in
+        ``bench/README.md``, issue 21). ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
         merge two branches and split a third in two, refit from that hard segmentation;
         ``n_moves`` candidates per round (ranking in :func:`analysis.hmm.moves.move_candidates`),
         each screened for ``n_screen`` iterations (8 when ``n_screen >= max_iter``), the first that
@@ -235,7 +237,7 @@ class ParallelHMM:
         n_jobs: int | None = None,
         end: str = "censored",
         n_keep: int = 1,
-        moves=("states", "rest_states", "merge_split"),
+        moves=("merge_split", "states", "rest_states"),
         n_moves: int = 4,
         init_method: str | None = None,
     ):
