@@ -320,7 +320,7 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
     """Greedy moves after convergence: each candidate runs ``n_screen`` EM iterations (8 when
     ``n_screen >= max_iter``); one that then beats the current model continues to ``max_iter``
     and replaces it if its final log-likelihood is higher by more than ``tol`` per frame. Rounds
-    repeat until no candidate wins (at most 6). ``log`` receives one dict per candidate
+    repeat until no candidate wins (at most 10). ``log`` receives one dict per candidate
     (``move``, ``ll_after_screen``, ``ll_final``, ``n_iter``, ``accepted``). Returns the run kept.
 
     Not done: dropping a candidate early when it trails the current model by more than its last
