@@ -13,6 +13,9 @@ from analysis.hmm.moves import hard_loglik, state_move
 from analysis.hmm.parallel import ParallelHMM
 from analysis.hmm.planted import REST_GENERATORS, branch_labels, draw, gesture_rest, gesture_rest_dwell
 
+#: The moves of issue 21 (not the default: they cost 2–3× the fit time at paper scale).
+STATE_MOVES = ("merge_split", "states", "rest_states")
+
 
 def agreement(model, X, states):
     return matched_agreement(*branch_labels(model, X, states), model.n_branches, model.n_branches)[0]
@@ -79,16 +82,16 @@ def test_state_move_undoes_a_misaligned_branch():
 
 
 @pytest.mark.parametrize("seed", [0, 1, 3])
-def test_default_fit_reaches_truth_basin_reduced(seed):
-    """Reduced rest-to-rest generator (4 branches × 6 states, 4-D, 2 × 2500 frames): the default
-    fit scores within 0.02 nats/frame of the planted truth or above it (the oracle: the truth's
+def test_state_moves_fit_reaches_truth_basin_reduced(seed):
+    """Reduced rest-to-rest generator (4 branches × 6 states, 4-D, 2 × 2500 frames): the fit with
+    the state-level moves (opt-in, :data:`STATE_MOVES`) scores within 0.02 nats/frame of the planted truth or above it (the oracle: the truth's
     own log-likelihood), and its branch labels agree with the planted ones as well as the truth's
     own Viterbi labels do, to 0.02, and at 0.93 at least (at this size the truth itself reaches
     only 0.945–0.97: a frame at rest between two gestures belongs to either by its dwell times).
     Seeds 2 and 4 of this size fall short on agreement (bench/README.md, issue 21 history)."""
     truth = gesture_rest(seed, M=4, N=6, D=4)
     X, S, Xt, St = draw(truth, seed, lengths=(2500, 2500), held_out=1500)
-    model = ParallelHMM(4, 6, random_state=seed).fit(X)
+    model = ParallelHMM(4, 6, random_state=seed, moves=STATE_MOVES).fit(X)
     n = sum(len(x) for x in X)
     gap = (model.score(X) - truth.score(X)) / n
     assert gap >= -0.02, f"LL gap {gap:.4f} nats/frame"
@@ -102,7 +105,8 @@ def test_default_fit_reaches_truth_basin_reduced(seed):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(REST_GENERATORS))
 def test_paper_size_rest_generators(name):
-    """Paper size (5 × 10, 6-D, 3 × 7000 + 5000 held out), 10 seeds: median LL gap ≥ −0.02
+    """Paper size (5 × 10, 6-D, 3 × 7000 + 5000 held out), 10 seeds, with the state-level moves:
+    median LL gap ≥ −0.02
     nats/frame (issue 21's target, met in the measurements of bench/README.md) and at least 7 of
     10 seeds at agreement ≥ 0.95. Issue 21 asks for 9 of 10; measured 3–4 of 4 seeds
     (bench/README.md, `## HMM recovery`): the bar here is what the code reaches, not the target."""
@@ -111,7 +115,7 @@ def test_paper_size_rest_generators(name):
     for seed in range(10):
         truth = gen(seed)
         X, S, Xt, St = draw(truth, seed, held_out=5000)
-        model = ParallelHMM(5, 10, random_state=seed).fit(X)
+        model = ParallelHMM(5, 10, random_state=seed, moves=STATE_MOVES).fit(X)
         ok += agreement(model, X, S) >= 0.95 and agreement(model, Xt, St) >= 0.95
         gaps.append((model.score(X) - truth.score(X)) / sum(len(x) for x in X))
     assert np.median(gaps) >= -0.02

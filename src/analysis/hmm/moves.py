@@ -29,7 +29,9 @@ __all__ = ["MOVES", "hard_loglik", "merge_split_move", "move_candidates", "refin
 
 #: the values of ``ParallelHMM(moves=...)``
 MOVES = ("shift", "merge_split", "states", "rest_states")
-_MOVE_ROUNDS = 10  # rounds of moves after convergence (each stops at the first winner)
+_MOVE_ROUNDS = 6  # rounds of moves after convergence (each stops at the first winner)
+#: With the state-level moves (issue 21) a fit needs more rounds: each round moves one boundary.
+_STATE_MOVE_ROUNDS = 10
 
 
 def viterbi_segments(em, params, data, bounds):
@@ -320,7 +322,7 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
     """Greedy moves after convergence: each candidate runs ``n_screen`` EM iterations (8 when
     ``n_screen >= max_iter``); one that then beats the current model continues to ``max_iter``
     and replaces it if its final log-likelihood is higher by more than ``tol`` per frame. Rounds
-    repeat until no candidate wins (at most 10). ``log`` receives one dict per candidate
+    repeat until no candidate wins (at most 6; 10 with the state-level moves). ``log`` receives one dict per candidate
     (``move``, ``ll_after_screen``, ``ll_final``, ``n_iter``, ``accepted``). Returns the run kept.
 
     Not done: dropping a candidate early when it trails the current model by more than its last
@@ -328,7 +330,8 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
     its branches, and an accepted move was lost that way."""
     n_frames = int(bounds[-1])
     screen = 8 if n_screen >= max_iter else max(1, n_screen)
-    for _ in range(_MOVE_ROUNDS):
+    rounds = _STATE_MOVE_ROUNDS if {"states", "rest_states"} & set(moves) else _MOVE_ROUNDS
+    for _ in range(rounds):
         current = run["monitor"][-1]
         segs, path = viterbi_segments(em, run["params"], data, bounds)
         won = False

@@ -22,8 +22,8 @@ Issue 9 in short: a sequence may end in any state (``end="censored"``, the defau
 cut wherever the speaker happened to be); restarts draw everything from their own seeds and are
 recorded in ``restarts_``; every restart runs to the end and split-and-merge moves follow
 (``moves_``); ``fit(X, init="given")`` is the public warm start. Issue 21: moves at the level of
-states follow too (within-branch merge–split, rest frames shared at branch boundaries), so that
-the fit reaches the planted truth's basin, not only its branches.
+states (within-branch merge–split, rest frames shared at branch boundaries) can follow too, so that
+the fit reaches the planted truth's basin, not only its branches (opt-in: ``moves``).
 """
 
 from __future__ import annotations
@@ -156,13 +156,15 @@ class ParallelHMM:
         one that starts (half or all of a boundary's first- or last-state run,
         :func:`analysis.hmm.moves.rest_state_move`): a model that keeps the rest pose of gestures
         that leave from and return to it at one end of its branches only. Both start EM from the
-        new state path. Choice: all three (the measurements and the ideas dropped are in
-        ``bench/README.md``, issue 21). ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
+        new state path. Choice: ``("merge_split",)`` by default. The state-level moves reach the
+        planted truth's likelihood on gestures that start and end at rest (``bench/README.md``,
+        issue 21) but cost two to three times the fit's time at paper scale, over the 10 s budget
+        of the default Λ_g fit; pass ``moves=("merge_split", "states", "rest_states")`` for them. ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
         merge two branches and split a third in two, refit from that hard segmentation;
         ``n_moves`` candidates per round (ranking in :func:`analysis.hmm.moves.move_candidates`),
         each screened for ``n_screen`` iterations (8 when ``n_screen >= max_iter``), the first that
         beats the current model after that continues to the end and replaces it if its final
-        log-likelihood is higher; rounds repeat (at most 10) while one wins; ``moves_`` records
+        log-likelihood is higher; rounds repeat (at most 6, 10 with the state-level moves) while one wins; ``moves_`` records
         every candidate. ``"shift"`` — move every branch boundary by one state (a pose shared by
         all branches put at their ends instead of their starts); not a default: where branches
         share a start pose, that pose's owner is decided by dwell times alone, and the shift raised
@@ -237,7 +239,7 @@ class ParallelHMM:
         n_jobs: int | None = None,
         end: str = "censored",
         n_keep: int = 1,
-        moves=("merge_split", "states", "rest_states"),
+        moves=("merge_split",),
         n_moves: int = 4,
         init_method: str | None = None,
     ):
