@@ -15,6 +15,13 @@ Distribution metrics
     of pose-window statistics).
 
 :func:`evaluate` computes all of them with the key names of ``metrics.json``.
+Speech timing (issue 24)
+    The distances above score *where* the head is; these score *when and how much* it moves
+    relative to the speech: ``speech_speed_corr`` (windowed angular speed against windowed
+    intensity or pitch, active frames) and ``beat_align`` (BEAT/EMAGE's beat-alignment
+    score: motion beats — minima of angular speed — against audio onsets,
+    ``motion_beats``, ``audio_onsets``) live in :mod:`analysis.evaluation.timing`
+    (they build on :func:`angular_speed`).
 """
 
 from __future__ import annotations
@@ -531,3 +538,4 @@ def evaluate(orig, synth, prosody=None, fps: float = 30.0, cov=None,
         "velocity_hellinger": velocity_hellinger(a, b, fps, bins=bins),
         "frechet": frechet(a, b, window=window),
     }
+
