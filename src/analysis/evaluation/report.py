@@ -23,13 +23,29 @@ PAPER_TABLE1 = {"joint_hmm": {"euclidean": 12.518, "mahalanobis": 1.798},
 _LABELS = {"euclidean": "ε_e (deg) ↓", "mahalanobis": "ε_m ↓",
            "cca": "CCA with prosody (fixed weights; compare with original)",
            "cca_gap": "\\|CCA − CCA original\\| ↓", "jerk": "mean jerk (deg/s³)",
-           "velocity_hellinger": "velocity Hellinger ↓", "frechet": "pose-window Fréchet ↓"}
+           "velocity_hellinger": "velocity Hellinger ↓", "frechet": "pose-window Fréchet ↓",
+           "speech_speed_corr": "speed–intensity correlation (1 s windows, active frames; compare "
+                                "with original)",
+           "speech_speed_gap": "\\|speed–intensity r − original\\| ↓",
+           "speech_speed_corr_pitch": "speed–pitch correlation (1 s windows, active frames; "
+                                      "compare with original)",
+           "speech_speed_gap_pitch": "\\|speed–pitch r − original\\| ↓",
+           "beat_align": "beat alignment (BEAT) ↑",
+           "speech_speed_corr_all": "speed–intensity correlation, all frames with pauses silent",
+           "speech_speed_gap_all": "\\|speed–intensity r (all frames) − original\\| ↓"}
 
 
 #: short column heads of the systems table (the full names are listed under it)
 _COLUMNS = {"euclidean": "ε_e (deg) ↓", "mahalanobis": "ε_m ↓", "cca": "CCA",
             "cca_gap": "CCA gap ↓", "jerk": "jerk (deg/s³)", "velocity_hellinger": "vel. Hellinger ↓",
-            "frechet": "Fréchet (deg²) ↓"}
+            "frechet": "Fréchet (deg²) ↓",
+            "speech_speed_corr": "speed–I r", "speech_speed_gap": "speed–I gap ↓",
+            "speech_speed_corr_pitch": "speed–P r", "speech_speed_gap_pitch": "speed–P gap ↓",
+            "beat_align": "beat align ↑", "speech_speed_corr_all": "speed–I r (all)",
+            "speech_speed_gap_all": "speed–I gap (all) ↓"}
+#: the speech-timing metrics of issue 24: their own systems table and differences table
+_TIMING = ("speech_speed_corr", "speech_speed_gap", "speech_speed_corr_pitch",
+           "speech_speed_gap_pitch", "beat_align", "speech_speed_corr_all", "speech_speed_gap_all")
 
 
 def _excludes_zero(d: dict) -> bool:
@@ -114,43 +130,60 @@ def format_table1(result: dict, corpus_name: str = "") -> str:
              "| | Γ_gp | IOHMM |", "|---|---|---|",
              f"| ε_e | {PAPER_TABLE1['joint_hmm']['euclidean']} | {PAPER_TABLE1['iohmm']['euclidean']} |",
              f"| ε_m | {PAPER_TABLE1['joint_hmm']['mahalanobis']} | {PAPER_TABLE1['iohmm']['mahalanobis']} |",
-             "", "## This run, with controls", "",
-             "| system | " + " | ".join(_COLUMNS[m] for m in METRICS) + " |",
-             "|---|" + "---|" * len(METRICS)]
+             "", "## This run, with controls", ""]
     orig = {"euclidean": "0", "mahalanobis": "0", "cca_gap": "0", "velocity_hellinger": "0",
-            "frechet": "0"}
-    if "cca" in ref:
-        orig["cca"] = f"{ref['cca']:.3f}"
+            "frechet": "0", "speech_speed_gap": "0", "speech_speed_gap_pitch": "0",
+            "speech_speed_gap_all": "0"}
+    for key in ("cca", "speech_speed_corr", "speech_speed_corr_pitch", "beat_align",
+                "speech_speed_corr_all"):
+        if key in ref:
+            orig[key] = f"{ref[key]:.3f}"
     if "jerk" in ref:
         orig["jerk"] = f"{ref['jerk']:.1f} raw / {ref.get('jerk_smoothed', float('nan')):.1f} smoothed"
-    for s in systems:  # one row per system: a table of many systems still reads in a terminal
-        cells = []
-        for m in METRICS:
-            e = result["systems"][s][m]
-            star = "*" if m in diffs.get(s, {}) and _excludes_zero(diffs[s][m]) else ""
-            cells.append(f"{e['mean']:.3f} ± {e['std']:.3f}{star}")
-        lines.append(f"| {s} | " + " | ".join(cells) + " |")
-    lines.append("| original | " + " | ".join(orig.get(m, "") for m in METRICS) + " |")
-    lines += ["", "Columns: " + "; ".join(f"{_COLUMNS[m]} = {_LABELS[m]}" for m in METRICS
-                                          if _COLUMNS[m] != _LABELS[m]) + "."]
-    lines += ["", "`*`: the 95 % interval of `joint_hmm` − that system excludes 0 (below).", ""]
+    have = result["systems"][systems[0]] if systems else {}
+    for title, group in (("", [m for m in METRICS if m not in _TIMING]),
+                         ("### Speech timing: does the head move when the speech does?", _TIMING)):
+        group = [m for m in group if m in have]   # a metrics.json from before a metric existed
+        if not group:
+            continue
+        lines += ([title, ""] if title else []) + [
+            "| system | " + " | ".join(_COLUMNS[m] for m in group) + " |",
+            "|---|" + "---|" * len(group)]
+        for s in systems:  # one row per system: a table of many systems still reads in a terminal
+            cells = []
+            for m in group:
+                e = result["systems"][s][m]
+                star = "*" if m in diffs.get(s, {}) and _excludes_zero(diffs[s][m]) else ""
+                cells.append(f"{e['mean']:.3f} ± {e['std']:.3f}{star}")
+            lines.append(f"| {s} | " + " | ".join(cells) + " |")
+        lines.append("| original | " + " | ".join(orig.get(m, "") for m in group) + " |")
+        lines += ["", "Columns: " + "; ".join(f"{_COLUMNS[m]} = {_LABELS[m]}" for m in group
+                                              if _COLUMNS[m] != _LABELS[m]) + ".", ""]
+    lines += ["`*`: the 95 % interval of `joint_hmm` − that system excludes 0 (below).", ""]
     for title, block in (("joint_hmm − control", diffs),
                          ("system − its shifted-prosody control",
                           result.get("differences_vs_shifted", {}))):
         if not block:
             continue
-        lines += [f"## Paired differences: {title} (mean [95 % CI], p)", "",
-                  "| | " + " | ".join(DIFFERENCE_METRICS) + " |",
-                  "|---|" + "---|" * len(DIFFERENCE_METRICS)]
-        for s, row in block.items():
-            cells = []
-            for m in DIFFERENCE_METRICS:
-                d = row[m]
-                mark = " **≠0**" if _excludes_zero(d) else ""
-                cells.append(f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}], "
-                             f"p={format_p(d['p_value'])}{mark}")
-            lines.append(f"| {s} | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += [f"## Paired differences: {title} (mean [95 % CI], p)", ""]
+        for part in ([m for m in DIFFERENCE_METRICS if m not in _TIMING],
+                     [m for m in DIFFERENCE_METRICS if m in _TIMING]):
+            part = [m for m in part if any(m in row for row in block.values())]
+            if not part:
+                continue
+            lines += ["| | " + " | ".join(part) + " |", "|---|" + "---|" * len(part)]
+            for s, row in block.items():
+                cells = []
+                for m in part:
+                    if m not in row:          # a metrics.json from before the metric existed
+                        cells.append("—")
+                        continue
+                    d = row[m]
+                    mark = " **≠0**" if _excludes_zero(d) else ""
+                    cells.append(f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}], "
+                                 f"p={format_p(d['p_value'])}{mark}")
+                lines.append(f"| {s} | " + " | ".join(cells) + " |")
+            lines.append("")
     words = verdicts(result)
     if words:
         lines += ["## In words", ""] + [f"- {w}" for w in words] + [""]

@@ -26,7 +26,13 @@ split's true motion and prosody (active frames only; :func:`fit_fixed_cca_weight
 the test recording's true prosody (active frames only, so following the gap noise earns
 nothing); ``cca_gap`` = ``|cca − cca_original|`` (↓, the original's value under the same
 weights); ``jerk`` (deg/s³; the original's is reported raw and after the same step-v
-smoothing as the systems), ``velocity_hellinger``, ``frechet``. A system's value of a metric is
+smoothing as the systems), ``velocity_hellinger``, ``frechet``; the speech-timing metrics of
+issue 24 (:mod:`analysis.evaluation.timing`): ``speech_speed_corr`` (the head's 1-s windowed
+angular speed against the speech's windowed intensity I of f^p, active frames) and
+``speech_speed_gap`` = ``|r − r_original|`` (↓), the same with the pitch P
+(``speech_speed_corr_pitch``, ``speech_speed_gap_pitch``), and ``beat_align`` (BEAT's
+beat-alignment score of the motion's velocity minima against the intensity onsets, ↑; the
+original's value is the reference). A system's value of a metric is
 the frame-weighted mean over test recordings, per draw; ``mean``/``std`` are over draws.
 Prosody (100 Hz) meets motion at the models' frame rate ``models.fps`` throughout, the fixed
 CCA weights included.
@@ -39,7 +45,9 @@ p_value}`` from the moving-block bootstrap of :mod:`analysis.evaluation.stats` (
 ``block_s`` = 5 s, seeded, combined with resampling the draws) for the metrics
 :data:`DIFFERENCE_METRICS`, each pooled over all test frames (and folds): for ε_e, ε_m and
 jerk the mean over frames and draws, for ``cca_gap`` the gap of the pooled correlations.
-Negative is better for ε_e, ε_m and ``cca_gap``. ``velocity_hellinger`` and ``frechet`` are
+Negative is better for ε_e, ε_m, ``cca_gap`` and the speech-speed gaps (pooled like
+``cca_gap``: the gap of the pooled correlations); positive is better for ``beat_align`` (pooled
+as the sum of the beats' scores over the number of beats). ``velocity_hellinger`` and ``frechet`` are
 not per-frame means and have no interval here.
 
 Pieces for timing or custom pooling
@@ -61,6 +69,8 @@ from analysis.evaluation.metrics import (CanonicalWeights, evaluate, fit_motion_
                                          jerk_per_frame, mean_jerk)
 from analysis.evaluation.registry import REGISTRY, SystemInput, system_names
 from analysis.evaluation.stats import bootstrap_statistic, moving_block_bootstrap
+from analysis.evaluation.timing import (audio_onsets, beat_align_frames, motion_beats,
+                                        speech_speed_series)
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import to_gesture_rate
 from analysis.models.bundle import ModelBundle
@@ -71,9 +81,21 @@ __all__ = ["METRICS", "DIFFERENCE_METRICS", "HeldOutRecording", "Fold", "Collect
            "differences", "evaluate_folds", "evaluate_systems"]
 
 #: The metrics of each system in ``result["systems"][system]``, in Table 1's row order.
-METRICS = ("euclidean", "mahalanobis", "cca", "cca_gap", "jerk", "velocity_hellinger", "frechet")
+METRICS = ("euclidean", "mahalanobis", "cca", "cca_gap", "jerk", "velocity_hellinger", "frechet",
+           "speech_speed_corr", "speech_speed_gap", "speech_speed_corr_pitch",
+           "speech_speed_gap_pitch", "beat_align")
 #: The metrics with a bootstrap interval in ``result["differences"]``.
-DIFFERENCE_METRICS = ("euclidean", "mahalanobis", "cca_gap", "jerk")
+DIFFERENCE_METRICS = ("euclidean", "mahalanobis", "cca_gap", "jerk", "speech_speed_gap",
+                      "speech_speed_gap_pitch", "beat_align")
+#: f^p columns of the speech-timing metrics: I (intensity) and P (pitch)
+_INTENSITY, _PITCH = 2, 0
+#: references of the original motion in ``result["reference"]["original"]``
+_REFERENCES = ("cca", "jerk", "jerk_smoothed", "speech_speed_corr", "speech_speed_corr_pitch",
+               "beat_align")
+#: per-system columns of :class:`CollectedRecording` (per frame), and the shared/original ones
+_SYS_COLS = ("eucl", "maha", "jerk", "mv", "mvv", "muv", "ts", "tss", "tis", "tps", "bi", "bv")
+_FIXED_COLS = ("one", "jv", "m", "mu", "muu", "t", "ti", "tii", "tp", "tpp",
+               "o_mv", "o_mvv", "o_muv", "o_ts", "o_tss", "o_tis", "o_tps")
 
 
 # ---------------------------------------------------------------------------- inputs and seeds
@@ -190,12 +212,16 @@ class CollectedRecording:
     rec_id : str
     n_frames : int
     metrics : dict — system -> list over draws of ``{metric: value}`` (:data:`METRICS`)
-    columns : dict — system -> ndarray (n_draws, n_frames, 6): per frame the Euclidean and
+    columns : dict — system -> ndarray (n_draws, n_frames, 12): per frame the Euclidean and
         Mahalanobis distances, jerk, and m·v, m·v², m·u·v (u, v: the fixed CCA projections of
-        prosody and velocity, m: the active mask)
-    shared : ndarray (n_frames, 5) — [1, jerk valid, m, m·u, m·u²]
-    original : ndarray (n_frames, 3) — [m·v_o, m·v_o², m·u·v_o] of the true motion
-    reference : dict — the original motion's ``cca``, ``jerk`` and ``jerk_smoothed``
+        prosody and velocity, m: the active mask), then t·s, t·s², t·i·s, t·p·s (s: the windowed
+        angular speed, i, p: the windowed intensity and pitch, t: the speech-speed mask) and the
+        motion-beat indicator and score of :func:`~analysis.evaluation.timing.beat_align_frames`
+        (order :data:`_SYS_COLS`)
+    shared : ndarray (n_frames, 10) — [1, jerk valid, m, m·u, m·u², t, t·i, t·i², t·p, t·p²]
+    original : ndarray (n_frames, 7) — [m·v_o, m·v_o², m·u·v_o, t·s_o, t·s_o², t·i·s_o,
+        t·p·s_o] of the true motion
+    reference : dict — the original motion's :data:`_REFERENCES`
     motions : dict or None — system -> list of angles per draw (``keep_motions``)
     """
 
@@ -254,13 +280,22 @@ def collect_system_draws(models: ModelBundle, recording: HeldOutRecording, *, in
     u, v_o, m = _cca_parts(weights, pros30, angles, active30)
     jv = np.zeros(n)
     jv[:n - 3] = 1.0
+    s_o, x_i, t = speech_speed_series(angles, pros30[:, _INTENSITY], active30, fps)
+    _, x_p, _ = speech_speed_series(angles, pros30[:, _PITCH], active30, fps)
+    t = t.astype(float)
+    x_i, x_p = np.where(t > 0, x_i, 0.0), np.where(t > 0, x_p, 0.0)
+    onsets = audio_onsets(pros30[:, _INTENSITY], active30, fps)
+    r_o = _timing_corr(t, x_i, x_p, s_o)
+    bi_o, bv_o = beat_align_frames(motion_beats(angles, fps), onsets, n, fps)
     reference = {"cca": cca_orig, "jerk": mean_jerk(angles, fps),
-                 "jerk_smoothed": mean_jerk(smooth_angles(angles), fps)}
+                 "jerk_smoothed": mean_jerk(smooth_angles(angles), fps),
+                 "speech_speed_corr": r_o[0], "speech_speed_corr_pitch": r_o[1],
+                 "beat_align": float(bv_o.sum() / bi_o.sum()) if bi_o.sum() else 0.0}
     L = np.linalg.cholesky(cov)
     lo, hi = _shift_range(pros100.shape[0], recording.prosody_rate, min_shift_s, recording.id)
     need_shift = any(REGISTRY[s].shifted_of for s in systems)
     metrics = {s: [] for s in systems}
-    columns = {s: np.zeros((n_draws, n, 6)) for s in systems}
+    columns = {s: np.zeros((n_draws, n, len(_SYS_COLS))) for s in systems}
     motions = {s: [] for s in systems} if keep_motions else None
     for d in range(n_draws):
         rng_f, rng_l, rng_m = draw_rng(seed, index, d).spawn(3)
@@ -285,6 +320,13 @@ def collect_system_draws(models: ModelBundle, recording: HeldOutRecording, *, in
             met = evaluate(angles, motion, prosody=None, fps=fps, cov=cov)
             met["cca"] = fixed_cca(weights, pros30, motion, active30)
             met["cca_gap"] = abs(met["cca"] - cca_orig)
+            s_v, _, _ = speech_speed_series(motion, pros30[:, _INTENSITY], active30, fps)
+            bi, bv = beat_align_frames(motion_beats(motion, fps), onsets, n, fps)
+            r_s = _timing_corr(t, x_i, x_p, s_v)
+            met.update(speech_speed_corr=r_s[0], speech_speed_gap=abs(r_s[0] - r_o[0]),
+                       speech_speed_corr_pitch=r_s[1],
+                       speech_speed_gap_pitch=abs(r_s[1] - r_o[1]),
+                       beat_align=float(bv.sum() / bi.sum()) if bi.sum() else 0.0)
             metrics[s].append({k: met[k] for k in METRICS})
             diff = angles - motion
             _, v, _ = _cca_parts(weights, pros30, motion, active30)
@@ -293,13 +335,25 @@ def collect_system_draws(models: ModelBundle, recording: HeldOutRecording, *, in
             columns[s][d] = np.stack([
                 np.linalg.norm(diff, axis=1),
                 np.sqrt(np.sum(np.linalg.solve(L, diff.T) ** 2, axis=0)),
-                jk, m * v, m * v * v, m * u * v], axis=1)
+                jk, m * v, m * v * v, m * u * v,
+                t * s_v, t * s_v * s_v, t * x_i * s_v, t * x_p * s_v, bi, bv], axis=1)
             if keep_motions:
                 motions[s].append(motion)
-    shared = np.stack([np.ones(n), jv, m, m * u, m * u * u], axis=1)
-    original = np.stack([m * v_o, m * v_o * v_o, m * u * v_o], axis=1)
+    shared = np.stack([np.ones(n), jv, m, m * u, m * u * u,
+                       t, t * x_i, t * x_i * x_i, t * x_p, t * x_p * x_p], axis=1)
+    original = np.stack([m * v_o, m * v_o * v_o, m * u * v_o,
+                         t * s_o, t * s_o * s_o, t * x_i * s_o, t * x_p * s_o], axis=1)
     return CollectedRecording(recording.id, n, metrics, columns, shared, original, reference,
                               motions)
+
+
+def _timing_corr(t, x_i, x_p, s) -> tuple[float, float]:
+    """(r_intensity, r_pitch) of speed s over the mask t, by the same pooled formula as the
+    bootstrap (so a recording's value and the pooled one agree on one recording)."""
+    c = t.sum()
+    r = [float(_corr_from_means(c, (t * x).sum(), (t * x * x).sum(), (t * s).sum(),
+                                (t * s * s).sum(), (t * x * s).sum())) for x in (x_i, x_p)]
+    return r[0], r[1]
 
 
 # ---------------------------------------------------------------------------- aggregation
@@ -322,29 +376,47 @@ def differences(collected: list, systems, *, n_boot: int = 1000, block_s: float 
     k = len(systems)
     n_draws = collected[0].columns[systems[0]].shape[0]
     series = []
+    ns, nf = len(_SYS_COLS), len(_FIXED_COLS)
     for c in collected:
-        sys_cols = np.concatenate([c.columns[s] for s in systems], axis=2)   # (D, T, 6k)
+        sys_cols = np.concatenate([c.columns[s] for s in systems], axis=2)   # (D, T, ns·k)
         fixed = np.broadcast_to(np.concatenate([c.shared, c.original], axis=1)[None],
-                                (n_draws, c.n_frames, 8))
+                                (n_draws, c.n_frames, nf))
         series.append(np.concatenate([sys_cols, fixed], axis=2))
     point, reps = moving_block_bootstrap(series, block=max(1, int(round(block_s * fps))),
                                          n_boot=n_boot, rng=np.random.default_rng([seed, 0xB007]))
-    base = 6 * k
-    col = {s: 6 * i for i, s in enumerate(systems)}
+    fx = {name: ns * k + i for i, name in enumerate(_FIXED_COLS)}
+    col = {s: {name: ns * i + j for j, name in enumerate(_SYS_COLS)} for i, s in enumerate(systems)}
+
+    def gap(M, mask, x, xx, sys_s, sys_ss, sys_xs, o_s, o_ss, o_xs):
+        c, mu, muu = M[:, fx[mask]], M[:, fx[x]], M[:, fx[xx]]
+        rs = _corr_from_means(c, mu, muu, sys_s, sys_ss, sys_xs)
+        ro = _corr_from_means(c, mu, muu, M[:, fx[o_s]], M[:, fx[o_ss]], M[:, fx[o_xs]])
+        return np.abs(rs - ro)
 
     def stat(metric, s):
+        j = col[s]
+
         def f(M):
-            j = col[s]
             if metric == "euclidean":
-                return M[:, j] / M[:, base]
+                return M[:, j["eucl"]] / M[:, fx["one"]]
             if metric == "mahalanobis":
-                return M[:, j + 1] / M[:, base]
+                return M[:, j["maha"]] / M[:, fx["one"]]
             if metric == "jerk":
-                return M[:, j + 2] / M[:, base + 1]
-            c, mu, muu = M[:, base + 2], M[:, base + 3], M[:, base + 4]
-            rs = _corr_from_means(c, mu, muu, M[:, j + 3], M[:, j + 4], M[:, j + 5])
-            ro = _corr_from_means(c, mu, muu, M[:, base + 5], M[:, base + 6], M[:, base + 7])
-            return np.abs(rs - ro)
+                return M[:, j["jerk"]] / M[:, fx["jv"]]
+            if metric == "beat_align":
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    b = M[:, j["bi"]]
+                    return np.where(b > 0, M[:, j["bv"]] / b, 0.0)
+            if metric == "cca_gap":
+                return gap(M, "m", "mu", "muu", M[:, j["mv"]], M[:, j["mvv"]], M[:, j["muv"]],
+                           "o_mv", "o_mvv", "o_muv")
+            if metric == "speech_speed_gap":
+                return gap(M, "t", "ti", "tii", M[:, j["ts"]], M[:, j["tss"]], M[:, j["tis"]],
+                           "o_ts", "o_tss", "o_tis")
+            if metric == "speech_speed_gap_pitch":
+                return gap(M, "t", "tp", "tpp", M[:, j["ts"]], M[:, j["tss"]], M[:, j["tps"]],
+                           "o_ts", "o_tss", "o_tps")
+            raise ParameterError(f"no pooled statistic for metric {metric!r}")
         return f
 
     def diff(a, b):
@@ -376,7 +448,7 @@ def _aggregate(collected: list, systems, n_draws: int) -> dict:
         out["per_recording"][s] = {c.rec_id: {m: float(per_draw[m][:, i].mean()) for m in METRICS}
                                    for i, c in enumerate(collected)}
     out["reference"] = {"original": {k: float(np.array([c.reference[k] for c in collected]) @ w)
-                                     for k in ("cca", "jerk", "jerk_smoothed")}}
+                                     for k in _REFERENCES}}
     return out
 
 
