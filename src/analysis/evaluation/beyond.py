@@ -8,6 +8,10 @@ Importing this module registers, in :data:`analysis.evaluation.registry.REGISTRY
     Windowed-prosody posteriors through the hybrid Viterbi of Λ_g (:func:`~analysis.synthesis.beyond.classifier_labels`).
 ``prosody_regression`` (+ ``prosody_regression_shifted``)
     Ridge regression to f^g, MLPG, step v (:func:`~analysis.synthesis.beyond.regression_angles`).
+``neural`` (+ ``neural_shifted``)
+    Issue 24's learned baseline: a small dilated CNN from f^p to a per-frame Gaussian over f^g,
+    sampled, MLPG, step v (:func:`~analysis.synthesis.neural.neural_angles`); needs a bundle with
+    ``models/neural`` (:func:`analysis.models.neural.train_neural`).
 
 Every one of them reads the prosody of :class:`~analysis.evaluation.registry.SystemInput` — the
 draw's gap fill, shifted for the ``*_shifted`` control exactly as for ``shifted_prosody`` — so
@@ -28,8 +32,12 @@ from analysis.evaluation.registry import (REGISTRY, SYSTEMS, SystemInput, label_
 from analysis.features.prosody import to_gesture_rate
 from analysis.models.variants import VARIANTS
 from analysis.synthesis.beyond import classifier_labels, lagged_joint_labels, regression_angles
+from analysis.synthesis.neural import neural_angles
 
-__all__ = ["VARIANTS", "DEFAULT_VARIANTS", "prosody_at_gesture_rate", "beyond_systems"]
+__all__ = ["VARIANTS", "BEYOND", "DEFAULT_VARIANTS", "prosody_at_gesture_rate", "beyond_systems"]
+
+#: Everything :func:`beyond_systems` can add: the step-iii variants and the neural baseline.
+BEYOND = (*VARIANTS, "neural")
 
 #: The variants :func:`beyond_systems` selects by default: those that beat their own shifted
 #: control (95 % interval of V − V_shifted below 0 on ε_e and ε_m) on the demo speaker with a
@@ -52,6 +60,10 @@ def _regression_motion(inp: SystemInput, rng: np.random.Generator) -> np.ndarray
     return regression_angles(inp.models, prosody_at_gesture_rate(inp), rng, method=inp.method)
 
 
+def _neural_motion(inp: SystemInput, rng: np.random.Generator) -> np.ndarray:
+    return neural_angles(inp.models, prosody_at_gesture_rate(inp), rng, method=inp.method)
+
+
 _SPECS = {
     "joint_hmm_lag": (label_system(lambda inp: lagged_joint_labels(inp.models, inp.prosody_labels)),
                       "Γ_gp trained and decoded on ℓ^p delayed by the training split's lag"),
@@ -60,6 +72,8 @@ _SPECS = {
                            "windowed-prosody label posteriors through a hybrid Viterbi of Λ_g"),
     "prosody_regression": (_regression_motion,
                            "ridge regression from windowed prosody to f^g, MLPG, step v"),
+    "neural": (_neural_motion, "dilated CNN from f^p to a per-frame Gaussian over f^g, sampled, "
+                               "MLPG, step v (issue 24)"),
 }
 for _name, (_motion, _desc) in _SPECS.items():
     if _name not in REGISTRY:  # re-import (importlib.reload) must not register twice
@@ -68,10 +82,10 @@ for _name, (_motion, _desc) in _SPECS.items():
 
 def beyond_systems(variants=DEFAULT_VARIANTS, *, paper: bool = True) -> tuple[str, ...]:
     """Systems for Table 1 with the variants: the paper's systems and controls (when ``paper``),
-    then every variant followed by its ``*_shifted`` control."""
-    unknown = [v for v in variants if v not in VARIANTS]
+    then every variant (or ``"neural"``, :data:`BEYOND`) followed by its ``*_shifted`` control."""
+    unknown = [v for v in variants if v not in BEYOND]
     if unknown:
-        raise ParameterError(f"unknown step-iii variants {unknown}: choose from {list(VARIANTS)}")
+        raise ParameterError(f"unknown step-iii variants {unknown}: choose from {list(BEYOND)}")
     out = list(SYSTEMS) if paper else []
     for v in variants:
         out += [v, f"{v}_shifted"]

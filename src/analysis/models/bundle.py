@@ -1,8 +1,8 @@
 """The bundle of trained models that synthesis consumes, saved as plain data in ``<run>/models/``.
 
 :class:`ModelBundle` holds Λ_g, Λ_p (§3.1), Γ_gp (§3.2), the IOHMM baseline (§5) and, when
-trained, the step-iii variants (:mod:`analysis.models.variants`); :mod:`analysis.synthesis`
-reads it.
+trained, the step-iii variants (:mod:`analysis.models.variants`) and the neural baseline
+(:mod:`analysis.models.neural`); :mod:`analysis.synthesis` reads it.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import numpy as np
 from analysis.core.errors import ModelError
 from analysis.hmm.iohmm import IOHMM
 from analysis.hmm.parallel import ParallelHMM
+from analysis.models.neural import NeuralProsodyModel
 from analysis.models.stage1 import FPS_TOLERANCE
 from analysis.models.variants import Step3Models
 
@@ -50,6 +51,9 @@ class ModelBundle:
         :func:`label_statistics` of the training gesture labels (the ``random_labels`` control).
     step3 : analysis.models.variants.Step3Models or None
         The step-iii variants of issue 11 (``models/step3/``), when trained.
+    neural : analysis.models.neural.NeuralProsodyModel or None
+        The learned baseline of issue 24 (``models/neural.npz`` + ``neural.json``: plain arrays
+        and a JSON spec), when trained. A bundle saved without it loads with ``neural=None``.
     """
 
     lambda_g: ParallelHMM
@@ -61,6 +65,7 @@ class ModelBundle:
     mean_pose: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
     label_stats: dict = field(default_factory=dict)
     step3: object = None
+    neural: object = None
 
     _FILES = ("lambda_g", "lambda_p", "gamma_gp", "iohmm")
 
@@ -92,6 +97,8 @@ class ModelBundle:
                 "has_iohmm": self.iohmm is not None}
         if self.step3 is not None:
             self.step3.save(d / "step3")
+        if self.neural is not None:
+            self.neural.save(d / "neural")
         (d / "bundle.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         return d
 
@@ -138,10 +145,13 @@ class ModelBundle:
         step3 = None
         if (d / "step3").is_dir():
             step3 = Step3Models.load(d / "step3")
+        neural = None
+        if (d / "neural.json").is_file() or (d / "neural.npz").is_file():
+            neural = NeuralProsodyModel.load(d / "neural")
         try:
             return cls(prosody_params=meta["prosody_params"], fps=float(meta["fps"]),
                        mean_pose=meta["mean_pose"], label_stats=meta["label_stats"],
-                       step3=step3, **models)
+                       step3=step3, neural=neural, **models)
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"{meta_path} lacks or garbles {exc}: the models folder is corrupt; "
                              f"{_retrain_hint(d)}") from None
