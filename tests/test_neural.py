@@ -15,16 +15,20 @@ import numpy as np
 import pytest
 
 from analysis import models
+from analysis.__main__ import SYNTH_SYSTEMS, main
+from analysis.corpus.io import read_pose_csv
 from analysis.core.errors import ModelError, ParameterError
 from analysis.corpus.manifest import load_manifest
 from analysis.demo import build_demo_corpus
 from analysis.evaluation.beyond import beyond_systems
 from analysis.evaluation.registry import REGISTRY, SYSTEMS, system_names
+from analysis.evaluation.synthesize import cli_systems, synthesize_system
 from analysis.evaluation.table1 import HeldOutRecording, evaluate_systems
 from analysis.evaluation.timing import beat_align, speech_speed_corr
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import extract_prosody, to_gesture_rate
 from analysis.models.neural import NeuralProsodyModel, train_neural
+from analysis.synthesis.generate import synthesize
 from analysis.synthesis.neural import neural_angles
 from analysis.synthesis.smoothing import smooth_angles
 
@@ -42,8 +46,10 @@ def demo(tmp_path_factory):
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
     train, test = [r.id for r in corpus.train], [r.id for r in corpus.test]
     lg = models.train_gesture_model([ang[k] for k in train], fps=30.0, random_state=0, **FIT)
-    lp = models.train_prosody_model([pf[k].features for k in train], random_state=0, **FIT)
-    d = dict(pf=pf, ang=ang, train=train, test=test, lg=lg, lp=lp)
+    lp = models.train_prosody_model([pf[k].features for k in train], random_state=0, n_init=1,
+                                    max_iter=3)   # only random_labels' CLI check reads Λ_p
+    d = dict(pf=pf, ang=ang, train=train, test=test, lg=lg, lp=lp,
+             audio={r.id: r.audio_path for r in corpus.recordings})
     d["bundle"] = _bundle(d, pf, seed=0)
     return d
 
@@ -57,8 +63,10 @@ def _bundle(d, speech, seed):
                        [gesture_features(d["ang"][k]) for k in d["train"]], random_state=seed,
                        **NET)
     mean = np.concatenate([d["ang"][k] for k in d["train"]]).mean(0).tolist()
+    stats = models.label_statistics([d["lg"].branch_labels(gesture_features(d["ang"][k]))
+                                     for k in d["train"]], d["lg"].n_branches)
     return models.ModelBundle(d["lg"], d["lp"], d["lg"], None, fps=30.0, mean_pose=mean,
-                              neural=net)
+                              label_stats=stats, neural=net)
 
 
 def _held(d, speech, ids):
@@ -188,3 +196,26 @@ def test_neural_is_registered_selectable_and_not_default():
     assert REGISTRY["neural"].prosody_driven
     assert system_names(default_only=True) == SYSTEMS
     assert beyond_systems(("neural",), paper=False) == ("neural", "neural_shifted")
+
+
+def test_synthesize_cli_offers_every_registered_system(demo, tmp_path, capsys):
+    assert SYNTH_SYSTEMS == cli_systems()
+    demo["bundle"].save(tmp_path / "models")
+    audio = demo["audio"][demo["test"][0]]
+    for system in ("neural", "neural_shifted", "mean_pose", "random_labels"):
+        out = tmp_path / f"{system}.csv"
+        assert main(["synthesize", "--models", str(tmp_path / "models"), "--audio", str(audio),
+                     "--out", str(out), "--system", system, "--seed", "4"]) == 0
+        angles = read_pose_csv(out)[0]
+        direct = synthesize_system(audio, demo["bundle"], system, rng=4).angles
+        np.testing.assert_allclose(angles, direct, atol=1e-4)   # the csv's decimals
+    # the paper's systems are exactly what synthesize() made before
+    np.testing.assert_array_equal(synthesize_system(audio, demo["bundle"], "random_labels", 4).angles,
+                                  synthesize(audio, demo["bundle"], rng=4, system="random_labels").angles)
+    # neural's shifted control is neural on rolled speech: the motion differs
+    a = synthesize_system(audio, demo["bundle"], "neural", rng=4).angles
+    b = synthesize_system(audio, demo["bundle"], "neural_shifted", rng=4).angles
+    assert np.abs(a - b).mean() > 0.1
+    code = main(["synthesize", "--models", str(tmp_path / "models"), "--audio", str(audio),
+                 "--out", str(tmp_path / "o.csv"), "--system", "oracle_labels"])
+    assert code == 2 and "true motion" in capsys.readouterr().err

@@ -84,8 +84,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="seed of the gap fill and the motion draws")
     s.add_argument("--method", choices=("sample", "mlpg"), default="sample",
                    help="step iv: draw from the branch HMMs, or their most likely trajectory")
-    s.add_argument("--system", choices=("joint_hmm", "iohmm", "random_labels"), default="joint_hmm",
-                   help="where step iii's gesture labels come from")
+    s.add_argument("--system", choices=SYNTH_SYSTEMS, default="joint_hmm",
+                   help="any system of Table 1's registry (oracle_labels is refused: it needs the "
+                   "true motion); the step-iii variants and neural need a bundle trained with them")
     s.add_argument("--force", action="store_true", help="overwrite existing output files")
     s.add_argument("--mp4", help="also render the motion with the speech as an H.264 mp4 here")
     s.add_argument("--no-progress", action="store_true", help="print only the last line")
@@ -93,6 +94,15 @@ def _parser() -> argparse.ArgumentParser:
     _abtest_parser(sub)
     _sweep_parser(sub)
     return p
+
+
+#: ``synthesize --system`` choices: every registered system (analysis.evaluation.synthesize.
+#: cli_systems(); spelled out so that the CLI starts without importing the models — a test
+#: checks that the two agree)
+SYNTH_SYSTEMS = ("joint_hmm", "shifted_prosody", "iohmm", "iohmm_shifted", "random_labels",
+                 "mean_pose", "oracle_labels", "joint_hmm_lag", "joint_hmm_lag_shifted",
+                 "prosody_classifier", "prosody_classifier_shifted", "prosody_regression",
+                 "prosody_regression_shifted", "neural", "neural_shifted")
 
 
 def _add_render_parser(sub) -> None:
@@ -232,8 +242,8 @@ def _run(args) -> int:
 def _synthesize(args) -> int:
     import time
 
+    from analysis.evaluation.synthesize import synthesize_system
     from analysis.models.bundle import ModelBundle
-    from analysis.synthesis.generate import synthesize
 
     audio, models_dir = Path(args.audio), Path(args.models)
     if not audio.is_file():
@@ -262,8 +272,8 @@ def _synthesize(args) -> int:
         print(f"[{k + 1}/{len(steps)}] {what[step]}{done}", flush=True)
 
     models = ModelBundle.load(models_dir)
-    motion = synthesize(audio, models, rng=args.seed, method=args.method, system=args.system,
-                        progress=progress)
+    motion = synthesize_system(audio, models, args.system, rng=args.seed, method=args.method,
+                               progress=progress)
     motion.to_csv(args.out, overwrite=args.force)
     if args.bvh:
         motion.to_bvh(args.bvh, overwrite=args.force)

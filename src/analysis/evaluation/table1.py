@@ -77,8 +77,8 @@ from analysis.models.bundle import ModelBundle
 from analysis.synthesis.smoothing import smooth_angles
 
 __all__ = ["METRICS", "DIFFERENCE_METRICS", "HeldOutRecording", "Fold", "CollectedRecording",
-           "draw_rng", "redraw_gap_fill", "fit_fixed_cca_weights", "collect_system_draws",
-           "differences", "evaluate_folds", "evaluate_systems"]
+           "draw_rng", "redraw_gap_fill", "shift_range", "fit_fixed_cca_weights",
+           "collect_system_draws", "differences", "evaluate_folds", "evaluate_systems"]
 
 #: The metrics of each system in ``result["systems"][system]``, in Table 1's row order.
 METRICS = ("euclidean", "mahalanobis", "cca", "cca_gap", "jerk", "velocity_hellinger", "frechet",
@@ -157,7 +157,10 @@ def _copy(rng: np.random.Generator) -> np.random.Generator:
     return g
 
 
-def _shift_range(n: int, rate: float, min_shift_s: float, rec_id: str) -> tuple[int, int]:
+def shift_range(n: int, rate: float, min_shift_s: float, rec_id: str) -> tuple[int, int]:
+    """Offsets [lo, hi] (prosody frames) of the shifted-prosody controls: at least
+    ``min_shift_s`` from either end, or [T/3, 2T/3] (with a warning) when the recording is
+    shorter than twice that."""
     lo = int(np.ceil(min_shift_s * rate))
     if n - lo < lo:
         warnings.warn(f"recording {rec_id} lasts {n / rate:.1f} s, shorter than 2 × "
@@ -292,7 +295,7 @@ def collect_system_draws(models: ModelBundle, recording: HeldOutRecording, *, in
                  "speech_speed_corr": r_o[0], "speech_speed_corr_pitch": r_o[1],
                  "beat_align": float(bv_o.sum() / bi_o.sum()) if bi_o.sum() else 0.0}
     L = np.linalg.cholesky(cov)
-    lo, hi = _shift_range(pros100.shape[0], recording.prosody_rate, min_shift_s, recording.id)
+    lo, hi = shift_range(pros100.shape[0], recording.prosody_rate, min_shift_s, recording.id)
     need_shift = any(REGISTRY[s].shifted_of for s in systems)
     metrics = {s: [] for s in systems}
     columns = {s: np.zeros((n_draws, n, len(_SYS_COLS))) for s in systems}
