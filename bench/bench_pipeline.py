@@ -85,6 +85,7 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     t["total"] = sum(t.values())
     t.update(coupling_and_bootstrap(bundle, lab, held, corpus, seed, n_draws))
     t.update(step3_variants(bundle, lab, held, corpus, seed, n_draws))
+    t.update(neural_baseline(bundle, held, corpus, seed, n_draws, total=t["total"]))
     t["_bundle"] = bundle  # type: ignore[assignment]
     t["_prosody"] = pf     # type: ignore[assignment]
     return t
@@ -116,6 +117,44 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
         t[f"{v}: **added in all** (target < 10 % of total)"] = train_s + eval_s
     bundle.step3 = None
     return t
+
+
+# ---------------------------------------------------------------- issue 24: the neural baseline
+
+
+def neural_baseline(bundle, held, corpus, seed: int, n_draws: int, total: float | None = None
+                    ) -> dict:
+    """Issue 24's speed rows: training ``neural`` on the training split (wall and CPU seconds;
+    target < 60 s at paper scale on 2 cores), its evaluation (``neural`` + ``neural_shifted`` ×
+    ``n_draws``, with the bootstrap), and the share of both in the paper-scale analysis
+    (``total``: the analysis' total without the issue-8/11 extras). The bundle is left without
+    the network."""
+    from analysis.models.neural import train_neural  # this bench's rows only: keeps its imports
+
+    tr = [r.id for r in corpus.train]
+    pros_g = [to_gesture_rate(held[k].prosody, n_frames=held[k].angles.shape[0],
+                              dst_rate=bundle.fps, kind="features") for k in tr]
+    fg = [gesture_features(held[k].angles) for k in tr]
+    t = {}
+    t0, c0 = time.perf_counter(), time.process_time()
+    net = train_neural(pros_g, fg, random_state=seed)
+    t["neural: training (target < 60 s)"] = time.perf_counter() - t0
+    t["neural: training, CPU s"] = time.process_time() - c0
+    t["neural: epochs run (best)"] = float(net.history_["epochs"])
+    bundle.neural = net
+    t0 = time.perf_counter()
+    evaluate_systems(bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr],
+                     n_draws=n_draws, seed=seed, systems=beyond_systems(("neural",), paper=False))
+    t[f"neural: evaluation (+ shifted, × {n_draws} draws)"] = time.perf_counter() - t0
+    added = t["neural: training (target < 60 s)"] + t[f"neural: evaluation (+ shifted, × {n_draws} draws)"]
+    t["neural: **added in all**"] = added
+    if total:
+        t["neural: share of the analysis' total (%)"] = 100.0 * added / total
+    bundle.neural = None
+    return t
+
+
+# ---------------------------------------------------------------- end of issue 24's rows
 
 
 def coupling_and_bootstrap(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:

@@ -82,6 +82,12 @@ class RunLayout:
         return self.models_dir / "step3"
 
     @property
+    def neural_base(self) -> Path:
+        """``models/neural`` (``.npz`` + ``.json``): issue 24's neural baseline (notebook 05b;
+        :meth:`ModelBundle.load` reads it when present)."""
+        return self.models_dir / "neural"
+
+    @property
     def synthesis_dir(self) -> Path:
         """``synthesis/``: the synthesised motion of every target recording (notebook 04)."""
         return self.root / "synthesis"
