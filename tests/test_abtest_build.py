@@ -432,3 +432,17 @@ def test_notebook_06_smoke(smoke_run, tmp_path):
     cells = json.loads(nb.read_text())["cells"]
     assert any("image/png" in o.get("data", {}) for c in cells for o in c.get("outputs", []))
     assert files.figure("abtest_simulated_scores.png").is_file()
+
+
+def test_the_iohmm_slot_can_show_another_registered_system(smoke_run, systems):
+    """``baseline=``: any system of the registry in the IOHMM's slot (issue 24), same seeds;
+    the other slots are unchanged and build.json's motion parameters name it."""
+    still = load_run_systems(smoke_run, baseline="mean_pose")
+    assert still["params"]["baseline_system"] == "mean_pose"
+    a = still["angles"]["iohmm"]["story4"]
+    np.testing.assert_allclose(a, np.broadcast_to(a[0], a.shape))     # a motionless head
+    np.testing.assert_array_equal(still["angles"]["joint_hmm"]["story4"],
+                                  systems["angles"]["joint_hmm"]["story4"])
+    net = load_run_systems(smoke_run, baseline="neural")   # notebook 05b trained it
+    assert net["angles"]["iohmm"]["story4"].shape == systems["angles"]["iohmm"]["story4"].shape
+    assert not np.allclose(net["angles"]["iohmm"]["story4"], systems["angles"]["iohmm"]["story4"])

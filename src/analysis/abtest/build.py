@@ -28,7 +28,11 @@ motion notebook 04 wrote (``synthesis/<id>.csv``); ``iohmm`` is synthesised here
 models with :func:`analysis.synthesis.generate.synthesize` (``system="iohmm"``) with the *same*
 seed and method notebook 04 used for that recording (``default_rng([run seed, i])``), so the two
 synthesised systems share the prosody features and the random draws of step iv and differ only in
-step iii. The folder is written under a temporary name beside ``out`` and renamed at the end, so
+step iii. ``baseline=`` (default ``"iohmm"``) puts another system of Table 1's registry in the
+IOHMM's slot — e.g. issue 24's ``neural`` — made by
+:func:`analysis.evaluation.synthesize.synthesize_system` with the same seed; the slot keeps its
+name ``iohmm`` in the answer key and Table 2, and ``build.json["motion"]["baseline_system"]``
+says which system it showed. The folder is written under a temporary name beside ``out`` and renamed at the end, so
 an interrupted build leaves no half-written test; an existing ``out`` is never touched.
 """
 
@@ -52,7 +56,7 @@ from analysis.corpus.io import read_pose_csv
 from analysis.corpus.manifest import load_manifest
 from analysis.features.prosody import ProsodyFeatures
 from analysis.models.bundle import ModelBundle
-from analysis.synthesis.generate import synthesize
+from analysis.evaluation.synthesize import synthesize_system
 from analysis.abtest.page import write_page
 from analysis.abtest.protocol import (COMPARISONS, PAPER_COUNTS, STARTUP, check_counts,
                                       make_answer_key, plan_segments, read_segment_table)
@@ -81,7 +85,8 @@ def _run_params(run: RunLayout) -> dict:
     return yaml.safe_load(p.read_text()) or {}
 
 
-def load_run_systems(run_dir: str | Path, *, progress: bool = False) -> dict:
+def load_run_systems(run_dir: str | Path, *, progress: bool = False,
+                     baseline: str = "iohmm") -> dict:
     """Test recordings of a run with the three systems' angles, audio and pause intervals.
 
     Returns
@@ -109,7 +114,8 @@ def load_run_systems(run_dir: str | Path, *, progress: bool = False) -> dict:
     seed, method = int(params.get("seed", 0)), str(params.get("method", "sample"))
     out = {"recordings": [], "angles": {"original": {}, "joint_hmm": {}, "iohmm": {}},
            "audio": {}, "utterances": {}, "durations": {}, "fps": float(models.fps),
-           "params": {"run_seed": seed, "method": method, "manifest": str(params["manifest"])}}
+           "params": {"run_seed": seed, "method": method, "manifest": str(params["manifest"]),
+                      "baseline_system": baseline}}
     targets = corpus.test + corpus.synth  # notebook 04's order: its seeds are [seed, index]
     for i, rec in enumerate(targets):
         if rec.split != "test":
@@ -123,10 +129,10 @@ def load_run_systems(run_dir: str | Path, *, progress: bool = False) -> dict:
         out["angles"]["original"][rec.id] = rec.load_pose()[0]
         out["angles"]["joint_hmm"][rec.id] = read_pose_csv(synth)[0]
         if progress:
-            print(f"{rec.id}: IOHMM motion", flush=True)
-        out["angles"]["iohmm"][rec.id] = synthesize(
-            rec.audio_path, models, rng=np.random.default_rng([seed, i]), method=method,
-            system="iohmm").angles
+            print(f"{rec.id}: {baseline} motion (the IOHMM slot)", flush=True)
+        out["angles"]["iohmm"][rec.id] = synthesize_system(
+            rec.audio_path, models, baseline, rng=np.random.default_rng([seed, i]),
+            method=method).angles
         out["audio"][rec.id] = rec.load_audio()
         out["utterances"][rec.id] = pf.utterances
         out["durations"][rec.id] = float(rec.duration)
@@ -148,7 +154,7 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
                  n_identical: int = 3,
                  size: tuple[int, int] = (640, 480), writer: Callable | None = None,
                  systems: Mapping | None = None, archive_existing: bool = False,
-                 progress: bool = False) -> Path:
+                 progress: bool = False, baseline: str = "iohmm") -> Path:
     """Build the A-B test folder (module docstring) and return its path.
 
     Parameters
@@ -177,6 +183,9 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
     archive_existing : bool
         Rename an existing ``out`` to ``<out>.<UTC timestamp>`` first (nothing is lost);
         otherwise an existing ``out`` is an error.
+    baseline : str
+        The system shown in the IOHMM's slot (module docstring); any system of
+        :func:`analysis.evaluation.synthesize.cli_systems` but ``oracle_labels``.
     """
     run = Path(run_dir)
     if not run.is_dir():
@@ -186,7 +195,8 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
         raise ABTestError(f"{out} exists: choose another --out (an A-B test folder is never "
                           "overwritten: its answer key may already be in use), or "
                           "archive_existing=True to keep it under a timestamped name")
-    data = systems if systems is not None else load_run_systems(run, progress=progress)
+    data = systems if systems is not None else load_run_systems(run, progress=progress,
+                                                                baseline=baseline)
     if out.exists():
         stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
         target, n = out.with_name(f"{out.name}.{stamp}"), 1
