@@ -11,7 +11,7 @@ intervals from the moving-block bootstrap.
 
 Prints one table: for every prosody-driven system V, ``V − V_shifted`` on ``speech_speed_gap``
 (↓), ``speech_speed_gap_pitch`` (↓), ``beat_align`` (↑), ε_e and ε_m, mean [95 % CI], and the
-verdict on ``speech_speed_gap``; ``--out`` also writes the result json. Not a timed bench: the
+verdicts on ``speech_speed_gap`` and ``speech_speed_gap_all`` (all frames, pauses silent); ``--out`` also writes the result json. Not a timed bench: the
 result is the table (figures go to bench/README.md).
 
 Run:  [ANALYSIS_SHARED_DATA=/path/to/shared/data] PYTHONPATH=src python bench/bench_real_speech.py [--n-draws 10] [--n-init 3] [--out x.json]
@@ -42,7 +42,8 @@ from analysis.models.neural import train_neural
 from analysis.models.variants import train_step3
 
 CLIPS = ("andrew_clip_1", "andrew_clip_2")
-COLUMNS = ("speech_speed_gap", "speech_speed_gap_pitch", "beat_align", "euclidean", "mahalanobis")
+COLUMNS = ("speech_speed_gap", "speech_speed_gap_all", "speech_speed_gap_pitch", "beat_align",
+           "euclidean", "mahalanobis")
 
 
 def andrew_manifest(folder: Path) -> Path:
@@ -97,6 +98,12 @@ def train_fold(ang, pf, train, *, n_init, max_iter, seed):
     return bundle, t
 
 
+def _verdict(d: dict) -> str:
+    if d["ci_high"] < 0:
+        return "beats its control"
+    return "LOSES to its control" if d["ci_low"] > 0 else "does not beat its control"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n-draws", type=int, default=10)
@@ -129,27 +136,29 @@ def main(argv=None) -> int:
     ref = res["reference"]["original"]
     print(f"andrew, 2 folds (train one clip, test the other), {args.n_draws} draws; original: "
           f"speed–intensity r {ref['speech_speed_corr']:+.3f}, speed–pitch r "
-          f"{ref['speech_speed_corr_pitch']:+.3f}, beat alignment {ref['beat_align']:.3f}\n")
-    print("| system | r (speed–intensity) | " + " | ".join(f"{c}: V − V_shifted" for c in COLUMNS)
+          f"{ref['speech_speed_corr_pitch']:+.3f}, speed–intensity r over all frames (pauses "
+          f"silent) {ref['speech_speed_corr_all']:+.3f}, beat alignment {ref['beat_align']:.3f}\n")
+    print("| system | r (speed–intensity) | r (all frames) | " + " | ".join(f"{c}: V − V_shifted" for c in COLUMNS)
           + " | verdict (speech_speed_gap) |")
-    print("|---|---|" + "---|" * len(COLUMNS) + "---|")
+    print("|---|---|---|" + "---|" * len(COLUMNS) + "---|")
     for v, row in res["differences_vs_shifted"].items():
         cells = [f"{row[c]['mean']:+.3f} [{row[c]['ci_low']:+.3f}, {row[c]['ci_high']:+.3f}]"
                  for c in COLUMNS]
-        d = row["speech_speed_gap"]
-        verdict = ("beats its control" if d["ci_high"] < 0 else
-                   "LOSES to its control" if d["ci_low"] > 0 else "does not beat its control")
+        verdict = "; ".join(f"{g}: " + _verdict(row[g]) for g in ("speech_speed_gap",
+                                                                  "speech_speed_gap_all"))
         r = res["systems"][v]["speech_speed_corr"]["mean"]
-        print(f"| {v} | {r:+.3f} | " + " | ".join(cells) + f" | {verdict} |")
+        ra = res["systems"][v]["speech_speed_corr_all"]["mean"]
+        print(f"| {v} | {r:+.3f} | {ra:+.3f} | " + " | ".join(cells) + f" | {verdict} |")
     others = [s for s in systems if not REGISTRY[s].prosody_driven and not REGISTRY[s].shifted_of]
-    print("\nControls without prosody (speech_speed_gap, mean ± std over draws): " + ", ".join(
-        f"{s} {res['systems'][s]['speech_speed_gap']['mean']:.3f} ± "
-        f"{res['systems'][s]['speech_speed_gap']['std']:.3f}" for s in others))
+    for g in ("speech_speed_gap", "speech_speed_gap_all"):
+        print(f"\nControls without prosody ({g}, mean ± std over draws): " + ", ".join(
+            f"{s} {res['systems'][s][g]['mean']:.3f} ± {res['systems'][s][g]['std']:.3f}"
+            for s in others))
     print("Training CPU seconds per fold: " + "; ".join(
         ", ".join(f"{k} {v:.1f}" for k, v in t.items()) for t in times))
     if args.out:
-        args.out.write_text(json.dumps(to_jsonable({"result": res, "train_cpu_s": times}),
-                                       indent=1) + "\n")
+        args.out.write_text(json.dumps({"result": res, "train_cpu_s": times}, indent=1,
+                                       default=to_jsonable) + "\n")
     return 0
 
 

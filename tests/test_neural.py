@@ -120,6 +120,8 @@ def test_timing_columns_pool_to_the_direct_metrics(demo):
         ba[s] = beat_align(mot, p30[:, 2], act)
         assert res["systems"][s]["speech_speed_gap"]["mean"] == pytest.approx(gap[s], abs=1e-9)
         assert res["systems"][s]["beat_align"]["mean"] == pytest.approx(ba[s], abs=1e-12)
+        ra = speech_speed_corr(mot, p30[:, 2], act, pauses="quiet")
+        assert res["systems"][s]["speech_speed_corr_all"]["mean"] == pytest.approx(ra, abs=1e-9)
     d = res["differences_vs_shifted"]["neural"]
     assert d["speech_speed_gap"]["mean"] == pytest.approx(gap["neural"] - gap["neural_shifted"],
                                                           abs=1e-9)

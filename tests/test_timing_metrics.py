@@ -120,3 +120,26 @@ def test_beat_align_aligned_beats_score_high_and_shifted_ones_low(rng):
     assert aligned > 0.9
     assert shifted < 0.4
     assert beat_align(np.zeros((n, 3)), x, fps=FPS) == 0.0    # frozen: no beats
+
+
+def test_pauses_as_silence_over_all_frames_matches_a_brute_force(rng):
+    n = int(120 * FPS)
+    x = _smooth_noise(rng, n)
+    active = np.ones(n, bool)
+    for s in range(0, n, 240):
+        active[s + 180:s + 240] = False
+    xg = np.where(active, x, rng.standard_normal(n) * 3)     # the gap fill must not matter
+    speed = np.where(active, 5.0, 1.0) + 0.3 * _smooth_noise(rng, n)  # moves more in speech
+    speed[0] = speed[1]
+    head = _head_with_speed(speed)
+    r = speech_speed_corr(head, xg, active, fps=FPS, pauses="quiet")
+    quiet = np.where(active, x, x[active].min())
+    ws, wx = np.empty(n), np.empty(n)
+    for k in range(n):
+        lo = max(0, k - 15)
+        ws[k], wx[k] = speed[lo:lo + 30].mean(), quiet[lo:lo + 30].mean()
+    assert r == pytest.approx(np.corrcoef(ws, wx)[0, 1], abs=1e-9)
+    assert r > 0.3                                   # pauses are still and silent
+    assert abs(speech_speed_corr(head, xg, active, fps=FPS)) < 0.3   # not louder → faster
+    with pytest.raises(ParameterError, match="pauses='loud'"):
+        speech_speed_corr(head, xg, active, fps=FPS, pauses="loud")

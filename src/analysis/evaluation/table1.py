@@ -32,7 +32,9 @@ angular speed against the speech's windowed intensity I of f^p, active frames) a
 ``speech_speed_gap`` = ``|r − r_original|`` (↓), the same with the pitch P
 (``speech_speed_corr_pitch``, ``speech_speed_gap_pitch``), and ``beat_align`` (BEAT's
 beat-alignment score of the motion's velocity minima against the intensity onsets, ↑; the
-original's value is the reference). A system's value of a metric is
+original's value is the reference); ``speech_speed_corr_all`` / ``speech_speed_gap_all``: the
+speed–intensity correlation over *all* frames with pauses as silence (``pauses="quiet"``:
+does the head move when there is speech at all?). A system's value of a metric is
 the frame-weighted mean over test recordings, per draw; ``mean``/``std`` are over draws.
 Prosody (100 Hz) meets motion at the models' frame rate ``models.fps`` throughout, the fixed
 CCA weights included.
@@ -83,19 +85,21 @@ __all__ = ["METRICS", "DIFFERENCE_METRICS", "HeldOutRecording", "Fold", "Collect
 #: The metrics of each system in ``result["systems"][system]``, in Table 1's row order.
 METRICS = ("euclidean", "mahalanobis", "cca", "cca_gap", "jerk", "velocity_hellinger", "frechet",
            "speech_speed_corr", "speech_speed_gap", "speech_speed_corr_pitch",
-           "speech_speed_gap_pitch", "beat_align")
+           "speech_speed_gap_pitch", "beat_align", "speech_speed_corr_all", "speech_speed_gap_all")
 #: The metrics with a bootstrap interval in ``result["differences"]``.
 DIFFERENCE_METRICS = ("euclidean", "mahalanobis", "cca_gap", "jerk", "speech_speed_gap",
-                      "speech_speed_gap_pitch", "beat_align")
+                      "speech_speed_gap_pitch", "beat_align", "speech_speed_gap_all")
 #: f^p columns of the speech-timing metrics: I (intensity) and P (pitch)
 _INTENSITY, _PITCH = 2, 0
 #: references of the original motion in ``result["reference"]["original"]``
 _REFERENCES = ("cca", "jerk", "jerk_smoothed", "speech_speed_corr", "speech_speed_corr_pitch",
-               "beat_align")
+               "beat_align", "speech_speed_corr_all")
 #: per-system columns of :class:`CollectedRecording` (per frame), and the shared/original ones
-_SYS_COLS = ("eucl", "maha", "jerk", "mv", "mvv", "muv", "ts", "tss", "tis", "tps", "bi", "bv")
-_FIXED_COLS = ("one", "jv", "m", "mu", "muu", "t", "ti", "tii", "tp", "tpp",
-               "o_mv", "o_mvv", "o_muv", "o_ts", "o_tss", "o_tis", "o_tps")
+_SYS_COLS = ("eucl", "maha", "jerk", "mv", "mvv", "muv", "ts", "tss", "tis", "tps", "bi", "bv",
+             "as", "ass", "ais")
+_FIXED_COLS = ("one", "jv", "m", "mu", "muu", "t", "ti", "tii", "tp", "tpp", "ai", "aii",
+               "o_mv", "o_mvv", "o_muv", "o_ts", "o_tss", "o_tis", "o_tps", "o_as", "o_ass",
+               "o_ais")
 
 
 # ---------------------------------------------------------------------------- inputs and seeds
@@ -215,15 +219,17 @@ class CollectedRecording:
     rec_id : str
     n_frames : int
     metrics : dict — system -> list over draws of ``{metric: value}`` (:data:`METRICS`)
-    columns : dict — system -> ndarray (n_draws, n_frames, 12): per frame the Euclidean and
+    columns : dict — system -> ndarray (n_draws, n_frames, 15): per frame the Euclidean and
         Mahalanobis distances, jerk, and m·v, m·v², m·u·v (u, v: the fixed CCA projections of
         prosody and velocity, m: the active mask), then t·s, t·s², t·i·s, t·p·s (s: the windowed
         angular speed, i, p: the windowed intensity and pitch, t: the speech-speed mask) and the
-        motion-beat indicator and score of :func:`~analysis.evaluation.timing.beat_align_frames`
-        (order :data:`_SYS_COLS`)
-    shared : ndarray (n_frames, 10) — [1, jerk valid, m, m·u, m·u², t, t·i, t·i², t·p, t·p²]
-    original : ndarray (n_frames, 7) — [m·v_o, m·v_o², m·u·v_o, t·s_o, t·s_o², t·i·s_o,
-        t·p·s_o] of the true motion
+        motion-beat indicator and score of :func:`~analysis.evaluation.timing.beat_align_frames`,
+        then s, s², a·s (a: the windowed intensity with pauses as silence; order
+        :data:`_SYS_COLS`)
+    shared : ndarray (n_frames, 12) — [1, jerk valid, m, m·u, m·u², t, t·i, t·i², t·p, t·p²,
+        a, a²]
+    original : ndarray (n_frames, 10) — [m·v_o, m·v_o², m·u·v_o, t·s_o, t·s_o², t·i·s_o,
+        t·p·s_o, s_o, s_o², a·s_o] of the true motion
     reference : dict — the original motion's :data:`_REFERENCES`
     motions : dict or None — system -> list of angles per draw (``keep_motions``)
     """
@@ -287,13 +293,16 @@ def collect_system_draws(models: ModelBundle, recording: HeldOutRecording, *, in
     _, x_p, _ = speech_speed_series(angles, pros30[:, _PITCH], active30, fps)
     t = t.astype(float)
     x_i, x_p = np.where(t > 0, x_i, 0.0), np.where(t > 0, x_p, 0.0)
+    _, x_a, _ = speech_speed_series(angles, pros30[:, _INTENSITY], active30, fps, pauses="quiet")
     onsets = audio_onsets(pros30[:, _INTENSITY], active30, fps)
     r_o = _timing_corr(t, x_i, x_p, s_o)
+    r_oa = _timing_corr(np.ones(n), x_a, x_a, s_o)[0]
     bi_o, bv_o = beat_align_frames(motion_beats(angles, fps), onsets, n, fps)
     reference = {"cca": cca_orig, "jerk": mean_jerk(angles, fps),
                  "jerk_smoothed": mean_jerk(smooth_angles(angles), fps),
                  "speech_speed_corr": r_o[0], "speech_speed_corr_pitch": r_o[1],
-                 "beat_align": float(bv_o.sum() / bi_o.sum()) if bi_o.sum() else 0.0}
+                 "beat_align": float(bv_o.sum() / bi_o.sum()) if bi_o.sum() else 0.0,
+                 "speech_speed_corr_all": r_oa}
     L = np.linalg.cholesky(cov)
     lo, hi = shift_range(pros100.shape[0], recording.prosody_rate, min_shift_s, recording.id)
     need_shift = any(REGISTRY[s].shifted_of for s in systems)
@@ -326,10 +335,12 @@ def collect_system_draws(models: ModelBundle, recording: HeldOutRecording, *, in
             s_v, _, _ = speech_speed_series(motion, pros30[:, _INTENSITY], active30, fps)
             bi, bv = beat_align_frames(motion_beats(motion, fps), onsets, n, fps)
             r_s = _timing_corr(t, x_i, x_p, s_v)
+            r_a = _timing_corr(np.ones(n), x_a, x_a, s_v)[0]
             met.update(speech_speed_corr=r_s[0], speech_speed_gap=abs(r_s[0] - r_o[0]),
                        speech_speed_corr_pitch=r_s[1],
                        speech_speed_gap_pitch=abs(r_s[1] - r_o[1]),
-                       beat_align=float(bv.sum() / bi.sum()) if bi.sum() else 0.0)
+                       beat_align=float(bv.sum() / bi.sum()) if bi.sum() else 0.0,
+                       speech_speed_corr_all=r_a, speech_speed_gap_all=abs(r_a - r_oa))
             metrics[s].append({k: met[k] for k in METRICS})
             diff = angles - motion
             _, v, _ = _cca_parts(weights, pros30, motion, active30)
@@ -339,13 +350,16 @@ def collect_system_draws(models: ModelBundle, recording: HeldOutRecording, *, in
                 np.linalg.norm(diff, axis=1),
                 np.sqrt(np.sum(np.linalg.solve(L, diff.T) ** 2, axis=0)),
                 jk, m * v, m * v * v, m * u * v,
-                t * s_v, t * s_v * s_v, t * x_i * s_v, t * x_p * s_v, bi, bv], axis=1)
+                t * s_v, t * s_v * s_v, t * x_i * s_v, t * x_p * s_v, bi, bv,
+                s_v, s_v * s_v, x_a * s_v], axis=1)
             if keep_motions:
                 motions[s].append(motion)
     shared = np.stack([np.ones(n), jv, m, m * u, m * u * u,
-                       t, t * x_i, t * x_i * x_i, t * x_p, t * x_p * x_p], axis=1)
+                       t, t * x_i, t * x_i * x_i, t * x_p, t * x_p * x_p, x_a, x_a * x_a],
+                      axis=1)
     original = np.stack([m * v_o, m * v_o * v_o, m * u * v_o,
-                         t * s_o, t * s_o * s_o, t * x_i * s_o, t * x_p * s_o], axis=1)
+                         t * s_o, t * s_o * s_o, t * x_i * s_o, t * x_p * s_o,
+                         s_o, s_o * s_o, x_a * s_o], axis=1)
     return CollectedRecording(recording.id, n, metrics, columns, shared, original, reference,
                               motions)
 
@@ -419,6 +433,9 @@ def differences(collected: list, systems, *, n_boot: int = 1000, block_s: float 
             if metric == "speech_speed_gap_pitch":
                 return gap(M, "t", "tp", "tpp", M[:, j["ts"]], M[:, j["tss"]], M[:, j["tps"]],
                            "o_ts", "o_tss", "o_tps")
+            if metric == "speech_speed_gap_all":
+                return gap(M, "one", "ai", "aii", M[:, j["as"]], M[:, j["ass"]], M[:, j["ais"]],
+                           "o_as", "o_ass", "o_ais")
             raise ParameterError(f"no pooled statistic for metric {metric!r}")
         return f
 

@@ -85,8 +85,14 @@ def windowed_mean(x, window: int, mask=None) -> np.ndarray:
 
 
 def speech_speed_series(angles, speech, active=None, fps: float = 30.0,
-                        window_s: float = SPEECH_WINDOW_S):
+                        window_s: float = SPEECH_WINDOW_S, pauses: str = "exclude"):
     """The two windowed series :func:`speech_speed_corr` correlates, and where they count.
+
+    ``pauses="exclude"`` (default): the speech is averaged over the active frames of each
+    window and only active frames count. ``pauses="quiet"``: every inactive frame takes the
+    quietest active value of the channel (a pause is silence; the N(0, 1) gap fill of f^p is
+    discarded), the speech is averaged over whole windows and every frame counts — the head's
+    speed then also answers *whether* there is speech, not only how loud it is.
 
     Returns
     -------
@@ -108,6 +114,12 @@ def speech_speed_series(angles, speech, active=None, fps: float = 30.0,
     w = max(1, int(round(float(window_s) * _fps(fps))))
     sp = angular_speed(a, fps)
     sp = np.concatenate([sp[:1], sp])
+    if pauses == "quiet":
+        floor = x[m].min() if m.any() else 0.0
+        xs = windowed_mean(np.where(m, x, floor), w)
+        return windowed_mean(sp, w), xs, np.ones(x.size, bool)
+    if pauses != "exclude":
+        raise ParameterError(f"pauses={pauses!r}: choose 'exclude' or 'quiet'")
     xs = windowed_mean(np.where(m, x, 0.0), w, mask=m)
     return windowed_mean(sp, w), xs, m & np.isfinite(xs)
 
@@ -122,7 +134,7 @@ def _pearson(u, v) -> float:
 
 
 def speech_speed_corr(angles, speech, active=None, fps: float = 30.0,
-                      window_s: float = SPEECH_WINDOW_S) -> float:
+                      window_s: float = SPEECH_WINDOW_S, pauses: str = "exclude") -> float:
     """Correlation of the head's windowed angular speed with the speech's windowed loudness.
 
     Does the head move *more when the speech is louder* (or higher)? Both series are averaged
@@ -140,6 +152,13 @@ def speech_speed_corr(angles, speech, active=None, fps: float = 30.0,
         ``speech_speed_corr``) or the pitch P (``speech_speed_corr_pitch``).
     active : array_like of bool, shape (n,), optional — active-utterance mask (all frames)
     fps, window_s : float
+    pauses : {"exclude", "quiet"}
+        :func:`speech_speed_series`. Table 1 reports both: ``speech_speed_corr`` (active frames,
+        as issue 24 specifies: does the head move more when the speech is louder?) and
+        ``speech_speed_corr_all`` (pauses as silence, all frames: does the head move when there
+        is speech?). Choice: both, because on the styletalk andrew clips the coupling lives in
+        the second (1-s windows, raw intensity over all frames: +0.38 and +0.10 per clip) and
+        not in the first (−0.07 pooled).
 
     Returns
     -------
@@ -147,7 +166,7 @@ def speech_speed_corr(angles, speech, active=None, fps: float = 30.0,
         0 for a frozen head (no variance to correlate). Table 1 ranks ``speech_speed_gap`` =
         ``|r_system − r_original|`` (↓).
     """
-    sp, xs, valid = speech_speed_series(angles, speech, active, fps, window_s)
+    sp, xs, valid = speech_speed_series(angles, speech, active, fps, window_s, pauses)
     if valid.sum() < 3:
         raise ParameterError("speech_speed_corr needs at least 3 active frames")
     return _pearson(sp[valid], xs[valid])
