@@ -7,7 +7,9 @@ on the same data? :class:`NeuralProsodyModel` is that model, sized for the works
 Model
 -----
 Input: f^p = [P, ΔP, I] (§2.2) brought to the gesture rate (``to_gesture_rate``), standardised
-with the training mean and scale. A stack of ``n_layers`` non-causal 1-D convolutions over time
+with the training mean and scale. Choice: f^p only, not the log-mel spectrum the issue allows as
+an option — every HMM system of Table 1 sees only f^p, so the comparison is of models on the same
+information, not of features. A stack of ``n_layers`` non-causal 1-D convolutions over time
 (kernel ``kernel`` frames, dilations 1, 2, 4, …, GELU, edge-replicated padding), so each output
 frame sees ``1 + (kernel − 1)(2^n_layers − 1)`` frames of speech around it (57 frames ≈ ±0.95 s at
 the defaults, the ±0.5 s window of issue 11's variants and more). Output per frame: the mean and
