@@ -368,6 +368,8 @@ def _timing_corr(t, x_i, x_p, s) -> tuple[float, float]:
     """(r_intensity, r_pitch) of speed s over the mask t, by the same pooled formula as the
     bootstrap (so a recording's value and the pooled one agree on one recording)."""
     c = t.sum()
+    if c < 3:                      # no active speech to correlate with: no coupling to score
+        return 0.0, 0.0
     r = [float(_corr_from_means(c, (t * x).sum(), (t * x * x).sum(), (t * s).sum(),
                                 (t * s * s).sum(), (t * x * s).sum())) for x in (x_i, x_p)]
     return r[0], r[1]
