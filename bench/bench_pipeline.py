@@ -140,7 +140,7 @@ def neural_baseline(bundle, held, corpus, seed: int, n_draws: int, total: float 
     net = train_neural(pros_g, fg, random_state=seed)
     t["neural: training (target < 60 s)"] = time.perf_counter() - t0
     t["neural: training, CPU s"] = time.process_time() - c0
-    t["neural: epochs run (best)"] = float(net.history_["epochs"])
+    t["neural: epochs run (early stopping)"] = float(net.history_["epochs"])
     bundle.neural = net
     t0 = time.perf_counter()
     evaluate_systems(bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr],
