@@ -40,9 +40,10 @@ def test_metrics_schema(smoke_runs):
     m = json.loads(RunLayout(smoke_runs / "runs" / "a").metrics.read_text())
     assert m["corpus"].startswith("demo") and m["seed"] == 0 and m["n_draws"] == 10
     assert m["test"] == ["story4"]
-    # notebook 05's systems, then notebook 05b's step-iii variants with their shifted controls
+    # notebook 05's systems, then notebook 05b's step-iii variants and the neural baseline,
+    # each with its shifted control
     assert set(m["systems"]) == set(SYSTEMS) | {f"{v}{x}" for v in ("joint_hmm_lag",
-        "prosody_classifier", "prosody_regression") for x in ("", "_shifted")}
+        "prosody_classifier", "prosody_regression", "neural") for x in ("", "_shifted")}
     for system in SYSTEMS:
         assert set(m["systems"][system]) == set(METRICS)
         for metric in METRICS:
