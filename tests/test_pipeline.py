@@ -58,7 +58,8 @@ def test_metrics_schema(smoke_runs):
     # the differences: joint_hmm − every other system, V − V_shifted
     assert set(m["differences"]) == set(SYSTEMS) - {"joint_hmm"}
     assert set(m["differences_vs_shifted"]) == {"joint_hmm", "iohmm", "joint_hmm_lag",
-                                                "prosody_classifier", "prosody_regression"}
+                                                "prosody_classifier", "prosody_regression",
+                                                "neural"}
     for block in (m["differences"], m["differences_vs_shifted"]):
         for row in block.values():
             for e in row.values():

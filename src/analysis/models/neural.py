@@ -46,7 +46,6 @@ notebook, the CLI) must not pay torch's start-up (~1 s) when no neural model is 
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -157,7 +156,8 @@ class NeuralProsodyModel:
     ----------
     params_ : dict name -> ndarray (shapes of :func:`_param_shapes`)
     x_mean_, x_scale_ : ndarray (3,) ; y_mean_, y_scale_ : ndarray (6,)
-    history_ : dict — ``train_nll``/``val_nll`` per epoch, ``best_epoch``, ``epochs``, ``seconds``
+    history_ : dict — ``train_nll``/``val_nll`` per epoch, ``best_epoch``, ``epochs``, ``seed``
+        (no timings: the same seed writes the same files; bench/bench_neural.py times it)
     """
 
     channels: int = NEURAL_DEFAULTS["channels"]
@@ -215,7 +215,6 @@ class NeuralProsodyModel:
         self.x_mean_, self.x_scale_ = allx.mean(0), _scale(allx)
         self.y_mean_, self.y_scale_ = ally.mean(0), _scale(ally)
         seed = _seed(random_state)
-        t0 = time.process_time()
         with _TorchSettings(torch, self.n_threads):
             torch.manual_seed(seed)
             gen = torch.Generator().manual_seed(seed)
@@ -264,8 +263,7 @@ class NeuralProsodyModel:
                         break
         self.params_ = best_state
         self.history_ = {"train_nll": hist_t, "val_nll": hist_v, "best_epoch": int(best_epoch),
-                         "epochs": len(hist_v), "cpu_seconds": time.process_time() - t0,
-                         "seed": str(seed)}
+                         "epochs": len(hist_v), "seed": str(seed)}
         return self
 
     def _xs(self, x):
