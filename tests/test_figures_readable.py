@@ -113,11 +113,14 @@ def test_systems_table_has_systems_as_rows():
     table = format_table1(res, "demo")
     block = table.split("## This run, with controls")[1].split("\n\n")[1].splitlines()
     header, rows = block[0], block[2:]
-    assert header.startswith("| system |") and header.count("|") == len(METRICS) + 2
+    # the first systems table: the distances and distribution metrics (the speech-timing ones
+    # of issue 24 have a table of their own below it)
+    cols = [m for m in METRICS if m in res["systems"]["joint_hmm"]]
+    assert header.startswith("| system |") and header.count("|") == len(cols) + 2
     assert [r.split("|")[1].strip() for r in rows] == list(res["systems"]) + ["original"]
     jh = rows[0].split("|")[2:-1]
     assert jh[0].strip() == f"{res['systems']['joint_hmm']['euclidean']['mean']:.3f} ± 0.100"
-    assert rows[-1].split("|")[2 + METRICS.index("cca")].strip() == "0.321"
+    assert rows[-1].split("|")[2 + cols.index("cca")].strip() == "0.321"
 
 
 @pytest.mark.parametrize("size, text", [((240, 180), "synthesised"), ((80, 60), "synthesised"),
