@@ -69,6 +69,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_render_parser(sub)
     _abtest_parser(sub)
     _sweep_parser(sub)
+    _manifest_parser(sub)
     return p
 
 
@@ -161,6 +162,46 @@ def _sweep_parser(sub) -> None:
                    help="leave a notebook out of each cell (only 00_corpus or 04_synthesis)")
     w.add_argument("--no-progress", action="store_true")
     w.set_defaults(handler=_sweep)
+
+
+def _manifest_parser(sub) -> None:
+    """``manifest init DIR --out FILE``: a corpus manifest from a dataset folder."""
+    m = sub.add_parser("manifest", help="write a corpus manifest from a dataset folder")
+    m.set_defaults(handler=_manifest)
+    msub = m.add_subparsers(dest="manifest_command", required=True)
+    i = msub.add_parser("init", help="pair speech and pose files by stem, checksum them, write the "
+                                     "manifest", description="Walks DIR recursively; see "
+                                     "analysis.corpus.discover for the layouts and the rules.")
+    i.add_argument("dir", metavar="DIR", help="dataset folder (BEAT2, StyleTalk, OpenFace, BVH, ...)")
+    i.add_argument("--out", required=True, help="manifest file to write (.yaml)")
+    i.add_argument("--format", default="auto",
+                   choices=("auto", "csv", "openface", "bvh", "smplx-npz", "deep3dface-mat"),
+                   help="pose format (default auto: detected per file)")
+    i.add_argument("--test", help="test recording id(s), comma-separated (default: the last paired)")
+    i.add_argument("--license", help="the data's licence (default: unknown, with a comment)")
+    i.add_argument("--name", help="corpus name (default: DIR's folder name)")
+    i.add_argument("--force", action="store_true", help="replace an existing --out")
+
+
+def _manifest(args) -> int:
+    from analysis.corpus.discover import init_manifest
+
+    out, found = init_manifest(args.dir, args.out, format=args.format, test=args.test,
+                               license=args.license, name=args.name, force=args.force)
+    counts = {s: len(found.split(s)) for s in ("train", "test", "synth")}
+    print(f"manifest written to {out}: {counts['train']} train, {counts['test']} test, "
+          f"{counts['synth']} synth recording(s) ({', '.join(sorted(found.layouts))})")
+    how = "as --test asked" if found.test_chosen else "the last paired one; choose with --test"
+    print(f"test recording(s): {', '.join(found.test_ids)} ({how})")
+    if found.not_pose:
+        print("not pose files, left out: " + "; ".join(
+            f"{p.relative_to(found.root)} ({why})" for p, why in found.not_pose.items()))
+    if found.ignored:
+        kinds = sorted({p.suffix.lower() or p.name for p in found.ignored})
+        print(f"ignored {len(found.ignored)} other file(s) ({', '.join(kinds)})")
+    if not args.license:
+        print("license: unknown (no --license given): write the data's licence in the manifest")
+    return 0
 
 
 def _sweep(args) -> int:
