@@ -145,7 +145,9 @@ def _sweep_parser(sub) -> None:
     w = sub.add_parser("sweep", help="a grid of parameters × seeds on Dask, one run per cell",
                        description="Every cell of the grid × seeds is one `run` into "
                                    "<out>/<cell-id>/; rerunning retries only failed or missing cells.")
-    w.add_argument("--manifest", required=True, help="corpus manifest (.yaml) or 'demo'")
+    w.add_argument("--manifest", required=True, action="append",
+                   help="corpus manifest (.yaml) or 'demo'; repeat it for several speakers "
+                        "(one cell per speaker × grid × seed)")
     w.add_argument("--out", required=True, help="sweep directory (a bare name goes under runs/)")
     w.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
                    help="a swept notebook parameter and its values (repeatable)")
@@ -216,7 +218,8 @@ def _sweep(args) -> int:
         raise ParameterError(f"--threads-per-cell {args.threads_per_cell}: give at least 1")
     if args.workers is not None and args.workers < 1:
         raise ParameterError(f"--workers {args.workers}: give at least 1")
-    cells = run_sweep(args.manifest, args.out, args.grid, args.seeds, smoke=args.smoke,
+    manifests = args.manifest[0] if len(args.manifest) == 1 else args.manifest
+    cells = run_sweep(manifests, args.out, args.grid, args.seeds, smoke=args.smoke,
                       overrides=parse_overrides(args.overrides), scheduler=args.scheduler,
                       workers=args.workers, threads_per_cell=args.threads_per_cell,
                       notebooks=tuple(nb for nb in NOTEBOOKS if nb not in args.skip),

@@ -56,6 +56,16 @@ Outputs in ``runs/<sweep>/``
     (:func:`analysis.plots.sweep_curves`). These four are summaries derived from the cells and are
     rewritten by every invocation; the cells' own files are never rewritten.
 
+Several speakers
+    ``--manifest a.yaml --manifest b.yaml`` (``manifest=[...]``): one cell per speaker × grid ×
+    seed, ids prefixed ``corpus-<name>__`` (the manifest's ``name``; for ``demo``, one speaker
+    per seed, the word ``demo``), two manifests with one name are refused. ``sweep.csv`` has the
+    corpus name in every row (column ``corpus``, one manifest included), the tables of ``sweep.md``
+    group by speaker first, figures are drawn per speaker (``..._<corpus>.png``), and ``sweep.md``
+    ends with a per-speaker summary (:mod:`analysis.workflow.speakers`): the coupling diagnostic's
+    p-values and each prosody-driven system against its shifted control with intervals, so a user
+    sees on which speakers prosody drives the head. With one manifest the ids are unchanged.
+
 Seeds: a cell's seed is the run's ``--seed``, so with ``--manifest demo`` it draws the demo speaker
 (its recordings) as well as the models' initialisation and the synthesis draws; the spread over
 seeds is then over speakers and training runs. With a real corpus only the latter vary.
@@ -91,6 +101,7 @@ from analysis.corpus.manifest import load_manifest
 from analysis.demo import resolve_manifest
 from analysis.workflow.pipeline import NOTEBOOKS, parse_overrides, run_pipeline, split_assignment
 from analysis.workflow.runs import run_path
+from analysis.workflow.speakers import speaker_summary
 
 __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "collect",
            "write_reports", "THREAD_ENV"]
@@ -114,6 +125,7 @@ class Cell:
     error: str | None = None
     notebook: str | None = None
     seconds: float | None = None
+    corpus: str = ""  # the speaker's corpus name (several manifests: part of the id)
 
     @property
     def layout(self) -> RunLayout:
@@ -215,28 +227,56 @@ def plan_sweep(manifest: str | Path, out: str | Path, grid, seeds, *, smoke: boo
         if len(set(map(repr, vals))) != len(vals):
             raise ParameterError(f"--grid {k}: values {grid[k]} repeat once parsed ({vals})")
     root = run_path(out)
-    manifests = {}
-    for s in seeds:
-        mpath = resolve_manifest(manifest, seed=s, smoke=smoke)
-        if mpath not in manifests.values():
-            load_manifest(mpath)  # validate before anything runs
-        manifests[s] = mpath
+    corpora = _corpora(manifest, seeds, smoke)
     cells = []
-    for combo in itertools.product(*typed_grid.values()):
-        over = dict(zip(typed_grid, combo))
-        for s in seeds:
-            cid = cell_id(over, s)
-            # what run_pipeline writes into params.yaml (its gesture_source is the default csv)
-            params = {"manifest": str(manifests[s]), "seed": int(s), "smoke": bool(smoke),
-                      "gesture_source": "csv", **fixed, **over}
-            cells.append(Cell(cid, {**fixed, **over}, int(s), SweepLayout(root).cell(cid).root,
-                              params))
+    for label, manifests in corpora.items():
+        prefix = f"corpus-{_id_value(label)}__" if len(corpora) > 1 else ""
+        for combo in itertools.product(*typed_grid.values()):
+            over = dict(zip(typed_grid, combo))
+            for s in seeds:
+                cid = prefix + cell_id(over, s)
+                # what run_pipeline writes into params.yaml (its gesture_source is the default csv)
+                params = {"manifest": str(manifests[s]), "seed": int(s), "smoke": bool(smoke),
+                          "gesture_source": "csv", **fixed, **over}
+                cells.append(Cell(cid, {**fixed, **over}, int(s),
+                                  SweepLayout(root).cell(cid).root, params, corpus=label))
     ids = [c.id for c in cells]
     if len(set(ids)) != len(ids):
         raise ParameterError(f"grid values give the same cell id once made file-name safe: {ids}")
     for c in cells:
         c.status = _disk_state(c)
     return cells
+
+
+def manifest_specs(manifest) -> list:
+    """``manifest`` as a list of specs (one path or ``"demo"``, or a list/tuple of them)."""
+    specs = list(manifest) if isinstance(manifest, (list, tuple)) else [manifest]
+    if not specs:
+        raise ParameterError("--manifest: give at least one corpus manifest (or 'demo')")
+    return specs
+
+
+def _corpora(manifest, seeds: Sequence[int], smoke: bool) -> dict[str, dict[int, Path]]:
+    """``{corpus name: {seed: manifest path}}``, every manifest validated (built for ``demo``).
+
+    The name is the manifest's ``name``; a spec that gives another corpus per seed (``demo``)
+    is named by the spec itself."""
+    out: dict[str, dict[int, Path]] = {}
+    for spec in manifest_specs(manifest):
+        paths: dict[int, Path] = {}
+        names = set()
+        for s in seeds:
+            mpath = resolve_manifest(spec, seed=s, smoke=smoke)
+            if mpath not in paths.values():
+                names.add(load_manifest(mpath).name)  # validate before anything runs
+            paths[s] = mpath
+        label = names.pop() if len(set(paths.values())) == 1 else str(spec).strip().lower()
+        if label in out:
+            raise ParameterError(f"--manifest {spec}: corpus name {label!r} is given twice "
+                                 "(the same manifest, or two with one `name:`); give each "
+                                 "speaker's manifest its own name")
+        out[label] = paths
+    return out
 
 
 def _disk_state(cell: Cell) -> str:
@@ -355,7 +395,9 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
         if c.status == "done":
             c.status = "skipped"
     todo = [c for c in cells if c.status != "skipped"]
-    meta = {"manifest": str(manifest), "smoke": bool(smoke), "grid": parse_grid(grid),
+    specs = manifest_specs(manifest)
+    meta = {"manifest": str(specs[0]) if len(specs) == 1 else [str(m) for m in specs],
+            "corpora": sorted({c.corpus for c in cells}), "smoke": bool(smoke), "grid": parse_grid(grid),
             "seeds": parse_seeds(seeds), "overrides": dict(overrides or {}),
             "notebooks": list(notebooks)}
     _write_status(root, meta, cells)
@@ -395,7 +437,7 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
 
 def _write_status(root: Path, meta: dict, cells: Sequence[Cell]) -> None:
     data = {"version": SWEEP_VERSION, **meta, "cells": [
-        {"id": c.id, "seed": c.seed, "overrides": c.overrides, "status": c.status, "error": c.error,
+        {"id": c.id, "corpus": c.corpus, "seed": c.seed, "overrides": c.overrides, "status": c.status, "error": c.error,
          "notebook": c.notebook, "seconds": c.seconds} for c in cells]}
     target = SweepLayout(root).status
     tmp = target.with_name(target.name + ".tmp")
@@ -422,7 +464,8 @@ def _mean(values) -> float | None:
 
 def cell_row(cell: Cell) -> dict[str, Any]:
     """One ``sweep.csv`` row from the cell's ``metrics.json`` (status/params only if absent)."""
-    row: dict[str, Any] = {"cell": cell.id, "status": cell.status, "seed": cell.seed, **cell.overrides}
+    row: dict[str, Any] = {"cell": cell.id, "status": cell.status, "seed": cell.seed, **cell.overrides,
+                           "corpus": cell.corpus}
     mfile = cell.layout.metrics
     if cell.status == "failed" or not mfile.is_file():
         row["error"] = cell.error
@@ -441,6 +484,12 @@ def cell_row(cell: Cell) -> dict[str, Any]:
     joint = m.get("stage2_planted_joint_agreement") or {}
     if joint:
         row["stage2_recovery.train"] = _mean(joint.values())
+    for system, metrics in (m.get("differences_vs_shifted") or {}).items():
+        for metric, entry in (metrics or {}).items():
+            for part in ("mean", "ci_low", "ci_high", "p_value"):
+                if isinstance(entry, Mapping) and isinstance(entry.get(part), (int, float)):
+                    row[f"vs_shifted.{system}.{metric}" + ("" if part == "mean" else f".{part}")] = \
+                        float(entry[part])
     coupling = m.get("coupling")
     if isinstance(coupling, Mapping):
         row.update(_numbers(coupling, "coupling"))
@@ -452,7 +501,7 @@ def cell_row(cell: Cell) -> dict[str, Any]:
 def collect(cells: Sequence[Cell]) -> tuple[list[dict], list[str]]:
     """Rows of ``sweep.csv`` and its columns (fixed ones first, then metrics sorted)."""
     rows = [cell_row(c) for c in cells]
-    head = ["cell", "status", "seed"] + [k for k in cells[0].overrides] if cells else []
+    head = ["cell", "status", "seed"] + [k for k in cells[0].overrides] + ["corpus"] if cells else []
     rest = sorted({k for r in rows for k in r} - set(head) - {"error", "failed_notebook"})
     return rows, head + rest + ["error", "failed_notebook"]
 
@@ -498,23 +547,29 @@ def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str]) -> dic
         w.writeheader()
         for r in rows:
             w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
-    summary = _summary(rows, keys, columns)
-    files.report.write_text(_markdown(root, summary, keys, cells))
+    corpora = sorted({c.corpus for c in cells})
+    group_keys = (["corpus"] if len(corpora) > 1 else []) + keys  # several speakers: by speaker
+    summary = _summary(rows, group_keys, columns)
+    files.report.write_text(_markdown(root, summary, group_keys, cells)
+                            + "\n" + speaker_summary(rows, keys))
     figures = {}
     finished = [r for r in rows if r["status"] in ("done", "skipped")]
     metrics = sorted({c.split(".", 1)[1] for c in columns if c.count(".") == 1
                       and not c.startswith(("coupling", "stage1", "stage2"))})
-    for key in keys:
-        if len({repr(r.get(key)) for r in finished}) < 2:
-            continue
-        for metric in metrics + ["recovery"]:
-            fig = plots.sweep_curves(finished, key, metric)
-            if fig is None:
+    for corpus in corpora if len(corpora) > 1 else [None]:
+        these = [r for r in finished if corpus is None or r.get("corpus") == corpus]
+        tag = "" if corpus is None else f"_{_id_value(corpus)}"
+        for key in keys:
+            if len({repr(r.get(key)) for r in these}) < 2:
                 continue
-            path = files.figure(f"sweep_{metric}_vs_{key}.png")
-            path.parent.mkdir(exist_ok=True)
-            fig.savefig(path, dpi=100)
-            figures[f"{metric}_vs_{key}"] = path
+            for metric in metrics + ["recovery"]:
+                fig = plots.sweep_curves(these, key, metric)
+                if fig is None:
+                    continue
+                path = files.figure(f"sweep_{metric}_vs_{key}{tag}.png")
+                path.parent.mkdir(exist_ok=True)
+                fig.savefig(path, dpi=100)
+                figures[f"{metric}_vs_{key}{tag}"] = path
     return figures
 
 
@@ -530,7 +585,8 @@ def _markdown(root: Path, summary, keys: list[str], cells: Sequence[Cell]) -> st
              "control's has not beaten it here.", ""]
     metric_blocks = [("ε_e (euclidean, deg)", "euclidean"), ("ε_m (mahalanobis)", "mahalanobis")]
     order = ("joint_hmm", "iohmm", "random_labels", "mean_pose", "oracle_labels")
-    systems = sorted({c.split(".")[0] for s in summary for c in s["stats"] if c.endswith(".euclidean")},
+    systems = sorted({c.split(".")[0] for s in summary for c in s["stats"]
+                      if c.endswith(".euclidean") and c.count(".") == 1},
                      key=lambda name: (order.index(name) if name in order else len(order), name))
     for title, metric in metric_blocks:
         lines += [f"## {title}", "", "| " + " | ".join(keys + ["n"] + systems) + " |",
