@@ -28,3 +28,84 @@ def write_readme_section(heading: str, section: str, readme: Path = README) -> N
     else:
         text = text.rstrip("\n") + "\n\n" + section
     readme.write_text(text)
+
+
+def cpu_flags(wanted=("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_vnni", "amx_tile")) -> str:
+    """Which of the SIMD flags that BLAS and LLVM kernels choose by the CPU has (/proc/cpuinfo)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                have = set(line.split(":", 1)[1].split())
+                return " ".join(f for f in wanted if f in have) or "none of " + " ".join(wanted)
+    except OSError:
+        pass
+    return "unknown"
+
+
+def cpu_quota() -> str:
+    """The cgroup CPU limit (v2 ``cpu.max`` or v1 ``cfs_quota_us``), e.g. "2.0 CPUs" or "none"."""
+    for path, parse in (("/sys/fs/cgroup/cpu.max", lambda s: s.split()),
+                        ("/sys/fs/cgroup/cpu/cpu.cfs_quota_us", None)):
+        try:
+            text = Path(path).read_text().strip()
+        except OSError:
+            continue
+        if parse is not None:
+            quota, period = parse(text)
+        else:
+            quota = text
+            period = Path("/sys/fs/cgroup/cpu/cpu.cfs_period_us").read_text().strip()
+        if quota in ("max", "-1"):
+            return "none"
+        return f"{int(quota) / int(period):.1f} CPUs"
+    return "unknown"
+
+
+def environment() -> list[str]:
+    """What tells two boxes apart for the numerical code: CPUs the process may use, SIMD flags,
+    the BLAS libraries loaded and the kernel each chose (threadpoolctl), the thread variables,
+    numba's threads, threading layer, the CPU LLVM targets and where its cache lives."""
+    import os
+    import platform
+
+    import numpy as np  # noqa: F401  (loads numpy's OpenBLAS for threadpoolctl)
+    import scipy.linalg  # noqa: F401  (and scipy's)
+
+    lines = [f"machine: {platform.machine()}, {cpu_model()}, Python {platform.python_version()}, "
+             f"numpy {np.__version__}",
+             f"CPUs: os.cpu_count() {os.cpu_count()}, affinity "
+             f"{len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}, "
+             f"cgroup quota {cpu_quota()}, 1-min load {os.getloadavg()[0]:.1f}",
+             f"CPU flags: {cpu_flags()}"]
+    env = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+           "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES",
+           "NUMBA_CACHE_DIR", "NUMBA_THREADING_LAYER", "ANALYSIS_HMM_THREADS")
+    lines.append("env: " + ", ".join(f"{k}={os.environ[k]}" for k in env if k in os.environ)
+                 if any(k in os.environ for k in env) else "env: none of " + ", ".join(env))
+    try:
+        import threadpoolctl
+        for i in threadpoolctl.threadpool_info():
+            lines.append(f"threadpool: {i.get('internal_api')} {i.get('version')} "
+                         f"{i.get('architecture') or ''} threads={i.get('num_threads')} "
+                         f"({Path(i.get('filepath', '')).name})")
+    except ImportError:
+        lines.append("threadpool: threadpoolctl not installed")
+    try:
+        import llvmlite.binding as ll
+        import numba
+        from numba.core import config as nconfig
+
+        layer = nconfig.THREADING_LAYER
+        try:
+            layer = numba.threading_layer()  # only known after a parallel kernel ran
+        except ValueError:
+            pass
+        lines.append(f"numba {numba.__version__}: threads {numba.config.NUMBA_NUM_THREADS}, "
+                     f"threading layer {layer}, LLVM host CPU {ll.get_host_cpu_name()}, "
+                     f"target CPU {nconfig.CPU_NAME or 'host'}, cache dir "
+                     f"{nconfig.CACHE_DIR or '__pycache__ beside the sources'}")
+    except ImportError:
+        lines.append("numba: not installed")
+    from analysis.hmm.em import thread_count
+    lines.append(f"HMM E-step threads (default): {thread_count('numba', None)}")
+    return lines

@@ -1,18 +1,42 @@
 """Pipeline benchmark (issue 5): the demo main job, synthesis from 60 s of speech, and the full
-analysis on a paper-scale demo corpus (3 × 7 min train + 1 × 7 min test, like §5).
+analysis on a paper-scale demo corpus (3 × 7 min train + 1 × 7 min test, like §5); issue 23's
+scale rows.
 
     python bench/bench_pipeline.py [--repeats 3] [--skip-demo] [--paper-minutes 7]
+    python bench/bench_pipeline.py --skip-demo --skip-paper --scale 7,14,28 [--hour] \
+        [--synth-minutes 10]
 
-Prints a markdown table (median of the repeats, machine noted). The demo corpora are built in a
-temporary data directory, so the project's cache is not touched.
+Prints the environment first (CPUs the process may use, cgroup quota, SIMD flags, the BLAS
+libraries and the kernel each chose, thread variables, numba's threads / threading layer / target
+CPU / cache: :func:`_report.environment`), so that two boxes' timings can be told apart, then a
+markdown table (median of the repeats). Scale rows (issue 23):
+
+* ``--scale M1,M2,...``: the analysis of :func:`analyse` (every step, the coupling's shift null
+  and the bootstrap included) on the demo at 4 × Mi minutes, each size in a fresh process (peak
+  RSS per size, ``ru_maxrss``), one run per size; then the time ratio per doubling of every step
+  (target ≤ 2.2: linear cost). ``7,14,28`` gives the issue's 28, 56 and 112 minutes of speech; a
+  step that grows faster shows at ``1,2,4`` already.
+* ``--hour``: ``run_pipeline`` (notebooks 00 → 05, what ``analysis run`` does) on the demo at
+  4 × 15 min, wall time and the kernels' peak RSS (target < 5 min on 2 cores).
+* ``--synth-minutes 10``: ``python -m analysis synthesize`` on 10 min of speech as a fresh process
+  (start, imports, model loading, prosody and synthesis included), real-time factor and peak RSS
+  (targets ≥ 50× real time, < 1 GB), with models trained at 4 × 1 min.
+
+Times are wall seconds with the CPU seconds of the process beside them (on a shared box the CPU
+time is the steadier figure). The demo corpora are built in a temporary data directory, so the
+project's cache is not touched.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import platform
+import resource
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -35,7 +59,16 @@ from analysis.synthesis.generate import synthesize
 from analysis.workflow.pipeline import run_pipeline
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import cpu_model  # noqa: E402
+from _report import cpu_model, environment  # noqa: E402
+
+
+#: the clock of the per-step rows: wall (default) or the process's CPU seconds (``--clock cpu``)
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+_CLOCK = ["wall"]
+
+
+def _now() -> float:
+    return CLOCKS[_CLOCK[0]]()
 
 
 def _machine() -> str:
@@ -46,42 +79,42 @@ def _machine() -> str:
 def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     """The computations of notebooks 01–05 as library calls; seconds per step."""
     t = {}
-    t0 = time.perf_counter()
+    t0 = _now()
     pf = {r.id: extract_prosody(r.audio_path, rng=np.random.default_rng([seed, i]))
           for i, r in enumerate(corpus.recordings)}
-    t["prosody features"] = time.perf_counter() - t0
+    t["prosody features"] = _now() - t0
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
     fps = models.gesture_rate(corpus.train + corpus.test)
-    t0 = time.perf_counter()
+    t0 = _now()
     lg = models.train_gesture_model([ang[r.id] for r in corpus.train], fps=fps, random_state=seed)
-    t["Λ_g (5×10, full)"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t["Λ_g (5×10, full)"] = _now() - t0
+    t0 = _now()
     lp = models.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=seed)
-    t["Λ_p (5×5, full)"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t["Λ_p (5×5, full)"] = _now() - t0
+    t0 = _now()
     lab = {r.id: (lg.branch_labels(gesture_features(ang[r.id])),
                   models.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
                                                        fps=fps))
            for r in corpus.train + corpus.test}
-    t["Stage-I labels"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t["Stage-I labels"] = _now() - t0
+    t0 = _now()
     gg = models.train_joint_model([models.joint_label_stream(*lab[r.id]) for r in corpus.train],
                                   n_gesture=5, n_prosody=5, random_state=seed)
-    t["Γ_gp (6×4)"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t["Γ_gp (6×4)"] = _now() - t0
+    t0 = _now()
     io = models.train_iohmm([lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
                             n_prosody=5, n_gesture=5, random_state=seed)
-    t["IOHMM (24)"] = time.perf_counter() - t0
+    t["IOHMM (24)"] = _now() - t0
     bundle = models.ModelBundle(
         lg, lp, gg, io, {}, fps, np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
         models.label_statistics([lab[r.id][0] for r in corpus.train], 5))
     held = {r.id: HeldOutRecording(r.id, ang[r.id], pf[r.id].features, pf[r.id].rate,
                                    pf[r.id].active) for r in corpus.train + corpus.test}
     train, tests = [held[r.id] for r in corpus.train], [held[r.id] for r in corpus.test]
-    t0 = time.perf_counter()
+    t0 = _now()
     res = evaluate_systems(bundle, tests, train=train, n_draws=n_draws, seed=seed)
     t[f"evaluation ({len(res['systems'])} systems × {n_draws} draws, with bootstrap)"] = (
-        time.perf_counter() - t0)
+        _now() - t0)
     t["total"] = sum(t.values())
     t.update(coupling_and_bootstrap(bundle, lab, held, corpus, seed, n_draws))
     t.update(step3_variants(bundle, lab, held, corpus, seed, n_draws))
@@ -100,17 +133,17 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
     fg = [gesture_features(held[k].angles) for k in tr]
     t, parts = {}, {}
     for v in VARIANTS:
-        t0 = time.perf_counter()
+        t0 = _now()
         parts[v] = train_step3([lab[k][0] for k in tr], [lab[k][1] for k in tr], pros_g, fg,
                                n_gesture=5, n_prosody=5, variants=(v,), random_state=seed,
                                gamma_gp=bundle.gamma_gp)  # Γ_gp_lag warm-started (issue 11)
-        train_s = time.perf_counter() - t0
+        train_s = _now() - t0
         bundle.step3 = parts[v]
-        t0 = time.perf_counter()
+        t0 = _now()
         evaluate_systems(bundle, [held[r.id] for r in corpus.test],
                          train=[held[k] for k in tr], n_draws=n_draws, seed=seed,
                          systems=beyond_systems((v,), paper=False))
-        eval_s = time.perf_counter() - t0
+        eval_s = _now() - t0
         t[f"{v}: training"] = train_s
         t[f"{v}: evaluation (+ shifted, × {n_draws} draws)"] = eval_s
         t[f"{v}: **added in all** (target < 10 % of total)"] = train_s + eval_s
@@ -127,20 +160,121 @@ def coupling_and_bootstrap(bundle, lab, held, corpus, seed: int, n_draws: int) -
                 "angles": h.angles, "prosody": h.prosody, "active": h.active}
 
     t = {}
-    t0 = time.perf_counter()
+    t0 = _now()
     coupling_diagnostic([inp(r) for r in corpus.train], [inp(r) for r in corpus.test],
                         fps=bundle.fps, n_shifts=500, seed=seed)
-    t["coupling diagnostic (500 shifts)"] = time.perf_counter() - t0
+    t["coupling diagnostic (500 shifts)"] = _now() - t0
     systems = system_names(default_only=True)
     weights = fit_fixed_cca_weights([held[r.id] for r in corpus.train], fps=bundle.fps)
     collected = [collect_system_draws(bundle, held[r.id], index=i, weights=weights,
                                       systems=systems, n_draws=n_draws, seed=seed)
                  for i, r in enumerate(corpus.test)]
-    t0 = time.perf_counter()
+    t0 = _now()
     differences(collected, systems, n_boot=1000, fps=bundle.fps, seed=seed)
-    t["bootstrap of the paired differences (1000 replicates)"] = time.perf_counter() - t0
+    t["bootstrap of the paired differences (1000 replicates)"] = _now() - t0
     t["coupling diagnostic + bootstrap (issue 8 target < 5 s)"] = sum(t.values())
     return t
+
+
+def _peak_rss_mb(who=resource.RUSAGE_SELF) -> float:
+    return resource.getrusage(who).ru_maxrss / 1024  # Linux: kB
+
+
+def one_size(minutes: float, seed: int = 0, n_draws: int = 10) -> dict:
+    """The analysis at 4 × ``minutes`` in this (fresh) process: seconds per step, peak RSS."""
+    corpus = load_manifest(build_demo_corpus(seed=seed, duration_s=60.0 * minutes))
+    w0, c0 = time.perf_counter(), time.process_time()
+    t = analyse(corpus, seed=seed, n_draws=n_draws)
+    steps = {k: v for k, v in t.items() if not k.startswith("_")}
+    return {"minutes": 4 * minutes, "steps": steps, "wall": time.perf_counter() - w0,
+            "cpu": time.process_time() - c0, "peak_rss_mb": _peak_rss_mb()}
+
+
+#: a fresh Python process that runs ``body`` and reports its peak RSS (itself or a child, e.g. a
+#: notebook kernel, whichever is larger) on stderr
+_WRAP = ("import resource, runpy, sys\ntry:\n    {body}\nfinally:\n"
+         "    r = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,\n"
+         "            resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)\n"
+         "    print(f'PEAK_RSS_KB {r}', file=sys.stderr)\n")
+
+
+def _child(body: str, args: list[str]) -> tuple[subprocess.CompletedProcess, float, float]:
+    """Run ``body`` (Python) in a fresh process with ``args``: wall seconds, peak RSS in MB."""
+    cmd = [sys.executable, "-c", _WRAP.replace("{body}", body), *args]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode:
+        raise SystemExit(f"{body} {' '.join(args)} failed:\n{proc.stdout[-2000:]}\n"
+                         f"{proc.stderr[-4000:]}")
+    kb = [ln.split()[1] for ln in proc.stderr.splitlines() if ln.startswith("PEAK_RSS_KB")]
+    return proc, wall, int(kb[-1]) / 1024 if kb else float("nan")
+
+
+def scale_rows(sizes: list[float], clock: str) -> list[str]:
+    """Issue 23: every step at 4 × each size (fresh process each), ratio per doubling, peak RSS."""
+    results = []
+    for m in sizes:
+        build_demo_corpus(seed=0, duration_s=60.0 * m)  # built outside the timed process
+        proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')", [__file__, "--one-size", str(m), "--clock", clock])
+        results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+        print(f"size {4 * m:g} min: wall {results[-1]['wall']:.1f} s, "
+              f"RSS {results[-1]['peak_rss_mb']:.0f} MB", file=sys.stderr, flush=True)
+    head = " | ".join(f"{r['minutes']:g} min" for r in results)
+    ratio_head = " | ".join(f"{a['minutes']:g}→{b['minutes']:g}" for a, b in zip(results, results[1:]))
+    lines = [f"| step ({clock} s) | {head} | ratio {ratio_head} |",
+             "|---|" + "---|" * (len(results) + max(1, len(results) - 1))]
+    worst = []
+    for step in results[0]["steps"]:
+        vals = [r["steps"][step] for r in results]
+        ratios = []
+        for (a, b), (ra, rb) in zip(zip(vals, vals[1:]), zip(results, results[1:])):
+            k = (b / a) ** (1 / max(1e-9, math.log2(rb["minutes"] / ra["minutes"]))) \
+                if a > 0 else float("nan")
+            ratios.append(k)
+            if a >= 0.05 and k > 2.2:  # below 50 ms a ratio is timer noise
+                worst.append((step, ra["minutes"], rb["minutes"], k))
+        lines.append(f"| {step} | " + " | ".join(f"{v:.2f}" for v in vals) + " | "
+                     + " | ".join(f"{k:.2f}" for k in ratios) + " |")
+    lines.append("| whole analysis, wall s | " + " | ".join(f"{r['wall']:.1f}" for r in results)
+                 + " | " + " | ".join(f"{b['wall'] / a['wall']:.2f}" for a, b in
+                                      zip(results, results[1:])) + " |")
+    lines.append("| whole analysis, CPU s | " + " | ".join(f"{r['cpu']:.1f}" for r in results)
+                 + " | " + " | ".join(f"{b['cpu'] / a['cpu']:.2f}" for a, b in
+                                      zip(results, results[1:])) + " |")
+    lines.append("| peak RSS, MB | " + " | ".join(f"{r['peak_rss_mb']:.0f}" for r in results)
+                 + " | " + " | ".join(f"{b['peak_rss_mb'] / a['peak_rss_mb']:.2f}" for a, b in
+                                      zip(results, results[1:])) + " |")
+    lines += ["", "Ratio per doubling of the speech (target ≤ 2.2 for every step, steps over 50 ms): "
+              + ("**met**" if not worst else "**not met** by " + "; ".join(
+                  f"{s} ({a:g}→{b:g} min: {k:.2f})" for s, a, b, k in worst))]
+    return lines
+
+
+def hour_row() -> tuple[str, float, float]:
+    """``run_pipeline`` (= ``analysis run``) on the demo at 4 × 15 min in a fresh process."""
+    build_demo_corpus(seed=0, duration_s=900.0)
+    code = ("from analysis.demo import build_demo_corpus; "
+            "from analysis.workflow.pipeline import run_pipeline; "
+            "run_pipeline(str(build_demo_corpus(seed=0, duration_s=900.0)), sys.argv[1], seed=0, "
+            "progress_bar=False)")
+    _, wall, rss = _child(code, ["hour"])
+    return "`run_pipeline` (notebooks 00→05) on the demo at 4 × 15 min = 1 h", wall, rss
+
+
+def synth_row(minutes: float, tmp: Path) -> tuple[str, float, float, float]:
+    """``python -m analysis synthesize`` on ``minutes`` of speech, as a fresh process."""
+    corpus = load_manifest(build_demo_corpus(seed=0, duration_s=60.0))
+    bundle = analyse(corpus, n_draws=2)["_bundle"]
+    models_dir = bundle.save(tmp / "synth_models")
+    speech = load_manifest(build_demo_corpus(seed=1, duration_s=60.0 * minutes, n_train=1))
+    audio = speech.synth[0].audio_path
+    _, wall, rss = _child("sys.argv[0] = 'analysis'; runpy.run_module('analysis', "
+                          "run_name='__main__', alter_sys=True)",
+                          ["synthesize", "--models", str(models_dir), "--audio", str(audio),
+                           "--out", str(tmp / "synth.csv"), "--force"])
+    return (f"`python -m analysis synthesize`, {minutes:g} min of speech (process start "
+            "included)", wall, speech.synth[0].duration / wall, rss)
 
 
 def main(argv=None) -> int:
@@ -148,13 +282,42 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--skip-demo", action="store_true", help="skip timing the demo main job")
     ap.add_argument("--paper-minutes", type=float, default=7.0)
+    ap.add_argument("--skip-paper", action="store_true", help="stop after the issue-23 rows "
+                    "(no demo job, paper-scale rows or 60 s synthesis)")
+    ap.add_argument("--scale", help="per-recording minutes, e.g. 7,14,28 (issue 23's rows)")
+    ap.add_argument("--clock", choices=tuple(CLOCKS), default="wall",
+                    help="clock of the --scale step rows (cpu: steadier on a shared box)")
+    ap.add_argument("--hour", action="store_true", help="time `analysis run` on 4 × 15 min")
+    ap.add_argument("--synth-minutes", type=float, help="time `analysis synthesize` on this "
+                    "much speech (issue 23: 10)")
+    ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
     args = ap.parse_args(argv)
+    if args.one_size is not None:
+        _CLOCK[0] = args.clock
+        print(json.dumps(one_size(args.one_size)))
+        return 0
     tmp = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
     os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
     os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")  # read by core.config at each call
 
     rows = []
-    print(f"machine: {_machine()}", flush=True)
+    print("\n".join(environment()), flush=True)
+    if args.scale or args.hour or args.synth_minutes:
+        print("\n## Pipeline at scale (issue 23)\n")
+    if args.scale:
+        print("\n".join(scale_rows([float(m) for m in args.scale.split(",")], args.clock)) + "\n",
+              flush=True)
+    if args.hour or args.synth_minutes:
+        print("| what | wall s | peak RSS MB |\n|---|---|---|", flush=True)
+    if args.hour:
+        name, wall, rss = hour_row()
+        print(f"| {name} (target < 300 s) | {wall:.1f} | {rss:.0f} |", flush=True)
+    if args.synth_minutes:
+        name, wall, rt, rss = synth_row(args.synth_minutes, tmp)
+        print(f"| {name}: {rt:.0f}× real time (target ≥ 50×, < 1024 MB) | {wall:.1f} | {rss:.0f} |",
+              flush=True)
+    if args.skip_paper:
+        return 0
     if not args.skip_demo:
         build_demo_corpus(seed=0)  # built once, outside the timing
         times = []

@@ -1,10 +1,16 @@
-"""Sweep benchmark (issue 14): a 12-cell smoke sweep on a 2-worker LocalCluster against the same
-12 cells run one after another, and the per-cell overhead of Dask and papermill.
+"""Sweep benchmark (issues 14, 23): a 6-cell smoke sweep on a 2-worker LocalCluster against the
+same 6 cells run one after another, and the per-cell overhead of Dask and papermill.
 
-    python bench/bench_sweep.py [--repeats 1] [--workers 2] [--write-readme]
+    python bench/bench_sweep.py [--repeats 3] [--workers 2] [--write-readme]
 
-The cells: ``gesture_states=6,10,14`` × seeds 0–3 on the smoke demo corpus, every notebook
-(00 → 05), default parameters otherwise. "One after another" is what a user does by hand:
+The cells: ``gesture_states=6,10`` × seeds 0–2 on the smoke demo corpus, every notebook
+(00 → 05), default parameters otherwise: one repeat (both ways) takes about 7 min on a quiet
+2-core box (issue 14's 12 cells took 15 min, too long to repeat). The speed-up is the median over
+``--repeats`` (default 3; one repeat is not a measurement) of each repeat's sequential / sweep
+time, the order of the two phases alternating between repeats (the load drifts); every repeat is
+listed with its 1-min load averages and the CPU seconds of each phase (this process and its
+children: the kernels, and the Dask workers once the cluster is closed), as measured — the
+section is written by the bench, unedited. "One after another" is what a user does by hand:
 ``run_pipeline`` per cell in this process, with the HMM's default threads (all cores). The sweep
 caps each cell to one thread, one cell per worker (:mod:`analysis.workflow.sweep`).
 
@@ -23,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import platform
 import statistics
 import sys
@@ -31,15 +38,15 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import cpu_model, write_readme_section  # noqa: E402
+from _report import cpu_model, environment, write_readme_section  # noqa: E402
 
 from analysis.core.layout import SweepLayout  # noqa: E402
 from analysis.workflow.notebook_runner import ensure_kernel  # noqa: E402
 from analysis.workflow.pipeline import run_pipeline  # noqa: E402
 from analysis.workflow.sweep import plan_sweep, run_sweep  # noqa: E402
 
-GRID = ["gesture_states=6,10,14"]
-SEEDS = "0-3"
+GRID = ["gesture_states=6,10"]
+SEEDS = "0-2"
 
 
 def _noop(x):
@@ -86,23 +93,31 @@ def dask_overhead(workers: int, repeats: int = 20) -> tuple[float, float]:
     return start, statistics.median(trips)
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its waited-for children (kernels, Dask workers)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def one_repeat(tmp: Path, workers: int, sweep_first: bool) -> dict[str, float]:
     """Both ways once; ``sweep_first`` alternates the order between repeats (load drifts)."""
     cells = plan_sweep("demo", tmp / "plan", GRID, SEEDS, smoke=True)  # builds the demo corpora
     out: dict[str, float] = {"n": len(cells)}
 
     def sequential():
-        t0, l0 = time.perf_counter(), os.getloadavg()[0]
+        t0, l0, c0 = time.perf_counter(), os.getloadavg()[0], _cpu_s()
         for c in cells:
             run_pipeline(c.params["manifest"], SweepLayout(tmp / "seq").cell(c.id).root, seed=c.seed, smoke=True,
                          overrides=dict(c.overrides), progress_bar=False)
-        out.update(sequential=time.perf_counter() - t0, load_seq=(l0 + os.getloadavg()[0]) / 2)
+        out.update(sequential=time.perf_counter() - t0, load_seq=(l0 + os.getloadavg()[0]) / 2,
+                   cpu_seq=_cpu_s() - c0)
 
     def swept():
-        t0, l0 = time.perf_counter(), os.getloadavg()[0]
+        t0, l0, c0 = time.perf_counter(), os.getloadavg()[0], _cpu_s()
         done = run_sweep("demo", tmp / "sweep", GRID, SEEDS, smoke=True, workers=workers,
                          progress_bar=False)
-        out.update(sweep=time.perf_counter() - t0, load_sweep=(l0 + os.getloadavg()[0]) / 2)
+        out.update(sweep=time.perf_counter() - t0, load_sweep=(l0 + os.getloadavg()[0]) / 2,
+                   cpu_sweep=_cpu_s() - c0)
         failed = [c.id for c in done if c.status != "done"]
         if failed:
             raise SystemExit(f"cells failed: {failed}")
@@ -110,12 +125,14 @@ def one_repeat(tmp: Path, workers: int, sweep_first: bool) -> dict[str, float]:
 
     for step in ((swept, sequential) if sweep_first else (sequential, swept)):
         step()
+    out["order"] = "sweep first" if sweep_first else "sequential first"
+    out["speedup"] = out["sequential"] / out["sweep"]
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--write-readme", action="store_true")
     args = ap.parse_args()
@@ -124,6 +141,7 @@ def main() -> None:
         os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
         os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")
         load0 = os.getloadavg()[0]
+        env_lines = environment()
         pm_s = papermill_overhead(tmp)
         start_s, trip_s = dask_overhead(args.workers)
         reps = []
@@ -137,19 +155,19 @@ def main() -> None:
     par = statistics.median(r["sweep"] for r in reps)
     n = reps[0]["n"]
     cell = statistics.median(r["cell_median"] for r in reps)
-    speedup = seq / par
+    speedup = statistics.median(r["speedup"] for r in reps)
     load_seq = statistics.median(r["load_seq"] for r in reps)
     load_sweep = statistics.median(r["load_sweep"] for r in reps)
     machine = (f"{platform.machine()}, {os.cpu_count()} CPUs ({cpu_model()}), "
                f"Python {platform.python_version()}")
     lines = [
         "## Sweep", "",
-        f"`bench/bench_sweep.py` (issue 14): {n} smoke cells (`--grid {GRID[0]} --seeds {SEEDS}`, "
+        f"`bench/bench_sweep.py` (issues 14, 23): {n} smoke cells (`--grid {GRID[0]} --seeds {SEEDS}`, "
         f"notebooks 00 → 05, defaults otherwise), median of {len(reps)} repeat(s). Machine: "
         f"{machine}; 1-min load average {load0:.1f} at the start, {load1:.1f} at the end "
         "(a shared box: other jobs ran beside the bench).",
         f"Command: `.venv/bin/python bench/bench_sweep.py --repeats {len(reps)} --workers {args.workers} --write-readme`",
-        "",
+        "", *[f"- {ln}" for ln in env_lines], "",
         "| what | seconds |", "|---|---|",
         f"| {n} cells one after another (`run_pipeline`, HMM threads = all cores) | {seq:.1f} |",
         f"| the same {n} cells as a sweep on {args.workers} Dask workers (1 thread each), "
@@ -162,7 +180,14 @@ def main() -> None:
         f"| Dask LocalCluster start ({args.workers} workers) | {start_s:.2f} |",
         f"| Dask round trip of a no-op task (median of 20) | {trip_s * 1000:.1f} ms |",
         "",
-        f"Speed-up {speedup:.2f}× on {args.workers} workers (target ≥ 1.7×: "
+        "| repeat | order | sequential s (CPU s) | sweep s (CPU s) | speed-up | 1-min load seq / sweep |",
+        "|---|---|---|---|---|---|",
+        *[f"| {i + 1} | {r['order']} | {r['sequential']:.1f} ({r['cpu_seq']:.0f}) | {r['sweep']:.1f} "
+          f"({r['cpu_sweep']:.0f}) | {r['speedup']:.2f}× | {r['load_seq']:.1f} / {r['load_sweep']:.1f} |"
+          for i, r in enumerate(reps)],
+        "",
+        f"Speed-up (median of the {len(reps)} repeats' ratios) {speedup:.2f}× on {args.workers} "
+        "workers (target ≥ 1.7×: "
         f"{'met' if speedup >= 1.7 else 'not met'}). Per-cell overhead: papermill "
         f"{6 * pm_s:.1f} s of the cell's {cell:.1f} s ({100 * 6 * pm_s / cell:.0f} %), Dask "
         f"{trip_s * 1000:.0f} ms per cell plus {start_s / n:.2f} s of cluster start per cell.", "",
