@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 
 import pytest
@@ -24,6 +25,16 @@ def test_notebook_07_smoke(tmp_runs):
         assert curve["mean_pose.euclidean"][size] == pytest.approx(m["systems"]["mean_pose"]["euclidean"]["mean"])
     for name in ("learning_curve_euclidean.png", "learning_curve_recovery.png"):
         assert files.figure(name).read_bytes()[:4] == b"\x89PNG"
+    # two demo speakers (seeds 1, 2) in one sweep: one cell each, the corpus in every row
+    speakers = SweepLayout(run_dir.with_name("lc07_speakers"))
+    names = ("demo-speaker-seed1", "demo-speaker-seed2")
+    got = {p.parent.name for p in speakers.root.glob("*/metrics.json")}
+    assert got == {f"corpus-{n}__train_minutes-0.5__seed-0" for n in names}
+    with open(speakers.table) as f:
+        assert sorted(r["corpus"] for r in csv.DictReader(f)) == list(names)
+    md = speakers.report.read_text()
+    part = md[md.index("## Per speaker"):]
+    assert all(f"| {n} | 0.5 | 1 |" in part for n in names)
     before = files.cell("train_minutes-0.5__seed-0").metrics.read_bytes()
     out = execute_notebook("07_sweeps", tmp_runs / "out2", params)  # resumed: nothing to run
     status = json.loads(files.status.read_text())
