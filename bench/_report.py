@@ -61,6 +61,45 @@ def cpu_quota() -> str:
     return "unknown"
 
 
+def cpu_times() -> list[int] | None:
+    """The ``cpu`` line of /proc/stat (user nice system idle iowait irq softirq steal ...)."""
+    try:
+        return [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def cpu_share(before: list[int] | None, after: list[int] | None) -> str:
+    """The box's CPU time between two :func:`cpu_times` samples: busy / idle / steal shares.
+    Steal is time the hypervisor gave this VM's CPUs to another guest: a VM that looks quiet
+    by its load average can still run slowly."""
+    if not before or not after:
+        return "unknown (no /proc/stat)"
+    d = [b - a for a, b in zip(before, after)]
+    total = sum(d[:8]) or 1
+    busy = d[0] + d[1] + d[2] + d[5] + d[6]
+    return (f"busy {100 * busy / total:.0f} %, idle {100 * (d[3] + d[4]) / total:.0f} %, "
+            f"steal {100 * d[7] / total:.1f} %")
+
+
+def smt_siblings() -> str:
+    """cpu0's hardware-thread siblings: "0" = a core of its own, "0-1" / "0,1" = two vCPUs that
+    are one core's two hyperthreads (two busy threads then get ~1.2× one core, not 2×)."""
+    try:
+        return Path("/sys/devices/system/cpu/cpu0/topology/thread_siblings_list").read_text().strip()
+    except OSError:
+        return "unknown"
+
+
+def cpu_mhz() -> str:
+    try:
+        vals = [float(ln.split(":")[1]) for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                if ln.startswith("cpu MHz")]
+        return f"{min(vals):.0f}–{max(vals):.0f} MHz" if vals else "unknown"
+    except (OSError, ValueError):
+        return "unknown"
+
+
 def environment() -> list[str]:
     """What tells two boxes apart for the numerical code: CPUs the process may use, SIMD flags,
     the BLAS libraries loaded and the kernel each chose (threadpoolctl), the thread variables,
@@ -76,7 +115,7 @@ def environment() -> list[str]:
              f"CPUs: os.cpu_count() {os.cpu_count()}, affinity "
              f"{len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}, "
              f"cgroup quota {cpu_quota()}, 1-min load {os.getloadavg()[0]:.1f}",
-             f"CPU flags: {cpu_flags()}"]
+             f"CPU flags: {cpu_flags()}; cpu0's SMT siblings {smt_siblings()}; clock {cpu_mhz()}"]
     env = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
            "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES",
            "NUMBA_CACHE_DIR", "NUMBA_THREADING_LAYER", "ANALYSIS_HMM_THREADS")
@@ -106,6 +145,43 @@ def environment() -> list[str]:
                      f"{nconfig.CACHE_DIR or '__pycache__ beside the sources'}")
     except ImportError:
         lines.append("numba: not installed")
+    from analysis.core.threads import available_cpus
     from analysis.hmm.em import thread_count
-    lines.append(f"HMM E-step threads (default): {thread_count('numba', None)}")
+    lines.append(f"HMM E-step threads (default): {thread_count('numba', None)}; available_cpus() "
+                 f"{available_cpus()}")
+    lines += diagnose(lines)
     return lines
+
+
+#: OpenBLAS kernels without AVX2/FMA (what OPENBLAS_CORETYPE=Nehalem, Prescott, ... select)
+OLD_BLAS_KERNELS = ("katmai", "coppermine", "northwood", "prescott", "banias", "yonah", "core2",
+                    "penryn", "dunnington", "nehalem", "sandybridge", "atom", "opteron",
+                    "opteron_sse3", "barcelona", "bobcat", "athlon", "bulldozer", "piledriver")
+
+
+def diagnose(lines: list[str]) -> list[str]:
+    """Warnings for the settings that make the same code slower on one box than another: a BLAS
+    kernel older than the CPU (OPENBLAS_CORETYPE), more CPUs counted than may be used."""
+    import os
+
+    out = []
+    flags = cpu_flags().split()
+    for ln in lines:
+        if ln.startswith("threadpool: openblas") and "numpy.libs" not in ln and \
+                "scipy_openblas64_" not in ln and "scipy_openblas-" not in ln:
+            continue  # another package's copy (OpenCV's), not used by numpy / scipy
+        arch = ln.split()[3].lower() if ln.startswith("threadpool: openblas") else ""
+        if arch in OLD_BLAS_KERNELS and "avx2" in flags and "fma" in flags:
+            out.append(f"WARNING: numpy/scipy's OpenBLAS runs its {arch} kernels on a CPU with "
+                       "AVX2 and FMA (OPENBLAS_CORETYPE="
+                       f"{os.environ.get('OPENBLAS_CORETYPE', '?')}): the HMM's matrix products "
+                       "run ~2.3× slower; a current numpy does not need it: unset "
+                       "OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE for this command")
+            break
+    from analysis.core.threads import available_cpus
+    if (os.cpu_count() or 1) > available_cpus():
+        out.append(f"WARNING: os.cpu_count() {os.cpu_count()} > available_cpus() "
+                   f"{available_cpus()}: libraries that size their pools by cpu_count "
+                   "(OpenBLAS, numba) oversubscribe; set OPENBLAS_NUM_THREADS and NUMBA_NUM_THREADS "
+                   f"to {available_cpus()}")
+    return out

@@ -59,7 +59,7 @@ from analysis.synthesis.generate import synthesize
 from analysis.workflow.pipeline import run_pipeline
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import cpu_model, environment  # noqa: E402
+from _report import cpu_model, cpu_share, cpu_times, environment  # noqa: E402
 
 
 #: the clock of the per-step rows: wall (default) or the process's CPU seconds (``--clock cpu``)
@@ -198,12 +198,23 @@ _WRAP = ("import resource, runpy, sys\ntry:\n    {body}\nfinally:\n"
          "    print(f'PEAK_RSS_KB {r}', file=sys.stderr)\n")
 
 
+#: CPU seconds (user + system) of the last :func:`_child` and its descendants
+_CHILD_CPU = [float("nan")]
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _child(body: str, args: list[str]) -> tuple[subprocess.CompletedProcess, float, float]:
-    """Run ``body`` (Python) in a fresh process with ``args``: wall seconds, peak RSS in MB."""
+    """Run ``body`` (Python) in a fresh process with ``args``: wall seconds, peak RSS in MB (its
+    CPU seconds go to ``_CHILD_CPU``)."""
     cmd = [sys.executable, "-c", _WRAP.replace("{body}", body), *args]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _children_cpu()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    _CHILD_CPU[0] = _children_cpu() - c0
     if proc.returncode:
         raise SystemExit(f"{body} {' '.join(args)} failed:\n{proc.stdout[-2000:]}\n"
                          f"{proc.stderr[-4000:]}")
@@ -286,14 +297,15 @@ def main(argv=None) -> int:
                     "(no demo job, paper-scale rows or 60 s synthesis)")
     ap.add_argument("--scale", help="per-recording minutes, e.g. 7,14,28 (issue 23's rows)")
     ap.add_argument("--clock", choices=tuple(CLOCKS), default="wall",
-                    help="clock of the --scale step rows (cpu: steadier on a shared box)")
+                    help="clock of the per-step rows (cpu: the process's CPU seconds, all threads; steadier on a "
+                    "shared box)")
     ap.add_argument("--hour", action="store_true", help="time `analysis run` on 4 × 15 min")
     ap.add_argument("--synth-minutes", type=float, help="time `analysis synthesize` on this "
                     "much speech (issue 23: 10)")
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
     args = ap.parse_args(argv)
+    _CLOCK[0] = args.clock  # the step rows of --scale and of the paper-scale table
     if args.one_size is not None:
-        _CLOCK[0] = args.clock
         print(json.dumps(one_size(args.one_size)))
         return 0
     tmp = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
@@ -302,21 +314,25 @@ def main(argv=None) -> int:
 
     rows = []
     print("\n".join(environment()), flush=True)
+    stat0 = cpu_times()
     if args.scale or args.hour or args.synth_minutes:
         print("\n## Pipeline at scale (issue 23)\n")
     if args.scale:
         print("\n".join(scale_rows([float(m) for m in args.scale.split(",")], args.clock)) + "\n",
               flush=True)
     if args.hour or args.synth_minutes:
-        print("| what | wall s | peak RSS MB |\n|---|---|---|", flush=True)
+        print("| what | wall s | CPU s | peak RSS MB |\n|---|---|---|---|", flush=True)
     if args.hour:
         name, wall, rss = hour_row()
-        print(f"| {name} (target < 300 s) | {wall:.1f} | {rss:.0f} |", flush=True)
+        print(f"| {name} (target < 300 s) | {wall:.1f} | {_CHILD_CPU[0]:.1f} | {rss:.0f} |",
+              flush=True)
     if args.synth_minutes:
         name, wall, rt, rss = synth_row(args.synth_minutes, tmp)
-        print(f"| {name}: {rt:.0f}× real time (target ≥ 50×, < 1024 MB) | {wall:.1f} | {rss:.0f} |",
-              flush=True)
+        print(f"| {name}: {rt:.0f}× real time on the wall clock, {60 * args.synth_minutes / _CHILD_CPU[0]:.0f}× "
+              f"per CPU second (target ≥ 50×, < 1024 MB) | {wall:.1f} | {_CHILD_CPU[0]:.1f} | "
+              f"{rss:.0f} |", flush=True)
     if args.skip_paper:
+        print(f"\nthe box's CPU time during the bench: {cpu_share(stat0, cpu_times())}")
         return 0
     if not args.skip_demo:
         build_demo_corpus(seed=0)  # built once, outside the timing
@@ -351,6 +367,8 @@ def main(argv=None) -> int:
         synthesize(None, bundle, rng=k, prosody=cut)
         times.append(time.perf_counter() - t0)
     rows.append(("synthesis from 60 s of speech (features given)", times))
+    print(f"\nthe box's CPU time during the bench: {cpu_share(stat0, cpu_times())}")
+    print(f"\nper-step rows: {args.clock} seconds")
     print("\n| what | median (s) | runs (s) |\n|---|---|---|")
     for name, v in rows:
         print(f"| {name} | {statistics.median(v):.2f} | {', '.join(f'{x:.2f}' for x in v)} |")

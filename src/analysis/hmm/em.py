@@ -30,7 +30,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import numpy as np
 
-from analysis.core.threads import blas_one_thread
+from analysis.core.threads import available_cpus, blas_one_thread
 from analysis.hmm.backends.numba_backend import ScratchOverwritten
 
 __all__ = ["EM", "DEAD", "log_edges", "map_in_order", "row_mapper", "thread_count"]
@@ -41,13 +41,15 @@ DEAD = 1e-3
 
 def thread_count(backend: str, n_jobs: int | None) -> int:
     """Threads of the E-step: ``n_jobs``, else ``$ANALYSIS_HMM_THREADS`` when set (parameter sweeps
-    run one cell per core with it set to 1), else ``os.cpu_count()``; 1 for non-numba backends."""
+    run one cell per core with it set to 1), else the CPUs this process may use
+    (:func:`analysis.core.threads.available_cpus`: affinity and cgroup quota included); 1 for
+    non-numba backends."""
     if backend != "numba":
         return 1
     if n_jobs is not None:
         return n_jobs
     cap = os.environ.get("ANALYSIS_HMM_THREADS", "").strip()  # set by analysis.workflow.sweep's workers
-    return int(cap) if cap.isdigit() and int(cap) > 0 else max(1, os.cpu_count() or 1)
+    return int(cap) if cap.isdigit() and int(cap) > 0 else available_cpus()
 
 
 def map_in_order(fn, items, jobs: int, pool=None) -> list:

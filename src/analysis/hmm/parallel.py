@@ -132,8 +132,9 @@ class ParallelHMM:
         M-step product, is queued as soon as its forward pass ends). Results are identical for every
         ``n_jobs`` (per-sequence statistics are summed in sequence order). Choice: ``None`` =
         ``$ANALYSIS_HMM_THREADS`` when set (parameter sweeps run one cell per core with it set to
-        1), else ``os.cpu_count()``; other backends always use 1. BLAS is held to one thread during the
-        passes and the M-step product (threadpoolctl, when installed).
+        1), else the CPUs the process may use (:func:`analysis.core.threads.available_cpus`); other
+        backends always use 1. BLAS is held to one thread during the passes and the M-step
+        product (threadpoolctl, when installed).
     n_screen : int
         EM iterations every restart gets before the best are chosen (ignored when ``n_init == 1``);
         also the short run of each move candidate. ``n_screen >= max_iter`` (the default) runs

@@ -11,9 +11,9 @@ sits above the pipeline: it schedules runs and reads their ``metrics.json``, it 
 what is inside them.
 
 Scheduling (no home-made pool)
-    By default a :class:`distributed.LocalCluster` with ``n_workers`` = the cores
-    (``os.cpu_count()``), one thread per worker, worker processes (a notebook kernel is a process
-    anyway). Each cell caps the threads of everything below it to one: ``ANALYSIS_HMM_THREADS=1``
+    By default a :class:`distributed.LocalCluster` with ``n_workers`` = the cores this process may
+    use (:func:`analysis.core.threads.available_cpus`), one thread per worker, worker processes (a
+    notebook kernel is a process anyway). Each cell caps the threads of everything below it to one: ``ANALYSIS_HMM_THREADS=1``
     (the numba E-step's threads, :class:`analysis.hmm.parallel.ParallelHMM` ``n_jobs``),
     ``NUMBA_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` = 1,
     set in the worker before its kernels start (they inherit the environment), so ``n`` workers use
@@ -97,6 +97,7 @@ from tqdm.auto import tqdm
 from analysis import plots
 from analysis.core.errors import ParameterError, RunError
 from analysis.core.layout import RunLayout, SweepLayout
+from analysis.core.threads import available_cpus
 from analysis.corpus.manifest import load_manifest
 from analysis.demo import resolve_manifest
 from analysis.workflow.pipeline import NOTEBOOKS, parse_overrides, run_pipeline, split_assignment
@@ -346,7 +347,7 @@ def _client(scheduler, workers: int | None, threads: int):
         except (OSError, TimeoutError) as exc:
             raise RunError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc}); "
                            "check the address, or leave --scheduler out for a LocalCluster") from None
-    n = workers or max(1, (os.cpu_count() or 1) // max(1, threads))
+    n = workers or max(1, available_cpus() // max(1, threads))
     if n < 1:
         raise ParameterError(f"--workers {workers}: give at least 1")
     env = {name: str(threads) for name in THREAD_ENV}
@@ -372,7 +373,8 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
     scheduler : str or distributed.Client, optional
         An existing cluster; default a LocalCluster of ``workers`` processes.
     workers : int, optional
-        LocalCluster size; default ``os.cpu_count() // threads_per_cell``.
+        LocalCluster size; default ``available_cpus() // threads_per_cell`` (the CPUs this process
+        may use: :func:`analysis.core.threads.available_cpus`).
     notebooks : sequence of str
         The notebooks each cell runs (default all; ``04_synthesis`` writes only the synthesis
         files and may be left out, since ``05_evaluation`` synthesises its own draws).
