@@ -233,8 +233,9 @@ def scale_rows(sizes: list[float], clock: str) -> list[str]:
               f"RSS {results[-1]['peak_rss_mb']:.0f} MB", file=sys.stderr, flush=True)
     head = " | ".join(f"{r['minutes']:g} min" for r in results)
     ratio_head = " | ".join(f"{a['minutes']:g}→{b['minutes']:g}" for a, b in zip(results, results[1:]))
-    lines = [f"| step ({clock} s) | {head} | ratio {ratio_head} |",
-             "|---|" + "---|" * (len(results) + max(1, len(results) - 1))]
+    span = math.log2(results[-1]["minutes"] / results[0]["minutes"]) if len(results) > 1 else 1.0
+    lines = [f"| step ({clock} s) | {head} | ratio {ratio_head} | overall per doubling |",
+             "|---|" + "---|" * (len(results) + max(1, len(results) - 1) + 1)]
     worst = []
     for step in results[0]["steps"]:
         vals = [r["steps"][step] for r in results]
@@ -245,18 +246,24 @@ def scale_rows(sizes: list[float], clock: str) -> list[str]:
             ratios.append(k)
             if a >= 0.05 and k > 2.2:  # below 50 ms a ratio is timer noise
                 worst.append((step, ra["minutes"], rb["minutes"], k))
+        overall = (vals[-1] / vals[0]) ** (1 / span) if vals[0] > 0 else float("nan")
         lines.append(f"| {step} | " + " | ".join(f"{v:.2f}" for v in vals) + " | "
-                     + " | ".join(f"{k:.2f}" for k in ratios) + " |")
+                     + " | ".join(f"{k:.2f}" for k in ratios) + f" | {overall:.2f} |")
     lines.append("| whole analysis, wall s | " + " | ".join(f"{r['wall']:.1f}" for r in results)
                  + " | " + " | ".join(f"{b['wall'] / a['wall']:.2f}" for a, b in
-                                      zip(results, results[1:])) + " |")
+                                      zip(results, results[1:]))
+                 + f" | {(results[-1]['wall'] / results[0]['wall']) ** (1 / span):.2f} |")
     lines.append("| whole analysis, CPU s | " + " | ".join(f"{r['cpu']:.1f}" for r in results)
                  + " | " + " | ".join(f"{b['cpu'] / a['cpu']:.2f}" for a, b in
-                                      zip(results, results[1:])) + " |")
+                                      zip(results, results[1:]))
+                 + f" | {(results[-1]['cpu'] / results[0]['cpu']) ** (1 / span):.2f} |")
     lines.append("| peak RSS, MB | " + " | ".join(f"{r['peak_rss_mb']:.0f}" for r in results)
                  + " | " + " | ".join(f"{b['peak_rss_mb'] / a['peak_rss_mb']:.2f}" for a, b in
-                                      zip(results, results[1:])) + " |")
-    lines += ["", "Ratio per doubling of the speech (target ≤ 2.2 for every step, steps over 50 ms): "
+                                      zip(results, results[1:]))
+                 + f" | {(results[-1]['peak_rss_mb'] / results[0]['peak_rss_mb']) ** (1 / span):.2f} |")
+    lines += ["", "Ratio per doubling of the speech (target ≤ 2.2 for every step and doubling, steps "
+              "over 50 ms; an EM fit's iteration count varies with the data, so one doubling can "
+              "exceed it where the overall growth is linear: read both columns): "
               + ("**met**" if not worst else "**not met** by " + "; ".join(
                   f"{s} ({a:g}→{b:g} min: {k:.2f})" for s, a, b, k in worst))]
     return lines
