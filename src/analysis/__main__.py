@@ -175,13 +175,13 @@ def _manifest_parser(sub) -> None:
                                      "manifest", description="Walks DIR recursively; see "
                                      "analysis.corpus.discover for the layouts and the rules.")
     i.add_argument("dir", metavar="DIR", help="dataset folder (BEAT2, StyleTalk, OpenFace, BVH, ...)")
-    i.add_argument("--out", required=True, help="manifest file to write (.yaml)")
+    i.add_argument("--out", required=True, metavar="FILE", help="manifest file to write (.yaml)")
     i.add_argument("--format", default="auto",
                    choices=("auto", "csv", "openface", "bvh", "smplx-npz", "deep3dface-mat"),
                    help="pose format (default auto: detected per file)")
-    i.add_argument("--test", help="test recording id(s), comma-separated (default: the last paired)")
-    i.add_argument("--license", help="the data's licence (default: unknown, with a comment)")
-    i.add_argument("--name", help="corpus name (default: DIR's folder name)")
+    i.add_argument("--test", metavar="ID[,ID...]", help="test recording id(s), comma-separated (default: the last paired)")
+    i.add_argument("--license", metavar="TEXT", help="the data's licence (default: unknown, with a comment)")
+    i.add_argument("--name", metavar="NAME", help="corpus name (default: DIR's folder name)")
     i.add_argument("--force", action="store_true", help="replace an existing --out")
 
 
