@@ -176,8 +176,17 @@ def coupling_and_bootstrap(bundle, lab, held, corpus, seed: int, n_draws: int) -
     return t
 
 
-def _peak_rss_mb(who=resource.RUSAGE_SELF) -> float:
-    return resource.getrusage(who).ru_maxrss / 1024  # Linux: kB
+def _peak_rss_mb() -> float:
+    """This process's peak RSS (MB): ``VmHWM`` of /proc/self/status. Not ``ru_maxrss``: Linux
+    carries the parent's resident size at fork into a child's ``ru_maxrss`` (the bench process
+    held 2.4 GB when it started ``synthesize``, which then reported 2487 MB for a 537 MB run)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: kB
 
 
 def one_size(minutes: float, seed: int = 0, n_draws: int = 10) -> dict:
@@ -190,11 +199,12 @@ def one_size(minutes: float, seed: int = 0, n_draws: int = 10) -> dict:
             "cpu": time.process_time() - c0, "peak_rss_mb": _peak_rss_mb()}
 
 
-#: a fresh Python process that runs ``body`` and reports its peak RSS (itself or a child, e.g. a
-#: notebook kernel, whichever is larger) on stderr
+#: a fresh Python process that runs ``body`` and reports its peak RSS on stderr: its own VmHWM
+#: or a child's (a notebook kernel) ru_maxrss, whichever is larger (a kernel's ru_maxrss starts
+#: from this small process's size at fork, see :func:`_peak_rss_mb`)
 _WRAP = ("import resource, runpy, sys\ntry:\n    {body}\nfinally:\n"
-         "    r = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,\n"
-         "            resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)\n"
+         "    hwm = [int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM:')]\n"
+         "    r = max(hwm + [resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss])\n"
          "    print(f'PEAK_RSS_KB {r}', file=sys.stderr)\n")
 
 
