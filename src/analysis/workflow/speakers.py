@@ -89,8 +89,10 @@ def speaker_summary(rows: Sequence[dict], keys: Sequence[str]) -> str:
     finished = [r for r in rows if r.get("status") in ("done", "skipped")]
     if not finished:
         return ""
+    order = ("joint_hmm", "iohmm")  # the paper's system and its baseline first, then the rest
     systems = sorted({c.split(".")[1] for r in finished for c in r
-                      if c.startswith("vs_shifted.") and c.count(".") == 2})
+                      if c.startswith("vs_shifted.") and c.count(".") == 2},
+                     key=lambda v: (order.index(v) if v in order else len(order), v))
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault((r.get("corpus") or "",) + tuple(r.get(k) for k in keys), []).append(r)
