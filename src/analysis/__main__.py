@@ -93,6 +93,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_render_parser(sub)
     _abtest_parser(sub)
     _sweep_parser(sub)
+    _manifest_parser(sub)
     return p
 
 
@@ -184,7 +185,9 @@ def _sweep_parser(sub) -> None:
     w = sub.add_parser("sweep", help="a grid of parameters × seeds on Dask, one run per cell",
                        description="Every cell of the grid × seeds is one `run` into "
                                    "<out>/<cell-id>/; rerunning retries only failed or missing cells.")
-    w.add_argument("--manifest", required=True, help="corpus manifest (.yaml) or 'demo'")
+    w.add_argument("--manifest", required=True, action="append",
+                   help="corpus manifest (.yaml) or 'demo'; repeat it for several speakers "
+                        "(one cell per speaker × grid × seed)")
     w.add_argument("--out", required=True, help="sweep directory (a bare name goes under runs/)")
     w.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
                    help="a swept notebook parameter and its values (repeatable)")
@@ -203,6 +206,46 @@ def _sweep_parser(sub) -> None:
     w.set_defaults(handler=_sweep)
 
 
+def _manifest_parser(sub) -> None:
+    """``manifest init DIR --out FILE``: a corpus manifest from a dataset folder."""
+    m = sub.add_parser("manifest", help="write a corpus manifest from a dataset folder")
+    m.set_defaults(handler=_manifest)
+    msub = m.add_subparsers(dest="manifest_command", required=True)
+    i = msub.add_parser("init", help="pair speech and pose files by stem, checksum them, write the "
+                                     "manifest", description="Walks DIR recursively; see "
+                                     "analysis.corpus.discover for the layouts and the rules.")
+    i.add_argument("dir", metavar="DIR", help="dataset folder (BEAT2, StyleTalk, OpenFace, BVH, ...)")
+    i.add_argument("--out", required=True, metavar="FILE", help="manifest file to write (.yaml)")
+    i.add_argument("--format", default="auto",
+                   choices=("auto", "csv", "openface", "bvh", "smplx-npz", "deep3dface-mat"),
+                   help="pose format (default auto: detected per file)")
+    i.add_argument("--test", metavar="ID[,ID...]", help="test recording id(s), comma-separated (default: the last paired)")
+    i.add_argument("--license", metavar="TEXT", help="the data's licence (default: unknown, with a comment)")
+    i.add_argument("--name", metavar="NAME", help="corpus name (default: DIR's folder name)")
+    i.add_argument("--force", action="store_true", help="replace an existing --out")
+
+
+def _manifest(args) -> int:
+    from analysis.corpus.discover import init_manifest
+
+    out, found = init_manifest(args.dir, args.out, format=args.format, test=args.test,
+                               license=args.license, name=args.name, force=args.force)
+    counts = {s: len(found.split(s)) for s in ("train", "test", "synth")}
+    print(f"manifest written to {out}: {counts['train']} train, {counts['test']} test, "
+          f"{counts['synth']} synth recording(s) ({', '.join(sorted(found.layouts))})")
+    how = "as --test asked" if found.test_chosen else "the last paired one; choose with --test"
+    print(f"test recording(s): {', '.join(found.test_ids)} ({how})")
+    if found.not_pose:
+        print("not pose files, left out: " + "; ".join(
+            f"{p.relative_to(found.root)} ({why})" for p, why in found.not_pose.items()))
+    if found.ignored:
+        kinds = sorted({p.suffix.lower() or p.name for p in found.ignored})
+        print(f"ignored {len(found.ignored)} other file(s) ({', '.join(kinds)})")
+    if not args.license:
+        print("license: unknown (no --license given): write the data's licence in the manifest")
+    return 0
+
+
 def _sweep(args) -> int:
     from analysis.workflow.pipeline import NOTEBOOKS, parse_overrides
     from analysis.workflow.sweep import run_sweep
@@ -215,7 +258,8 @@ def _sweep(args) -> int:
         raise ParameterError(f"--threads-per-cell {args.threads_per_cell}: give at least 1")
     if args.workers is not None and args.workers < 1:
         raise ParameterError(f"--workers {args.workers}: give at least 1")
-    cells = run_sweep(args.manifest, args.out, args.grid, args.seeds, smoke=args.smoke,
+    manifests = args.manifest[0] if len(args.manifest) == 1 else args.manifest
+    cells = run_sweep(manifests, args.out, args.grid, args.seeds, smoke=args.smoke,
                       overrides=parse_overrides(args.overrides), scheduler=args.scheduler,
                       workers=args.workers, threads_per_cell=args.threads_per_cell,
                       notebooks=tuple(nb for nb in NOTEBOOKS if nb not in args.skip),
