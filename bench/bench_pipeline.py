@@ -23,7 +23,9 @@ markdown table (median of the repeats). Scale rows (issue 23):
   (targets ≥ 50× real time, < 1 GB), with models trained at 4 × 1 min.
 
 Times are wall seconds with the CPU seconds of the process beside them (on a shared box the CPU
-time is the steadier figure). The demo corpora are built in a temporary data directory, so the
+time is the steadier figure). The prosody row runs as notebook 01 does, one recording per CPU in
+worker processes from 10 min of audio on (:func:`~analysis.features.prosody.extract_prosody_many`):
+``--clock cpu`` does not count those workers' CPU seconds. The demo corpora are built in a temporary data directory, so the
 project's cache is not touched.
 """
 
@@ -53,7 +55,7 @@ from analysis.evaluation.registry import system_names
 from analysis.evaluation.table1 import (HeldOutRecording, collect_system_draws, differences,
                                         evaluate_systems, fit_fixed_cca_weights)
 from analysis.features.gesture import gesture_features
-from analysis.features.prosody import ProsodyFeatures, extract_prosody, to_gesture_rate
+from analysis.features.prosody import ProsodyFeatures, extract_prosody_many, to_gesture_rate
 from analysis.models.variants import VARIANTS, train_step3
 from analysis.synthesis.generate import synthesize
 from analysis.workflow.pipeline import run_pipeline
@@ -80,8 +82,9 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     """The computations of notebooks 01–05 as library calls; seconds per step."""
     t = {}
     t0 = _now()
-    pf = {r.id: extract_prosody(r.audio_path, rng=np.random.default_rng([seed, i]))
-          for i, r in enumerate(corpus.recordings)}
+    recs = list(corpus.recordings)  # as notebook 01: one recording per CPU from 10 min of audio
+    pf = dict(zip([r.id for r in recs], extract_prosody_many(
+        [r.audio_path for r in recs], [np.random.default_rng([seed, i]) for i in range(len(recs))])))
     t["prosody features"] = _now() - t0
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
     fps = models.gesture_rate(corpus.train + corpus.test)

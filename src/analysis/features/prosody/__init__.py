@@ -67,7 +67,8 @@ step 1's input in :mod:`~analysis.features.prosody.audio`, steps 2–3 in
 :mod:`~analysis.features.prosody.pitch`, step 4 in :mod:`~analysis.features.prosody.intensity`,
 step 5 in :mod:`~analysis.features.prosody.activity`, the low-pass of step 6 in
 :mod:`~analysis.features.prosody.lowpass`, steps 6–8 and the whole recipe in
-:mod:`~analysis.features.prosody.extract` (:func:`extract_prosody`); the result
+:mod:`~analysis.features.prosody.extract` (:func:`extract_prosody`), and over a corpus on every CPU in
+:mod:`~analysis.features.prosody.batch` (:func:`extract_prosody_many`); the result
 (:class:`ProsodyFeatures`, its ``.npz`` file, :func:`summarize`) in
 :mod:`~analysis.features.prosody.container`, and the resampling to the gesture rate
 (:func:`to_gesture_rate`, §3.1) in :mod:`~analysis.features.prosody.rate`.
@@ -76,6 +77,7 @@ step 5 in :mod:`~analysis.features.prosody.activity`, the low-pass of step 6 in
 from __future__ import annotations
 
 from analysis.features.prosody.activity import detect_active, intervals_from_mask, mask_runs
+from analysis.features.prosody.batch import PARALLEL_MIN_AUDIO_S, extract_prosody_many
 from analysis.features.prosody.container import FEATURE_NAMES, ProsodyFeatures, summarize
 from analysis.features.prosody.extract import extract_prosody
 from analysis.features.prosody.intensity import (INTENSITY_FLOOR_DB, INTENSITY_WINDOW_S,
@@ -91,7 +93,8 @@ from analysis.features.prosody.rate import to_gesture_rate
 __all__ = [
     "PROSODY_RATE", "HOP_S", "INTENSITY_WINDOW_S", "KAISER_BETA", "INTENSITY_FLOOR_DB",
     "FEATURE_NAMES", "AUTO_FIRST_PASS", "PITCH_PRESETS", "DEFAULT_PARAMS",
-    "ProsodyFeatures", "extract_prosody", "speaker_pitch_range", "auto_pitch_range",
+    "ProsodyFeatures", "extract_prosody", "extract_prosody_many", "PARALLEL_MIN_AUDIO_S",
+    "speaker_pitch_range", "auto_pitch_range",
     "to_gesture_rate", "summarize", "n_frames_for", "kaiser_window", "windowed_energy",
     "intensity_db", "sample_pitch_on_grid", "detect_active", "intervals_from_mask", "mask_runs",
     "butter_lowpass_response", "zero_phase_lowpass",
