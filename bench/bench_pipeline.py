@@ -24,9 +24,9 @@ markdown table (median of the repeats). Scale rows (issue 23):
 
 Times are wall seconds with the CPU seconds of the process beside them (on a shared box the CPU
 time is the steadier figure). The prosody row runs as notebook 01 does, one recording per CPU in
-worker processes from 10 min of audio on (:func:`~analysis.features.prosody.extract_prosody_many`):
-``--clock cpu`` does not count those workers' CPU seconds. The demo corpora are built in a temporary data directory, so the
-project's cache is not touched.
+worker processes from 10 min of audio on (:func:`~analysis.features.prosody.extract_prosody_many`);
+``--clock cpu`` counts their CPU seconds too. The demo corpora are built in a temporary data
+directory, so the project's cache is not touched.
 """
 
 from __future__ import annotations
@@ -64,8 +64,15 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _report import cpu_model, cpu_share, cpu_times, environment  # noqa: E402
 
 
-#: the clock of the per-step rows: wall (default) or the process's CPU seconds (``--clock cpu``)
-CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+def _cpu_with_workers() -> float:
+    """CPU seconds of this process plus its finished children (the prosody step's workers)."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + r.ru_utime + r.ru_stime
+
+
+#: the clock of the per-step rows: wall (default) or CPU seconds (``--clock cpu``: this process's
+#: threads and its finished worker processes)
+CLOCKS = {"wall": time.perf_counter, "cpu": _cpu_with_workers}
 _CLOCK = ["wall"]
 
 
@@ -234,11 +241,11 @@ def _peak_rss_mb() -> float:
 def one_size(minutes: float, seed: int = 0, n_draws: int = 10) -> dict:
     """The analysis at 4 × ``minutes`` in this (fresh) process: seconds per step, peak RSS."""
     corpus = load_manifest(build_demo_corpus(seed=seed, duration_s=60.0 * minutes))
-    w0, c0 = time.perf_counter(), time.process_time()
+    w0, c0 = time.perf_counter(), _cpu_with_workers()
     t = analyse(corpus, seed=seed, n_draws=n_draws)
     steps = {k: v for k, v in t.items() if not k.startswith("_")}
     return {"minutes": 4 * minutes, "steps": steps, "wall": time.perf_counter() - w0,
-            "cpu": time.process_time() - c0, "peak_rss_mb": _peak_rss_mb()}
+            "cpu": _cpu_with_workers() - c0, "peak_rss_mb": _peak_rss_mb()}
 
 
 #: a fresh Python process that runs ``body`` and reports its peak RSS on stderr: its own VmHWM
@@ -356,8 +363,8 @@ def main(argv=None) -> int:
                     "(no demo job, paper-scale rows or 60 s synthesis)")
     ap.add_argument("--scale", help="per-recording minutes, e.g. 7,14,28 (issue 23's rows)")
     ap.add_argument("--clock", choices=tuple(CLOCKS), default="wall",
-                    help="clock of the per-step rows (cpu: the process's CPU seconds, all threads; steadier on a "
-                    "shared box)")
+                    help="clock of the per-step rows (cpu: the process's CPU seconds, all threads, and "
+                    "its worker processes'; steadier on a shared box)")
     ap.add_argument("--hour", action="store_true", help="time `analysis run` on 4 × 15 min")
     ap.add_argument("--synth-minutes", type=float, help="time `analysis synthesize` on this "
                     "much speech (issue 23: 10)")
