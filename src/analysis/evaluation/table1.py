@@ -57,6 +57,16 @@ Pieces for timing or custom pooling
 :func:`evaluate_folds` is :func:`fit_fixed_cca_weights` per fold, :func:`collect_system_draws`
 per test recording, then :func:`differences` over all of them; ``bench/bench_pipeline.py``
 times the last step alone.
+
+Speed
+-----
+The draws and the bootstrap run with BLAS on one thread
+(:func:`~analysis.core.threads.blas_one_thread`). Their products are thin — a recording's frames
+times 3 angles — and a multi-threaded OpenBLAS spends more time waking and spinning its threads
+than computing them: on the paper-scale demo (2 cores, load from other jobs) the evaluation took
+half the CPU time with one thread (figures: ``bench/README.md``, Pipeline). A side effect is
+wanted too: the result no longer depends on how many cores BLAS found (with several threads the
+summation order of the larger products, and so their last bits, did).
 """
 
 from __future__ import annotations
@@ -67,6 +77,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.core.errors import AnalysisWarning, ParameterError
+from analysis.core.threads import blas_one_thread
 from analysis.evaluation.metrics import (CanonicalWeights, evaluate, fit_motion_cca, fixed_cca,
                                          jerk_per_frame, mean_jerk)
 from analysis.evaluation.registry import REGISTRY, SystemInput, system_names
@@ -309,51 +320,52 @@ def collect_system_draws(models: ModelBundle, recording: HeldOutRecording, *, in
     metrics = {s: [] for s in systems}
     columns = {s: np.zeros((n_draws, n, len(_SYS_COLS))) for s in systems}
     motions = {s: [] for s in systems} if keep_motions else None
-    for d in range(n_draws):
-        rng_f, rng_l, rng_m = draw_rng(seed, index, d).spawn(3)
-        feats = (redraw_gap_fill(pros100, active100, rng_f) if recording.active is not None
-                 else pros100)
-        base = dict(models=models, n_frames=n, prosody_rate=recording.prosody_rate,
-                    oracle_labels=oracle, method=method)
-        real = SystemInput(prosody=feats, rng_labels=rng_l, **base)
-        shifted = None
-        if need_shift:
-            off = int(np.random.default_rng([seed, index, d, 0x5817]).integers(lo, hi + 1))
-            shifted = SystemInput(prosody=np.roll(feats, off, axis=0), rng_labels=rng_l,
-                                  shift_frames=off, **base)
-        for s in systems:
-            sysd = REGISTRY[s]
-            inp = shifted if sysd.shifted_of else real
-            inp.rng_labels = _copy(rng_l)
-            motion = np.asarray(sysd.motion(inp, _copy(rng_m)), dtype=np.float64)
-            if motion.shape != (n, 3):
-                raise ParameterError(f"system {s} returned motion of shape {motion.shape}, "
-                                     f"expected ({n}, 3)")
-            met = evaluate(angles, motion, prosody=None, fps=fps, cov=cov)
-            met["cca"] = fixed_cca(weights, pros30, motion, active30)
-            met["cca_gap"] = abs(met["cca"] - cca_orig)
-            s_v, _, _ = speech_speed_series(motion, pros30[:, _INTENSITY], active30, fps)
-            bi, bv = beat_align_frames(motion_beats(motion, fps), onsets, n, fps)
-            r_s = _timing_corr(t, x_i, x_p, s_v)
-            r_a = _timing_corr(np.ones(n), x_a, x_a, s_v)[0]
-            met.update(speech_speed_corr=r_s[0], speech_speed_gap=abs(r_s[0] - r_o[0]),
-                       speech_speed_corr_pitch=r_s[1],
-                       speech_speed_gap_pitch=abs(r_s[1] - r_o[1]),
-                       beat_align=float(bv.sum() / bi.sum()) if bi.sum() else 0.0,
-                       speech_speed_corr_all=r_a, speech_speed_gap_all=abs(r_a - r_oa))
-            metrics[s].append({k: met[k] for k in METRICS})
-            diff = angles - motion
-            _, v, _ = _cca_parts(weights, pros30, motion, active30)
-            jk = np.zeros(n)
-            jk[:n - 3] = jerk_per_frame(motion, fps)
-            columns[s][d] = np.stack([
-                np.linalg.norm(diff, axis=1),
-                np.sqrt(np.sum(np.linalg.solve(L, diff.T) ** 2, axis=0)),
-                jk, m * v, m * v * v, m * u * v,
-                t * s_v, t * s_v * s_v, t * x_i * s_v, t * x_p * s_v, bi, bv,
-                s_v, s_v * s_v, x_a * s_v], axis=1)
-            if keep_motions:
-                motions[s].append(motion)
+    with blas_one_thread():  # thin products: one BLAS thread (module docstring, Speed)
+        for d in range(n_draws):
+            rng_f, rng_l, rng_m = draw_rng(seed, index, d).spawn(3)
+            feats = (redraw_gap_fill(pros100, active100, rng_f) if recording.active is not None
+                     else pros100)
+            base = dict(models=models, n_frames=n, prosody_rate=recording.prosody_rate,
+                        oracle_labels=oracle, method=method)
+            real = SystemInput(prosody=feats, rng_labels=rng_l, **base)
+            shifted = None
+            if need_shift:
+                off = int(np.random.default_rng([seed, index, d, 0x5817]).integers(lo, hi + 1))
+                shifted = SystemInput(prosody=np.roll(feats, off, axis=0), rng_labels=rng_l,
+                                      shift_frames=off, **base)
+            for s in systems:
+                sysd = REGISTRY[s]
+                inp = shifted if sysd.shifted_of else real
+                inp.rng_labels = _copy(rng_l)
+                motion = np.asarray(sysd.motion(inp, _copy(rng_m)), dtype=np.float64)
+                if motion.shape != (n, 3):
+                    raise ParameterError(f"system {s} returned motion of shape {motion.shape}, "
+                                         f"expected ({n}, 3)")
+                met = evaluate(angles, motion, prosody=None, fps=fps, cov=cov)
+                met["cca"] = fixed_cca(weights, pros30, motion, active30)
+                met["cca_gap"] = abs(met["cca"] - cca_orig)
+                s_v, _, _ = speech_speed_series(motion, pros30[:, _INTENSITY], active30, fps)
+                bi, bv = beat_align_frames(motion_beats(motion, fps), onsets, n, fps)
+                r_s = _timing_corr(t, x_i, x_p, s_v)
+                r_a = _timing_corr(np.ones(n), x_a, x_a, s_v)[0]
+                met.update(speech_speed_corr=r_s[0], speech_speed_gap=abs(r_s[0] - r_o[0]),
+                           speech_speed_corr_pitch=r_s[1],
+                           speech_speed_gap_pitch=abs(r_s[1] - r_o[1]),
+                           beat_align=float(bv.sum() / bi.sum()) if bi.sum() else 0.0,
+                           speech_speed_corr_all=r_a, speech_speed_gap_all=abs(r_a - r_oa))
+                metrics[s].append({k: met[k] for k in METRICS})
+                diff = angles - motion
+                _, v, _ = _cca_parts(weights, pros30, motion, active30)
+                jk = np.zeros(n)
+                jk[:n - 3] = jerk_per_frame(motion, fps)
+                columns[s][d] = np.stack([
+                    np.linalg.norm(diff, axis=1),
+                    np.sqrt(np.sum(np.linalg.solve(L, diff.T) ** 2, axis=0)),
+                    jk, m * v, m * v * v, m * u * v,
+                    t * s_v, t * s_v * s_v, t * x_i * s_v, t * x_p * s_v, bi, bv,
+                    s_v, s_v * s_v, x_a * s_v], axis=1)
+                if keep_motions:
+                    motions[s].append(motion)
     shared = np.stack([np.ones(n), jv, m, m * u, m * u * u,
                        t, t * x_i, t * x_i * x_i, t * x_p, t * x_p * x_p, x_a, x_a * x_a],
                       axis=1)
@@ -510,6 +522,13 @@ def evaluate_folds(folds: list, *, n_draws: int = 10, seed: int = 0, method: str
         raise ParameterError("no folds to evaluate")
     for f in folds:
         _check(f.test, n_draws, systems)
+    with blas_one_thread():  # thin products: one BLAS thread (module docstring, Speed)
+        return _evaluate_folds(folds, n_draws, seed, method, systems, n_boot, block_s,
+                               min_shift_s, keep_motions)
+
+
+def _evaluate_folds(folds, n_draws, seed, method, systems, n_boot, block_s, min_shift_s,
+                    keep_motions) -> dict:
     collected, per_fold, index = [], [], 0
     for f in folds:
         weights = fit_fixed_cca_weights(f.train, fps=f.models.fps)

@@ -13,6 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from analysis.core.errors import ModelError
+from analysis.core.threads import blas_one_thread
 from analysis.hmm.iohmm import IOHMM
 from analysis.hmm.parallel import ParallelHMM
 from analysis.core.labels import runs_to_segments
@@ -40,11 +41,18 @@ def train_joint_model(joint_streams: Sequence[np.ndarray], *, n_gesture: int, n_
                       n_branches: int = 6, n_states: int = 4, stream_weights=(1.0, 1.0),
                       n_init: int = 3, max_iter: int = 100, tol: float = 1e-4, random_state=0,
                       backend: str | None = None) -> ParallelHMM:
-    """Fit Γ_gp, the discrete two-stream parallel HMM of §3.2, on ℓ^gp streams (n_frames, 2)."""
+    """Fit Γ_gp, the discrete two-stream parallel HMM of §3.2, on ℓ^gp streams (n_frames, 2).
+
+    Choice: the fit runs with BLAS on one thread (:func:`~analysis.core.threads.blas_one_thread`):
+    its products are frames × a few symbols, too thin for BLAS's threads, which cost more to wake
+    than they save (paper-scale demo, 2 cores under load: 4.5 → 1.7 CPU s; ``bench/README.md``,
+    Pipeline). The E-step's own threads are not BLAS's and are unchanged.
+    """
     model = ParallelHMM(n_branches, n_states, emission="categorical",
                         n_symbols=[n_gesture, n_prosody], stream_weights=list(stream_weights),
                         **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend))
-    return model.fit(list(joint_streams))
+    with blas_one_thread():
+        return model.fit(list(joint_streams))
 
 
 def train_iohmm(prosody_labels: Sequence[np.ndarray], gesture_labels: Sequence[np.ndarray], *,
