@@ -318,15 +318,46 @@ def scale_rows(sizes: list[float], clock: str) -> list[str]:
     return lines
 
 
-def hour_row() -> tuple[str, float, float]:
-    """``run_pipeline`` (= ``analysis run``) on the demo at 4 × 15 min in a fresh process."""
-    build_demo_corpus(seed=0, duration_s=900.0)
-    code = ("from analysis.demo import build_demo_corpus; "
-            "from analysis.workflow.pipeline import run_pipeline; "
-            "run_pipeline(str(build_demo_corpus(seed=0, duration_s=900.0)), sys.argv[1], seed=0, "
-            "progress_bar=False)")
-    _, wall, rss = _child(code, ["hour"])
-    return "`run_pipeline` (notebooks 00→05) on the demo at 4 × 15 min = 1 h", wall, rss
+def hour_child(out: str) -> dict:
+    """The ``--hour`` child: ``run_pipeline`` with each notebook's wall and CPU seconds (the
+    kernel is a child process, reaped when its notebook ends: its CPU, and that of the ffmpeg it
+    ran, is the growth of ``RUSAGE_CHILDREN`` across the notebook) and the slowest cells' wall
+    seconds (papermill's ``duration`` of each cell)."""
+    import nbformat
+
+    from analysis.workflow import pipeline
+
+    per_nb: dict[str, dict] = {}
+    inner = pipeline.execute_notebook
+
+    def timed(nb, *a, **kw):
+        t0, c0 = time.perf_counter(), _children_cpu()
+        try:
+            return inner(nb, *a, **kw)
+        finally:
+            per_nb[nb] = {"wall": time.perf_counter() - t0, "cpu": _children_cpu() - c0}
+
+    pipeline.execute_notebook = timed
+    run_pipeline(str(build_demo_corpus(seed=0, duration_s=900.0)), out, seed=0,
+                 progress_bar=False)
+    cells = []
+    for path in sorted(Path(os.environ["ANALYSIS_RUNS_DIR"], out, "notebooks").glob("*.ipynb")):
+        for k, c in enumerate(nbformat.read(path, 4).cells):
+            d = c.get("metadata", {}).get("papermill", {}).get("duration")
+            if c.cell_type == "code" and d:
+                cells.append((float(d), path.stem, k, c.source.strip().splitlines()[0][:60]))
+    cells.sort(reverse=True)
+    return {"notebooks": per_nb, "cells": cells[:12]}
+
+
+def hour_row() -> tuple[str, float, float, dict]:
+    """``run_pipeline`` (= ``analysis run``) on the demo at 4 × 15 min in a fresh process, with
+    the per-notebook and per-cell times of :func:`hour_child`."""
+    build_demo_corpus(seed=0, duration_s=900.0)  # built outside the timed process
+    proc, wall, rss = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
+                             [__file__, "--hour-child", "hour"])
+    detail = json.loads(proc.stdout.strip().splitlines()[-1])
+    return "`run_pipeline` (notebooks 00→05) on the demo at 4 × 15 min = 1 h", wall, rss, detail
 
 
 def synth_row(minutes: float, tmp: Path) -> tuple[str, float, float, float]:
@@ -359,10 +390,14 @@ def main(argv=None) -> int:
     ap.add_argument("--synth-minutes", type=float, help="time `analysis synthesize` on this "
                     "much speech (issue 23: 10)")
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
+    ap.add_argument("--hour-child", help=argparse.SUPPRESS)  # the --hour child
     args = ap.parse_args(argv)
     _CLOCK[0] = args.clock  # the step rows of --scale and of the paper-scale table
     if args.one_size is not None:
         print(json.dumps(one_size(args.one_size)))
+        return 0
+    if args.hour_child is not None:  # the parent set the data and runs dirs
+        print(json.dumps(hour_child(args.hour_child)))
         return 0
     tmp = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
     os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
@@ -379,9 +414,17 @@ def main(argv=None) -> int:
     if args.hour or args.synth_minutes:
         print("| what | wall s | CPU s | peak RSS MB |\n|---|---|---|---|", flush=True)
     if args.hour:
-        name, wall, rss = hour_row()
+        name, wall, rss, detail = hour_row()
         print(f"| {name} (target < 300 s) | {wall:.1f} | {_CHILD_CPU[0]:.1f} | {rss:.0f} |",
               flush=True)
+        hour_lines = ["", "Per notebook (the kernel's CPU includes the ffmpeg it ran):", "",
+                      "| notebook | wall s | CPU s |", "|---|---|---|"]
+        hour_lines += [f"| {nb} | {t['wall']:.1f} | {t['cpu']:.1f} |"
+                       for nb, t in detail["notebooks"].items()]
+        hour_lines += ["", "Slowest cells (wall s):", "", "| notebook | cell | wall s | first line |",
+                       "|---|---|---|---|"]
+        hour_lines += [f"| {nb} | {k} | {d:.1f} | `{line}` |" for d, nb, k, line in detail["cells"]]
+        print("\n".join(hour_lines) + "\n", flush=True)
     if args.synth_minutes:
         name, wall, rt, rss = synth_row(args.synth_minutes, tmp)
         print(f"| {name}: {rt:.0f}× real time on the wall clock, {60 * args.synth_minutes / _CHILD_CPU[0]:.0f}× "

@@ -434,6 +434,44 @@ def test_notebook_06_smoke(smoke_run, tmp_path):
     assert files.figure("abtest_simulated_scores.png").is_file()
 
 
+def test_notebook_06_outside_smoke_mode_derives_the_counts_from_the_speech(smoke_run, systems,
+                                                                          tmp_path):
+    """``smoke=False`` with the counts left ``None``: the segments are cut at the detected pauses
+    with the counts ``abtest build`` would derive (the 10 s smoke story: no length ≥ 4 s gives 8
+    pieces, so every piece is a segment and each subject sees them all — a brute force over the
+    target lengths is the oracle), printed, and used for the sheets. Small videos: the cost is
+    the counts, not the rendering."""
+    from analysis.abtest.protocol import MIN_SEGMENT_S, cut_at_pauses
+    from analysis.workflow.notebook_runner import execute_notebook
+
+    run = tmp_path / "run"
+    shutil.copytree(smoke_run, run)
+    nb = execute_notebook("06_ab_test", tmp_path, {"run_dir": str(run), "smoke": False,
+                                                   "n_subjects": 2, "width": 96, "height": 64,
+                                                   "n_boot": 200}, progress_bar=False)
+    utt, dur = systems["utterances"]["story4"], systems["durations"]["story4"]
+    mids = 0.5 * (utt[:-1, 1] + utt[1:, 0])
+    grid = np.arange(12.0, MIN_SEGMENT_S - 1e-9, -0.5)
+    n_pieces = {s: len(cut_at_pauses(mids, dur, segment_s=s)) for s in grid}
+    most = max(n_pieces.values())
+    assert 1 < most < 8
+    expect_s = next(s for s in grid if n_pieces[s] >= most)  # no length gives most + 3 here
+    assert max(n_pieces.values()) < most + 3
+    rec = json.loads(RunLayout(run).abtest_simulated.read_text())
+    assert rec["counts"] == {"n_segments": most, "segment_s": expect_s, "n_drawn": most,
+                             "derived": ["n_segments", "segment_s", "n_drawn"]}
+    out = ABTestLayout(RunLayout(run).abtest_dir)
+    cut = cut_at_pauses(mids, dur, segment_s=expect_s)
+    rows = out.segments.read_text().splitlines()[1:]
+    assert [tuple(float(v) for v in r.split(",")[2:]) for r in rows] == pytest.approx(cut)
+    key = read_answer_key(out.answer_key)
+    assert len(key) == 2 * (3 * most + 3 + 3)
+    printed = "".join(o.get("text", "") for c in json.loads(nb.read_text())["cells"]
+                      for o in c.get("outputs", []))
+    assert f"derived: --segment-s {expect_s:g} --n-segments {most} --n-drawn {most}" in printed
+    assert "not the paper's protocol" in printed
+
+
 def test_the_iohmm_slot_can_show_another_registered_system(smoke_run, systems):
     """``baseline=``: any system of the registry in the IOHMM's slot (issue 24), same seeds;
     the other slots are unchanged and build.json's motion parameters name it."""

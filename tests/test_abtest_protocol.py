@@ -264,3 +264,27 @@ def test_one_error_names_every_constraint():
         works = re.search(r"--segment-s (\S+) --n-segments (\d+) --n-drawn (\d+)", msg)
         plan_segments([("story", utt, 60.0)], segment_s=float(works.group(1)),
                       n_segments=int(works.group(2)), n_drawn=int(works.group(3)))  # it works
+
+
+def test_plan_lowers_n_drawn_only_when_no_length_gives_eight_pieces():
+    """A 10 s smoke story with one pause (the smoke demo's): no target ≥ 4 s gives 8 pieces, so
+    the derived n_drawn is every piece the best cutting gives (brute force over the grid) and
+    the note says it is not the paper's protocol; an explicit n_drawn=8 is still refused, and
+    on the 60 s story (which holds 8) the derived n_drawn stays 8."""
+    from analysis.abtest.protocol import cut_at_pauses, plan_segments
+
+    utt = _utterances([4.7], 10.0)
+    mids = 0.5 * (utt[:-1, 1] + utt[1:, 0])
+    grid = np.arange(12.0, 3.99, -0.5)
+    most = max(len(cut_at_pauses(mids, 10.0, segment_s=s)) for s in grid)
+    assert most == 2
+    segs, plan = plan_segments([("story4", utt, 10.0)])
+    assert plan["n_drawn"] == most == plan["n_segments"] == len(segs)
+    assert "n_drawn" in plan["derived"] and "not the paper's protocol" in plan["note"]
+    assert f"--n-drawn {most}" in plan["note"]
+    key = make_answer_key(3, [s.id for s in segs], seed=0, n_drawn=plan["n_drawn"])
+    assert len(key) == 3 * (3 * most + 3 + 3)
+    with pytest.raises(ABTestError, match="n_drawn=8 ≤ n_segments"):
+        plan_segments([("story4", utt, 10.0)], n_drawn=8)
+    _, long = plan_segments([("story", _utterances(np.linspace(5, 55, 11), 60.0), 60.0)])
+    assert long["n_drawn"] == 8 and "not the paper's protocol" not in long["note"]

@@ -5,14 +5,17 @@
   ``.venv``'s ``analysis`` before it shows any command;
 * from a fresh copy of the checkout (its tracked and new files, ``.venv`` pointing at this
   interpreter's environment), the "first commands" block runs in order in bash: ``source
-  .venv/bin/activate``, ``--help`` of every subcommand, the smoke run, and ``synthesize`` on that
-  run (smoke sizes: ``runs/demo`` → the smoke run, the 60 s corpus → the 10 s one, no video);
-* marked slow: the same block verbatim after ``make demo``'s own run (minutes: the 60 s demo, the
-  A-B test's real stimuli).
+  .venv/bin/activate``, ``--help`` of every subcommand, ``synthesize`` and the README's own
+  ``abtest build`` line verbatim, both on ``runs/demo`` = a copy of the session's shared smoke
+  run (``demo_run``: the smoke line's command, run once per session; smoke sizes: the 60 s
+  corpus → the 10 s one, no video);
+* marked slow: the same block verbatim, the smoke line included, after ``make demo``'s own run
+  (minutes: the 60 s demo, the A-B test's real stimuli).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shlex
@@ -23,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -116,25 +120,57 @@ def _first_commands() -> list[str]:
     return dict(_bash_blocks(README.read_text(encoding="utf-8")))[FIRST]
 
 
-def test_readme_first_commands_run_in_order_from_a_fresh_copy(tmp_path):
+def test_readme_first_commands_run_in_order_from_a_fresh_copy(tmp_path, demo_run):
+    """The block in order in bash from a fresh copy, on the session's shared smoke run: its
+    ``runs/demo`` is a copy of :func:`demo_run` (the README's smoke line, ``run --manifest demo
+    --smoke``, in process), so ``synthesize`` and ``abtest build`` read a finished run without a
+    second smoke run here; the smoke line itself runs from a fresh copy in the slow test below.
+    ``abtest build`` is the README's own line, verbatim: its counts derived from the 10 s smoke
+    story are checked against a brute force over the target lengths."""
+    from analysis.abtest.protocol import MIN_SEGMENT_S, cut_at_pauses
+    from analysis.abtest.sheets import read_answer_key
+    from analysis.core.layout import ABTestLayout, RunLayout
+    from analysis.corpus.io import read_pose_csv
+    from analysis.corpus.manifest import load_manifest
+    from analysis.features.prosody import ProsodyFeatures
+
     clone = _fresh_copy(tmp_path)
     lines = _first_commands()
     assert lines[:3] == ["source .venv/bin/activate", "analysis --help",
                          "analysis run --manifest demo --out runs/try --smoke"]
     synth = next(ln for ln in lines if ln.startswith("analysis synthesize"))
-    smoke_synth = (synth.replace("runs/demo", "runs/try").replace("seed0-60s", "seed0-10s")
-                   .replace(" --mp4 motion.mp4", ""))
+    build = next(ln for ln in lines if ln.startswith("analysis abtest build"))
+    assert lines.index(synth) < lines.index(build) and "--run runs/demo " in build + " "
+    shutil.copytree(demo_run["run"], clone / "runs" / "demo")  # abtest build writes into it
+    (clone / "data").symlink_to(demo_run["data"])  # the smoke corpus, read only
+    smoke_synth = synth.replace("seed0-60s", "seed0-10s").replace(" --mp4 motion.mp4", "")
     helps = [f"analysis {c} --help >/dev/null" for c in
              ("run", "synthesize", "render", "sweep", "abtest", "abtest build", "abtest analyse")]
-    r = _bash(clone, lines[:2] + helps + [lines[2], smoke_synth], timeout=1500)
+    r = _bash(clone, lines[:2] + helps + [smoke_synth, build], timeout=1200)
     assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:])
     assert "usage: " in r.stdout
-    assert (clone / "runs" / "try" / "metrics.json").is_file()
-    assert (clone / "data" / "demo" / "seed0-10s" / "audio" / "synth1.wav").is_file()
-    from analysis.corpus.io import read_pose_csv
     angles, fps, _ = read_pose_csv(clone / "motion.csv")
     assert fps == pytest.approx(30.0) and angles.shape[0] >= 290
     assert "[3/3] head motion" in r.stdout
+    # abtest build, verbatim: the counts it derived, printed and recorded
+    folder = ABTestLayout(clone / "runs" / "demo" / "abtest")
+    info = json.loads(folder.build.read_text())
+    run = RunLayout(clone / "runs" / "demo")
+    test = load_manifest(yaml.safe_load(run.params.read_text())["manifest"]).test
+    assert [rec.id for rec in test] == ["story4"]
+    pf = ProsodyFeatures.load_npz(run.prosody("story4"))
+    mids = 0.5 * (pf.utterances[:-1, 1] + pf.utterances[1:, 0])
+    grid = np.arange(12.0, MIN_SEGMENT_S - 1e-9, -0.5)
+    dur = float(test[0].duration)
+    most = max(len(cut_at_pauses(mids, dur, segment_s=s)) for s in grid)
+    assert sorted(info["derived"]) == ["n_drawn", "n_segments", "segment_s"]
+    assert info["n_subjects"] == 15 and info["n_drawn"] == most == info["n_segments"]
+    assert f"derived: --segment-s {info['segment_s']:g} --n-segments {most} --n-drawn {most}" \
+        in r.stdout
+    key = read_answer_key(folder.answer_key)
+    assert len(key) == 15 * (3 * most + 3 + 3)
+    assert len(list((folder.page_dir / "stimuli").glob("*.mp4"))) == 3 * most
+    assert folder.page.is_file() and not list(folder.page_dir.rglob("*.csv"))
 
 
 @pytest.mark.slow

@@ -169,7 +169,8 @@ def _abtest_parser(sub) -> None:
     b.add_argument("--segment-s", type=float, help="target segment length in s (default: the "
                    "paper's 12 when the speech is long enough, else the longest, ≥ 4, that "
                    "gives n_drawn + n_startup segments; printed)")
-    b.add_argument("--n-drawn", type=int, help="segments drawn per subject (default: 8)")
+    b.add_argument("--n-drawn", type=int, help="segments drawn per subject (default: 8; fewer, "
+                   "printed, only when no length down to 4 s gives 8 segments)")
     b.add_argument("--n-startup", type=int, default=3, help="start-up pairs (answers dropped)")
     b.add_argument("--n-identical", type=int, default=3, help="identical-algorithm pairs")
     b.add_argument("--size", default="640x480", help="video size WxH")

@@ -59,7 +59,8 @@ from analysis.models.bundle import ModelBundle
 from analysis.evaluation.synthesize import synthesize_system
 from analysis.abtest.page import write_page
 from analysis.abtest.protocol import (COMPARISONS, PAPER_COUNTS, STARTUP, check_counts,
-                                      make_answer_key, plan_segments, read_segment_table)
+                                      make_answer_key, plan_segments, plan_summary,
+                                      read_segment_table)
 from analysis.abtest.sheets import write_answer_key, write_sheet_csv, write_sheet_html
 from analysis.abtest.stimuli import render_stimuli, stimulus_names, write_stimuli_key
 
@@ -211,9 +212,7 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
             n_identical=n_identical, fps=fps)
         n_drawn, segment_s = plan["n_drawn"], plan["segment_s"]
         if progress:
-            print(f"abtest: {plan['note']}" if plan["note"] else
-                  f"abtest: the paper's counts: {plan['n_segments']} segments of ≈ "
-                  f"{plan['segment_s']:g} s, {plan['n_drawn']} drawn per subject", flush=True)
+            print(f"abtest: {plan_summary(plan)}", flush=True)
     else:
         segs = (read_segment_table(segments, data["durations"], fps=fps)
                 if isinstance(segments, (str, Path)) else list(segments))

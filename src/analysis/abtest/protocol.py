@@ -37,8 +37,11 @@ Choices where the paper is silent (all counts are parameters with the paper's va
   60 s demo story) the target length is lowered on a 0.5 s grid, no further than
   :data:`MIN_SEGMENT_S`, until the pauses give ``n_drawn + n_startup`` pieces — so that the
   start-up pairs still meet no test segment — or, failing that, ``n_drawn`` pieces; all the
-  pieces (at most 15) are kept. ``n_drawn`` (8) is never lowered on its own: it sets the pairs
-  per subject and so the test's power. Whatever is derived is returned for printing.
+  pieces (at most 15) are kept. ``n_drawn`` (8) is lowered only as the last resort, when no
+  target length down to :data:`MIN_SEGMENT_S` gives 8 pieces (a 10 s smoke story gives 2): it
+  sets the pairs per subject and so the test's power, so it then becomes every piece the speech
+  gives and the printed note says that this is a check of the pipeline, not the paper's
+  protocol. Whatever is derived is returned for printing.
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ from analysis.core.errors import ABTestError, ParameterError
 
 __all__ = ["SYSTEMS", "COMPARISONS", "STARTUP", "IDENTICAL", "KEY_COLUMNS", "SCALE",
            "Segment", "Pair", "cut_at_pauses", "select_segments", "segments_from_utterances",
-           "equal_segments", "plan_segments", "check_counts", "PAPER_COUNTS",
+           "equal_segments", "plan_segments", "plan_summary", "check_counts", "PAPER_COUNTS",
            "read_segment_table", "make_sheet", "make_answer_key", "subject_ids"]
 
 #: Systems shown in the test: the test recording's own angles, Γ_gp (§3.2) and the IOHMM.
@@ -302,6 +305,9 @@ def plan_segments(recordings: Sequence[tuple[str, np.ndarray, float]], *,
                      n_startup=n_startup, n_identical=n_identical, segment_s=segment_s)
     counts = [(float(s), len(pieces(float(s))))
               for s in np.arange(PAPER_COUNTS["segment_s"], MIN_SEGMENT_S - 1e-9, -0.5)]
+    most = max(n for _, n in counts)
+    if n_drawn is None and most < drawn:  # the last resort (module docstring)
+        drawn = most
     wants = [PAPER_COUNTS["n_segments"], drawn + n_startup, drawn]
     best = next(((s, n) for want in wants for s, n in counts if n >= want), None)
     if segment_s is None:
@@ -331,11 +337,23 @@ def plan_segments(recordings: Sequence[tuple[str, np.ndarray, float]], *,
                 f"derived: --segment-s {segment_s:g} --n-segments {n_segments} --n-drawn {drawn} "
                 f"(segments of {min(kept):.1f}–{max(kept):.1f} s"
                 + ("" if n_segments >= drawn + n_startup else
-                   f"; the {n_startup} start-up pairs reuse test segments") + ")")
+                   f"; the {n_startup} start-up pairs reuse test segments") + ")"
+                + ("" if drawn >= PAPER_COUNTS["n_drawn"] else
+                   f"; only {drawn} segment(s) per subject: a check of the pipeline, not the "
+                   f"paper's protocol (it needs {PAPER_COUNTS['n_drawn']} segments of ≥ "
+                   f"{MIN_SEGMENT_S:g} s)"))
     return segs, {"n_segments": int(n_segments), "segment_s": float(segment_s),
                   "n_drawn": int(drawn), "n_startup": int(n_startup),
                   "n_identical": int(n_identical), "derived": derived, "n_pieces": len(cut),
                   "piece_lengths_s": [min(lengths), max(lengths)], "note": note}
+
+
+def plan_summary(plan: dict) -> str:
+    """The sentence that says which counts :func:`plan_segments` used (printed by ``abtest
+    build`` and notebook 06): its note when a derived count differs from the paper's, else the
+    paper's counts."""
+    return plan["note"] or (f"the paper's counts: {plan['n_segments']} segments of ≈ "
+                            f"{plan['segment_s']:g} s, {plan['n_drawn']} drawn per subject")
 
 
 def equal_segments(recordings: Iterable[tuple[str, float]], *, n_segments: int = 15,

@@ -11,6 +11,10 @@ Choices (where the issue is silent)
   is trimmed or padded with silence. A larger mismatch is an error unless ``pad="hold"``:
   then a motion shorter than the audio holds its last pose to the audio's end, and audio
   shorter than the motion is padded with silence.
+* ``max_s`` (a bounded render): only the first ``max_s`` seconds of the motions and of the
+  speech are rendered — the length check still compares the whole motion with the whole audio,
+  then both are cut (ffmpeg's ``-t`` cuts the audio) — so that a long recording costs a clip,
+  not ~27 000 frames per 15 min. ``None`` renders everything.
 * ``style="stimulus"`` (the A-B test's clips): the head of ``HeadRenderer(style="stimulus")``,
   its jaw opening with the intensity of ``audio`` (:func:`analysis.render.face.mouth_opening`)
   and blinking by ``seed`` (:func:`analysis.render.face.blinks`), the same in both panels.
@@ -168,7 +172,8 @@ def _hold(a: np.ndarray, n: int) -> np.ndarray:
 
 def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, labels=None,
              size=None, camera="front", pad: str | None = None, overwrite: bool = False,
-             seed: int = 0, crf: int = 18, style: str = "tracking") -> Path:
+             seed: int = 0, crf: int = 18, style: str = "tracking",
+             max_s: float | None = None) -> Path:
     """Write head motion as an H.264 mp4, with the speech muxed in as AAC.
 
     Parameters
@@ -204,6 +209,9 @@ def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, 
         ``"stimulus"`` for clips a viewer judges (the A-B test): plain shaded skin, the head
         framed larger, the jaw opening with ``audio``'s intensity, seeded blinks (``seed``);
         see :class:`analysis.render.HeadRenderer`. Default: the tracking head, unchanged.
+    max_s : float, optional, seconds
+        Render only the first ``max_s`` seconds (motions and speech, module docstring); the
+        video then has ``min(n_frames, round(max_s · fps))`` frames. Default ``None``: all.
 
     Returns
     -------
@@ -223,6 +231,9 @@ def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, 
         raise RenderError(f"pad must be None or 'hold', got {pad!r}")
     if style not in STYLES:
         raise RenderError(f"style must be one of {STYLES}, got {style!r}")
+    if max_s is not None and not (np.isfinite(max_s) and max_s * fps >= 1):
+        raise RenderError(f"max_s={max_s!r}: give the seconds to render (at least one frame, "
+                          f"{1 / fps:.3g} s), or None for the whole motion")
     path = Path(path).expanduser()
     _check_output(path, overwrite)
     motions = [a]
@@ -248,6 +259,8 @@ def to_video(angles, path, *, audio=None, fps: float = 30.0, side_by_side=None, 
                     "matching speech, trim one of them, or pass pad='hold' to hold the last pose "
                     "/ pad the audio with silence")
             n = max(n, n_audio)
+    if max_s is not None:
+        n = min(n, int(round(max_s * fps)))
     motions = [_hold(m, n) for m in motions]
     if labels is None:
         labels = ("A", "B") if len(motions) == 2 else ()
