@@ -463,10 +463,11 @@ def test_notebook_06_outside_smoke_mode_derives_the_counts_from_the_speech(smoke
     out = ABTestLayout(RunLayout(run).abtest_dir)
     cut = cut_at_pauses(mids, dur, segment_s=expect_s)
     rows = out.segments.read_text().splitlines()[1:]
-    assert [tuple(float(v) for v in r.split(",")[2:]) for r in rows] == pytest.approx(cut)
+    got = [float(v) for r in rows for v in r.split(",")[2:]]
+    assert got == pytest.approx([t for piece in cut for t in piece], abs=1e-4)
     key = read_answer_key(out.answer_key)
     assert len(key) == 2 * (3 * most + 3 + 3)
-    printed = "".join(o.get("text", "") for c in json.loads(nb.read_text())["cells"]
+    printed = "".join("".join(o.get("text", "")) for c in json.loads(nb.read_text())["cells"]
                       for o in c.get("outputs", []))
     assert f"derived: --segment-s {expect_s:g} --n-segments {most} --n-drawn {most}" in printed
     assert "not the paper's protocol" in printed

@@ -1,5 +1,5 @@
 """A bounded render (issue 23): ``to_video(..., max_s=)`` writes only the first ``max_s``
-seconds of a long motion and its speech, and notebook 04's ``video_s`` passes it on, so that a
+seconds of a long motion and its speech, and notebook 04's ``clip_s`` passes it on, so that a
 15-min test recording costs a clip rather than ~27 000 frames."""
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ def test_max_s_cuts_motion_and_speech_to_the_clip(tmp_path):
             to_video(motion, tmp_path / "y.mp4", size=SIZE, max_s=bad)
 
 
-def test_notebook_04_renders_video_s_of_each_test_recording(demo_run, tmp_path):
-    """``video_s=2`` on a copy of the shared smoke run (10 s test story): a 2 s mp4 with 2 s of
+def test_notebook_04_renders_clip_s_of_each_test_recording(demo_run, tmp_path):
+    """``clip_s=2`` on a copy of the shared smoke run (10 s test story): a 2 s mp4 with 2 s of
     speech; the csv motion and the summary still cover the whole recording."""
     from analysis.workflow.notebook_runner import execute_notebook
 
@@ -61,7 +61,7 @@ def test_notebook_04_renders_video_s_of_each_test_recording(demo_run, tmp_path):
     files.video("story4").unlink()
     manifest = yaml.safe_load(files.params.read_text())["manifest"]  # the shared corpus
     execute_notebook("04_synthesis", tmp_path, {"run_dir": str(run), "manifest": manifest,
-                                                "smoke": True, "video_s": 2.0},
+                                                "smoke": True, "clip_s": 2.0},
                      progress_bar=False)
     info = probe_video(files.video("story4"))
     assert info["n_frames"] == 60 and abs(info["audio_duration"] - 2.0) <= 1 / 30 + 0.03
