@@ -17,7 +17,8 @@ markdown table (median of the repeats). Scale rows (issue 23):
   (target ≤ 2.2: linear cost). ``7,14,28`` gives the issue's 28, 56 and 112 minutes of speech; a
   step that grows faster shows at ``1,2,4`` already.
 * ``--hour``: ``run_pipeline`` (notebooks 00 → 05, what ``analysis run`` does) on the demo at
-  4 × 15 min, wall time and the kernels' peak RSS (target < 5 min on 2 cores).
+  4 × 15 min, wall time and the kernels' peak RSS (target < 5 min on 2 cores), then each
+  notebook's wall and CPU seconds (its kernel's, ffmpeg included) and the slowest cells.
 * ``--synth-minutes 10``: ``python -m analysis synthesize`` on 10 min of speech as a fresh process
   (start, imports, model loading, prosody and synthesis included), real-time factor and peak RSS
   (targets ≥ 50× real time, < 1 GB), with models trained at 4 × 1 min.
