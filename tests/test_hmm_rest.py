@@ -13,7 +13,7 @@ from analysis.hmm.moves import hard_loglik, state_move
 from analysis.hmm.parallel import ParallelHMM
 from analysis.hmm.planted import REST_GENERATORS, branch_labels, draw, gesture_rest, gesture_rest_dwell
 
-#: The moves of issue 21 (not the default: they cost 2–3× the fit time at paper scale).
+#: The moves of issue 21, the default since its second session.
 STATE_MOVES = ("merge_split", "states", "rest_states")
 
 
@@ -82,16 +82,17 @@ def test_state_move_undoes_a_misaligned_branch():
 
 
 @pytest.mark.parametrize("seed", [0, 1, 3])
-def test_state_moves_fit_reaches_truth_basin_reduced(seed):
-    """Reduced rest-to-rest generator (4 branches × 6 states, 4-D, 2 × 2500 frames): the fit with
-    the state-level moves (opt-in, :data:`STATE_MOVES`) scores within 0.02 nats/frame of the planted truth or above it (the oracle: the truth's
+def test_default_fit_reaches_truth_basin_reduced(seed):
+    """Reduced rest-to-rest generator (4 branches × 6 states, 4-D, 2 × 2500 frames): the default
+    fit (its moves are :data:`STATE_MOVES`) scores within 0.02 nats/frame of the planted truth or above it (the oracle: the truth's
     own log-likelihood), and its branch labels agree with the planted ones as well as the truth's
     own Viterbi labels do, to 0.02, and at 0.93 at least (at this size the truth itself reaches
     only 0.945–0.97: a frame at rest between two gestures belongs to either by its dwell times).
     Seeds 2 and 4 of this size fall short on agreement (bench/README.md, issue 21 history)."""
     truth = gesture_rest(seed, M=4, N=6, D=4)
     X, S, Xt, St = draw(truth, seed, lengths=(2500, 2500), held_out=1500)
-    model = ParallelHMM(4, 6, random_state=seed, moves=STATE_MOVES).fit(X)
+    model = ParallelHMM(4, 6, random_state=seed).fit(X)
+    assert model.moves == STATE_MOVES
     n = sum(len(x) for x in X)
     gap = (model.score(X) - truth.score(X)) / n
     assert gap >= -0.02, f"LL gap {gap:.4f} nats/frame"
@@ -115,7 +116,7 @@ def test_paper_size_rest_generators(name):
     for seed in range(10):
         truth = gen(seed)
         X, S, Xt, St = draw(truth, seed, held_out=5000)
-        model = ParallelHMM(5, 10, random_state=seed, moves=STATE_MOVES).fit(X)
+        model = ParallelHMM(5, 10, random_state=seed).fit(X)
         ok += agreement(model, X, S) >= 0.95 and agreement(model, Xt, St) >= 0.95
         gaps.append((model.score(X) - truth.score(X)) / sum(len(x) for x in X))
     assert np.median(gaps) >= -0.02

@@ -32,6 +32,8 @@ MOVES = ("shift", "merge_split", "states", "rest_states")
 _MOVE_ROUNDS = 6  # rounds of moves after convergence (each stops at the first winner)
 #: With the state-level moves (issue 21) a fit needs more rounds: each round moves one boundary.
 _STATE_MOVE_ROUNDS = 10
+#: names of the state-level candidates (:func:`move_candidates`)
+_STATE_LEVEL = ("states", "rest-states-last", "rest-states-first", "rest-shift-last", "rest-shift-first")
 
 
 def viterbi_segments(em, params, data, bounds):
@@ -318,11 +320,16 @@ def move_candidates(em, gamma, segs, path, data, bounds, rng, *, moves, n_moves)
     return cands
 
 
-def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_iter):
+def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_iter,
+           skip_branch_moves_after_states=True):
     """Greedy moves after convergence: each candidate runs ``n_screen`` EM iterations (8 when
     ``n_screen >= max_iter``); one that then beats the current model continues to ``max_iter``
     and replaces it if its final log-likelihood is higher by more than ``tol`` per frame. Rounds
-    repeat until no candidate wins (at most 6; 10 with the state-level moves). ``log`` receives one dict per candidate
+    repeat until no candidate wins (at most 6; 10 with the state-level moves). With both kinds of
+    moves (``skip_branch_moves_after_states``), a round after a state-level winner tries only the
+    state-level candidates (the branches' segments are nearly those on which the branch-level
+    ones lost), and when none of them wins the branch-level ones get one more round; the moves
+    stop when that round has no winner either. ``log`` receives one dict per candidate
     (``move``, ``ll_after_screen``, ``ll_final``, ``n_iter``, ``accepted``). Returns the run kept.
 
     Not done: dropping a candidate early when it trails the current model by more than its last
@@ -331,12 +338,15 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
     n_frames = int(bounds[-1])
     screen = 8 if n_screen >= max_iter else max(1, n_screen)
     rounds = _STATE_MOVE_ROUNDS if {"states", "rest_states"} & set(moves) else _MOVE_ROUNDS
+    state_level = {"states", "rest_states"} & set(moves)
+    branch_level = tuple(m for m in moves if m not in state_level)
+    now = moves  # the candidates of this round
     for _ in range(rounds):
         current = run["monitor"][-1]
         segs, path = viterbi_segments(em, run["params"], data, bounds)
         won = False
         gamma = run["stats"]["gamma"]
-        for name, new in move_candidates(em, gamma, segs, path, data, bounds, rng, moves=moves, n_moves=n_moves):
+        for name, new in move_candidates(em, gamma, segs, path, data, bounds, rng, moves=now, n_moves=n_moves):
             if isinstance(new, np.ndarray):  # a state path
                 spans = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
                 cand = em.start(params_from_states(em, new, spans, data), data, bounds)
@@ -353,6 +363,15 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
                 run, won = cand, True
                 entry["accepted"] = True
                 break
-        if not won:
+        if not (skip_branch_moves_after_states and state_level and branch_level):
+            if not won:
+                break
+        elif won:
+            # after a state-level move the branches' segments are nearly those on which the
+            # branch-level candidates lost: only state-level candidates until none wins
+            now = tuple(state_level) if name in _STATE_LEVEL else moves
+        elif now != branch_level and now != moves:
+            now = branch_level  # then the branch-level ones once more, on the new alignment
+        else:
             break
     return run

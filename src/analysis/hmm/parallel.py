@@ -23,7 +23,7 @@ cut wherever the speaker happened to be); restarts draw everything from their ow
 recorded in ``restarts_``; every restart runs to the end and split-and-merge moves follow
 (``moves_``); ``fit(X, init="given")`` is the public warm start. Issue 21: moves at the level of
 states (within-branch merge–split, rest frames shared at branch boundaries) can follow too, so that
-the fit reaches the planted truth's basin, not only its branches (opt-in: ``moves``).
+the fit reaches the planted truth's basin, not only its branches (the default ``moves``).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from analysis.hmm.em import EM, log_edges, row_mapper, thread_count
 from analysis.hmm.emissions import make_emission
 from analysis.hmm.init import INIT_METHODS
 from analysis.hmm.moves import MOVES
-from analysis.hmm.sampling import branch_path, free_path
+from analysis.hmm.sampling import branch_path, free_path, run_path
 from analysis.hmm.topology import ParallelTopology
 
 __all__ = ["ParallelHMM"]
@@ -157,10 +157,11 @@ class ParallelHMM:
         one that starts (half or all of a boundary's first- or last-state run,
         :func:`analysis.hmm.moves.rest_state_move`): a model that keeps the rest pose of gestures
         that leave from and return to it at one end of its branches only. Both start EM from the
-        new state path. Choice: ``("merge_split",)`` by default. The state-level moves reach the
-        planted truth's likelihood on gestures that start and end at rest (``bench/README.md``,
-        issue 21) but cost two to three times the fit's time at paper scale, over the 10 s budget
-        of the default Λ_g fit; pass ``moves=("merge_split", "states", "rest_states")`` for them. ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
+        new state path. Choice: all three by default (issue 21): they reach the planted truth's
+        likelihood on gestures that start and end at rest (``bench/README.md``, HMM recovery);
+        after a state-level winner a round tries only state-level candidates, then the
+        branch-level ones once more, which keeps the paper-scale Λ_g fit within its budget.
+        ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
         merge two branches and split a third in two, refit from that hard segmentation;
         ``n_moves`` candidates per round (ranking in :func:`analysis.hmm.moves.move_candidates`),
         each screened for ``n_screen`` iterations (8 when ``n_screen >= max_iter``), the first that
@@ -240,7 +241,7 @@ class ParallelHMM:
         n_jobs: int | None = None,
         end: str = "censored",
         n_keep: int = 1,
-        moves=("merge_split",),
+        moves=("merge_split", "states", "rest_states"),
         n_moves: int = 4,
         init_method: str | None = None,
     ):
@@ -671,6 +672,23 @@ class ParallelHMM:
         if L < N:
             raise ModelError(f"n_frames={n_frames} is shorter than a branch (n_states={N}): need n_frames >= {N}")
         states = branch_path(self.selfloop_, int(m), N, L, rng)
+        return states, self._emission.sample(states, rng)
+
+    def sample_run(self, m: int, n_frames: int, rng: np.random.Generator):
+        """A path for a run of ``n_frames`` frames labelled branch m, and emissions along it (§4 iv):
+        k ≥ 1 complete passes of branch m (each re-entry weighted π_m), passes and dwell times
+        drawn exactly from the model given that every frame belongs to branch m
+        (:func:`analysis.hmm.sampling.run_path`). A run of equal Viterbi labels holds every
+        consecutive pass of its branch, so a run twice a pass long is mostly two passes, not one
+        pass stretched in its slowest states (issue 21). Returns ``(states, emissions)`` as
+        :meth:`sample_branch`."""
+        self._check_fitted()
+        if not 0 <= int(m) < self.n_branches:
+            raise ModelError(f"branch m must be in 0..{self.n_branches - 1}, got {m!r}")
+        if int(n_frames) < self.n_states:
+            raise ModelError(f"n_frames={n_frames} is shorter than a branch (n_states={self.n_states}): "
+                             f"need n_frames >= {self.n_states}")
+        states = run_path(self.selfloop_, self.branch_entry_, int(m), self.n_states, int(n_frames), rng)
         return states, self._emission.sample(states, rng)
 
     def sample(self, n_frames: int, rng: np.random.Generator):
