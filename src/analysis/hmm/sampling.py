@@ -3,6 +3,10 @@
 * :func:`branch_path` — a path through one branch with an exact number of frames, the dwell times
   drawn exactly from the product of the states' geometric dwell distributions conditioned on the
   total;
+* :func:`run_path` — a path for a run of one branch label with an exact number of frames: one or
+  more complete passes of the branch (a run of equal Viterbi labels holds every consecutive pass
+  of its branch, issue 21), the passes and their dwell times drawn exactly from the model
+  conditioned on the run's length;
 * :func:`free_path` — a free-running path (branch entries from π, re-entries after each exit).
 
 Emissions along a path come from the emission component (``emission.sample(states, rng)``).
@@ -15,7 +19,7 @@ from numba import njit
 
 from analysis.hmm.backends.kernels import logaddexp
 
-__all__ = ["branch_path", "free_path", "sample_branch_states"]
+__all__ = ["branch_path", "free_path", "run_path", "sample_branch_states", "sample_run_states"]
 
 
 @njit(cache=True, nogil=True)
@@ -44,6 +48,53 @@ def sample_branch_states(la, L, u):
             n += 1
         r -= 1
     return out
+
+
+@njit(cache=True, nogil=True)
+def sample_run_states(la, lb, log_reenter, L, u):
+    """State offsets 0..N−1 of an exactly-L-frame path made of k ≥ 1 complete passes of a branch.
+
+    ``la`` (N,) log self-loop probabilities, ``lb`` (N,) log advance (leave) probabilities
+    log(1 − a_n), ``log_reenter`` the log probability of entering the same branch again after
+    its exit (log π_m), ``u`` (L,) uniforms. The path ends with an exit of the last state at its
+    last frame. A path of k passes with dwell times d has weight
+    π_m^(k−1) · Π_passes Π_n a_n^(d_n − 1)(1 − a_n), its probability under the model given
+    that all L frames belong to the branch; the backward table g[n, r] (log total weight of the
+    paths that spend the remaining r frames from state n on) gives each frame's stay / advance /
+    re-enter choice its exact conditional probability. With ``log_reenter = −inf`` this is
+    :func:`sample_branch_states` (one pass).
+    """
+    N = la.shape[0]
+    g = np.full((N, L + 1), -np.inf)
+    g[N - 1, 1] = lb[N - 1]
+    for r in range(2, L + 1):
+        for n in range(N - 1, -1, -1):
+            nxt = lb[n] + g[n + 1, r - 1] if n < N - 1 else lb[n] + log_reenter + g[0, r - 1]
+            g[n, r] = logaddexp(la[n] + g[n, r - 1], nxt)
+    out = np.empty(L, dtype=np.int64)
+    n, r = 0, L
+    for t in range(L):
+        out[t] = n
+        if r == 1:
+            break
+        log_stay = la[n] + g[n, r - 1]
+        log_move = lb[n] + g[n + 1, r - 1] if n < N - 1 else lb[n] + log_reenter + g[0, r - 1]
+        p_stay = 0.0 if log_stay == -np.inf else 1.0 / (1.0 + np.exp(log_move - log_stay))
+        if not u[t] < p_stay:
+            n = n + 1 if n < N - 1 else 0
+        r -= 1
+    return out
+
+
+def run_path(selfloop, entry, m: int, n_states: int, n_frames: int, rng: np.random.Generator) -> np.ndarray:
+    """States of an ``n_frames``-frame path through one or more complete passes of branch m
+    (:func:`sample_run_states`; ``entry`` (M,) is π, whose π_m weighs each re-entry). Draws
+    ``n_frames`` uniforms. Needs ``n_frames >= n_states``."""
+    N, L = n_states, int(n_frames)
+    a = np.asarray(selfloop[m * N:(m + 1) * N], dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        la, lb, lr = np.log(a), np.log1p(-a), np.log(float(entry[m]))
+    return m * N + sample_run_states(la, lb, lr, L, rng.random(L))
 
 
 def branch_path(selfloop, m: int, n_states: int, n_frames: int, rng: np.random.Generator) -> np.ndarray:

@@ -15,10 +15,16 @@ Choices where the paper is silent (step iv):
 
 * A branch of N left-to-right states cannot produce fewer than N frames, so label runs shorter
   than N are first merged into a neighbour (:func:`analysis.synthesis.segments.merge_short_runs`).
+* A segment is generated as one or more complete passes of its branch, as many as the model
+  makes likely for its length (:meth:`ParallelHMM.sample_run`): Λ_g's labels merge consecutive
+  passes of a branch into one run, in training as in step iii, and a run generated as a single
+  pass stretched over it held the head in the branch's slowest states (issue 21: the demo's
+  two-cycle shakes, fitted as two passes of a one-swing branch, came out as one swing and yaw
+  held at about −7°).
 * The features of Λ_g include the first differences, so generated angles are made consistent
   with them. ``method="sample"`` (the paper's random variation): per segment a state path with
   exactly the segment's length and a draw of the 6-D emissions from those states
-  (:meth:`ParallelHMM.sample_branch`); the whole sampled static+delta sequence is then projected
+  (:meth:`ParallelHMM.sample_run`); the whole sampled static+delta sequence is then projected
   onto the static trajectory that best explains it under the visited states' covariances (MLPG
   applied to the samples). This projection is an exact draw from the trajectory model
   N(c̄, (WᵀPW)⁻¹) whose mean c̄ is the MLPG trajectory, and it makes angles continuous across
@@ -159,7 +165,7 @@ def generate_angles(lambda_g, gesture_labels: np.ndarray, rng, method: str = "sa
     states = np.empty(n_frames, dtype=np.int64)
     samples = np.empty((n_frames, lambda_g.means_.shape[1]))
     for start, stop, m in runs_to_segments(labels):
-        s, x = lambda_g.sample_branch(int(m), stop - start, rng)
+        s, x = lambda_g.sample_run(int(m), stop - start, rng)
         states[start:stop] = s
         samples[start:stop] = x
     # the K states' precisions once (the same inverses mlpg would take frame by frame: ~30 % of it)
