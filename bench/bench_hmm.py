@@ -49,7 +49,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from _report import cpu_model, write_readme_section  # noqa: E402
 
+from analysis.core.config import shared_data_dir
+from analysis.corpus.formats import read_pose
+from analysis.demo.build import generate_recording
 from analysis.evaluation.recovery import matched_agreement
+from analysis.features.gesture import gesture_features
 from analysis.hmm.backends import get_backend
 from analysis.hmm.parallel import ParallelHMM
 from analysis.hmm.planted import GENERATORS, branch_labels, draw
@@ -240,6 +244,53 @@ def recovery_section(rows, argv, lengths, held_out, heading="HMM recovery") -> s
             + "\n".join(lines) + "\n\n" + "\n".join(summary) + "\n")
 
 
+def real_pose_sets():
+    """The real and demo pose sets of the restarts' bench: ``(name, feature sequences)``: the andrew
+    3DMM clips of the shared data (both clips, when present) and the demo speaker's 3 training
+    recordings (seed 0, 60 s each, the default ``make demo`` speaker)."""
+    sets = []
+    shared = shared_data_dir()
+    root = (shared or Path("/nonexistent")) / "styletalk-samples" / "3DMM"
+    clips = [root / f"andrew_clip_{i}.mat" for i in (1, 2)]
+    if all(c.is_file() for c in clips):
+        sets.append(("andrew 3DMM (2 clips, 1560 frames)",
+                     [gesture_features(read_pose(c, "deep3dface-mat").angles) for c in clips]))
+    else:
+        print(f"  (andrew clips absent under {root}: skipped)")
+    demo = [gesture_features(generate_recording(60.0, np.random.default_rng([0, i]))["angles"]) for i in range(3)]
+    sets.append(("demo speaker (3 × 60 s, 5400 frames)", demo))
+    return sets
+
+
+def run_real_pose(n_seeds: int, n_init: int):
+    """Λ_g's default fit (``train_gesture_model``'s settings: 5 × 10, full, max_iter 50) on real and
+    demo pose, ``n_seeds`` seeds with ``n_init`` restarts each: every restart's final LL, how many
+    reached the best of them, and the fit's final LL after the moves."""
+    rows = []
+    for name, feats in real_pose_sets():
+        n = sum(len(f) for f in feats)
+        for seed in range(n_seeds):
+            cpu = time.process_time()
+            model = ParallelHMM(5, 10, n_init=n_init, max_iter=50, random_state=seed).fit(feats, fps=30.0)
+            cpu = time.process_time() - cpu
+            finals = [r["ll_final"] for r in model.restarts_]
+            rows.append({"set": name, "seed": seed, "frames": n, "finals": finals, "hits": model.optimum_hits(),
+                         "final": model.monitor_[-1], "cpu": cpu,
+                         "accepted": [m["move"] for m in model.moves_ if m.get("accepted")]})
+            print(f"  {name} seed {seed}: restarts {', '.join(f'{v:.0f}' for v in finals)} "
+                  f"(best reached by {rows[-1]['hits']}), after the moves {model.monitor_[-1]:.0f}, "
+                  f"CPU {cpu:.1f} s", flush=True)
+    lines = ["| pose | seed | restarts' final LL | spread (nats/frame) | at the best | after the moves (gain, nats/frame) | moves accepted | CPU (s) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        best = max(r["finals"])
+        lines.append(f"| {r['set']} | {r['seed']} | {', '.join(f'{v:.0f}' for v in r['finals'])} | "
+                     f"{(best - min(r['finals'])) / r['frames']:.4f} | {r['hits']} of {len(r['finals'])} | "
+                     f"{r['final']:.0f} ({(r['final'] - best) / r['frames']:+.4f}) | "
+                     f"{', '.join(r['accepted']) or '-'} | {r['cpu']:.1f} |")
+    return rows, "\n".join(lines)
+
+
 def run_hmmlearn(problem: Problem, max_iter: int, implementation: str = "scaling"):
     from hmmlearn.hmm import GaussianHMM
 
@@ -301,7 +352,25 @@ def main(argv=None) -> int:
                         help="also run the planted-recovery targets for this many seeds per generator")
     parser.add_argument("--recovery-only", action="store_true", help="only the recovery targets")
     parser.add_argument("--recovery-generators", default="", help="comma-separated generator names (default all)")
+    parser.add_argument("--real-pose", type=int, default=0, metavar="SEEDS",
+                        help="only the restarts' spread on real and demo pose (issue 21), SEEDS seeds")
+    parser.add_argument("--real-pose-restarts", type=int, default=3, help="restarts per fit of --real-pose")
     args = parser.parse_args(argv)
+
+    if args.real_pose:
+        _, table = run_real_pose(args.real_pose, args.real_pose_restarts)
+        section = ("## HMM restarts on real pose\n\n"
+                   "`bench/bench_hmm.py --real-pose` (issue 21): Λ_g's default fit (5 × 10, full, "
+                   "max_iter 50, as `train_gesture_model`) on real and demo pose; \"spread\" = (best − worst "
+                   "restart) / frames; \"at the best\": restarts that ended within max(1 nat, 1e-5 relative) "
+                   "of the best (`ParallelHMM.optimum_hits`).\n\n"
+                   f"Machine: {machine()}.\n"
+                   f"Command: `.venv/bin/python bench/bench_hmm.py {' '.join(argv if argv is not None else sys.argv[1:])}`\n\n"
+                   + table + "\n")
+        print("\n" + section)
+        if args.write_readme:
+            write_readme_section("HMM restarts on real pose", section)
+        return 0
 
     if args.recovery or args.recovery_only:
         lengths, held = ((2000, 2000), 2000) if args.smoke else ((7000, 7000, 7000), 5000)
