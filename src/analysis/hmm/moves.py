@@ -32,6 +32,8 @@ MOVES = ("shift", "merge_split", "states", "rest_states")
 _MOVE_ROUNDS = 6  # rounds of moves after convergence (each stops at the first winner)
 #: With the state-level moves (issue 21) a fit needs more rounds: each round moves one boundary.
 _STATE_MOVE_ROUNDS = 10
+#: rounds of hard alignment when :func:`state_move` cuts a state's runs in two
+_ALIGN_ITERS = 4
 #: names of the state-level candidates (:func:`move_candidates`)
 _STATE_LEVEL = ("states", "rest-states-last", "rest-states-first", "rest-shift-last", "rest-shift-first")
 
@@ -113,11 +115,58 @@ def _second_halves(path):
     return (np.arange(len(path)) - starts[run_id]) >= (lengths[run_id] + 1) // 2
 
 
+def _gauss_logpdf(Xq, Xfit, floor):
+    """Log-density of the rows ``Xq`` under the ML Gaussian of ``Xfit`` (eigenvalues floored)."""
+    mu = Xfit.mean(0)
+    d = Xfit - mu
+    w, V = np.linalg.eigh(d.T @ d / len(Xfit))
+    w = np.maximum(w, floor)
+    z = ((Xq - mu) @ V) / np.sqrt(w)
+    return -0.5 * ((z ** 2).sum(1) + np.log(w).sum() + len(w) * np.log(2 * np.pi))
+
+
+def _aligned_halves(Xs, path, states, floor, iters=_ALIGN_ITERS):
+    """Whether each frame of ``states`` lies in the second part of its run when each state's runs
+    are cut in two in time: from the halves of the runs, a few rounds of hard alignment (two ML
+    Gaussians, the first and the second parts; each run cut where the pair scores highest, both
+    parts at least one frame). Frames of other states: the halves of their runs."""
+    out = _second_halves(path)
+    run_start = np.r_[True, path[1:] != path[:-1]]
+    run_id = np.cumsum(run_start) - 1
+    D = Xs.shape[1]
+    for k in states:
+        f = np.flatnonzero(path == k)
+        if len(f) < 2 * (D + 1):
+            continue
+        rid = run_id[f]
+        starts = np.flatnonzero(np.r_[True, rid[1:] != rid[:-1]])
+        lens = np.diff(np.r_[starts, len(f)])
+        pos = np.arange(len(f)) - np.repeat(starts, lens)
+        last = np.repeat(np.maximum(lens - 2, 0), lens)  # the last valid cut index in the run
+        sec = out[f]
+        for _ in range(iters):
+            if (~sec).sum() <= D or sec.sum() <= D:
+                break
+            gain = _gauss_logpdf(Xs[f], Xs[f[~sec]], floor) - _gauss_logpdf(Xs[f], Xs[f[sec]], floor)
+            cs = np.cumsum(gain)
+            pref = cs - np.repeat(np.r_[0.0, cs][starts], lens)  # first part = frames 0..pos
+            pref = np.where(pos <= last, pref, -np.inf)
+            best = np.repeat(np.maximum.reduceat(pref, starts), lens)
+            cut = np.minimum.reduceat(np.where(pref == best, pos, len(f)), starts)
+            new = pos > np.repeat(cut, lens)
+            if (new == sec).all():
+                break
+            sec = new
+        out[f] = sec
+    return out
+
+
 def state_move(em, path, data, max_steps=None):
     """Within-branch merge–split of states (issue 21), a hard local search: in every branch,
-    merge a state into a neighbour and split another one in time (the first half of each of its
-    runs stays, the second half becomes a new state just after it; the states between move by one
-    place), taking the (merge, split) pair with the largest gain of hard log-likelihood (each
+    merge a state into a neighbour and split another one in time (each of its runs cut in two,
+    the first part stays, the second becomes a new state just after it; the states between move
+    by one place; the cuts from the halves of the runs refined by a few rounds of hard alignment,
+    :func:`_aligned_halves`, since the halves alone underrate a split: issue 21), taking the (merge, split) pair with the largest gain of hard log-likelihood (each
     state's frames under their own ML Gaussian, :func:`hard_loglik`), and repeat while a pair gains
     (at most ``max_steps`` times per branch, default N). EM from a hard segmentation leaves a
     branch with states aligned unlike the truth's — a state squeezed to one frame per visit beside
@@ -130,7 +179,7 @@ def state_move(em, path, data, max_steps=None):
     changed = False
     for m in range(M):
         for _ in range(N if max_steps is None else max_steps):
-            second = _second_halves(new)
+            second = _aligned_halves(Xs, new, range(m * N, (m + 1) * N), floor)
             frames = [np.flatnonzero(new == m * N + n) for n in range(N)]
             if any(len(f) == 0 for f in frames):
                 break
@@ -326,10 +375,9 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
     ``n_screen >= max_iter``); one that then beats the current model continues to ``max_iter``
     and replaces it if its final log-likelihood is higher by more than ``tol`` per frame. Rounds
     repeat until no candidate wins (at most 6; 10 with the state-level moves). With both kinds of
-    moves (``skip_branch_moves_after_states``), a round after a state-level winner tries only the
+    moves (``skip_branch_moves_after_states``), the rounds after a state-level winner try only the
     state-level candidates (the branches' segments are nearly those on which the branch-level
-    ones lost), and when none of them wins the branch-level ones get one more round; the moves
-    stop when that round has no winner either. ``log`` receives one dict per candidate
+    ones lost; ``bench/README.md``, issue 21). ``log`` receives one dict per candidate
     (``move``, ``ll_after_screen``, ``ll_final``, ``n_iter``, ``accepted``). Returns the run kept.
 
     Not done: dropping a candidate early when it trails the current model by more than its last
@@ -363,15 +411,10 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
                 run, won = cand, True
                 entry["accepted"] = True
                 break
-        if not (skip_branch_moves_after_states and state_level and branch_level):
-            if not won:
-                break
-        elif won:
-            # after a state-level move the branches' segments are nearly those on which the
-            # branch-level candidates lost: only state-level candidates until none wins
-            now = tuple(state_level) if name in _STATE_LEVEL else moves
-        elif now != branch_level and now != moves:
-            now = branch_level  # then the branch-level ones once more, on the new alignment
-        else:
+        if not won:
             break
+        if skip_branch_moves_after_states and state_level and branch_level and name in _STATE_LEVEL:
+            # after a state-level move the branches' segments are nearly those on which the
+            # branch-level candidates lost: only state-level candidates from then on
+            now = tuple(state_level)
     return run
