@@ -416,7 +416,8 @@ def test_parallel_hmm_em_identical_across_backends(covariance, rng):
     fits = {}
     for name in BACKENDS:
         fits[name] = ParallelHMM(2, 3, emission="gaussian", covariance=covariance, backend=name,
-                                 random_state=7, max_iter=3, tol=0.0, n_init=1).fit(X)
+                                 random_state=7, max_iter=3, tol=0.0, n_init=1,
+                                 moves=()).fit(X)  # EM alone (the default's state moves would refit)
     n_frames = sum(len(x) for x in X)
     numba_ll = np.asarray(fits["numba"].monitor_) / n_frames
     pome_ll = np.asarray(fits["pomegranate"].monitor_) / n_frames

@@ -385,8 +385,9 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
     its branches, and an accepted move was lost that way."""
     n_frames = int(bounds[-1])
     screen = 8 if n_screen >= max_iter else max(1, n_screen)
-    rounds = _STATE_MOVE_ROUNDS if {"states", "rest_states"} & set(moves) else _MOVE_ROUNDS
-    state_level = {"states", "rest_states"} & set(moves)
+    # the state-level moves score frames under Gaussians: other emissions keep the branch-level ones
+    state_level = {"states", "rest_states"} & set(moves) if "Xs" in data else set()
+    rounds = _STATE_MOVE_ROUNDS if state_level else _MOVE_ROUNDS
     branch_level = tuple(m for m in moves if m not in state_level)
     now = moves  # the candidates of this round
     for _ in range(rounds):
