@@ -11,7 +11,7 @@ from analysis.core.errors import ModelError
 from analysis.evaluation.recovery import matched_agreement
 from analysis.hmm.moves import hard_loglik, state_move
 from analysis.hmm.parallel import ParallelHMM
-from analysis.hmm.planted import REST_GENERATORS, branch_labels, draw, gesture_rest, gesture_rest_dwell
+from analysis.hmm.planted import GENERATORS, REST_GENERATORS, branch_labels, draw, gesture_rest, gesture_rest_dwell
 
 #: The moves of issue 21, the default since its second session.
 STATE_MOVES = ("merge_split", "states", "rest_states")
@@ -104,20 +104,19 @@ def test_default_fit_reaches_truth_basin_reduced(seed):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(REST_GENERATORS))
-def test_paper_size_rest_generators(name):
-    """Paper size (5 × 10, 6-D, 3 × 7000 + 5000 held out), 10 seeds, with the state-level moves:
-    median LL gap ≥ −0.02
-    nats/frame (issue 21's target, met in the measurements of bench/README.md) and at least 7 of
-    10 seeds at agreement ≥ 0.95. Issue 21 asks for 9 of 10; measured 3–4 of 4 seeds
-    (bench/README.md, `## HMM recovery`): the bar here is what the code reaches, not the target."""
-    gen = REST_GENERATORS[name]
+@pytest.mark.parametrize("name", sorted(GENERATORS))
+def test_paper_size_generators(name):
+    """Paper size (5 × 10, 6-D, 3 × 7000 + 5000 held out; prosody 5 × 5, 3-D), 10 seeds, the
+    default fit: issue 21's targets, median LL gap ≥ −0.02 nats/frame against the planted truth and
+    at least 9 of 10 seeds at agreement ≥ 0.95 on train and held out (measured: 9 or 10 of 10 on
+    every generator, every seed's gap ≥ −0.007; bench/README.md, `## HMM recovery`)."""
+    gen = GENERATORS[name]
     ok, gaps = 0, []
     for seed in range(10):
         truth = gen(seed)
         X, S, Xt, St = draw(truth, seed, held_out=5000)
-        model = ParallelHMM(5, 10, random_state=seed).fit(X)
+        model = ParallelHMM(truth.n_branches, truth.n_states, random_state=seed).fit(X)
         ok += agreement(model, X, S) >= 0.95 and agreement(model, Xt, St) >= 0.95
         gaps.append((model.score(X) - truth.score(X)) / sum(len(x) for x in X))
     assert np.median(gaps) >= -0.02
-    assert ok >= 7
+    assert ok >= 9
