@@ -41,7 +41,9 @@ def case():
 @pytest.mark.parametrize("method", ["sample", "mlpg"])
 def test_old_bundle_synthesises_the_same_motion(case, system, method):
     bundle, audio, expected = case
-    m = synthesize(audio, bundle, rng=3, method=method, sr=16000, system=system)
+    # runs="one_pass": the step-iv rule of the commit that wrote expected.npz (issue 21 made a
+    # label run one or more passes of its branch; the labels are unchanged by it)
+    m = synthesize(audio, bundle, rng=3, method=method, sr=16000, system=system, runs="one_pass")
     np.testing.assert_array_equal(m.gesture_labels, expected[f"{system}_{method}_labels"])
     np.testing.assert_array_equal(m.angles, expected[f"{system}_{method}_angles"])
     if f"{system}_{method}_prosody_labels" in expected:

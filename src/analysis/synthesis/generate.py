@@ -61,6 +61,7 @@ __all__ = ["HeadMotion", "LABEL_SOURCES", "predict_gesture_labels", "random_gest
 
 LABEL_SOURCES = ("joint_hmm", "iohmm", "random_labels", "oracle_labels")
 METHODS = ("sample", "mlpg")
+RUNS = ("passes", "one_pass")  # how step iv generates a label run (see generate_angles)
 
 
 @dataclass
@@ -143,9 +144,13 @@ def random_gesture_labels(label_stats: dict, n_frames: int, rng) -> np.ndarray:
     return out
 
 
-def generate_angles(lambda_g, gesture_labels: np.ndarray, rng, method: str = "sample"
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def generate_angles(lambda_g, gesture_labels: np.ndarray, rng, method: str = "sample",
+                    runs: str = "passes") -> tuple[np.ndarray, np.ndarray]:
     """Step iv: Euler angles (n_frames, 3) from gesture labels, before smoothing.
+
+    ``runs="passes"`` (default): each label run is one or more complete passes of its branch
+    (:meth:`ParallelHMM.sample_run`); ``"one_pass"``: one pass stretched over the run
+    (:meth:`ParallelHMM.sample_branch`, the rule before issue 21, kept to reproduce old outputs).
 
     Returns
     -------
@@ -154,6 +159,8 @@ def generate_angles(lambda_g, gesture_labels: np.ndarray, rng, method: str = "sa
     """
     if method not in METHODS:
         raise ParameterError(f"method={method!r}: choose one of {METHODS}")
+    if runs not in RUNS:
+        raise ParameterError(f"runs={runs!r}: choose one of {RUNS}")
     rng = _rng(rng)
     n_states = int(lambda_g.n_states)
     labels = np.asarray(gesture_labels, dtype=np.int64)
@@ -165,7 +172,8 @@ def generate_angles(lambda_g, gesture_labels: np.ndarray, rng, method: str = "sa
     states = np.empty(n_frames, dtype=np.int64)
     samples = np.empty((n_frames, lambda_g.means_.shape[1]))
     for start, stop, m in runs_to_segments(labels):
-        s, x = lambda_g.sample_run(int(m), stop - start, rng)
+        draw = lambda_g.sample_run if runs == "passes" else lambda_g.sample_branch
+        s, x = draw(int(m), stop - start, rng)
         states[start:stop] = s
         samples[start:stop] = x
     # the K states' precisions once (the same inverses mlpg would take frame by frame: ~30 % of it)
@@ -178,9 +186,9 @@ def synthesize_from_labels(models: ModelBundle, gesture_labels: np.ndarray, rng,
                            method: str = "sample", system: str = "oracle_labels",
                            prosody_labels: np.ndarray | None = None,
                            median_frames: int = MEDIAN_FRAMES,
-                           gaussian_frames: int = GAUSSIAN_FRAMES) -> HeadMotion:
-    """Steps iv–v from a given gesture label stream."""
-    raw, labels = generate_angles(models.lambda_g, gesture_labels, rng, method=method)
+                           gaussian_frames: int = GAUSSIAN_FRAMES, runs: str = "passes") -> HeadMotion:
+    """Steps iv–v from a given gesture label stream (``runs``: see :func:`generate_angles`)."""
+    raw, labels = generate_angles(models.lambda_g, gesture_labels, rng, method=method, runs=runs)
     angles = smooth_angles(raw, median_frames=median_frames, gaussian_frames=gaussian_frames)
     return HeadMotion(angles=angles, fps=models.fps, gesture_labels=labels,
                       prosody_labels=prosody_labels, system=system, method=method,
@@ -190,7 +198,7 @@ def synthesize_from_labels(models: ModelBundle, gesture_labels: np.ndarray, rng,
 def synthesize(audio, models: ModelBundle, rng=None, method: str = "sample", *, sr: int | None = None,
                system: str = "joint_hmm", n_frames: int | None = None, prosody=None,
                median_frames: int = MEDIAN_FRAMES, gaussian_frames: int = GAUSSIAN_FRAMES,
-               progress: Callable[[str], None] | None = None) -> HeadMotion:
+               progress: Callable[[str], None] | None = None, runs: str = "passes") -> HeadMotion:
     """Head motion for any speech (§4 i–v).
 
     Parameters
@@ -210,6 +218,9 @@ def synthesize(audio, models: ModelBundle, rng=None, method: str = "sample", *, 
     progress : callable, optional
         Called with ``"features"``, ``"labels"`` and ``"motion"`` as each step begins (the
         command line prints them); it never changes the result.
+    runs : {"passes", "one_pass"}
+        How step iv generates a label run (:func:`generate_angles`); ``"one_pass"`` reproduces
+        the motion of the code before issue 21.
     """
     rng = _rng(rng)
     rng_features, rng_labels, rng_motion = rng.spawn(3)
@@ -229,4 +240,4 @@ def synthesize(audio, models: ModelBundle, rng=None, method: str = "sample", *, 
     step("motion")
     return synthesize_from_labels(models, lg, rng_motion, method=method, system=system,
                                   prosody_labels=lp, median_frames=median_frames,
-                                  gaussian_frames=gaussian_frames)
+                                  gaussian_frames=gaussian_frames, runs=runs)
