@@ -11,7 +11,7 @@ from scipy.signal import lfilter
 from analysis.core.errors import ParameterError
 from analysis.core.labels import entropy, mutual_information
 from analysis.evaluation.coupling import (continuous_coupling, correlation, label_coupling,
-                                         shifted_correlations, shifted_counts)
+                                         shift_test, shifted_correlations, shifted_counts)
 from analysis.evaluation.metrics import cca, fit_canonical_weights, fit_motion_cca, fixed_cca
 from analysis.evaluation.stats import difference_summary, moving_block_bootstrap
 
@@ -76,6 +76,57 @@ def test_planted_lag_is_recovered_and_significant(rng):
     assert res["per_recording"]["a"]["mi"] == pytest.approx(mutual_information(g, p), abs=1e-12)
 
 
+def _brute_p(stat, null):
+    """The p-value rule spelt out: (1 + #{null ≥ stat}) / (1 + n), ties counted as ≥."""
+    return (1 + sum(1 for v in null if v + 1e-12 >= stat)) / (1 + len(null))
+
+
+@pytest.mark.parametrize("null", [
+    [0.0] * 190 + [1.0] * 10,          # ties at the critical order statistic
+    [0.0] * 180 + [1.0] * 20,
+    list(np.arange(200) % 7 / 7.0),    # many ties everywhere
+    list(np.arange(39) / 39.0),        # small n: 39 shifts, p ≥ 1/40 = 0.025
+    list(np.arange(19) / 19.0),        # n = 19: p ≥ 0.05, nothing can be significant
+    list(np.random.default_rng(3).normal(size=500)),
+])
+def test_exceeding_the_critical_value_is_p_below_005(null):
+    """One rule (issue 20 item 4): "the statistic exceeds null_q95" ⇔ "p_value < 0.05", for
+    every statistic — at each null value (ties), just above and below it, and beyond the range.
+    The p-value is checked against its formula by brute force; the old np.quantile(null, 0.95)
+    threshold disagrees with p on the tied nulls (the case this rule removes)."""
+    null = np.asarray(null)
+    eps = 1e-9
+    stats = np.unique(np.concatenate([null, null + eps, null - eps, [null.min() - 1,
+                                                                     null.max() + 1]]))
+    for stat in stats:
+        p, critical = shift_test(stat, null)
+        assert p == pytest.approx(_brute_p(stat, null), abs=1e-15)
+        assert (stat > critical) == (p < 0.05), (stat, critical, p)
+    if null.size < 20:
+        assert shift_test(null.max() + 1, null) == (pytest.approx(1 / (1 + null.size)), np.inf)
+    if null.size == 200 and np.sum(null == 1.0) == 10:
+        stat = 1.0  # 10 null values ≥ 1: p = 11/201 > 0.05, yet above the interpolated q95
+        assert _brute_p(stat, null) > 0.05 and stat > np.quantile(null, 0.95)
+        assert not stat > shift_test(stat, null)[1]
+
+
+def test_coupling_summaries_use_the_one_rule(rng):
+    """Every verdict label_coupling reports: above null_q95 ⇔ p < 0.05 (per recording, pooled,
+    the lag profile's maximum) on weak coupling near the threshold, and p recomputed from the
+    stored null (continuous ρ: test_continuous_coupling_detects_planted_and_not_shifted)."""
+    g = markov_labels(1200, 4, 0.9, rng)
+    p = g.copy()
+    noisy = rng.random(p.size) < 0.9  # weak coupling: near the threshold
+    p[noisy] = rng.integers(0, 4, noisy.sum())
+    res = label_coupling([g, markov_labels(900, 4, 0.9, rng)], [p, markov_labels(900, 4, 0.9, rng)],
+                         n_shifts=200, rng=2)
+    for r in (*res["per_recording"].values(), res["pooled"]):
+        assert (r["mi"] > r["null_q95"]) == (r["p_value"] < 0.05)
+        assert r["p_value"] == pytest.approx(_brute_p(r["mi"], r["null"]), abs=1e-12)
+        lp = r["lag_profile"]
+        assert (lp["best_mi"] > lp["max_null_q95"]) == (lp["max_p_value"] < 0.05)
+
+
 def test_label_coupling_is_seeded_and_checks_input(rng):
     g, p = markov_labels(900, 4, 0.9, rng), markov_labels(900, 4, 0.9, rng)
     a, b = label_coupling([g], [p], rng=3), label_coupling([g], [p], rng=3)
@@ -113,6 +164,8 @@ def test_continuous_coupling_detects_planted_and_not_shifted():
     ind = continuous_coupling(train, [_coupled_recording(1800, r, coupled=False)],
                               n_shifts=200, rng=0)
     assert ind["rho_test"] < res["rho_test"] and ind["p_value"] > 0.01
+    for x in (res, ind):  # one rule: above null_q95 ⇔ p < 0.05
+        assert (x["rho_test"] > x["null_q95"]) == (x["p_value"] < 0.05)
 
 
 def test_fixed_cca_cannot_be_gamed(rng):

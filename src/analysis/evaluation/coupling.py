@@ -11,7 +11,9 @@ Label coupling (:func:`label_coupling`)
     the same MI with the prosody labels circularly shifted by ``s`` frames, ``s`` drawn uniformly
     from ``[min_shift_s, T − min_shift_s]`` (default 2 s: longer than a gesture, so a shift breaks
     the alignment of every gesture with its own speech), ``n_shifts`` draws (default 500 ≥ 200),
-    seeded. ``p_value = (1 + #{null ≥ mi}) / (1 + n_shifts)`` (one-sided, never 0).
+    seeded. ``p_value = (1 + #{null ≥ mi}) / (1 + n_shifts)`` (one-sided, never 0), and
+    ``null_q95`` is the critical value that same count implies (:func:`shift_test`): "``mi``
+    exceeds ``null_q95``" ⇔ "``p_value`` < 0.05", one rule for both.
     Pooled over recordings, the joint counts of all recordings are summed at the same shift in
     frames (shift taken modulo each recording's length). The plug-in MI is biased upwards by
     about ``(K_g − 1)(K_p − 1) / (2T)`` nats; the shift null has the same bias, so the test is
@@ -58,7 +60,7 @@ from analysis.features.gesture import gesture_features
 from analysis.features.prosody import to_gesture_rate
 from analysis.evaluation.metrics import fit_canonical_weights
 
-__all__ = ["mutual_information", "entropy", "shifted_counts", "label_coupling",
+__all__ = ["mutual_information", "entropy", "shifted_counts", "shift_test", "label_coupling",
            "continuous_coupling", "coupling_diagnostic", "correlation", "shifted_correlations"]
 
 
@@ -96,11 +98,44 @@ def _null_shifts(n_frames_min: int, fps: float, n_shifts: int, min_shift_s: floa
     return rng.integers(lo, hi + 1, size=n_shifts)
 
 
+#: Level of every verdict of this module: "exceeds the null's 95 % critical value" ⇔ p < ALPHA.
+ALPHA = 0.05
+#: Null values within this much of the statistic count as ties (≥ it): equal counts reached
+#: through different FFT shifts can differ in the last bits.
+TIE_TOL = 1e-12
+
+
+def shift_test(stat: float, null: np.ndarray, alpha: float = ALPHA) -> tuple[float, float]:
+    """The one rule of this module: one-sided shift-null p-value and the critical value it implies.
+
+    ``p = (1 + #{null_i + TIE_TOL ≥ stat}) / (1 + n)``. The critical value is the order statistic
+    of ``null + TIE_TOL`` that this p crosses: with ``m`` the largest count ``c`` with
+    ``(1 + c) / (1 + n) < alpha`` (the most null values at or above ``stat`` that still give
+    ``p < alpha``), it is the (m+1)-th largest of
+    ``null + TIE_TOL``, and ``stat > critical`` ⇔ ``p < alpha`` for every ``stat`` — ties and
+    small ``n`` included — by construction, because both count the same shifted values. When
+    ``n`` is too small for any p below ``alpha`` (``n < 1/alpha − 1``) the critical value is
+    ``+inf``. (``np.quantile(null, 0.95)``, used before, interpolates between order statistics
+    and could disagree with p at ties.)
+
+    Returns
+    -------
+    p_value, critical : float
+    """
+    t = np.sort(np.asarray(null, dtype=np.float64) + TIE_TOL)[::-1]
+    p = float((1 + np.sum(t >= stat)) / (1 + t.size))
+    counts = np.arange(t.size + 1)  # m from the same floating-point expression as p
+    allowed = counts[(1 + counts) / (1 + t.size) < alpha]
+    if allowed.size == 0:
+        return p, float("inf")
+    m = int(allowed.max())
+    return p, float(t[m]) if m < t.size else float("-inf")
+
+
 def _summary(mi: float, null: np.ndarray) -> dict:
-    return {"mi": float(mi), "null_mean": float(null.mean()),
-            "null_q95": float(np.quantile(null, 0.95)),
-            "p_value": float((1 + np.sum(null >= mi - 1e-12)) / (1 + null.size)),
-            "null": null.round(8).tolist()}
+    p, critical = shift_test(mi, null)
+    return {"mi": float(mi), "null_mean": float(null.mean()), "null_q95": critical,
+            "p_value": p, "null": null.round(8).tolist()}
 
 
 def _check_common(n_shifts, min_shift_s, fps):
@@ -171,15 +206,14 @@ def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=No
         win = mi_all((shifts[:, None] + lags[None, :]).ravel()).reshape(shifts.size, lags.size)
         max_null = win.max(axis=1)
         best = int(np.argmax(prof))
+        max_p, max_crit = shift_test(float(prof[best]), max_null)
         out = _summary(mi0, null)
         out.update(entropy_gesture=entropy(g_all), entropy_prosody=entropy(p_all),
                    n_frames=int(n_frames),
                    lag_profile={"lags_s": (lags / fps).round(6).tolist(),
                                 "mi": prof.round(8).tolist(),
                                 "best_lag_s": float(lags[best] / fps), "best_mi": float(prof[best]),
-                                "max_null_q95": float(np.quantile(max_null, 0.95)),
-                                "max_p_value": float((1 + np.sum(max_null >= prof[best] - 1e-12))
-                                                     / (1 + max_null.size))})
+                                "max_null_q95": max_crit, "max_p_value": max_p})
         return out
 
     per = {}
