@@ -190,6 +190,10 @@ def test_sweep_md_means_over_seeds(sweep):
             ["systems"]["joint_hmm"]["euclidean"]["mean"] for s in (0, 1)]
     line = next(ln for ln in SweepLayout(out).report.read_text().splitlines() if ln.startswith("| 0.25 | 2 |"))
     assert f"{statistics.mean(vals):.3f} ± {statistics.stdev(vals):.3f}" in line.split("|")[3]
+    # the reading of the intervals: side-by-side intervals are no test, either way (issue 20)
+    text = SweepLayout(out).report.read_text()
+    assert "comparing two of them is not a test" in text and "paired differences" in text
+    assert "has not beaten" not in text
 
 
 # ------------------------------------------------------------------ cheap checks (no run)

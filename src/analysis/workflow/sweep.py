@@ -593,8 +593,12 @@ def _markdown(root: Path, summary, keys: list[str], cells: Sequence[Cell]) -> st
              "Each entry: mean ± sample standard deviation over the seeds that finished "
              "[95 % confidence interval of the mean, Student t] (n = finished seeds). Every system stands beside the controls (`random_labels`: "
              "no prosody; `mean_pose`: no motion; `oracle_labels`: the test recording's own "
-             "Stage-I labels); lower ε is better, and a system whose interval overlaps a "
-             "control's has not beaten it here.", ""]
+             "Stage-I labels); lower ε is better. Each interval is about one system's mean "
+             "over seeds; comparing two of them is not a test: intervals that overlap can "
+             "still belong to systems that differ, and intervals that do not overlap are no "
+             "paired test either. Whether a system beats a control is read from each cell's "
+             "paired differences (Table 1's `joint_hmm − X` rows with their intervals, "
+             "`differences` in metrics.json).", ""]
     metric_blocks = [("ε_e (euclidean, deg)", "euclidean"), ("ε_m (mahalanobis)", "mahalanobis")]
     order = ("joint_hmm", "iohmm", "random_labels", "mean_pose", "oracle_labels")
     systems = sorted({c.split(".")[0] for s in summary for c in s["stats"]
