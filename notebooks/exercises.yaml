@@ -118,8 +118,10 @@
     figure: figures/abtest_simulated_scores.png
 07_sweeps:
   - question: >-
-      Set `n_seeds=3`. How wide are the bands at each training size, and is `joint_hmm` below
-      `random_labels` at every size once the spread is taken into account?
+      Set `n_seeds=3`. How wide are the bands at each training size? Is `joint_hmm` below
+      `random_labels` on average, and in how many cells does the paired difference
+      `joint_hmm − random_labels` (each cell's Table 1) have an interval below 0? (Two bands that
+      overlap, or not, are no test.)
     set: {n_seeds: 3}
     figure: figures/learning_curve_euclidean.png
   - question: >-
