@@ -17,13 +17,18 @@ from analysis.corpus.manifest import load_manifest
 from analysis.evaluation.registry import SYSTEMS
 from analysis.evaluation.table1 import METRICS
 from analysis.corpus.bvh import read_bvh
+from analysis.workflow.pipeline import NOTEBOOKS, run_pipeline
 
 
 @pytest.fixture(scope="module")
 def smoke_runs(tmp_path_factory, demo_run):
-    """Two smoke runs of the whole chain with the same seed: ``runs/a`` is the session's shared
-    demo run (tests/conftest.py; never written here), ``runs/b`` a second one made here from the
-    same demo corpus, for the byte-identity check. ``data`` is that corpus."""
+    """Two smoke runs with the same seed: ``runs/a`` is the session's shared demo run of the
+    whole chain (tests/conftest.py; never written here), ``runs/b`` a second one made here from
+    the same demo corpus, for the byte-identity check. ``runs/b`` leaves out the notebooks that
+    write nothing metrics.json depends on (00: the corpus summary; 04: the synthesis files and
+    videos — notebook 05 draws its own syntheses, as the sweep's cells do): 40 % of the chain's
+    time, and the check says in addition that leaving them out changes no number. ``data`` is
+    that corpus."""
     root = tmp_path_factory.mktemp("pipeline")
     (root / "runs").mkdir()
     (root / "runs" / "a").symlink_to(demo_run["run"], target_is_directory=True)
@@ -31,8 +36,8 @@ def smoke_runs(tmp_path_factory, demo_run):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("ANALYSIS_DATA_DIR", str(demo_run["data"]))
         mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
-        assert main(["run", "--manifest", "demo", "--out", str(root / "runs" / "b"),
-                     "--smoke", "--seed", "0", "--no-progress"]) == 0
+        run_pipeline("demo", root / "runs" / "b", seed=0, smoke=True, progress_bar=False,
+                     notebooks=[nb for nb in NOTEBOOKS if nb not in ("00_corpus", "04_synthesis")])
     return root
 
 

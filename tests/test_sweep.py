@@ -3,7 +3,7 @@ killed while a cell is between notebook 05 and the end of 05b, and resumed; a ce
 run time; sweep.csv/md.
 
 One shared fixture runs everything once (cells at the smallest settings: smoke corpus, notebooks
-00 and 04 left out, one EM restart of ≤ 10 iterations, 2 synthesis draws).
+00 and 04 left out, one EM restart of ≤ 10 iterations, 2 synthesis draws, no neural baseline).
 """
 
 from __future__ import annotations
@@ -27,8 +27,11 @@ from analysis.core.layout import RunLayout, SweepLayout
 from analysis.evaluation.registry import SYSTEMS
 from analysis.workflow.sweep import Cell, cell_row, collect, parse_grid, parse_seeds, plan_sweep, run_sweep
 
-FIXED = ["n_draws=2", "n_init=1", "max_iter=10"]
-FIXED_TYPED = {"n_draws": 2, "n_init": 1, "max_iter": 10}
+# plumbing sizes: notebook 05b still runs its step-iii variants (what the kill must interrupt)
+# but not the neural baseline's training (a third of 05b's time; tests/test_neural.py and the
+# shared demo run cover it)
+FIXED = ["n_draws=2", "n_init=1", "max_iter=10", "neural=false"]
+FIXED_TYPED = {"n_draws": 2, "n_init": 1, "max_iter": 10, "neural": False}
 NOTEBOOKS = ("01_prosody_features", "02_stage1_patterns", "03_stage2_joint", "05_evaluation",
              "05b_beyond")
 
