@@ -39,7 +39,14 @@ def _same(a, b):
     assert a.params == b.params
 
 
-def test_processes_give_the_loop_s_numbers_in_order(wavs):
+@pytest.mark.parametrize("threads", [1, 3], ids=["forked", "spawned"])
+def test_processes_give_the_loop_s_numbers_in_order(wavs, monkeypatch, threads):
+    """Forked workers (no other Python thread) and spawned ones (other threads: a kernel)."""
+    started = []
+    real = batch.multiprocessing.get_context
+    monkeypatch.setattr(batch.threading, "active_count", lambda: threads)
+    monkeypatch.setattr(batch.multiprocessing, "get_context",
+                        lambda method: started.append(method) or real(method))
     loop = [extract_prosody(p, rng=np.random.default_rng([3, i])) for i, p in enumerate(wavs)]
     many = extract_prosody_many(wavs, [np.random.default_rng([3, i]) for i in range(len(wavs))],
                                 n_jobs=2)
@@ -49,6 +56,7 @@ def test_processes_give_the_loop_s_numbers_in_order(wavs):
     # the recordings differ (so the order is checked): their pitch medians follow the planted f0
     med = [np.nanmedian(pf.pitch_hz) for pf in many]
     assert med[0] < med[2] < med[1]
+    assert started == ["fork" if threads == 1 else "spawn"]
     one = extract_prosody_many(wavs, [np.random.default_rng([3, i]) for i in range(len(wavs))],
                                n_jobs=1)
     for a, b in zip(loop, one):

@@ -12,9 +12,13 @@ Choices, written here once:
   recording's generator: with ``n_jobs > 1`` the caller's generators are not advanced, with one
   job they are (as :func:`extract_prosody` does); pass a fresh generator per recording and do not
   reuse it, and the difference never shows.
-* **Workers are spawned, not forked**: the parent may hold numba's and OpenBLAS's threads (a
-  notebook kernel after a fit), which a forked child would inherit half-locked. A spawned worker
-  imports only this package (~0.3 s of CPU).
+* **How workers start.** Forked when this process runs no other Python thread (a script, also
+  after its fits, whose thread pools have ended): a forked worker starts at once. Spawned
+  otherwise (a notebook kernel runs its own threads, which a forked child would inherit
+  half-way): a spawned worker imports this package (~0.3 s of CPU) and the caller's main
+  *script*, if it is one (the bench's main script costs 2.9 s per worker to import, which made
+  the prosody step slower with workers than without). The native pools (OpenBLAS, torch) carry
+  fork handlers, and parselmouth starts no threads.
 * **When to use processes** (``n_jobs=None``): with at least two recordings and at least
   :data:`PARALLEL_MIN_AUDIO_S` seconds of audio in all. Below that the workers' start costs more
   than it saves (pitch runs at ~0.15 CPU s per minute of speech on the bench's box, a worker's
@@ -30,6 +34,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
 import warnings
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Sequence
@@ -113,7 +118,8 @@ def extract_prosody_many(audios: Sequence[Any], rngs: Sequence[np.random.Generat
     n_jobs = min(int(n_jobs), max(1, len(audios)))
     if n_jobs == 1:
         return [extract_prosody(a, sr=sr, rng=g, **params) for a, g in zip(audios, rngs)]
-    ctx = multiprocessing.get_context("spawn")
+    fork = threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("fork" if fork else "spawn")
     with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx) as pool:
         done = list(pool.map(_one, audios, [sr] * len(audios), rngs, [params] * len(audios)))
     for _, caught, exc in done:  # each recording's warnings, in order, as one process would
