@@ -81,26 +81,29 @@ def test_state_move_undoes_a_misaligned_branch():
     assert (fixed // N == s // N).all()  # branches untouched
 
 
-@pytest.mark.parametrize("seed", [0, 1, 3])
-def test_default_fit_reaches_truth_basin_reduced(seed):
-    """Reduced rest-to-rest generator (4 branches × 6 states, 4-D, 2 × 2500 frames): the default
-    fit (its moves are :data:`STATE_MOVES`) scores within 0.02 nats/frame of the planted truth or above it (the oracle: the truth's
-    own log-likelihood), and its branch labels agree with the planted ones as well as the truth's
-    own Viterbi labels do, to 0.02, and at 0.93 at least (at this size the truth itself reaches
-    only 0.945–0.97: a frame at rest between two gestures belongs to either by its dwell times).
-    Seeds 2 and 4 of this size fall short on agreement (bench/README.md, issue 21 history)."""
-    truth = gesture_rest(seed, M=4, N=6, D=4)
-    X, S, Xt, St = draw(truth, seed, lengths=(2500, 2500), held_out=1500)
-    model = ParallelHMM(4, 6, random_state=seed).fit(X)
-    assert model.moves == STATE_MOVES
-    n = sum(len(x) for x in X)
-    gap = (model.score(X) - truth.score(X)) / n
-    assert gap >= -0.02, f"LL gap {gap:.4f} nats/frame"
-    for x, s in ((X, S), (Xt, St)):
-        ceiling = agreement(truth, x, s)
-        assert agreement(model, x, s) >= max(0.93, min(0.95, ceiling) - 0.02)
-    assert len(model.restarts_) == 3 and 1 <= model.optimum_hits() <= 3
-    assert any(m.get("accepted") for m in model.moves_)  # the state-level moves did the work
+def test_default_fit_reaches_truth_basin_reduced():
+    """Reduced rest-to-rest generator (4 branches × 6 states, 4-D, 2 × 2500 frames), seeds 0–4,
+    every seed run (none chosen to pass): the default fit (its moves are :data:`STATE_MOVES`)
+    scores within 0.02 nats/frame of the planted truth or above it on every seed (the oracle: the
+    truth's own log-likelihood; measured +0.016 … +0.041), and on at least 3 of the 5 seeds its
+    branch labels agree with the planted ones, on train and held out, as well as the truth's own
+    Viterbi labels do, to 0.02, and at 0.93 at least. At this size the truth itself reaches only
+    0.945–0.975 (a frame at rest between two gestures belongs to either by its dwell times);
+    measured: seeds 0, 1, 3 pass, seed 4 misses on held out (0.929), seed 2 on both (0.903 /
+    0.895). The paper-size bar (9 of 10 at 0.95) is the slow test below and the bench."""
+    gaps, ok = [], 0
+    for seed in range(5):
+        truth = gesture_rest(seed, M=4, N=6, D=4)
+        X, S, Xt, St = draw(truth, seed, lengths=(2500, 2500), held_out=1500)
+        model = ParallelHMM(4, 6, random_state=seed).fit(X)
+        assert model.moves == STATE_MOVES
+        gaps.append((model.score(X) - truth.score(X)) / sum(len(x) for x in X))
+        ok += all(agreement(model, x, s) >= max(0.93, min(0.95, agreement(truth, x, s)) - 0.02)
+                  for x, s in ((X, S), (Xt, St)))
+        assert len(model.restarts_) == 3 and 1 <= model.optimum_hits() <= 3
+        assert any(m.get("accepted") for m in model.moves_)  # the state-level moves did the work
+    assert min(gaps) >= -0.02, f"LL gaps {np.round(gaps, 4)} nats/frame"
+    assert ok >= 3, f"{ok} of 5 seeds at the agreement bar"
 
 
 @pytest.mark.slow
