@@ -17,27 +17,18 @@ from analysis.corpus.manifest import load_manifest
 from analysis.evaluation.registry import SYSTEMS
 from analysis.evaluation.table1 import METRICS
 from analysis.corpus.bvh import read_bvh
-from analysis.workflow.pipeline import NOTEBOOKS, run_pipeline
 
 
 @pytest.fixture(scope="module")
 def smoke_runs(tmp_path_factory, demo_run):
-    """Two smoke runs with the same seed: ``runs/a`` is the session's shared demo run of the
-    whole chain (tests/conftest.py; never written here), ``runs/b`` a second one made here from
-    the same demo corpus, for the byte-identity check. ``runs/b`` leaves out the notebooks that
-    write nothing metrics.json depends on (00: the corpus summary; 04: the synthesis files and
-    videos — notebook 05 draws its own syntheses, as the sweep's cells do): 40 % of the chain's
-    time, and the check says in addition that leaving them out changes no number. ``data`` is
-    that corpus."""
+    """``runs/a``: the session's shared smoke demo run of the whole chain (tests/conftest.py;
+    never written here); ``data``: its demo corpus. The same-seed byte-identity check of
+    ``metrics.json`` is in tests/test_sweep.py: a sweep cell with this run's parameters, run by
+    another path, gives it byte for byte."""
     root = tmp_path_factory.mktemp("pipeline")
     (root / "runs").mkdir()
     (root / "runs" / "a").symlink_to(demo_run["run"], target_is_directory=True)
     (root / "data").symlink_to(demo_run["data"], target_is_directory=True)
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("ANALYSIS_DATA_DIR", str(demo_run["data"]))
-        mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
-        run_pipeline("demo", root / "runs" / "b", seed=0, smoke=True, progress_bar=False,
-                     notebooks=[nb for nb in NOTEBOOKS if nb not in ("00_corpus", "04_synthesis")])
     return root
 
 
@@ -125,12 +116,6 @@ def test_notebook_05b_adds_the_variants_with_their_shifted_controls(smoke_runs):
     assert (RunLayout(run).step3_dir / "step3.json").is_file()
     assert m["beyond"]["lag_frames"] == beyond["lag_frames"]
     assert "prosody_classifier_shifted" in RunLayout(run).table1_beyond.read_text()
-
-
-def test_same_seed_gives_byte_identical_metrics(smoke_runs):
-    a = RunLayout(smoke_runs / "runs" / "a").metrics.read_bytes()
-    b = RunLayout(smoke_runs / "runs" / "b").metrics.read_bytes()
-    assert a == b
 
 
 def test_smoke_demo_recovers_planted_gestures(smoke_runs):

@@ -1,9 +1,15 @@
-"""Parameter sweeps on Dask (analysis.workflow.sweep): a 2 × 2 smoke sweep on a 2-worker LocalCluster,
-killed while a cell is between notebook 05 and the end of 05b, and resumed; a cell that fails at
-run time; sweep.csv/md.
+"""Parameter sweeps on Dask (analysis.workflow.sweep): a smoke sweep of two cells, run by the CLI
+on one worker and killed while its second cell is between notebook 05 and the end of 05b, then
+resumed on a 2-worker LocalCluster with a third grid value that fails at run time; sweep.csv/md;
+and a cell with the shared demo run's parameters gives that run's ``metrics.json`` byte for byte.
 
-One shared fixture runs everything once (cells at the smallest settings: smoke corpus, notebooks
-00 and 04 left out, one EM restart of ≤ 10 iterations, 2 synthesis draws, no neural baseline).
+One shared fixture runs everything once: the smoke demo corpus with the default settings,
+notebooks 00 and 04 left out (they write nothing ``metrics.json`` depends on: 05 draws its own
+syntheses), so that the cell ``train_minutes=0.5`` (the smoke split's whole 0.5 min of training
+speech) is the shared run ``analysis run --manifest demo --smoke --seed 0`` by another path.
+Phase A runs on one worker so that the kill point is certain: the first cell has finished when
+the second reaches 05b. sweep.md's mean ± sd over seeds is checked on hand-made cells below (no
+run needed), with :mod:`statistics` and scipy's t quantile as the oracle.
 """
 
 from __future__ import annotations
@@ -11,27 +17,27 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import math
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+import scipy.stats
 import yaml
 
 from analysis.__main__ import main
 from analysis.core.errors import ParameterError, RunError
 from analysis.core.layout import RunLayout, SweepLayout
 from analysis.evaluation.registry import SYSTEMS
-from analysis.workflow.sweep import Cell, cell_row, collect, parse_grid, parse_seeds, plan_sweep, run_sweep
+from analysis.workflow.sweep import (Cell, cell_row, collect, parse_grid, parse_seeds, plan_sweep,
+                                     run_sweep, write_reports)
 
-# plumbing sizes: notebook 05b still runs its step-iii variants (what the kill must interrupt)
-# but not the neural baseline's training (a third of 05b's time; tests/test_neural.py and the
-# shared demo run cover it)
-FIXED = ["n_draws=2", "n_init=1", "max_iter=10", "neural=false"]
-FIXED_TYPED = {"n_draws": 2, "n_init": 1, "max_iter": 10, "neural": False}
 NOTEBOOKS = ("01_prosody_features", "02_stage1_patterns", "03_stage2_joint", "05_evaluation",
              "05b_beyond")
 
@@ -53,11 +59,11 @@ def _complete(out: Path) -> list[Path]:
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
-    """Phase A: the CLI sweep (2 × 2 cells, 2 workers) in its own process group, killed as soon
-    as one cell is complete and another is between notebook 05 (its ``metrics.json`` is there)
-    and the end of 05b (no completion record yet). Phase B: the same sweep resumed in-process
-    with a third grid value (train_minutes=2 > the smoke split's 0.5 min, an error only a run
-    can find)."""
+    """Phase A: the CLI sweep (2 cells, 1 worker) in its own process group, killed as soon as one
+    cell is complete and the other is between notebook 05 (its ``metrics.json`` is there) and the
+    end of 05b (no completion record yet). Phase B: the same sweep resumed in-process on 2 workers
+    with a third grid value (train_minutes=2 > the smoke split's 0.5 min, an error only a run can
+    find)."""
     root = tmp_path_factory.mktemp("sweep")
     out = root / "runs" / "lc"
     env = {**os.environ, "ANALYSIS_DATA_DIR": str(root / "data"),
@@ -65,10 +71,8 @@ def sweep(tmp_path_factory):
            "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[1] / "src"),
                                           os.environ.get("PYTHONPATH", "")])}
     cmd = [sys.executable, "-m", "analysis", "sweep", "--manifest", "demo", "--out", str(out),
-           "--grid", "train_minutes=0.25,0.5", "--seeds", "0-1", "--smoke", "--workers", "2",
+           "--grid", "train_minutes=0.25,0.5", "--seeds", "0", "--smoke", "--workers", "1",
            "--skip", "00_corpus", "--skip", "04_synthesis", "--no-progress"]
-    for f in FIXED:
-        cmd += ["--set", f]
     proc = subprocess.Popen(cmd, env=env, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.time() + 600
@@ -88,25 +92,23 @@ def sweep(tmp_path_factory):
         mp.setenv("ANALYSIS_DATA_DIR", str(root / "data"))
         mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
         planned = {c.id: c.status for c in plan_sweep(
-            "demo", out, ["train_minutes=0.25,0.5"], "0-1", smoke=True, overrides=FIXED_TYPED,
-            notebooks=NOTEBOOKS)}
-        cells = run_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0-1", smoke=True,
-                          overrides=FIXED_TYPED, workers=2, notebooks=NOTEBOOKS,
-                          progress_bar=False, on_result=seen.append)
-        replan = plan_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0-1", smoke=True,
-                            overrides=FIXED_TYPED, notebooks=NOTEBOOKS)
+            "demo", out, ["train_minutes=0.25,0.5"], "0", smoke=True, notebooks=NOTEBOOKS)}
+        cells = run_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0", smoke=True, workers=2,
+                          notebooks=NOTEBOOKS, progress_bar=False, on_result=seen.append)
+        replan = plan_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0", smoke=True,
+                            notebooks=NOTEBOOKS)
     return {"out": out, "before": before, "finished_a": finished_a, "killed": killed,
             "planned": planned, "cells": {c.id: c for c in cells}, "ran": [c.id for c in seen],
             "replan": {c.id: c.status for c in replan}}
 
 
-GOOD = [f"train_minutes-{m}__seed-{s}" for m in ("0.25", "0.5") for s in (0, 1)]
-BAD = [f"train_minutes-2__seed-{s}" for s in (0, 1)]
+GOOD = [f"train_minutes-{m}__seed-0" for m in ("0.25", "0.5")]
+BAD = ["train_minutes-2__seed-0"]
 
 
 def test_interrupted_sweep_resumes_only_the_rest(sweep):
     cells = sweep["cells"]
-    assert len(sweep["finished_a"]) < 4  # killed mid-sweep
+    assert len(sweep["finished_a"]) == 1 and len(sweep["killed"]) == 1  # killed mid-sweep
     for cid in sweep["finished_a"]:
         assert cells[cid].status == "skipped"
         assert _checksums(sweep["out"] / cid) == sweep["before"][cid]  # not a byte touched
@@ -132,23 +134,34 @@ def test_cell_killed_in_05b_is_rerun_to_the_end(sweep):
                                 for p in attempts)
 
 
-def test_two_by_two_completes(sweep):
+def test_good_cells_complete_with_their_parameters(sweep):
     out = sweep["out"]
     for cid in GOOD:
         assert sweep["cells"][cid].status in ("done", "skipped"), sweep["cells"][cid].error
         m = json.loads(SweepLayout(out).cell(cid).metrics.read_text())
         assert m["systems"]["joint_hmm"]["euclidean"]["mean"] > 0
         params = yaml.safe_load(SweepLayout(out).cell(cid).params.read_text())
-        assert params["seed"] == int(cid[-1]) and params["train_minutes"] == float(cid.split("-")[1].split("__")[0])
-        assert params["n_draws"] == 2 and params["smoke"] is True
+        assert params["seed"] == 0 and params["train_minutes"] == float(cid.split("-")[1].split("__")[0])
+        assert params["smoke"] is True and "n_draws" not in params  # no override: the defaults
     # train_minutes reached the notebooks: 0.25 min = 450 frames = story1 whole + 5 s of story2
     s1 = json.loads(SweepLayout(out).cell("train_minutes-0.25__seed-0").stage1_summary.read_text())
     assert s1["train_seconds"] == {"story1": 10.0, "story2": 5.0}
-    s1 = json.loads(SweepLayout(out).cell("train_minutes-0.5__seed-1").stage1_summary.read_text())
+    s1 = json.loads(SweepLayout(out).cell("train_minutes-0.5__seed-0").stage1_summary.read_text())
     assert s1["train_seconds"] == {"story1": 10.0, "story2": 10.0, "story3": 10.0}
     # an interrupted attempt is kept under a timestamped name, not overwritten
     partial = [p for p in out.iterdir() if p.is_dir() and "." in p.name.split("__")[-1]]
     assert partial and all(not RunLayout(p).complete.exists() for p in partial)
+
+
+def test_cell_with_the_shared_runs_parameters_gives_its_metrics_byte_for_byte(sweep, request):
+    """Same seed, same parameters, another path (a Dask worker, one E-step thread, notebooks 00
+    and 04 left out, a resumed sweep): the same ``metrics.json``, byte for byte, as the session's
+    shared ``analysis run --manifest demo --smoke --seed 0`` (tests/conftest.py). The shared run
+    is asked for here, after the sweep ran, not as an argument: a session fixture would be built
+    first and keep this worker from the sweep meanwhile."""
+    demo_run = request.getfixturevalue("demo_run")
+    cell = SweepLayout(sweep["out"]).cell("train_minutes-0.5__seed-0")
+    assert cell.metrics.read_bytes() == RunLayout(demo_run["run"]).metrics.read_bytes()
 
 
 def test_failed_cell_reported_and_others_go_on(sweep):
@@ -184,19 +197,48 @@ def test_sweep_csv_one_row_per_cell(sweep):
     assert "sweep_euclidean_vs_train_minutes.png" in figs and "sweep_recovery_vs_train_minutes.png" in figs
 
 
-def test_sweep_md_means_over_seeds(sweep):
-    """The table's mean ± sd is recomputed here from the two seeds' metrics.json."""
-    import statistics
-
+def test_sweep_md_reads_each_cell(sweep):
+    """One seed per grid point: each entry is that cell's mean, without an interval (n = 1)."""
     out = sweep["out"]
-    vals = [json.loads(SweepLayout(out).cell(f"train_minutes-0.25__seed-{s}").metrics.read_text())
-            ["systems"]["joint_hmm"]["euclidean"]["mean"] for s in (0, 1)]
-    line = next(ln for ln in SweepLayout(out).report.read_text().splitlines() if ln.startswith("| 0.25 | 2 |"))
-    assert f"{statistics.mean(vals):.3f} ± {statistics.stdev(vals):.3f}" in line.split("|")[3]
-    # the reading of the intervals: side-by-side intervals are no test, either way (issue 20)
     text = SweepLayout(out).report.read_text()
+    for cid in GOOD:
+        mean = json.loads(SweepLayout(out).cell(cid).metrics.read_text())["systems"]["joint_hmm"]["euclidean"]["mean"]
+        minutes = cid.split("-")[1].split("__")[0]
+        line = next(ln for ln in text.splitlines() if ln.startswith(f"| {minutes} | 1 |"))
+        assert line.split("|")[3].strip() == f"{mean:.3f}"
+    # the reading of the intervals: side-by-side intervals are no test, either way (issue 20)
     assert "comparing two of them is not a test" in text and "paired differences" in text
     assert "has not beaten" not in text
+
+
+def test_sweep_md_means_over_seeds(tmp_path):
+    """mean ± sd [95 % t interval of the mean] per grid point over the seeds that finished,
+    recomputed here with :mod:`statistics` and scipy's t quantile from hand-made cells (3 seeds
+    at one point, 2 at the other, a failed seed left out of n)."""
+    rng = np.random.default_rng(7)
+    root = tmp_path / "sw"
+    cells, values = [], {}
+    for minutes, seeds in ((0.25, (0, 1, 2)), (0.5, (0, 1, 2))):
+        for s in seeds:
+            cid = f"train_minutes-{minutes}__seed-{s}"
+            c = Cell(cid, {"train_minutes": minutes}, s, SweepLayout(root).cell(cid).root,
+                     status="failed" if (minutes, s) == (0.5, 2) else "done")
+            cells.append(c)
+            if c.status == "failed":
+                continue
+            v = float(rng.uniform(2, 6))
+            values.setdefault(minutes, []).append(v)
+            c.path.mkdir(parents=True)
+            c.layout.metrics.write_text(json.dumps(
+                {"test": ["t"], "systems": {"joint_hmm": {"euclidean": {"mean": v, "std": 0.1}}}}))
+    write_reports(root, cells, ["train_minutes"])
+    text = SweepLayout(root).report.read_text()
+    for minutes, vals in values.items():
+        n, m, sd = len(vals), statistics.mean(vals), statistics.stdev(vals)
+        h = scipy.stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n)
+        line = next(ln for ln in text.splitlines() if ln.startswith(f"| {minutes} | {n} |"))
+        assert line.split("|")[3].strip() == f"{m:.3f} ± {sd:.3f} [{m - h:.3f}, {m + h:.3f}]"
+    assert "train_minutes-0.5__seed-2" in text.split("## Failed cells")[1]
 
 
 # ------------------------------------------------------------------ cheap checks (no run)
