@@ -329,11 +329,22 @@ def scale_rows(sizes: list[float], clock: str) -> list[str]:
     return lines
 
 
+def _kernel_cpu(kernel) -> float:
+    """CPU seconds of the chain's kernel process so far, its reaped children (ffmpeg) included
+    (``/proc/<pid>/stat``: utime + stime + cutime + cstime); 0 without a chain kernel."""
+    pid = None if kernel is None else kernel.pid
+    if pid is None:
+        return 0.0
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return sum(int(v) for v in fields[11:15]) / os.sysconf("SC_CLK_TCK")
+
+
 def hour_child(out: str) -> dict:
-    """The ``--hour`` child: ``run_pipeline`` with each notebook's wall and CPU seconds (the
-    kernel is a child process, reaped when its notebook ends: its CPU, and that of the ffmpeg it
-    ran, is the growth of ``RUSAGE_CHILDREN`` across the notebook) and the slowest cells' wall
-    seconds (papermill's ``duration`` of each cell)."""
+    """The ``--hour`` child: ``run_pipeline`` with each notebook's wall and CPU seconds and the
+    slowest cells' wall seconds (papermill's ``duration`` of each cell). A notebook's CPU: the
+    growth, across the notebook, of the chain kernel's CPU (:func:`_kernel_cpu`; the notebooks
+    share one kernel, :class:`analysis.workflow.notebook_runner.ChainKernel`) plus that of
+    ``RUSAGE_CHILDREN`` (a kernel of its own, reaped when its notebook ends)."""
     import nbformat
 
     from analysis.workflow import pipeline
@@ -342,11 +353,13 @@ def hour_child(out: str) -> dict:
     inner = pipeline.execute_notebook
 
     def timed(nb, *a, **kw):
-        t0, c0 = time.perf_counter(), _children_cpu()
+        kernel = kw.get("kernel")
+        t0, c0 = time.perf_counter(), _children_cpu() + _kernel_cpu(kernel)
         try:
             return inner(nb, *a, **kw)
         finally:
-            per_nb[nb] = {"wall": time.perf_counter() - t0, "cpu": _children_cpu() - c0}
+            per_nb[nb] = {"wall": time.perf_counter() - t0,
+                          "cpu": _children_cpu() + _kernel_cpu(kernel) - c0}
 
     pipeline.execute_notebook = timed
     run_pipeline(str(build_demo_corpus(seed=0, duration_s=900.0)), out, seed=0,

@@ -114,3 +114,83 @@ def test_is_kernel_start_failure_reads_the_cause_chain():
     assert nr.is_kernel_start_failure(wrapped)
     assert not nr.is_kernel_start_failure(_cell_error())
     assert not nr.is_kernel_start_failure(DeadKernelError("Kernel died"))
+
+
+# ------------------------------------------------------------------ one kernel for a chain
+def _notebook(path, *sources):
+    import nbformat
+
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(s) for s in sources]
+    nb.cells[0].metadata["tags"] = ["parameters"]
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nbformat.write(nb, path)
+
+
+def _printed(path) -> tuple[list, dict]:
+    """The code cells' execution counts, and ``{key: value}`` of every ``KEY value`` line printed."""
+    import nbformat
+
+    cells = [c for c in nbformat.read(path, 4).cells if c.cell_type == "code"]
+    text = "".join(o.get("text", "") for c in cells for o in c.get("outputs", []))
+    found = dict(line.split(" ", 1) for line in text.splitlines() if " " in line)
+    return [c.execution_count for c in cells], found
+
+
+def test_chain_kernel_runs_notebooks_in_one_process_each_on_a_clear_namespace(tmp_path, monkeypatch):
+    """The oracle: the kernel's process id (one process for the chain, a new one per notebook
+    without it), the names a notebook finds defined, and the execution counts it shows."""
+    src = tmp_path / "src"
+    src.mkdir()
+    _notebook(src / "a.ipynb", "x = 0", "leak = x + 1\nimport json as j",
+              "import os\nprint('PID', os.getpid())")
+    _notebook(src / "b.ipynb", "y = 0",
+              "print('NAMES', sorted(k for k in globals() if not k.startswith('_') and k not in "
+              "('In', 'Out', 'get_ipython', 'exit', 'quit')))",
+              "import os, sys\nprint('PID', os.getpid())\nprint('JSON', 'json' in sys.modules)")
+    monkeypatch.setattr(nr, "notebook_path", lambda name: src / f"{name}.ipynb")
+    with nr.ChainKernel() as kernel:
+        nr.execute_notebook("a", tmp_path / "chain", {"x": 5}, kernel=kernel)
+        nr.execute_notebook("b", tmp_path / "chain", {}, kernel=kernel)
+        pid = kernel.pid
+    assert kernel.km is None  # shut down at the end of the with block
+    counts_a, a = _printed(tmp_path / "chain" / "a.ipynb")
+    counts_b, b = _printed(tmp_path / "chain" / "b.ipynb")
+    assert int(a["PID"]) == int(b["PID"]) == pid  # the same kernel process
+    assert "'y'" in b["NAMES"] and not {"'leak'", "'j'", "'x'"} & set(b["NAMES"][1:-1].split(", "))
+    assert b["JSON"] == "True"  # modules stay imported: what the chain saves
+    for counts in (counts_a, counts_b):  # each reads as if it had run alone: In [1], [2], ...
+        assert counts == list(range(1, len(counts) + 1))
+    # without the chain's kernel: a process per notebook
+    nr.execute_notebook("a", tmp_path / "alone", {"x": 5})
+    nr.execute_notebook("b", tmp_path / "alone", {})
+    alone_a, alone_b = (_printed(tmp_path / "alone" / f"{n}.ipynb")[1] for n in "ab")
+    assert alone_a["PID"] != alone_b["PID"]
+    assert b["NAMES"] == alone_b["NAMES"]  # the names a kernel of its own shows, and no more
+
+
+def test_a_notebook_writes_the_same_in_a_chain_kernel_as_alone(tmp_path, demo_run):
+    """Notebook 03 on two copies of the shared demo run: in a kernel of its own, and in a chain's
+    kernel after notebook 03 already ran there once (its names, figures and imports left
+    behind): the same stage2_summary.json and model bundle, byte for byte."""
+    import shutil
+
+    from analysis.core.layout import RunLayout
+
+    runs = {k: tmp_path / k for k in ("alone", "chain")}
+    for run in runs.values():
+        shutil.copytree(demo_run["run"], run)
+    params = lambda run: {"run_dir": str(run), "smoke": True}  # noqa: E731
+    nr.execute_notebook("03_stage2_joint", tmp_path / "nb_alone", params(runs["alone"]))
+    with nr.ChainKernel() as kernel:
+        nr.execute_notebook("03_stage2_joint", tmp_path / "nb_first", params(runs["chain"]),
+                            kernel=kernel)
+        nr.execute_notebook("03_stage2_joint", tmp_path / "nb_chain", params(runs["chain"]),
+                            kernel=kernel)
+    a, c = RunLayout(runs["alone"]), RunLayout(runs["chain"])
+    assert a.stage2_summary.read_bytes() == c.stage2_summary.read_bytes()
+    files = sorted(p.relative_to(a.bundle) for p in a.bundle.rglob("*") if p.is_file()) \
+        if a.bundle.is_dir() else [None]
+    for rel in files:
+        pa, pc = (a.bundle, c.bundle) if rel is None else (a.bundle / rel, c.bundle / rel)
+        assert pa.read_bytes() == pc.read_bytes(), rel

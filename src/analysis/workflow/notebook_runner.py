@@ -1,4 +1,9 @@
-"""Execute the paper's notebooks with papermill (used by the pipeline and by the tests)."""
+"""Execute the paper's notebooks with papermill (used by the pipeline and by the tests).
+
+A notebook runs in a fresh Jupyter kernel of its own (:func:`execute_notebook`), or, in a chain
+(``analysis run``, a sweep cell), in the chain's one kernel (:class:`ChainKernel`): started once,
+its namespace cleared before each notebook.
+"""
 
 from __future__ import annotations
 
@@ -11,10 +16,18 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import papermill as pm
+from jupyter_client.manager import KernelManager
+from papermill.clientwrap import PapermillNotebookClient
+from papermill.engines import NBClientEngine, papermill_engines
 from papermill.exceptions import PapermillExecutionError
+from papermill.log import logger as papermill_logger
+from papermill.utils import merge_kwargs, remove_args
 
 from analysis.core import config
 from analysis.core.errors import ParameterError, RunError
+
+__all__ = ["ChainKernel", "KERNEL_NAME", "KERNEL_RETRY_WAIT_S", "KERNEL_START_ATTEMPTS",
+           "ensure_kernel", "execute_notebook", "is_kernel_start_failure", "notebook_path"]
 
 KERNEL_NAME = "prosody-head-gesture"
 
@@ -107,11 +120,161 @@ def _zmq_error() -> type:
     return ZMQError
 
 
+class _ChainEngine(NBClientEngine):
+    """papermill's nbclient engine on a kernel that outlives the notebook (:class:`ChainKernel`).
+
+    nbclient leaves a kernel it does not own running, and with it the notebook's kernel client:
+    this engine closes the client's channels (five ZMQ sockets and a heartbeat thread) when the
+    notebook ends, so a long sweep does not pile them up; the kernel stays for the next notebook."""
+
+    @classmethod
+    def execute_managed_notebook(cls, nb_man, kernel_name, log_output=False, stdout_file=None,
+                                 stderr_file=None, start_timeout=60, execution_timeout=None,
+                                 **kwargs):
+        kwargs = remove_args(["input_path"], **kwargs)
+        safe_kwargs = remove_args(["timeout", "startup_timeout"], **kwargs)
+        final = merge_kwargs(safe_kwargs, timeout=execution_timeout or kwargs.get("timeout"),
+                             startup_timeout=start_timeout, kernel_name=kernel_name,
+                             log=papermill_logger, log_output=log_output,
+                             stdout_file=stdout_file, stderr_file=stderr_file)
+        client = PapermillNotebookClient(nb_man, **final)
+        try:
+            return client.execute()
+        finally:
+            if client.kc is not None:
+                client.kc.stop_channels()
+
+
+_CHAIN_ENGINE = "analysis-chain"
+papermill_engines.register(_CHAIN_ENGINE, _ChainEngine)
+
+#: Run in the chain's kernel before each notebook, silently: the user namespace cleared, the
+#: memory it held returned, and the execution count back at 1, so that each executed notebook
+#: reads (In [1], In [2], ...) as if it had run alone.
+_RESET = ("get_ipython().run_line_magic('reset', '-f')\n"
+          "import gc as __gc; __gc.collect(); del __gc\n"
+          "get_ipython().execution_count = 1\n")
+
+
+class ChainKernel:
+    """One Jupyter kernel for a chain of notebooks: ``with ChainKernel() as k:`` then
+    ``execute_notebook(name, ..., kernel=k)`` for each.
+
+    Why: a fresh kernel per notebook pays the process start and the package's imports (numpy,
+    scipy, numba, matplotlib: ~2.5 s on a 2-core box) before every notebook, a third of a smoke
+    notebook's time; a chain of 7 pays them once. What a notebook sees is still what it would
+    see alone: before each notebook the kernel's user namespace is cleared (``%reset -f``), the
+    garbage collected and the execution count set back to 1. What survives is the imported
+    modules; the package's module-level state is caches of pure functions (prosody filters, the
+    demo's audio, the head mesh), so no result depends on what ran before — tests/
+    test_notebook_runner.py checks that a notebook's outputs are the same in a chain's kernel,
+    after another notebook, as in a kernel of its own.
+
+    The kernel starts as :func:`execute_notebook`'s do: this interpreter's kernelspec
+    (:func:`ensure_kernel`), the checkout as its working directory, ``ANALYSIS_BATCH=1`` in its
+    environment, and a start that fails (the ZMQ port race, :func:`is_kernel_start_failure`) is
+    tried again, ``attempts`` starts in all, ``i · retry_wait_s`` seconds before retry i.
+
+    Raises
+    ------
+    RunError
+        The kernel failed to start ``attempts`` times.
+    """
+
+    def __init__(self, *, attempts: int | None = None, retry_wait_s: float | None = None,
+                 startup_timeout: float = 60.0):
+        self.attempts = KERNEL_START_ATTEMPTS if attempts is None else attempts
+        self.retry_wait_s = KERNEL_RETRY_WAIT_S if retry_wait_s is None else retry_wait_s
+        self.startup_timeout = startup_timeout
+        self.km: KernelManager | None = None
+
+    def __enter__(self) -> "ChainKernel":
+        for attempt in range(1, self.attempts + 1):
+            km = KernelManager(kernel_name=ensure_kernel())
+            try:
+                with _batch_env():
+                    km.start_kernel(cwd=str(config.project_root()))
+                kc = km.client()
+                kc.start_channels()
+                try:
+                    kc.wait_for_ready(timeout=self.startup_timeout)
+                finally:
+                    kc.stop_channels()
+                self.km = km
+                return self
+            except Exception as exc:
+                _shutdown(km)
+                if not is_kernel_start_failure(exc):
+                    raise
+                if attempt == self.attempts:
+                    raise RunError(f"the notebook chain's Jupyter kernel failed to start {attempt} "
+                                   f"time(s) ({type(exc).__name__}: {exc}); no notebook ran. "
+                                   "Concurrent kernels can clash on a ZMQ port: rerun (a sweep "
+                                   "retries only failed cells) or use fewer workers (--workers)"
+                                   ) from exc
+                time.sleep(self.retry_wait_s * attempt)
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    def __exit__(self, *exc) -> None:
+        if self.km is not None:
+            _shutdown(self.km)
+            self.km = None
+
+    @property
+    def pid(self) -> int | None:
+        """The kernel's process id (None when not started): e.g. to read its CPU time."""
+        proc = getattr(getattr(self.km, "provisioner", None), "process", None)
+        return None if proc is None else proc.pid
+
+    def reset(self) -> None:
+        """Clear the kernel's namespace before the next notebook (see the class docstring)."""
+        if self.km is None:
+            raise RunError("ChainKernel.reset(): the kernel is not started (use it in a with block)")
+        kc = self.km.client()
+        kc.start_channels()
+        try:
+            reply = kc.execute_interactive(_RESET, silent=True, store_history=False,
+                                           timeout=self.startup_timeout)
+        finally:
+            kc.stop_channels()
+        if reply["content"].get("status") != "ok":
+            raise RunError(f"the notebook chain's kernel could not be reset before the next "
+                           f"notebook: {reply['content'].get('ename')}: "
+                           f"{reply['content'].get('evalue')}")
+
+
+def _shutdown(km: KernelManager) -> None:
+    try:
+        if km.has_kernel:
+            km.shutdown_kernel(now=True)
+    finally:
+        km.cleanup_resources()
+
+
+class _batch_env:
+    """``ANALYSIS_BATCH=1`` while kernels start (they inherit it: interactive views, see
+    :mod:`analysis.render.previews`, know that nobody is watching and keep to static figures)."""
+
+    def __enter__(self):
+        self.before = os.environ.get("ANALYSIS_BATCH")
+        os.environ["ANALYSIS_BATCH"] = "1"
+
+    def __exit__(self, *exc):
+        if self.before is None:
+            os.environ.pop("ANALYSIS_BATCH", None)
+        else:
+            os.environ["ANALYSIS_BATCH"] = self.before
+
+
 def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
                      progress_bar: bool = False, timeout: int | None = 1800,
                      kernel_attempts: int = KERNEL_START_ATTEMPTS,
-                     retry_wait_s: float = KERNEL_RETRY_WAIT_S) -> Path:
+                     retry_wait_s: float = KERNEL_RETRY_WAIT_S,
+                     kernel: ChainKernel | None = None) -> Path:
     """Run notebook ``name`` with ``parameters`` into ``out_dir/<name>.ipynb``.
+
+    In a kernel of its own, or in ``kernel``'s (a started :class:`ChainKernel`, reset first; its
+    start was retried when it was started, so ``kernel_attempts`` does not apply).
 
     A kernel that fails to *start* (:func:`is_kernel_start_failure`: the ZMQ port race of
     concurrent kernels in a sweep) is started again, up to ``kernel_attempts`` starts in all,
@@ -136,16 +299,20 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / src.name
-    # kernels started here inherit ANALYSIS_BATCH=1: interactive views (analysis.render.previews)
-    # know that nobody is watching and keep to static figures
-    batch_before = os.environ.get("ANALYSIS_BATCH")
-    os.environ["ANALYSIS_BATCH"] = "1"
-    try:
+    # kernels started here inherit ANALYSIS_BATCH=1 (see _batch_env)
+    with _batch_env():
         for attempt in range(1, kernel_attempts + 1):
             try:
-                pm.execute_notebook(str(src), str(out), parameters=dict(parameters),
-                                    kernel_name=ensure_kernel(), progress_bar=progress_bar,
-                                    cwd=str(config.project_root()), execution_timeout=timeout)
+                if kernel is not None:
+                    kernel.reset()
+                    pm.execute_notebook(str(src), str(out), parameters=dict(parameters),
+                                        kernel_name=ensure_kernel(), progress_bar=progress_bar,
+                                        cwd=str(config.project_root()), execution_timeout=timeout,
+                                        engine_name=_CHAIN_ENGINE, km=kernel.km)
+                else:
+                    pm.execute_notebook(str(src), str(out), parameters=dict(parameters),
+                                        kernel_name=ensure_kernel(), progress_bar=progress_bar,
+                                        cwd=str(config.project_root()), execution_timeout=timeout)
                 break
             except pm.PapermillExecutionError as exc:
                 err = RunError(
@@ -154,7 +321,7 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
                 err.notebook = src.stem  # read by analysis.workflow.sweep to record which notebook failed
                 raise err from None
             except Exception as exc:
-                if not is_kernel_start_failure(exc):
+                if kernel is not None or not is_kernel_start_failure(exc):
                     raise
                 if attempt == kernel_attempts:
                     err = RunError(
@@ -165,11 +332,6 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
                     err.notebook = src.stem
                     raise err from exc
                 time.sleep(retry_wait_s * attempt)
-    finally:
-        if batch_before is None:
-            os.environ.pop("ANALYSIS_BATCH", None)
-        else:
-            os.environ["ANALYSIS_BATCH"] = batch_before
     _relink_solutions(out, src.parent)
     return out
 

@@ -24,7 +24,7 @@ import analysis.features.stereo_format  # noqa: F401
 from analysis.core.errors import ParameterError, RunError
 from analysis.corpus.manifest import load_manifest
 from analysis.demo import resolve_manifest
-from analysis.workflow.notebook_runner import execute_notebook, notebook_path
+from analysis.workflow.notebook_runner import ChainKernel, execute_notebook, notebook_path
 from analysis.workflow.runs import mark_complete, new_run, replacing_run
 
 __all__ = ["NOTEBOOKS", "COMMON_PARAMETERS", "notebook_parameters", "split_assignment",
@@ -113,8 +113,12 @@ def parse_overrides(pairs: list[str] | None, notebooks=NOTEBOOKS) -> dict[str, A
 def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke: bool = False,
                  overrides: Mapping[str, Any] | None = None, force: bool = False,
                  archive_existing: bool = False, progress_bar: bool = True,
-                 notebooks=NOTEBOOKS, gesture_source: str = "csv") -> Path:
+                 notebooks=NOTEBOOKS, gesture_source: str = "csv", one_kernel: bool = True) -> Path:
     """Execute the notebook chain; returns the run directory.
+
+    The notebooks run one after the other in one Jupyter kernel, its namespace cleared before
+    each (:class:`analysis.workflow.notebook_runner.ChainKernel`: the kernel's start and the
+    imports are paid once, not per notebook); ``one_kernel=False`` starts a kernel per notebook.
 
     ``gesture_source="video"`` (demo speaker only) takes the head angles from the demo's
     rendered stereo video, tracked by :func:`analysis.features.tracking.track_head`, instead
@@ -151,11 +155,12 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
     with opened as run:
         params["run_dir"] = str(run.path)
         nb_dir = run.subdir(run.layout.notebooks_dir)
-        for i, nb in enumerate(notebooks):
-            if progress_bar:
-                print(f"[{i + 1}/{len(notebooks)}] {nb}", file=sys.stderr, flush=True)
-            execute_notebook(nb, nb_dir, {k: v for k, v in params.items() if k in per_nb[nb]},
-                             progress_bar=progress_bar)
+        with ChainKernel() if one_kernel else nullcontext() as kernel:
+            for i, nb in enumerate(notebooks):
+                if progress_bar:
+                    print(f"[{i + 1}/{len(notebooks)}] {nb}", file=sys.stderr, flush=True)
+                execute_notebook(nb, nb_dir, {k: v for k, v in params.items() if k in per_nb[nb]},
+                                 progress_bar=progress_bar, kernel=kernel)
         if "05_evaluation" in notebooks and not run.layout.metrics.is_file():
             raise RunError(f"notebook 05_evaluation finished but {run.layout.metrics} is missing")
         mark_complete(run, notebooks)  # last: the run is complete only now
