@@ -12,7 +12,8 @@ STAMP := $(VENV)/.bootstrapped
 PYTEST_ARGS ?=
 # the suite on every core (pytest-xdist); whole test files per worker (--dist loadfile), so a
 # file's module fixtures run once; the shared demo run is built once for all workers
-# (tests/conftest.py). PYTEST_WORKERS=0 runs in one process.
+# (tests/conftest.py); the slowest files go first (conftest's SLOW_FIRST, kept by
+# --no-loadscope-reorder). PYTEST_WORKERS=0 runs in one process.
 PYTEST_WORKERS ?= auto
 
 .PHONY: demo test lab bootstrap bench clean-venv
@@ -29,7 +30,7 @@ demo: $(STAMP)
 	$(PY) -m analysis run --manifest demo --out runs/demo --archive-existing
 
 test: $(STAMP)
-	$(PY) -m pytest -n $(PYTEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
+	$(PY) -m pytest -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS)
 
 # JupyterLab refuses to start as root without --allow-root (containers, lab machines); its root
 # is the checkout, so both notebooks/ and the runs' executed notebooks (runs/<run>/notebooks/)

@@ -52,6 +52,26 @@ def pytest_runtest_makereport(item, call):
                     f"skip is right in CI too, say {CI_MAY_SKIP!r} in its reason")
 
 
+#: The slowest test files, longest first (``--durations`` on a 2-core box), run before the rest.
+#: pytest-xdist's ``--dist loadfile`` gives whole files to the workers in collection order
+#: (the Makefile passes ``--no-loadscope-reorder``, which would otherwise sort the files by their
+#: number of tests): long files first, so that the suite does not end on one long file while the
+#: other worker idles. The first needs the shared demo run, so that it is built at once; the
+#: second asks for it only at its end, so that its worker does not wait on the build's lock.
+SLOW_FIRST = ("test_abtest_build.py", "test_sweep.py", "test_notebook_07.py", "test_claims.py",
+              "test_pipeline.py", "test_readme.py", "test_coupling_demo.py",
+              "test_claims_tracking.py", "test_notebooks_alone.py", "test_step3_systems.py",
+              "test_notebook_runner.py", "test_hmm_end.py", "test_preview_browser.py",
+              "test_frame_rate.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """:data:`SLOW_FIRST`'s files first, in that order; every other file keeps its place, and
+    every file its tests' order (a stable sort)."""
+    rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
