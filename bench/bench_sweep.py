@@ -4,7 +4,7 @@ same 6 cells run one after another, and the per-cell overhead of Dask and paperm
     python bench/bench_sweep.py [--repeats 3] [--workers 2] [--write-readme]
 
 The cells: ``gesture_states=6,10`` × seeds 0–2 on the smoke demo corpus, every notebook
-(00 → 05), default parameters otherwise: one repeat (both ways) takes about 7 min on a quiet
+(00 → 05b), default parameters otherwise: one repeat (both ways) takes about 7 min on a quiet
 2-core box (issue 14's 12 cells took 15 min, too long to repeat). The speed-up is the median over
 ``--repeats`` (default 3; one repeat is not a measurement) of each repeat's sequential / sweep
 time, the order of the two phases alternating between repeats (the load drifts); every repeat is
@@ -16,9 +16,11 @@ caps each cell to one thread, one cell per worker (:mod:`analysis.workflow.sweep
 
 Overheads, measured apart:
 
-* papermill: executing a notebook holding only a parameters cell and ``pass`` (kernel start,
-  parameter injection, execution, writing the output notebook), median of 5 — times the six
-  notebooks of a cell;
+* papermill: executing a notebook holding only a parameters cell and ``pass`` (parameter
+  injection, execution, writing the output notebook), median of 5: in a kernel of its own (its
+  start included) and in a chain's kernel after its reset; a cell pays one kernel start and a
+  reset per further notebook (its notebooks share a kernel:
+  :class:`~analysis.workflow.notebook_runner.ChainKernel`);
 * Dask: cluster start-up, and the round trip of a no-op task through the 2-worker cluster
   (submit → result), median of 20.
 
@@ -41,7 +43,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _report import cpu_model, environment, write_readme_section  # noqa: E402
 
 from analysis.core.layout import SweepLayout  # noqa: E402
-from analysis.workflow.notebook_runner import ensure_kernel  # noqa: E402
+from analysis.workflow.notebook_runner import CHAIN_ENGINE, ChainKernel, ensure_kernel  # noqa: E402
+from analysis.workflow.pipeline import NOTEBOOKS  # noqa: E402
 from analysis.workflow.pipeline import run_pipeline  # noqa: E402
 from analysis.workflow.sweep import plan_sweep, run_sweep  # noqa: E402
 
@@ -53,7 +56,10 @@ def _noop(x):
     return x
 
 
-def papermill_overhead(tmp: Path, repeats: int = 5) -> float:
+def papermill_overhead(tmp: Path, repeats: int = 5) -> tuple[float, float]:
+    """Seconds to execute a notebook holding only a parameters cell and ``pass``: in a kernel of
+    its own (kernel start included), and in a chain's kernel after its reset (what each further
+    notebook of a cell pays, :class:`~analysis.workflow.notebook_runner.ChainKernel`); medians."""
     import nbformat
     import papermill as pm
 
@@ -65,13 +71,21 @@ def papermill_overhead(tmp: Path, repeats: int = 5) -> float:
     nb.metadata["language_info"] = {"name": "python"}
     src = tmp / "empty.ipynb"
     nbformat.write(nb, src)
-    times = []
+    alone, chained = [], []
     for i in range(repeats):
         t0 = time.perf_counter()
         pm.execute_notebook(str(src), str(tmp / f"empty_out{i}.ipynb"), parameters={"seed": i},
                             kernel_name=ensure_kernel(), progress_bar=False)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        alone.append(time.perf_counter() - t0)
+    with ChainKernel() as kernel:
+        for i in range(repeats):
+            t0 = time.perf_counter()
+            kernel.reset()
+            pm.execute_notebook(str(src), str(tmp / f"empty_chain{i}.ipynb"), parameters={"seed": i},
+                                kernel_name=ensure_kernel(), progress_bar=False,
+                                engine_name=CHAIN_ENGINE, km=kernel.km)
+            chained.append(time.perf_counter() - t0)
+    return statistics.median(alone), statistics.median(chained)
 
 
 def dask_overhead(workers: int, repeats: int = 20) -> tuple[float, float]:
@@ -142,7 +156,9 @@ def main() -> None:
         os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")
         load0 = os.getloadavg()[0]
         env_lines = environment()
-        pm_s = papermill_overhead(tmp)
+        pm_s, chain_s = papermill_overhead(tmp)
+        n_nb = len(NOTEBOOKS)
+        per_cell = pm_s + (n_nb - 1) * chain_s  # one kernel per cell, reset before each notebook
         start_s, trip_s = dask_overhead(args.workers)
         reps = []
         for r in range(args.repeats):
@@ -175,8 +191,9 @@ def main() -> None:
         f"| 1-min load average during the sequential / sweep phase (mean of start and end) | "
         f"{load_seq:.1f} / {load_sweep:.1f} |",
         f"| one cell inside the sweep (median) | {cell:.1f} |",
-        f"| papermill, per notebook (kernel start + a 2-cell notebook, median of 5) | {pm_s:.2f} |",
-        f"| papermill, per cell (× 6 notebooks) | {6 * pm_s:.1f} |",
+        f"| papermill, a 2-cell notebook in a kernel of its own (kernel start included, median of 5) | {pm_s:.2f} |",
+        f"| papermill, the same in a cell's chain kernel after its reset (median of 5) | {chain_s:.2f} |",
+        f"| papermill, per cell ({n_nb} notebooks: one kernel start, {n_nb - 1} resets) | {per_cell:.1f} |",
         f"| Dask LocalCluster start ({args.workers} workers) | {start_s:.2f} |",
         f"| Dask round trip of a no-op task (median of 20) | {trip_s * 1000:.1f} ms |",
         "",
@@ -189,7 +206,7 @@ def main() -> None:
         f"Speed-up (median of the {len(reps)} repeats' ratios) {speedup:.2f}× on {args.workers} "
         "workers (target ≥ 1.7×: "
         f"{'met' if speedup >= 1.7 else 'not met'}). Per-cell overhead: papermill "
-        f"{6 * pm_s:.1f} s of the cell's {cell:.1f} s ({100 * 6 * pm_s / cell:.0f} %), Dask "
+        f"{per_cell:.1f} s of the cell's {cell:.1f} s ({100 * per_cell / cell:.0f} %), Dask "
         f"{trip_s * 1000:.0f} ms per cell plus {start_s / n:.2f} s of cluster start per cell.", "",
     ]
     text = "\n".join(lines)

@@ -26,7 +26,7 @@ from papermill.utils import merge_kwargs, remove_args
 from analysis.core import config
 from analysis.core.errors import ParameterError, RunError
 
-__all__ = ["ChainKernel", "KERNEL_NAME", "KERNEL_RETRY_WAIT_S", "KERNEL_START_ATTEMPTS",
+__all__ = ["CHAIN_ENGINE", "ChainKernel", "KERNEL_NAME", "KERNEL_RETRY_WAIT_S", "KERNEL_START_ATTEMPTS",
            "ensure_kernel", "execute_notebook", "is_kernel_start_failure", "notebook_path"]
 
 KERNEL_NAME = "prosody-head-gesture"
@@ -145,8 +145,9 @@ class _ChainEngine(NBClientEngine):
                 client.kc.stop_channels()
 
 
-_CHAIN_ENGINE = "analysis-chain"
-papermill_engines.register(_CHAIN_ENGINE, _ChainEngine)
+#: papermill's ``engine_name`` for a notebook in a :class:`ChainKernel` (with ``km=kernel.km``)
+CHAIN_ENGINE = "analysis-chain"
+papermill_engines.register(CHAIN_ENGINE, _ChainEngine)
 
 #: Run in the chain's kernel before each notebook, silently: the user namespace cleared, the
 #: memory it held returned, and the execution count back at 1, so that each executed notebook
@@ -308,7 +309,7 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
                     pm.execute_notebook(str(src), str(out), parameters=dict(parameters),
                                         kernel_name=ensure_kernel(), progress_bar=progress_bar,
                                         cwd=str(config.project_root()), execution_timeout=timeout,
-                                        engine_name=_CHAIN_ENGINE, km=kernel.km)
+                                        engine_name=CHAIN_ENGINE, km=kernel.km)
                 else:
                     pm.execute_notebook(str(src), str(out), parameters=dict(parameters),
                                         kernel_name=ensure_kernel(), progress_bar=progress_bar,
