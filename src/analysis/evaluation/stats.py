@@ -53,7 +53,7 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy import sparse
+from numba import njit
 
 from analysis.core.errors import ParameterError
 
@@ -61,14 +61,22 @@ __all__ = ["moving_block_bootstrap", "inference", "format_p", "difference_summar
            "bootstrap_statistic"]
 
 
-def moving_block_bootstrap(series: Sequence[np.ndarray], *, block: int = 150, n_boot: int = 1000,
+#: floats of one column chunk of :func:`moving_block_bootstrap`'s replicate sums (n_boot × draws
+#: × columns): 2 MB, which stay in cache while the chunk's block sums are formed frame by frame
+CHUNK_FLOATS = 1 << 18
+
+
+def moving_block_bootstrap(series: Sequence, *, block: int = 150, n_boot: int = 1000,
                            rng=None, resample_draws: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Pooled column means and their moving-block bootstrap replicates.
 
     Parameters
     ----------
-    series : list of ndarray, shape (n_draws, n_frames_r, k)
-        Per-frame columns of every recording (same ``n_draws`` and ``k``).
+    series : list over recordings of ndarray, shape (n_draws, n_frames_r, k), or of a sequence
+        of ndarrays, shapes (n_draws or 1, n_frames_r, k_j) with Σ k_j = k
+        Per-frame columns of every recording (same ``n_draws`` and ``k``). Given as parts, the
+        recording's columns are the parts side by side, a part with one draw standing for every
+        draw (columns shared by all draws: never copied ``n_draws`` times).
     block : int
         Block length in frames (a recording shorter than that is one block).
     n_boot : int
@@ -83,6 +91,18 @@ def moving_block_bootstrap(series: Sequence[np.ndarray], *, block: int = 150, n_
         Means over all draws and frames (pooled over recordings, frame-weighted).
     reps : ndarray, shape (n_boot, k)
         The same means in each replicate.
+
+    Notes
+    -----
+    Cost linear in frames × draws × columns + n_boot × blocks × draws × columns, memory beyond
+    the input linear in n_boot × draws × columns (not in frames): the block sums (differences of
+    cumulative sums, the circular tail included) are formed frame by frame in a ring of
+    ``block + 1`` rows and added into the replicates that start a block there
+    (:func:`_replicate_block_sums`), column chunk by column chunk. The frames × columns arrays
+    the earlier version built (cumulative sums, block sums, and the transposed copy of the
+    input: 0.5 GB each at 28 min of test speech, 127 columns × 10 draws) fell out of cache and
+    grew 2.7× per doubling (bench/README.md, issue 23). Every sum runs in the order it ran
+    there, so the result is bit-identical (``tests/test_bootstrap_scale.py``).
     """
     if not series:
         raise ParameterError("moving_block_bootstrap needs at least one recording")
@@ -92,37 +112,106 @@ def moving_block_bootstrap(series: Sequence[np.ndarray], *, block: int = 150, n_
         raise ParameterError(f"n_boot={n_boot!r}: use at least 100 bootstrap replicates")
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(
         0 if rng is None else rng)
-    arrs = [np.asarray(s, dtype=np.float64) for s in series]
-    D, k = arrs[0].shape[0], arrs[0].shape[2]
-    for i, a in enumerate(arrs):
-        if a.ndim != 3 or a.shape[0] != D or a.shape[2] != k:
-            raise ParameterError(f"series[{i}] has shape {a.shape}; expected ({D}, n_frames, {k})")
-        if not np.all(np.isfinite(a)):
+    recs = [_parts(s, i) for i, s in enumerate(series)]
+    D = max(p.shape[0] for p in recs[0])
+    k = sum(p.shape[2] for p in recs[0])
+    for i, parts in enumerate(recs):
+        shape = (max(p.shape[0] for p in parts), parts[0].shape[1], sum(p.shape[2] for p in parts))
+        if (shape[0] != D or shape[2] != k or any(p.shape[1] != shape[1] for p in parts)
+                or any(p.shape[0] not in (1, D) for p in parts)):
+            raise ParameterError(f"series[{i}] has shape {shape if len(parts) > 1 else parts[0].shape}"
+                                 f"; expected ({D}, n_frames, {k})")
+        if not all(np.all(np.isfinite(p)) for p in parts):
             raise ParameterError(f"series[{i}] contains NaN or inf")
-    total = sum(a.sum(axis=(0, 1)) for a in arrs)
-    point = total / (D * sum(a.shape[1] for a in arrs))
     w = (rng.multinomial(D, np.full(D, 1.0 / D), size=n_boot).astype(np.float64)
          if resample_draws and D > 1 else np.ones((n_boot, D)))
+    total = 0
     sums = np.zeros((n_boot, k))
     frames = 0
-    for a in arrs:
-        T = a.shape[1]
+    for parts in recs:
+        T = parts[0].shape[1]
         L = min(block, T)
         nb = max(1, int(round(T / L)))
         frames += nb * L
-        # frames × (draw, column), contiguous, with the first L − 1 frames appended (circular)
-        A = np.empty((T + L, D * k))
-        A[0] = 0.0
-        A[1:T + 1] = a.transpose(1, 0, 2).reshape(T, D * k)
-        A[T + 1:] = A[1:L]
-        np.cumsum(A, axis=0, out=A)
-        BS = A[L:] - A[:T]                                 # (T, D·k) block sums, start 0..T−1
         starts = rng.integers(0, T, size=(n_boot, nb))
-        counts = sparse.csr_matrix((np.ones(n_boot * nb), (np.repeat(np.arange(n_boot), nb),
-                                                           starts.ravel())), shape=(n_boot, T))
-        R = counts @ BS                                    # (n_boot, D·k)
-        sums += np.einsum("bd,bdk->bk", w, np.asarray(R).reshape(n_boot, D, k))
+        # how often each replicate starts a block at each frame, by start frame (CSC order:
+        # replicates ascending within a start, repeats counted)
+        key, cnt = np.unique((starts * n_boot + np.arange(n_boot)[:, None]).ravel(),
+                             return_counts=True)
+        col_ptr = np.searchsorted(key // n_boot, np.arange(T + 1))
+        rows, cnt = key % n_boot, cnt.astype(np.float64)
+        rec_total = np.empty(k)
+        for lo, part, c0, c1 in _column_chunks(parts, D, n_boot):
+            kc = c1 - c0
+            rec_total[lo:lo + kc] = np.broadcast_to(part[:, :, c0:c1], (D, T, kc)).sum(axis=(0, 1))
+            R = np.zeros((n_boot, D * kc))                 # (replicate, (draw, column))
+            _replicate_block_sums(part, c0, c1, D, L, col_ptr, rows, cnt, R)
+            sums[:, lo:lo + kc] += np.einsum("bd,bdk->bk", w, R.reshape(n_boot, D, kc))
+        total = total + rec_total
+    point = total / (D * sum(parts[0].shape[1] for parts in recs))
     return point, sums / (D * frames)
+
+
+@njit(cache=True, nogil=True)
+def _replicate_block_sums(x, c0, c1, D, L, col_ptr, rows, cnt, R):
+    """``R[b, d·kc + j] += Σ_s cnt(b, s) · BS[s, d, j]`` over start frames s ascending, with
+    ``BS[s] = C[s + L] − C[s]``, C the cumulative sums over frames of ``x[:, :, c0:c1]`` with a
+    zero first row and the first ``L − 1`` frames appended (circular blocks); ``x`` with one draw
+    stands for ``D`` equal draws. C is kept in a ring of ``L + 1`` rows. The same operations, in
+    the same order, as ``np.cumsum`` of the (T + L, D·kc) array, its row differences and the
+    CSR product ``counts @ BS`` of the unchunked version."""
+    T = x.shape[1]
+    kc = c1 - c0
+    W = D * kc
+    ring = np.zeros((L + 1, W))
+    bs = np.empty(W)
+    single = x.shape[0] == 1
+    nxt = 1                                   # next row of C to form
+    for s in range(T):
+        while nxt <= s + L:
+            f = nxt - 1 if nxt <= T else nxt - 1 - T
+            r, rp = nxt % (L + 1), (nxt - 1) % (L + 1)
+            for d in range(D):
+                dd = 0 if single else d
+                for j in range(kc):
+                    ring[r, d * kc + j] = ring[rp, d * kc + j] + x[dd, f, c0 + j]
+            nxt += 1
+        if col_ptr[s] == col_ptr[s + 1]:
+            continue
+        ra, rb = (s + L) % (L + 1), s % (L + 1)
+        for q in range(W):
+            bs[q] = ring[ra, q] - ring[rb, q]
+        for jj in range(col_ptr[s], col_ptr[s + 1]):
+            b = rows[jj]
+            c = cnt[jj]
+            for q in range(W):
+                R[b, q] += c * bs[q]
+
+
+def _parts(s, i: int) -> list[np.ndarray]:
+    """One recording of :func:`moving_block_bootstrap`'s ``series`` as a list of 3-D float parts."""
+    parts = [s] if isinstance(s, np.ndarray) else list(s)
+    out = [np.asarray(p, dtype=np.float64) for p in parts]
+    if not out or any(p.ndim != 3 for p in out):
+        raise ParameterError(f"series[{i}] has shape {[np.shape(p) for p in parts]}; expected "
+                             "(n_draws, n_frames, k) arrays")
+    return out
+
+
+def _column_chunks(parts: list[np.ndarray], D: int, n_boot: int):
+    """``(first column, part, c0, c1)``: the columns ``c0:c1`` of each part, at most
+    :data:`CHUNK_FLOATS` / (n_boot·D) at a time (at least 2: a 1-column chunk of a wider
+    recording would be summed pairwise by numpy, not in frame order)."""
+    width = max(2, CHUNK_FLOATS // max(1, D * n_boot))
+    lo = 0
+    for p in parts:
+        kp = p.shape[2]
+        c = 0
+        while c < kp:
+            e = c + width if kp - (c + width) >= 2 else kp    # no 1-column tail chunk
+            yield lo + c, p, c, e
+            c = e
+        lo += kp
 
 
 def inference(reps, level: float = 0.95) -> tuple[float, float, float]:

@@ -405,14 +405,11 @@ def differences(collected: list, systems, *, n_boot: int = 1000, block_s: float 
     the module docstring). ``fps``: the frame rate of the columns, for the block length."""
     systems = list(systems)
     k = len(systems)
-    n_draws = collected[0].columns[systems[0]].shape[0]
-    series = []
-    ns, nf = len(_SYS_COLS), len(_FIXED_COLS)
-    for c in collected:
-        sys_cols = np.concatenate([c.columns[s] for s in systems], axis=2)   # (D, T, ns·k)
-        fixed = np.broadcast_to(np.concatenate([c.shared, c.original], axis=1)[None],
-                                (n_draws, c.n_frames, nf))
-        series.append(np.concatenate([sys_cols, fixed], axis=2))
+    ns = len(_SYS_COLS)
+    # per recording: every system's (D, T, ns) columns, then the fixed (1, T, nf) ones shared by
+    # all draws, side by side (parts: no (D, T, ns·k + nf) copy)
+    series = [[c.columns[s] for s in systems]
+              + [np.concatenate([c.shared, c.original], axis=1)[None]] for c in collected]
     point, reps = moving_block_bootstrap(series, block=max(1, int(round(block_s * fps))),
                                          n_boot=n_boot, rng=np.random.default_rng([seed, 0xB007]))
     fx = {name: ns * k + i for i, name in enumerate(_FIXED_COLS)}
