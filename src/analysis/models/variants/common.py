@@ -21,6 +21,16 @@ def blocked_folds(n: int, n_folds: int):
     return KFold(n_splits=n_folds, shuffle=False)
 
 
+def block_bounds(n: int, n_folds: int) -> np.ndarray:
+    """Row bounds ``[0, ..., n]`` (n_folds + 1,) of the contiguous blocks of :func:`blocked_folds`:
+    ``KFold(n_folds, shuffle=False)``'s test folds, the first ``n % n_folds`` one row longer."""
+    if not isinstance(n_folds, (int, np.integer)) or not 2 <= n_folds <= n:
+        raise ParameterError(f"n_folds={n_folds!r} must be an integer in 2..{n} (the frames)")
+    sizes = np.full(n_folds, n // n_folds, dtype=np.int64)
+    sizes[: n % n_folds] += 1
+    return np.concatenate([[0], np.cumsum(sizes)])
+
+
 def standardiser(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     mean = X.mean(axis=0)
     scale = X.std(axis=0)
