@@ -11,6 +11,7 @@ from sklearn.linear_model import Ridge, RidgeCV
 from sklearn.model_selection import GridSearchCV, KFold
 
 from analysis.core.errors import ParameterError
+from analysis.features.windows import windowed_prosody
 from analysis.models.variants import ProsodyRegression
 from analysis.models.variants.common import block_bounds
 from analysis.models.variants.regression import blocked_ridge_cv
@@ -60,7 +61,7 @@ def test_prosody_regression_is_bit_identical_to_the_ridgecv_fit(rng):
     fg = [np.cumsum(rng.standard_normal((len(p), 6)), axis=0) * 0.1 + 2 * p[:, :1]
           for p in pros]
     reg = ProsodyRegression(half_width=6, stride=3, lag=2).fit(pros, fg)
-    X = np.concatenate([reg._X(p) for p in pros])
+    X = np.concatenate([windowed_prosody(p, half_width=6, stride=3, lag=2) for p in pros])
     Y = np.concatenate(fg)
     Xs = (X - reg.x_mean_) / reg.x_scale_
     old = RidgeCV(alphas=np.asarray(reg.alphas), cv=KFold(5)).fit(Xs, Y)
