@@ -265,13 +265,14 @@ def real_pose_sets():
 def run_real_pose(n_seeds: int, n_init: int):
     """Λ_g's default fit (``train_gesture_model``'s settings: 5 × 10, full, max_iter 50) on real and
     demo pose, ``n_seeds`` seeds with ``n_init`` restarts each: every restart's final LL, how many
-    reached the best of them, and the fit's final LL after the moves."""
+    reached the best of them, and the fit's final LL after the moves. Every restart runs to the end
+    here (``n_screen = max_iter``; the default screens them, issue 23), so that the spread is seen."""
     rows = []
     for name, feats in real_pose_sets():
         n = sum(len(f) for f in feats)
         for seed in range(n_seeds):
             cpu = time.process_time()
-            model = ParallelHMM(5, 10, n_init=n_init, max_iter=50, random_state=seed).fit(feats, fps=30.0)
+            model = ParallelHMM(5, 10, n_init=n_init, max_iter=50, n_screen=50, random_state=seed).fit(feats, fps=30.0)
             cpu = time.process_time() - cpu
             finals = [r["ll_final"] for r in model.restarts_]
             rows.append({"set": name, "seed": seed, "frames": n, "finals": finals, "hits": model.optimum_hits(),

@@ -20,8 +20,8 @@ decoding, sampling and persistence.
 
 Issue 9 in short: a sequence may end in any state (``end="censored"``, the default; a recording is
 cut wherever the speaker happened to be); restarts draw everything from their own seeds and are
-recorded in ``restarts_``; every restart runs to the end and split-and-merge moves follow
-(``moves_``); ``fit(X, init="given")`` is the public warm start. Issue 21: moves at the level of
+recorded in ``restarts_``; split-and-merge moves follow (``moves_``; since issue 23 the restarts
+are screened by short runs and only the best runs to the end); ``fit(X, init="given")`` is the public warm start. Issue 21: moves at the level of
 states (within-branch merge–split, rest frames shared at branch boundaries) can follow too, so that
 the fit reaches the planted truth's basin, not only its branches (the default ``moves``).
 """
@@ -84,15 +84,19 @@ class ParallelHMM:
     n_init : int
         Restarts from different initialisations, each from its own seed (:meth:`restart_seeds`):
         its own chunk length, chunk phases, k-means++ seeding and dead-state re-seeding; a restart
-        whose initial model duplicates an earlier one's is redrawn. By default every restart runs
-        to the end and the highest final log-likelihood wins, so ``n_init = k`` never ends below the
-        best of its k restarts run alone. ``n_screen < max_iter`` screens them by short runs instead
-        (Biernacki, Celeux & Govaert 2003): only the ``n_keep`` best after ``n_screen`` iterations
-        continue. Restart i starts as ``init_method`` says (by default even restarts from the chain
+        whose initial model duplicates an earlier one's is redrawn. By default the restarts are
+        screened by short runs (Biernacki, Celeux & Govaert 2003): only the ``n_keep`` best after
+        ``n_screen`` iterations continue to the end, and the moves follow from the best of those.
+        ``n_screen >= max_iter`` runs every restart to the end instead (the highest final
+        log-likelihood wins, so ``n_init = k`` never ends below the best of its k restarts run
+        alone). Restart i starts as ``init_method`` says (by default even restarts from the chain
         start, odd ones from chunks; ``restarts_[i]["init"]``), so restart i alone is
         ``ParallelHMM(..., n_init=1, random_state=seed_i, init_method=restarts_[i]["init"])``.
-        Choice: no screening by default (a short run's leader is often not the best final
-        restart, and screening would save at most about a third of the work); ``n_init = 3``
+        Choice: screening by default since issue 23 (``n_screen = 8``, ``n_keep = 1``): the moves
+        after the kept restart do most of the work, a short run's leader was the best final
+        restart on 7 of the 9 fits measured, and where it was not the fit after the moves ended as
+        often above as below the fit from every restart run to the end; it saves about two thirds
+        of the restarts' iterations (``bench/README.md``, HMM). ``n_init = 3``
         (chain, chunk, chain starts) with the merge–split moves is the smallest that recovers
         the planted generators of :mod:`analysis.hmm.planted`, and both kinds of start are needed.
     max_iter : int
@@ -139,9 +143,10 @@ class ParallelHMM:
         product (threadpoolctl, when installed).
     n_screen : int
         EM iterations every restart gets before the best are chosen (ignored when ``n_init == 1``);
-        also the short run of each move candidate. ``n_screen >= max_iter`` (the default) runs
-        every restart to the end and keeps the best final log-likelihood; a restart that converges
-        during screening competes with its final value.
+        also the short run of each move candidate (8 when ``n_screen >= max_iter``). Default 8
+        (see ``n_init``). ``n_screen >= max_iter`` runs every restart to the end and keeps the best
+        final log-likelihood; a restart that converges during screening competes with its final
+        value.
     n_keep : int
         With screening: how many of the best screened restarts continue to the end (the best final
         log-likelihood among them wins).
@@ -163,9 +168,11 @@ class ParallelHMM:
         branch-level ones once more, which keeps the paper-scale Λ_g fit within its budget.
         ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
         merge two branches and split a third in two, refit from that hard segmentation;
-        ``n_moves`` candidates per round (ranking in :func:`analysis.hmm.moves.move_candidates`),
-        each screened for ``n_screen`` iterations (8 when ``n_screen >= max_iter``), the first that
-        beats the current model after that continues to the end and replaces it if its final
+        ``n_moves`` candidates per round (ranking in :func:`analysis.hmm.moves.move_candidates`).
+        A round's candidates of one kind (branch-level, ``states``, the rest ones) get 2 EM
+        iterations each, the best 2 of them after that ``n_screen`` iterations in all (8 when
+        ``n_screen >= max_iter``; :func:`analysis.hmm.moves.refine`), and the first that beats the
+        current model after that continues to the end and replaces it if its final
         log-likelihood is higher; rounds repeat (at most 6, 10 with the state-level moves) while one wins; ``moves_`` records
         every candidate. ``"shift"`` — move every branch boundary by one state (a pose shared by
         all branches put at their ends instead of their starts); not a default: where branches
@@ -237,7 +244,7 @@ class ParallelHMM:
         pseudocount: float = 0.1,
         backend: str = "numba",
         random_state=None,
-        n_screen: int = 100,
+        n_screen: int = 8,
         n_jobs: int | None = None,
         end: str = "censored",
         n_keep: int = 1,
