@@ -52,11 +52,12 @@ def test_each_restart_reruns_alone_from_its_seed(small):
 
 @pytest.mark.parametrize("random_state", [0, 1, 2])
 def test_n_init_never_ends_below_best_single_restart(small, random_state):
-    """Defaults (every restart run to the end): the fit's final log-likelihood is at least the best
-    of its restarts run alone (each rerun from its recorded seed)."""
+    """Without screening (``n_screen >= max_iter``: every restart run to the end; the default
+    screens them since issue 23): the fit's final log-likelihood is at least the best of its
+    restarts run alone (each rerun from its recorded seed)."""
     _, X, *_ = small
     kw = dict(max_iter=40, moves=())
-    model = ParallelHMM(3, 4, n_init=3, random_state=random_state, **kw).fit(X)
+    model = ParallelHMM(3, 4, n_init=3, n_screen=40, random_state=random_state, **kw).fit(X)
     singles = [ParallelHMM(3, 4, n_init=1, random_state=r["seed"], init_method=r["init"], **kw).fit(X).monitor_[-1]
                for r in model.restarts_]
     assert model.monitor_[-1] >= max(singles) - 1e-9 * abs(max(singles))
