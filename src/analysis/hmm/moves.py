@@ -402,11 +402,10 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
     candidate (``move``, ``screened``: the EM iterations of its short run, ``ll_after_screen``,
     ``ll_final``, ``n_iter``, ``accepted``). Returns the run kept.
 
-    Choice (issue 23): the pre-screen. A group's winner, when it has one, was its best or second
-    best after 2 iterations on every round measured (paper-scale Λ_g and Λ_p, the planted
-    generators), while a candidate's log-likelihood can still rise by 0.3–0.5 nats/frame between
-    iterations 2 and 8 (a merge–split re-sorting its branches), so the 8-iteration screen stays for
-    the leaders. Not done: dropping a candidate early when it trails the current model by more
+    Choice (issue 23): the pre-screen. A group's winner, when it had one, was its best or second
+    best after 2 iterations on the rounds measured, while a candidate's log-likelihood can still
+    rise a lot between iterations 2 and 8 (a merge–split re-sorting its branches), so the full
+    screen stays for the leaders (``bench/README.md``, "Stage-I fit: issue 23's choices"). Not done: dropping a candidate early when it trails the current model by more
     than its last EM gain times the screening iterations left — a candidate's gains can grow while
     EM re-sorts its branches, and an accepted move was lost that way."""
     n_frames = int(bounds[-1])

@@ -93,10 +93,12 @@ class ParallelHMM:
         start, odd ones from chunks; ``restarts_[i]["init"]``), so restart i alone is
         ``ParallelHMM(..., n_init=1, random_state=seed_i, init_method=restarts_[i]["init"])``.
         Choice: screening by default since issue 23 (``n_screen = 8``, ``n_keep = 1``): the moves
-        after the kept restart do most of the work, a short run's leader was the best final
-        restart on 7 of the 9 fits measured, and where it was not the fit after the moves ended as
-        often above as below the fit from every restart run to the end; it saves about two thirds
-        of the restarts' iterations (``bench/README.md``, HMM). ``n_init = 3``
+        after the kept restart do most of the work; a short run's leader was usually the best final
+        restart, and where it was not, the fit after the moves ended as often above as below the
+        fit with every restart run to the end; the planted recovery held; it saves about two
+        thirds of the restarts' iterations (``bench/README.md``, "Stage-I fit: issue 23's
+        choices"). The price: ``restarts_`` holds one final log-likelihood, so
+        :meth:`optimum_hits` says little; ``n_screen >= max_iter`` to see the spread. ``n_init = 3``
         (chain, chunk, chain starts) with the merge–split moves is the smallest that recovers
         the planted generators of :mod:`analysis.hmm.planted`, and both kinds of start are needed.
     max_iter : int
