@@ -217,7 +217,7 @@ def recovery_section(rows, argv, lengths, held_out, heading="HMM recovery") -> s
              "LL fit (true) | LL gap (nats/frame) train / held-out | agreement train | held-out |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lls = ", ".join(f"{v:.0f}" for v in r["restarts"])
+        lls = ", ".join("—" if v is None else f"{v:.0f}" for v in r["restarts"])  # —: screened out
         lines.append(f"| {r['generator']} | {r['seed']} | {r['fit_s']:.1f} | {r['cpu_s']:.1f} | {lls} ({r['hits']}) | "
                      f"{r['moves']} / {r['n_moves']} | {r['ll_fit']:.0f} ({r['ll_true']:.0f}) | "
                      f"{r['gap']:+.4f} / {r['gap_held_out']:+.4f} | {r['train']:.3f} | {r['held_out']:.3f} |")
@@ -238,7 +238,9 @@ def recovery_section(rows, argv, lengths, held_out, heading="HMM recovery") -> s
             "(`analysis.evaluation.recovery.matched_agreement`) and the LL gap (fit − planted truth, "
             "training frames, per frame; a maximum-likelihood fit scores at or above the truth). Targets (issue 21): "
             ">= 0.95 for >= 9 of 10 seeds, median LL gap >= −0.02 nats/frame, per generator. \"restarts' final LL\": "
-            "each restart's, in brackets how many ended at the best of them (`ParallelHMM.optimum_hits`).\n\n"
+            "each restart's (— where the restart stopped after the screening iterations: since issue 23 only the "
+            "best after 8 iterations runs to the end), in brackets how many ended at the best of them "
+            "(`ParallelHMM.optimum_hits`).\n\n"
             f"Machine: {machine()}.\n"
             f"Command: `.venv/bin/python bench/bench_hmm.py {' '.join(argv if argv is not None else sys.argv[1:])}`\n\n"
             + "\n".join(lines) + "\n\n" + "\n".join(summary) + "\n")
