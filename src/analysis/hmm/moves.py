@@ -34,10 +34,6 @@ _MOVE_ROUNDS = 6  # rounds of moves after convergence (each stops at the first w
 _STATE_MOVE_ROUNDS = 10
 #: rounds of hard alignment when :func:`state_move` cuts a state's runs in two
 _ALIGN_ITERS = 4
-#: EM iterations of every candidate of a larger group before its best are screened in full (:func:`refine`)
-_PRE_SCREEN = 2
-#: candidates of a group that run the full screen after the pre-screen (:func:`refine`)
-_FULL_SCREEN = 2
 #: names of the state-level candidates (:func:`move_candidates`)
 _STATE_LEVEL = ("states", "rest-states-last", "rest-states-first", "rest-shift-last", "rest-shift-first")
 
@@ -373,83 +369,48 @@ def move_candidates(em, gamma, segs, path, data, bounds, rng, *, moves, n_moves)
     return cands
 
 
-def _screen_groups(cands):
-    """The candidates of a round in groups of one kind, in order: the branch-level ones
-    (``merge…``, ``shift…``), ``states``, the ``rest-…`` ones."""
-    kind = lambda name: "rest" if name.startswith("rest-") else ("states" if name == "states" else "branch")
-    groups = []
-    for name, new in cands:
-        if groups and kind(groups[-1][-1][0]) == kind(name):
-            groups[-1].append((name, new))
-        else:
-            groups.append([(name, new)])
-    return groups
-
-
 def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_iter,
            skip_branch_moves_after_states=True):
-    """Greedy moves after convergence. A round's candidates (:func:`move_candidates`) are screened
-    in groups of one kind, in order (the branch-level ones, ``states``, the four ``rest-…`` ones):
-    in a group of more than :data:`_FULL_SCREEN` candidates every candidate first runs
-    :data:`_PRE_SCREEN` EM iterations and only the :data:`_FULL_SCREEN` best after them go on (in
-    that order); each of those runs ``n_screen`` EM iterations in all (8 when ``n_screen >=
-    max_iter``); one that then beats the current model continues to ``max_iter`` and replaces it
-    if its final log-likelihood is higher by more than ``tol`` per frame, which ends the round.
-    Rounds repeat until no candidate wins (at most 6; 10 with the state-level moves). With both
-    kinds of moves (``skip_branch_moves_after_states``), the rounds after a state-level winner try
-    only the state-level candidates (the branches' segments are nearly those on which the
-    branch-level ones lost; ``bench/README.md``, issue 21). ``log`` receives one dict per
-    candidate (``move``, ``screened``: the EM iterations of its short run, ``ll_after_screen``,
-    ``ll_final``, ``n_iter``, ``accepted``). Returns the run kept.
+    """Greedy moves after convergence: each candidate runs ``n_screen`` EM iterations (8 when
+    ``n_screen >= max_iter``); one that then beats the current model continues to ``max_iter``
+    and replaces it if its final log-likelihood is higher by more than ``tol`` per frame. Rounds
+    repeat until no candidate wins (at most 6; 10 with the state-level moves). With both kinds of
+    moves (``skip_branch_moves_after_states``), the rounds after a state-level winner try only the
+    state-level candidates (the branches' segments are nearly those on which the branch-level
+    ones lost; ``bench/README.md``, issue 21). ``log`` receives one dict per candidate
+    (``move``, ``ll_after_screen``, ``ll_final``, ``n_iter``, ``accepted``). Returns the run kept.
 
-    Choice (issue 23): the pre-screen. A group's winner, when it had one, was its best or second
-    best after 2 iterations on the rounds measured, while a candidate's log-likelihood can still
-    rise a lot between iterations 2 and 8 (a merge–split re-sorting its branches), so the full
-    screen stays for the leaders (``bench/README.md``, "Stage-I fit: issue 23's choices"). Not done: dropping a candidate early when it trails the current model by more
-    than its last EM gain times the screening iterations left — a candidate's gains can grow while
-    EM re-sorts its branches, and an accepted move was lost that way."""
+    Not done: dropping a candidate early when it trails the current model by more than its last
+    EM gain times the screening iterations left — a candidate's gains can grow while EM re-sorts
+    its branches, and an accepted move was lost that way."""
     n_frames = int(bounds[-1])
     screen = 8 if n_screen >= max_iter else max(1, n_screen)
-    pre = min(_PRE_SCREEN, screen)
     # the state-level moves score frames under Gaussians: other emissions keep the branch-level ones
     state_level = {"states", "rest_states"} & set(moves) if "Xs" in data else set()
     rounds = _STATE_MOVE_ROUNDS if state_level else _MOVE_ROUNDS
     branch_level = tuple(m for m in moves if m not in state_level)
-    spans = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
     now = moves  # the candidates of this round
     for _ in range(rounds):
         current = run["monitor"][-1]
         segs, path = viterbi_segments(em, run["params"], data, bounds)
         won = False
         gamma = run["stats"]["gamma"]
-        cands = move_candidates(em, gamma, segs, path, data, bounds, rng, moves=now, n_moves=n_moves)
-        for group in _screen_groups(cands):
-            runs = []
-            for name, new in group:
-                if isinstance(new, np.ndarray):  # a state path
-                    cand = em.start(params_from_states(em, new, spans, data), data, bounds)
-                else:
-                    cand = em.start(params_from_segments(em, new, data, n_frames), data, bounds)
-                if len(group) > _FULL_SCREEN:
-                    cand = em.run(cand, data, bounds, rng, pre)
-                runs.append((name, cand))
-            if len(group) > _FULL_SCREEN:  # the best after the pre-screen first (stable: ties in order)
-                runs.sort(key=lambda nc: -nc[1]["monitor"][-1])
-            for rank, (name, cand) in enumerate(runs):
-                if rank < _FULL_SCREEN:
-                    cand = em.run(cand, data, bounds, rng, screen)
-                entry = {"move": name, "screened": len(cand["monitor"]) - 1,
-                         "ll_after_screen": float(cand["monitor"][-1]), "ll_final": None}
-                if rank < _FULL_SCREEN and cand["monitor"][-1] > current:
-                    cand = em.run(cand, data, bounds, rng, max_iter)
-                    entry["ll_final"] = float(cand["monitor"][-1])
-                log.append(entry)
-                entry["n_iter"] = len(cand["monitor"]) - 1
-                if rank < _FULL_SCREEN and cand["monitor"][-1] > current + em.tol * n_frames:
-                    run, won = cand, True
-                    entry["accepted"] = True
-                    break
-            if won:
+        for name, new in move_candidates(em, gamma, segs, path, data, bounds, rng, moves=now, n_moves=n_moves):
+            if isinstance(new, np.ndarray):  # a state path
+                spans = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+                cand = em.start(params_from_states(em, new, spans, data), data, bounds)
+            else:
+                cand = em.start(params_from_segments(em, new, data, n_frames), data, bounds)
+            cand = em.run(cand, data, bounds, rng, screen)
+            entry = {"move": name, "ll_after_screen": float(cand["monitor"][-1]), "ll_final": None}
+            if cand["monitor"][-1] > current:
+                cand = em.run(cand, data, bounds, rng, max_iter)
+                entry["ll_final"] = float(cand["monitor"][-1])
+            log.append(entry)
+            entry["n_iter"] = len(cand["monitor"]) - 1
+            if cand["monitor"][-1] > current + em.tol * n_frames:
+                run, won = cand, True
+                entry["accepted"] = True
                 break
         if not won:
             break

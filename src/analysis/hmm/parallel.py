@@ -170,11 +170,9 @@ class ParallelHMM:
         branch-level ones once more, which keeps the paper-scale Λ_g fit within its budget.
         ``"merge_split"`` — Ueda et al. (2000)'s split-and-merge at the level of Viterbi segments:
         merge two branches and split a third in two, refit from that hard segmentation;
-        ``n_moves`` candidates per round (ranking in :func:`analysis.hmm.moves.move_candidates`).
-        A round's candidates of one kind (branch-level, ``states``, the rest ones) get 2 EM
-        iterations each, the best 2 of them after that ``n_screen`` iterations in all (8 when
-        ``n_screen >= max_iter``; :func:`analysis.hmm.moves.refine`), and the first that beats the
-        current model after that continues to the end and replaces it if its final
+        ``n_moves`` candidates per round (ranking in :func:`analysis.hmm.moves.move_candidates`),
+        each screened for ``n_screen`` iterations (8 when ``n_screen >= max_iter``), the first that
+        beats the current model after that continues to the end and replaces it if its final
         log-likelihood is higher; rounds repeat (at most 6, 10 with the state-level moves) while one wins; ``moves_`` records
         every candidate. ``"shift"`` — move every branch boundary by one state (a pose shared by
         all branches put at their ends instead of their starts); not a default: where branches
