@@ -217,7 +217,7 @@ def recovery_section(rows, argv, lengths, held_out, heading="HMM recovery") -> s
              "LL fit (true) | LL gap (nats/frame) train / held-out | agreement train | held-out |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lls = ", ".join(f"{v:.0f}" for v in r["restarts"])
+        lls = ", ".join("—" if v is None else f"{v:.0f}" for v in r["restarts"])  # —: screened out
         lines.append(f"| {r['generator']} | {r['seed']} | {r['fit_s']:.1f} | {r['cpu_s']:.1f} | {lls} ({r['hits']}) | "
                      f"{r['moves']} / {r['n_moves']} | {r['ll_fit']:.0f} ({r['ll_true']:.0f}) | "
                      f"{r['gap']:+.4f} / {r['gap_held_out']:+.4f} | {r['train']:.3f} | {r['held_out']:.3f} |")
@@ -238,7 +238,9 @@ def recovery_section(rows, argv, lengths, held_out, heading="HMM recovery") -> s
             "(`analysis.evaluation.recovery.matched_agreement`) and the LL gap (fit − planted truth, "
             "training frames, per frame; a maximum-likelihood fit scores at or above the truth). Targets (issue 21): "
             ">= 0.95 for >= 9 of 10 seeds, median LL gap >= −0.02 nats/frame, per generator. \"restarts' final LL\": "
-            "each restart's, in brackets how many ended at the best of them (`ParallelHMM.optimum_hits`).\n\n"
+            "each restart's (— where the restart stopped after the screening iterations: since issue 23 only the "
+            "best after 8 iterations runs to the end), in brackets how many ended at the best of them "
+            "(`ParallelHMM.optimum_hits`).\n\n"
             f"Machine: {machine()}.\n"
             f"Command: `.venv/bin/python bench/bench_hmm.py {' '.join(argv if argv is not None else sys.argv[1:])}`\n\n"
             + "\n".join(lines) + "\n\n" + "\n".join(summary) + "\n")
@@ -265,13 +267,14 @@ def real_pose_sets():
 def run_real_pose(n_seeds: int, n_init: int):
     """Λ_g's default fit (``train_gesture_model``'s settings: 5 × 10, full, max_iter 50) on real and
     demo pose, ``n_seeds`` seeds with ``n_init`` restarts each: every restart's final LL, how many
-    reached the best of them, and the fit's final LL after the moves."""
+    reached the best of them, and the fit's final LL after the moves. Every restart runs to the end
+    here (``n_screen = max_iter``; the default screens them, issue 23), so that the spread is seen."""
     rows = []
     for name, feats in real_pose_sets():
         n = sum(len(f) for f in feats)
         for seed in range(n_seeds):
             cpu = time.process_time()
-            model = ParallelHMM(5, 10, n_init=n_init, max_iter=50, random_state=seed).fit(feats, fps=30.0)
+            model = ParallelHMM(5, 10, n_init=n_init, max_iter=50, n_screen=50, random_state=seed).fit(feats, fps=30.0)
             cpu = time.process_time() - cpu
             finals = [r["ll_final"] for r in model.restarts_]
             rows.append({"set": name, "seed": seed, "frames": n, "finals": finals, "hits": model.optimum_hits(),
