@@ -203,3 +203,18 @@ def test_optimum_hits_and_restart_plot(small):
     ax = fig.axes[0]
     ys = sorted(float(y) for line in ax.lines for y in line.get_ydata())
     assert -990.0 in ys and -1002.0 in ys and len(fig.axes) == 1
+
+
+def test_stage1_trainers_pass_n_screen_through():
+    """Notebook 02 tells a user to fit with ``n_screen >= max_iter`` to see every restart's end:
+    the Stage-I trainers take it. The oracle: which restarts have a final log-likelihood (run to
+    the end) — one under the default screening, all with n_screen = max_iter."""
+    from analysis import models
+
+    rng = np.random.default_rng(0)
+    X = [np.cumsum(rng.normal(size=(400, 3)), 0) * 0.3 for _ in range(2)]
+    kw = dict(n_branches=3, n_states=3, random_state=0, max_iter=20)
+    screened = models.train_prosody_model(X, **kw).restarts_
+    full = models.train_prosody_model(X, n_screen=20, **kw).restarts_
+    assert sum(r["ll_final"] is not None for r in screened) == 1
+    assert all(r["ll_final"] is not None for r in full) and len(full) == 3

@@ -30,10 +30,16 @@ GESTURE_DEFAULTS = dict(n_branches=5, n_states=10, covariance="full")
 PROSODY_DEFAULTS = dict(n_branches=5, n_states=5, covariance="full")
 #: Γ_gp of §3.2: 6 branches of 4 states, κ_g = κ_p = 1.
 
-def hmm_fit_kwargs(n_init: int, max_iter: int, tol: float, random_state, backend: str | None) -> dict:
+def hmm_fit_kwargs(n_init: int, max_iter: int, tol: float, random_state, backend: str | None,
+                   n_screen: int | None = None) -> dict:
+    """ParallelHMM's fit arguments; ``backend`` / ``n_screen`` None: ParallelHMM's defaults
+    (``n_screen`` 8: the restarts screened by 8 EM iterations, the best run to the end;
+    ``n_screen >= max_iter`` runs every restart to the end, to see how often the optimum is found)."""
     kw = dict(n_init=n_init, max_iter=max_iter, tol=tol, random_state=random_state)
     if backend is not None:
         kw["backend"] = backend
+    if n_screen is not None:
+        kw["n_screen"] = n_screen
     return kw
 
 
@@ -83,9 +89,9 @@ def gesture_rate(recordings) -> float:
 def train_gesture_model(angles: Sequence[np.ndarray], *, fps: float | Sequence[float],
                         n_branches: int = 5, n_states: int = 10,
                         covariance: str = "full", n_init: int = 3, max_iter: int = 50,
-                        tol: float = 1e-4, random_state=0, backend: str | None = None
-                        ) -> ParallelHMM:
-    """Fit Λ_g on the training recordings' Euler angles.
+                        tol: float = 1e-4, random_state=0, backend: str | None = None,
+                        n_screen: int | None = None) -> ParallelHMM:
+    """Fit Λ_g on the training recordings' Euler angles (``n_screen``: :func:`hmm_fit_kwargs`).
 
     Parameters
     ----------
@@ -114,17 +120,18 @@ def train_gesture_model(angles: Sequence[np.ndarray], *, fps: float | Sequence[f
                      "train_gesture_model(fps=...)")
     feats = [gesture_features(a) for a in angles]
     model = ParallelHMM(n_branches, n_states, emission="gaussian", covariance=covariance,
-                        **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend))
+                        **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend, n_screen))
     return model.fit(feats, fps=rate)
 
 
 def train_prosody_model(features: Sequence[np.ndarray], *, n_branches: int = 5, n_states: int = 5,
                         covariance: str = "full", n_init: int = 3, max_iter: int = 50,
-                        tol: float = 1e-4, random_state=0, backend: str | None = None
-                        ) -> ParallelHMM:
-    """Fit Λ_p on the training recordings' prosody features f^p (n_frames, 3) at 100 Hz."""
+                        tol: float = 1e-4, random_state=0, backend: str | None = None,
+                        n_screen: int | None = None) -> ParallelHMM:
+    """Fit Λ_p on the training recordings' prosody features f^p (n_frames, 3) at 100 Hz
+    (``n_screen``: :func:`hmm_fit_kwargs`)."""
     model = ParallelHMM(n_branches, n_states, emission="gaussian", covariance=covariance,
-                        **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend))
+                        **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend, n_screen))
     return model.fit(list(features))
 
 
