@@ -147,7 +147,13 @@ def test_chain_kernel_runs_notebooks_in_one_process_each_on_a_clear_namespace(tm
     _notebook(src / "b.ipynb", "y = 0",
               "print('NAMES', sorted(k for k in globals() if not k.startswith('_') and k not in "
               "('In', 'Out', 'get_ipython', 'exit', 'quit')))",
-              "import os, sys\nprint('PID', os.getpid())\nprint('JSON', 'json' in sys.modules)")
+              "print('DUNDERS', sorted(k for k in globals() if k.startswith('__') and "
+              "k.endswith('__') and k.strip('_')))",
+              "import os, sys\nprint('PID', os.getpid())\nprint('JSON', 'json' in sys.modules)",
+              # a spawned worker, as extract_prosody_many starts from 10 min of audio in a kernel:
+              # it reads __main__.__spec__, which a bare %reset -f deletes
+              "import multiprocessing as mp\nwith mp.get_context('spawn').Pool(1) as pool:\n"
+              "    print('SPAWN', pool.apply(abs, (-3,)))")
     monkeypatch.setattr(nr, "notebook_path", lambda name: src / f"{name}.ipynb")
     with nr.ChainKernel() as kernel:
         nr.execute_notebook("a", tmp_path / "chain", {"x": 5}, kernel=kernel)
@@ -167,6 +173,8 @@ def test_chain_kernel_runs_notebooks_in_one_process_each_on_a_clear_namespace(tm
     alone_a, alone_b = (_printed(tmp_path / "alone" / f"{n}.ipynb")[1] for n in "ab")
     assert alone_a["PID"] != alone_b["PID"]
     assert b["NAMES"] == alone_b["NAMES"]  # the names a kernel of its own shows, and no more
+    assert b["DUNDERS"] == alone_b["DUNDERS"] and "'__spec__'" in b["DUNDERS"]  # __main__'s own
+    assert b["SPAWN"] == alone_b["SPAWN"] == "3"  # a spawned worker starts after the reset
 
 
 def test_a_notebook_writes_the_same_in_a_chain_kernel_as_alone(tmp_path, demo_run):

@@ -151,10 +151,23 @@ papermill_engines.register(CHAIN_ENGINE, _ChainEngine)
 
 #: Run in the chain's kernel before each notebook, silently: the user namespace cleared, the
 #: memory it held returned, and the execution count back at 1, so that each executed notebook
-#: reads (In [1], In [2], ...) as if it had run alone.
-_RESET = ("get_ipython().run_line_magic('reset', '-f')\n"
-          "import gc as __gc; __gc.collect(); del __gc\n"
-          "get_ipython().execution_count = 1\n")
+#: reads (In [1], In [2], ...) as if it had run alone. ``%reset -f`` clears ``__main__``'s dict
+#: (IPython's user namespace) including the module attributes a fresh kernel has there
+#: (``__name__``, ``__spec__``, ``__builtins__``, ...): those are put back, or
+#: ``multiprocessing``'s spawn start (``extract_prosody_many`` in notebook 01 from 10 min of audio
+#: on) fails on ``__main__.__spec__``. The output cache's ``_``, ``__``, ``___`` are not kept.
+_RESET = """
+def __analysis_chain_reset(ip=get_ipython()):
+    import gc
+    keep = {k: v for k, v in ip.user_ns.items()
+            if k.startswith("__") and k.endswith("__") and k.strip("_")}
+    ip.run_line_magic("reset", "-f")
+    for k, v in keep.items():
+        ip.user_ns.setdefault(k, v)
+    gc.collect()
+    ip.execution_count = 1
+__analysis_chain_reset()  # its own name goes with the rest of the namespace
+"""
 
 
 class ChainKernel:
