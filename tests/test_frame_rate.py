@@ -96,7 +96,7 @@ def test_notebook_02_labels_a_25_fps_corpus_at_25_fps(corpus25, tmp_path):
     execute_notebook("02_stage1_patterns", tmp_path / "nb",
                      {"manifest": str(corpus25.path), "run_dir": str(run_dir), "seed": 0,
                       "smoke": True, "n_init": 1, "max_iter": 3, "gesture_states": 5},
-                     progress_bar=False)
+                     progress_bar=False, figures=False)  # the labels only: no drawing
     lambda_p = ParallelHMM.load(run_dir / "models" / "lambda_p")
     for rec in corpus25.train + corpus25.test:
         with np.load(run_dir / "labels" / f"{rec.id}.npz") as z:

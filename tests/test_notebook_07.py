@@ -18,6 +18,8 @@ def test_notebook_07_smoke(tmp_runs):
     execute_notebook("07_sweeps", tmp_runs / "out", params)
     cells = {p.parent.name for p in run_dir.glob("*/metrics.json")}
     assert cells == {"train_minutes-0.25__seed-0", "train_minutes-0.5__seed-0"}
+    # smoke mode: the cells ran without their figure cells (the curve reads only their numbers)
+    assert {json.loads(p.read_text())["figures"] for p in run_dir.glob("*/complete.json")} == {False}
     curve = json.loads(files.learning_curve.read_text())
     for size in ("0.25", "0.5"):
         m = json.loads(files.cell(f"train_minutes-{size}__seed-0").metrics.read_text())

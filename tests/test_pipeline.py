@@ -206,7 +206,7 @@ def test_failed_notebook_stops_the_run_and_keeps_it(smoke_runs, capsys):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("ANALYSIS_DATA_DIR", str(smoke_runs / "data"))
         code = main(["run", "--manifest", "demo", "--out", str(out), "--smoke", "--no-progress",
-                     "--set", "gesture_states=400"])
+                     "--no-figures", "--set", "gesture_states=400"])
     err = capsys.readouterr().err
     assert code == 2
     assert "02_stage1_patterns" in err and "ModelError" in err and "kept at" in err
@@ -236,7 +236,8 @@ def test_notebook_05_leave_one_out(smoke_runs, tmp_path):
         mp.setenv("ANALYSIS_DATA_DIR", str(smoke_runs / "data"))
         execute_notebook("05_evaluation", RunLayout(run).notebooks_dir,
                          {"manifest": "demo", "run_dir": str(run), "seed": 0, "smoke": True,
-                          "folds": -1, "n_draws": 2, "n_boot": 200}, progress_bar=False)
+                          "folds": -1, "n_draws": 2, "n_boot": 200}, progress_bar=False,
+                         figures=False)  # the folds' numbers only
     m = json.loads(RunLayout(run).metrics.read_text())
     ids = {"story1", "story2", "story3", "story4"}
     assert m["folds"] == -1 and sorted(m["test"]) == sorted(ids)

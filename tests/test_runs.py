@@ -108,7 +108,7 @@ def test_force_pipeline_failure_leaves_no_stale_outputs(old_run, monkeypatch):
 
     path, before = old_run
 
-    def fake_execute(nb, out_dir, params, progress_bar=False, kernel=None):
+    def fake_execute(nb, out_dir, params, progress_bar=False, kernel=None, figures=True):
         files = RunLayout(Path(params["run_dir"]))
         files.features_dir.mkdir(exist_ok=True)
         (files.features_dir / f"{nb}.npz").write_bytes(b"new")

@@ -5,8 +5,9 @@ and a cell with the shared demo run's parameters gives that run's ``metrics.json
 
 One shared fixture runs everything once: the smoke demo corpus with the default settings,
 notebooks 00 and 04 left out (they write nothing ``metrics.json`` depends on: 05 draws its own
-syntheses), so that the cell ``train_minutes=0.5`` (the smoke split's whole 0.5 min of training
-speech) is the shared run ``analysis run --manifest demo --smoke --seed 0`` by another path.
+syntheses) and no figures drawn (``--no-figures``: the cells tagged ``figure`` are left out), so
+that the cell ``train_minutes=0.5`` (the smoke split's whole 0.5 min of training speech) is the
+shared run ``analysis run --manifest demo --smoke --seed 0``, figures and all, by another path.
 Phase A runs on one worker so that the kill point is certain: the first cell has finished when
 the second reaches 05b. sweep.md's mean ± sd over seeds is checked on hand-made cells below (no
 run needed), with :mod:`statistics` and scipy's t quantile as the oracle.
@@ -72,7 +73,7 @@ def sweep(tmp_path_factory):
                                           os.environ.get("PYTHONPATH", "")])}
     cmd = [sys.executable, "-m", "analysis", "sweep", "--manifest", "demo", "--out", str(out),
            "--grid", "train_minutes=0.25,0.5", "--seeds", "0", "--smoke", "--workers", "1",
-           "--skip", "00_corpus", "--skip", "04_synthesis", "--no-progress"]
+           "--skip", "00_corpus", "--skip", "04_synthesis", "--no-progress", "--no-figures"]
     proc = subprocess.Popen(cmd, env=env, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.time() + 600
@@ -94,7 +95,8 @@ def sweep(tmp_path_factory):
         planned = {c.id: c.status for c in plan_sweep(
             "demo", out, ["train_minutes=0.25,0.5"], "0", smoke=True, notebooks=NOTEBOOKS)}
         cells = run_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0", smoke=True, workers=2,
-                          notebooks=NOTEBOOKS, progress_bar=False, on_result=seen.append)
+                          notebooks=NOTEBOOKS, progress_bar=False, on_result=seen.append,
+                          figures=False)
         replan = plan_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0", smoke=True,
                             notebooks=NOTEBOOKS)
     return {"out": out, "before": before, "finished_a": finished_a, "killed": killed,
@@ -162,6 +164,24 @@ def test_cell_with_the_shared_runs_parameters_gives_its_metrics_byte_for_byte(sw
     demo_run = request.getfixturevalue("demo_run")
     cell = SweepLayout(sweep["out"]).cell("train_minutes-0.5__seed-0")
     assert cell.metrics.read_bytes() == RunLayout(demo_run["run"]).metrics.read_bytes()
+    # ... though the cell drew no figure (the shared run drew them all)
+    assert not (cell.figures_dir.is_dir() and list(cell.figures_dir.glob("*.png")))
+    assert list(RunLayout(demo_run["run"]).figures_dir.glob("*.png"))
+
+
+def test_cells_ran_without_their_figure_cells(sweep):
+    """``--no-figures`` (phase A, the CLI) and ``figures=False`` (phase B) reached every cell's
+    notebooks: their figure cells hold only the line saying why, and the completion record says
+    the run has no figures."""
+    for cid in GOOD:
+        files = SweepLayout(sweep["out"]).cell(cid)
+        assert json.loads(files.complete.read_text())["figures"] is False
+        for name in NOTEBOOKS:
+            cells = json.loads((files.notebooks_dir / f"{name}.ipynb").read_text())["cells"]
+            drawn = [c for c in cells if "figure" in c["metadata"].get("tags", [])]
+            assert drawn and all(c["execution_count"] is None and len(c["outputs"]) == 1
+                                 and "without figures" in "".join(c["outputs"][0]["text"])
+                                 for c in drawn), (cid, name)
 
 
 def test_failed_cell_reported_and_others_go_on(sweep):

@@ -76,6 +76,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--archive-existing", action="store_true",
                    help="rename an existing run directory to <out>.<timestamp> first")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    r.add_argument("--no-figures", action="store_true",
+                   help="leave out the notebooks' figure cells (the same numbers, no figures)")
     s = sub.add_parser("synthesize", help="head motion for new speech from trained models")
     s.add_argument("--models", required=True, help="the models/ folder of a finished run")
     s.add_argument("--audio", required=True, help="speech wav")
@@ -204,6 +206,8 @@ def _sweep_parser(sub) -> None:
     w.add_argument("--skip", action="append", default=[], metavar="NOTEBOOK",
                    help="leave a notebook out of each cell (only 00_corpus or 04_synthesis)")
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
+    w.add_argument("--no-figures", action="store_true",
+                   help="the cells leave out their notebooks' figure cells (the same numbers)")
     w.set_defaults(handler=_sweep)
 
 
@@ -264,7 +268,7 @@ def _sweep(args) -> int:
                       overrides=parse_overrides(args.overrides), scheduler=args.scheduler,
                       workers=args.workers, threads_per_cell=args.threads_per_cell,
                       notebooks=tuple(nb for nb in NOTEBOOKS if nb not in args.skip),
-                      progress_bar=not args.no_progress)
+                      progress_bar=not args.no_progress, figures=not args.no_figures)
     root = cells[0].path.parent
     counts = {s: sum(c.status == s for c in cells) for s in ("done", "skipped", "failed")}
     print(f"sweep {root}: {len(cells)} cells, {counts['done']} run, {counts['skipped']} already "
@@ -279,7 +283,7 @@ def _run(args) -> int:
     out = run_pipeline(args.manifest, args.out, seed=args.seed, smoke=args.smoke,
                        overrides=overrides, force=args.force,
                        archive_existing=args.archive_existing, progress_bar=not args.no_progress,
-                       gesture_source=args.gesture_source)
+                       gesture_source=args.gesture_source, figures=not args.no_figures)
     print(f"run written to {out} (metrics: {out / 'metrics.json'}, table: {out / 'table1.md'})")
     return 0
 

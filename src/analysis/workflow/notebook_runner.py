@@ -3,6 +3,13 @@
 A notebook runs in a fresh Jupyter kernel of its own (:func:`execute_notebook`), or, in a chain
 (``analysis run``, a sweep cell), in the chain's one kernel (:class:`ChainKernel`): started once,
 its namespace cleared before each notebook.
+
+Runs without figures (``figures=False``; ``analysis run/sweep --no-figures``): the cells tagged
+:data:`FIGURE_TAG` are not executed; each keeps one line of output saying so. A figure cell only
+draws and saves (it defines nothing a later cell reads: ``tests/test_notebook_figures.py``), so
+every number the run writes is the same as with figures, and a plumbing run — a sweep cell of
+notebook 07's smoke mode, the test suite's sweeps — saves the drawing, about half of a smoke
+notebook's time.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Any, Mapping
 
+import nbformat
 import papermill as pm
 from jupyter_client.manager import KernelManager
 from papermill.clientwrap import PapermillNotebookClient
@@ -26,7 +34,7 @@ from papermill.utils import merge_kwargs, remove_args
 from analysis.core import config
 from analysis.core.errors import ParameterError, RunError
 
-__all__ = ["CHAIN_ENGINE", "ChainKernel", "KERNEL_NAME", "KERNEL_RETRY_WAIT_S", "KERNEL_START_ATTEMPTS",
+__all__ = ["CHAIN_ENGINE", "FIGURE_TAG", "FIGURE_SKIPPED", "ChainKernel", "KERNEL_NAME", "KERNEL_RETRY_WAIT_S", "KERNEL_START_ATTEMPTS",
            "ensure_kernel", "execute_notebook", "is_kernel_start_failure", "notebook_path"]
 
 KERNEL_NAME = "prosody-head-gesture"
@@ -120,8 +128,30 @@ def _zmq_error() -> type:
     return ZMQError
 
 
+#: the cell tag of a figure cell: it only draws and saves figures (skipped by ``figures=False``)
+FIGURE_TAG = "figure"
+#: the one output line a skipped figure cell keeps
+FIGURE_SKIPPED = ("(figure not drawn: this run was made without figures, --no-figures; "
+                  "the numbers are the same)\n")
+
+
+class _SkippingClient(PapermillNotebookClient):
+    """papermill's notebook client that leaves out the code cells tagged with one of
+    ``skip_tags`` (none by default), their outputs replaced by :data:`FIGURE_SKIPPED`."""
+
+    skip_tags: frozenset = frozenset()
+
+    def execute_cell(self, cell, cell_index, *args, **kwargs):
+        if cell.cell_type == "code" and self.skip_tags & set(cell.metadata.get("tags", ())):
+            cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text=FIGURE_SKIPPED)]
+            cell.execution_count = None
+            return cell
+        return super().execute_cell(cell, cell_index, *args, **kwargs)
+
+
 class _ChainEngine(NBClientEngine):
-    """papermill's nbclient engine on a kernel that outlives the notebook (:class:`ChainKernel`).
+    """papermill's nbclient engine on a kernel that outlives the notebook (:class:`ChainKernel`),
+    or on a kernel of its own (no ``km``), that can leave out tagged cells (``skip_tags``).
 
     nbclient leaves a kernel it does not own running, and with it the notebook's kernel client:
     this engine closes the client's channels (five ZMQ sockets and a heartbeat thread) when the
@@ -130,14 +160,15 @@ class _ChainEngine(NBClientEngine):
     @classmethod
     def execute_managed_notebook(cls, nb_man, kernel_name, log_output=False, stdout_file=None,
                                  stderr_file=None, start_timeout=60, execution_timeout=None,
-                                 **kwargs):
+                                 skip_tags=(), **kwargs):
         kwargs = remove_args(["input_path"], **kwargs)
         safe_kwargs = remove_args(["timeout", "startup_timeout"], **kwargs)
         final = merge_kwargs(safe_kwargs, timeout=execution_timeout or kwargs.get("timeout"),
                              startup_timeout=start_timeout, kernel_name=kernel_name,
                              log=papermill_logger, log_output=log_output,
                              stdout_file=stdout_file, stderr_file=stderr_file)
-        client = PapermillNotebookClient(nb_man, **final)
+        client = _SkippingClient(nb_man, **final)
+        client.skip_tags = frozenset(skip_tags)
         try:
             return client.execute()
         finally:
@@ -284,11 +315,12 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
                      progress_bar: bool = False, timeout: int | None = 1800,
                      kernel_attempts: int = KERNEL_START_ATTEMPTS,
                      retry_wait_s: float = KERNEL_RETRY_WAIT_S,
-                     kernel: ChainKernel | None = None) -> Path:
+                     kernel: ChainKernel | None = None, figures: bool = True) -> Path:
     """Run notebook ``name`` with ``parameters`` into ``out_dir/<name>.ipynb``.
 
     In a kernel of its own, or in ``kernel``'s (a started :class:`ChainKernel`, reset first; its
     start was retried when it was started, so ``kernel_attempts`` does not apply).
+    ``figures=False``: the cells tagged :data:`FIGURE_TAG` are left out (module docstring).
 
     A kernel that fails to *start* (:func:`is_kernel_start_failure`: the ZMQ port race of
     concurrent kernels in a sweep) is started again, up to ``kernel_attempts`` starts in all,
@@ -317,16 +349,15 @@ def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,
     with _batch_env():
         for attempt in range(1, kernel_attempts + 1):
             try:
+                engine = {} if figures else {"engine_name": CHAIN_ENGINE,
+                                             "skip_tags": (FIGURE_TAG,)}
                 if kernel is not None:
                     kernel.reset()
-                    pm.execute_notebook(str(src), str(out), parameters=dict(parameters),
-                                        kernel_name=ensure_kernel(), progress_bar=progress_bar,
-                                        cwd=str(config.project_root()), execution_timeout=timeout,
-                                        engine_name=CHAIN_ENGINE, km=kernel.km)
-                else:
-                    pm.execute_notebook(str(src), str(out), parameters=dict(parameters),
-                                        kernel_name=ensure_kernel(), progress_bar=progress_bar,
-                                        cwd=str(config.project_root()), execution_timeout=timeout)
+                    engine.update(engine_name=CHAIN_ENGINE, km=kernel.km)
+                pm.execute_notebook(str(src), str(out), parameters=dict(parameters),
+                                    kernel_name=ensure_kernel(), progress_bar=progress_bar,
+                                    cwd=str(config.project_root()), execution_timeout=timeout,
+                                    **engine)
                 break
             except pm.PapermillExecutionError as exc:
                 err = RunError(

@@ -113,12 +113,17 @@ def parse_overrides(pairs: list[str] | None, notebooks=NOTEBOOKS) -> dict[str, A
 def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke: bool = False,
                  overrides: Mapping[str, Any] | None = None, force: bool = False,
                  archive_existing: bool = False, progress_bar: bool = True,
-                 notebooks=NOTEBOOKS, gesture_source: str = "csv", one_kernel: bool = True) -> Path:
+                 notebooks=NOTEBOOKS, gesture_source: str = "csv", one_kernel: bool = True,
+                 figures: bool = True) -> Path:
     """Execute the notebook chain; returns the run directory.
 
     The notebooks run one after the other in one Jupyter kernel, its namespace cleared before
     each (:class:`analysis.workflow.notebook_runner.ChainKernel`: the kernel's start and the
     imports are paid once, not per notebook); ``one_kernel=False`` starts a kernel per notebook.
+
+    ``figures=False`` leaves out the notebooks' figure cells (the cells tagged ``figure``: they
+    only draw; :mod:`analysis.workflow.notebook_runner`): every number written is the same, the
+    figures are not drawn — for plumbing runs and sweeps. The completion record says which.
 
     ``gesture_source="video"`` (demo speaker only) takes the head angles from the demo's
     rendered stereo video, tracked by :func:`analysis.features.tracking.track_head`, instead
@@ -160,8 +165,8 @@ def run_pipeline(manifest: str | Path, out: str | Path, *, seed: int = 0, smoke:
                 if progress_bar:
                     print(f"[{i + 1}/{len(notebooks)}] {nb}", file=sys.stderr, flush=True)
                 execute_notebook(nb, nb_dir, {k: v for k, v in params.items() if k in per_nb[nb]},
-                                 progress_bar=progress_bar, kernel=kernel)
+                                 progress_bar=progress_bar, kernel=kernel, figures=figures)
         if "05_evaluation" in notebooks and not run.layout.metrics.is_file():
             raise RunError(f"notebook 05_evaluation finished but {run.layout.metrics} is missing")
-        mark_complete(run, notebooks)  # last: the run is complete only now
+        mark_complete(run, notebooks, figures=figures)  # last: the run is complete only now
     return run.path

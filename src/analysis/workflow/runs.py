@@ -224,12 +224,13 @@ def replacing_run(name: str | Path, params: Mapping[str, Any] | None = None, *,
         shutil.rmtree(previous)
 
 
-def mark_complete(run: Run, notebooks) -> Path:
-    """Write the completion record ``complete.json``: the notebooks that ran, in order, and the
-    UTC time. Call it last, after every notebook of the chain has finished and its outputs are
-    checked; nothing may be written into the run after it."""
+def mark_complete(run: Run, notebooks, *, figures: bool = True) -> Path:
+    """Write the completion record ``complete.json``: the notebooks that ran, in order, whether
+    their figure cells ran (``figures``), and the UTC time. Call it last, after every notebook of
+    the chain has finished and its outputs are checked; nothing may be written into the run after
+    it."""
     return run.write_json(run.layout.complete, {
-        "notebooks": list(notebooks),
+        "notebooks": list(notebooks), "figures": bool(figures),
         "finished_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")})
 
 

@@ -316,7 +316,7 @@ def _archive(path: Path) -> Path:
 
 
 def run_cell(manifest: str, out: str, seed: int, smoke: bool, overrides: dict, notebooks: Sequence[str],
-             threads: int = 1) -> dict:
+             threads: int = 1, figures: bool = True) -> dict:
     """Run one cell (on a Dask worker): the pipeline into ``out``; never raises.
 
     Returns ``{"status": "done" | "failed", "error", "notebook", "seconds", "archived"}``; a
@@ -331,7 +331,7 @@ def run_cell(manifest: str, out: str, seed: int, smoke: bool, overrides: dict, n
         if out_path.exists():
             result["archived"] = str(_archive(out_path))
         run_pipeline(manifest, out_path, seed=seed, smoke=smoke, overrides=overrides,
-                     progress_bar=False, notebooks=tuple(notebooks))
+                     progress_bar=False, notebooks=tuple(notebooks), figures=figures)
     except Exception as exc:  # noqa: BLE001 - a failed cell is data, the sweep goes on
         result.update(status="failed", error=f"{type(exc).__name__}: {exc}",
                       notebook=getattr(exc, "notebook", None))
@@ -369,7 +369,7 @@ def _client(scheduler, workers: int | None, threads: int):
 def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: bool = False,
               overrides: Mapping[str, Any] | None = None, scheduler=None, workers: int | None = None,
               threads_per_cell: int = 1, notebooks=NOTEBOOKS, progress_bar: bool = True,
-              on_result=None) -> list[Cell]:
+              on_result=None, figures: bool = True) -> list[Cell]:
     """Plan, run the cells not yet done on Dask, then write ``sweep.json/csv/md`` and the plots.
 
     Parameters
@@ -390,6 +390,9 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
         files and may be left out, since ``05_evaluation`` synthesises its own draws).
     on_result : callable(Cell), optional
         Called in the client as each cell ends.
+    figures : bool
+        False: the cells' notebooks leave out their figure cells (the same numbers, no figures:
+        :func:`~analysis.workflow.pipeline.run_pipeline`); a cell is done either way.
 
     Returns
     -------
@@ -411,13 +414,13 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
     meta = {"manifest": str(specs[0]) if len(specs) == 1 else [str(m) for m in specs],
             "corpora": sorted({c.corpus for c in cells}), "smoke": bool(smoke), "grid": parse_grid(grid),
             "seeds": parse_seeds(seeds), "overrides": dict(overrides or {}),
-            "notebooks": list(notebooks)}
+            "notebooks": list(notebooks), "figures": bool(figures)}
     _write_status(root, meta, cells)
     if todo:
         client, cluster, own = _client(scheduler, workers, threads_per_cell)
         try:
             futures = {client.submit(run_cell, c.params["manifest"], str(c.path), c.seed, smoke,
-                                     c.overrides, list(notebooks), threads_per_cell,
+                                     c.overrides, list(notebooks), threads_per_cell, figures,
                                      key=f"sweep-{root.name}-{c.id}", pure=False): c for c in todo}
             bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc=f"sweep {root.name}",
                        unit="cell", disable=not progress_bar, file=sys.stderr)
