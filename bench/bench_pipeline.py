@@ -98,12 +98,12 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     t["prosody features"] = _now() - t0
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
     fps = models.gesture_rate(corpus.train + corpus.test)
-    t0 = _now()
-    lg = models.train_gesture_model([ang[r.id] for r in corpus.train], fps=fps, random_state=seed)
-    t["Λ_g (5×10, full)"] = _now() - t0
-    t0 = _now()
-    lp = models.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=seed)
-    t["Λ_p (5×5, full)"] = _now() - t0
+    t0 = _now()  # as notebook 02: side by side (train_stage1), the same models as in a row
+    lg, lp = models.train_stage1([ang[r.id] for r in corpus.train],
+                                 [pf[r.id].features for r in corpus.train], fps=fps,
+                                 gesture=dict(random_state=seed),
+                                 prosody_model=dict(random_state=seed))
+    t["Λ_g + Λ_p side by side (5×10, 5×5, full)"] = _now() - t0
     t0 = _now()
     lab = {r.id: (lg.branch_labels(gesture_features(ang[r.id])),
                   models.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],

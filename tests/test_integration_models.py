@@ -363,3 +363,37 @@ def test_two_fold_cross_validation_trains_per_fold_and_pools(trained):
     per = [f["systems"]["mean_pose"]["euclidean"]["mean"] for f in res["per_fold"]]
     assert res["systems"]["mean_pose"]["euclidean"]["mean"] == pytest.approx(np.mean(per))
     assert set(res["differences_vs_shifted"]) == {"joint_hmm"}
+
+
+def _saved(model, path):
+    model.save(path)
+    hyper = json.loads(path.with_suffix(".json").read_text())
+    hyper["hyper_parameters"].pop("n_jobs")  # threads only: given here, so compared apart
+    return path.with_suffix(".npz").read_bytes(), hyper
+
+
+@pytest.mark.parametrize("n_jobs", (2, 1))
+def test_stage1_side_by_side_is_the_two_fits_in_a_row(trained, n_jobs, tmp_path):
+    """``train_stage1`` (Λ_g and Λ_p on two threads with n_jobs=2, one after the other with 1)
+    against the fixture's ``train_gesture_model`` then ``train_prosody_model``: the same arrays,
+    byte for byte in the saved files, the same log-likelihood path, and ``n_jobs`` as given."""
+    c = trained["corpus"]
+    lg, lp = models.train_stage1(
+        [trained["angles"][r.id] for r in c.train], [trained["prosody"][r.id].features for r in c.train],
+        fps=30.0, gesture=dict(random_state=0, **FIT), prosody_model=dict(random_state=0, **FIT),
+        n_jobs=n_jobs)
+    b = trained["bundle"]
+    for name, got, want in (("g", lg, b.lambda_g), ("p", lp, b.lambda_p)):
+        assert got.monitor_ == want.monitor_
+        assert _saved(got, tmp_path / f"{name}_got") == _saved(want, tmp_path / f"{name}_want")
+        assert got.n_jobs == n_jobs
+
+
+def test_stage1_side_by_side_raises_either_fits_error(trained):
+    c = trained["corpus"]
+    angles = [trained["angles"][r.id] for r in c.train]
+    with pytest.raises(ModelError, match="n_jobs once"):
+        models.train_stage1(angles, [], fps=30.0, gesture=dict(n_jobs=2))
+    with pytest.raises(ModelError):  # Λ_p of nothing: its own error, after Λ_g has finished
+        models.train_stage1(angles, [], fps=30.0, gesture=dict(random_state=0, **FIT),
+                            prosody_model=dict(random_state=0, **FIT), n_jobs=2)

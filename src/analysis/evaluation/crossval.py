@@ -85,13 +85,12 @@ def train_bundle(angles: Mapping[str, np.ndarray], prosody: Mapping[str, np.ndar
     if not train_ids:
         raise ParameterError("a fold needs at least one training recording")
     fit1 = dict(n_init=s1["n_init"], max_iter=s1["max_iter"], tol=s1["tol"], backend=s1["backend"])
-    lg = models.train_gesture_model([angles[i] for i in train_ids], fps=fps,
-                                    n_branches=s1["gesture_branches"],
-                                    n_states=s1["gesture_states"], covariance=s1["covariance"],
-                                    random_state=seed, **fit1)
-    lp = models.train_prosody_model([prosody[i] for i in train_ids],
-                                    n_branches=s1["prosody_branches"], n_states=s1["prosody_states"],
-                                    covariance=s1["covariance"], random_state=seed, **fit1)
+    lg, lp = models.train_stage1(  # side by side: the same models as one fit after the other
+        [angles[i] for i in train_ids], [prosody[i] for i in train_ids], fps=fps,
+        gesture=dict(n_branches=s1["gesture_branches"], n_states=s1["gesture_states"],
+                     covariance=s1["covariance"], random_state=seed, **fit1),
+        prosody_model=dict(n_branches=s1["prosody_branches"], n_states=s1["prosody_states"],
+                           covariance=s1["covariance"], random_state=seed, **fit1))
     lab_g = [lg.branch_labels(gesture_features(angles[i])) for i in train_ids]
     lab_p = [models.prosody_labels_at_gesture_rate(lp, prosody[i], angles[i].shape[0], fps=fps)
              for i in train_ids]

@@ -8,11 +8,11 @@ around each frame, and :mod:`~analysis.models.bundle` stores them all for synthe
 from analysis.models.bundle import BUNDLE_VERSION, ModelBundle
 from analysis.models.stage1 import (FPS_TOLERANCE, GESTURE_DEFAULTS, PROSODY_DEFAULTS, gesture_rate,
                                     hmm_fit_kwargs, prosody_labels_at_gesture_rate,
-                                    train_gesture_model, train_prosody_model)
+                                    train_gesture_model, train_prosody_model, train_stage1)
 from analysis.models.stage2 import (IOHMM_DEFAULTS, JOINT_DEFAULTS, joint_label_stream,
                                     label_statistics, train_iohmm, train_joint_model)
 
 __all__ = ["BUNDLE_VERSION", "ModelBundle", "FPS_TOLERANCE", "GESTURE_DEFAULTS", "PROSODY_DEFAULTS",
            "gesture_rate", "hmm_fit_kwargs", "prosody_labels_at_gesture_rate", "train_gesture_model",
-           "train_prosody_model", "IOHMM_DEFAULTS", "JOINT_DEFAULTS", "joint_label_stream",
+           "train_prosody_model", "train_stage1", "IOHMM_DEFAULTS", "JOINT_DEFAULTS", "joint_label_stream",
            "label_statistics", "train_iohmm", "train_joint_model"]

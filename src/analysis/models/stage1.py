@@ -11,18 +11,20 @@ this module.
 
 from __future__ import annotations
 
-from typing import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from analysis.core.errors import ModelError
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import to_gesture_rate
+from analysis.hmm.em import thread_count
 from analysis.hmm.parallel import ParallelHMM
 
 __all__ = ["GESTURE_DEFAULTS", "PROSODY_DEFAULTS", "FPS_TOLERANCE", "gesture_rate",
-           "train_gesture_model", "train_prosody_model", "prosody_labels_at_gesture_rate",
-           "hmm_fit_kwargs"]
+           "train_gesture_model", "train_prosody_model", "train_stage1",
+           "prosody_labels_at_gesture_rate", "hmm_fit_kwargs"]
 
 #: Λ_g of §3.1 / §5: 5 branches of 10 states (minimum gesture ≈ 1/3 s at 30 fps).
 GESTURE_DEFAULTS = dict(n_branches=5, n_states=10, covariance="full")
@@ -31,15 +33,18 @@ PROSODY_DEFAULTS = dict(n_branches=5, n_states=5, covariance="full")
 #: Γ_gp of §3.2: 6 branches of 4 states, κ_g = κ_p = 1.
 
 def hmm_fit_kwargs(n_init: int, max_iter: int, tol: float, random_state, backend: str | None,
-                   n_screen: int | None = None) -> dict:
-    """ParallelHMM's fit arguments; ``backend`` / ``n_screen`` None: ParallelHMM's defaults
-    (``n_screen`` 8: the restarts screened by 8 EM iterations, the best run to the end;
-    ``n_screen >= max_iter`` runs every restart to the end, to see how often the optimum is found)."""
+                   n_screen: int | None = None, n_jobs: int | None = None) -> dict:
+    """ParallelHMM's fit arguments; ``backend`` / ``n_screen`` / ``n_jobs`` None: ParallelHMM's
+    defaults (``n_screen`` 8: the restarts screened by 8 EM iterations, the best run to the end;
+    ``n_screen >= max_iter`` runs every restart to the end, to see how often the optimum is found;
+    ``n_jobs``: the E-step's threads, which change no result)."""
     kw = dict(n_init=n_init, max_iter=max_iter, tol=tol, random_state=random_state)
     if backend is not None:
         kw["backend"] = backend
     if n_screen is not None:
         kw["n_screen"] = n_screen
+    if n_jobs is not None:
+        kw["n_jobs"] = n_jobs
     return kw
 
 
@@ -90,8 +95,9 @@ def train_gesture_model(angles: Sequence[np.ndarray], *, fps: float | Sequence[f
                         n_branches: int = 5, n_states: int = 10,
                         covariance: str = "full", n_init: int = 3, max_iter: int = 50,
                         tol: float = 1e-4, random_state=0, backend: str | None = None,
-                        n_screen: int | None = None) -> ParallelHMM:
-    """Fit Λ_g on the training recordings' Euler angles (``n_screen``: :func:`hmm_fit_kwargs`).
+                        n_screen: int | None = None, n_jobs: int | None = None) -> ParallelHMM:
+    """Fit Λ_g on the training recordings' Euler angles (``n_screen``, ``n_jobs``:
+    :func:`hmm_fit_kwargs`).
 
     Parameters
     ----------
@@ -120,19 +126,76 @@ def train_gesture_model(angles: Sequence[np.ndarray], *, fps: float | Sequence[f
                      "train_gesture_model(fps=...)")
     feats = [gesture_features(a) for a in angles]
     model = ParallelHMM(n_branches, n_states, emission="gaussian", covariance=covariance,
-                        **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend, n_screen))
+                        **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend, n_screen,
+                                         n_jobs))
     return model.fit(feats, fps=rate)
 
 
 def train_prosody_model(features: Sequence[np.ndarray], *, n_branches: int = 5, n_states: int = 5,
                         covariance: str = "full", n_init: int = 3, max_iter: int = 50,
                         tol: float = 1e-4, random_state=0, backend: str | None = None,
-                        n_screen: int | None = None) -> ParallelHMM:
+                        n_screen: int | None = None, n_jobs: int | None = None) -> ParallelHMM:
     """Fit Λ_p on the training recordings' prosody features f^p (n_frames, 3) at 100 Hz
-    (``n_screen``: :func:`hmm_fit_kwargs`)."""
+    (``n_screen``, ``n_jobs``: :func:`hmm_fit_kwargs`)."""
     model = ParallelHMM(n_branches, n_states, emission="gaussian", covariance=covariance,
-                        **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend, n_screen))
+                        **hmm_fit_kwargs(n_init, max_iter, tol, random_state, backend, n_screen,
+                                         n_jobs))
     return model.fit(list(features))
+
+
+def train_stage1(angles: Sequence[np.ndarray], prosody: Sequence[np.ndarray], *,
+                 fps: float | Sequence[float], gesture: Mapping[str, Any] | None = None,
+                 prosody_model: Mapping[str, Any] | None = None,
+                 n_jobs: int | None = None) -> tuple[ParallelHMM, ParallelHMM]:
+    """Λ_g and Λ_p of the same training recordings, fitted side by side: ``(lambda_g, lambda_p)``.
+
+    The same models, bit for bit, as :func:`train_gesture_model` ``(angles, fps=fps, **gesture)``
+    followed by :func:`train_prosody_model` ``(prosody, **prosody_model)`` (each fit has its own
+    ``random_state`` and the E-step's threads change no result), only sooner: the two fits run on
+    two threads, each with half of the E-step threads. Choice: side by side whenever the E-step
+    may use two threads or more (``n_jobs``, else ``$ANALYSIS_HMM_THREADS``, else the CPUs this
+    process may use: :func:`analysis.hmm.em.thread_count`) and both fits use the numba backend;
+    one after the other otherwise (a sweep's one-thread cells). Why: one fit's E-step on two
+    threads keeps about 1.7 of two cores busy (the threads wait for each other at every pass of
+    every sequence), and one fit on one thread wastes none; two one-thread fits at once finish
+    sooner than two two-thread fits in a row (bench/README.md, ``## Pipeline``). A failure in
+    either fit is raised after both have ended, Λ_g's first. The models returned carry ``n_jobs``
+    as given here (their later decoding, and their saved files, are as after a fit of their own).
+
+    Parameters
+    ----------
+    angles, fps
+        As :func:`train_gesture_model`.
+    prosody : list of ndarray (n_frames, 3)
+        As :func:`train_prosody_model`'s ``features``.
+    gesture, prosody_model : dict, optional
+        The other arguments of :func:`train_gesture_model` / :func:`train_prosody_model` (branches,
+        states, covariance, n_init, max_iter, tol, random_state, backend, n_screen); ``n_jobs`` in
+        them is not allowed (give it here).
+    n_jobs : int, optional
+        E-step threads of both fits together (see above).
+    """
+    g_kw, p_kw = dict(gesture or {}), dict(prosody_model or {})
+    if "n_jobs" in g_kw or "n_jobs" in p_kw:
+        raise ModelError("train_stage1: give n_jobs once, as train_stage1(n_jobs=...), not in "
+                         "the gesture / prosody_model arguments")
+    numba = all(kw.get("backend") in (None, "numba") for kw in (g_kw, p_kw))
+    threads = thread_count("numba", n_jobs) if numba else 1
+    if threads < 2:
+        return (train_gesture_model(angles, fps=fps, n_jobs=n_jobs, **g_kw),
+                train_prosody_model(prosody, n_jobs=n_jobs, **p_kw))
+    with ThreadPoolExecutor(2, thread_name_prefix="stage1") as pool:
+        fg = pool.submit(train_gesture_model, angles, fps=fps, n_jobs=threads - threads // 2,
+                         **g_kw)
+        fp = pool.submit(train_prosody_model, prosody, n_jobs=threads // 2, **p_kw)
+        errors = [f.exception() for f in (fg, fp)]
+    for exc in errors:
+        if exc is not None:
+            raise exc
+    lg, lp = fg.result(), fp.result()
+    for m in (lg, lp):  # the threads of the fit only: decoding and saved files as without the split
+        m.n_jobs = None if n_jobs is None else int(n_jobs)
+    return lg, lp
 
 
 def prosody_labels_at_gesture_rate(lambda_p: ParallelHMM, features: np.ndarray, n_frames: int,
