@@ -221,7 +221,6 @@ def test_03_fewer_joint_branches_or_states_explain_the_labels_worse(demo_run, ex
 # ------------------------------------------------------------------------- 00: the demo speaker
 
 SPEAKER_SEEDS = (0, 1, 2, 3, 4)
-MOST = 4  # tests/test_claims.py's rule: a claim about every speaker holds on >= 4 of 5 seeds
 
 
 @pytest.fixture(scope="module")
@@ -511,7 +510,7 @@ def _pooled_means(n_subjects: int, seeds) -> np.ndarray:
     return np.array(out)
 
 
-def test_06_exercise_1_three_listeners_give_at_most_ten_resamples(demo_run):
+def test_06_exercise_1_three_listeners_give_at_most_ten_resamples():
     """ANSWER (06 / 1, ``seed=1``): "Same planted preferences, another panel … a cluster
     bootstrap over 3 subjects has only 10 distinct resamples". Held as: seeds 0 and 1 give other
     answers on the same protocol; and the cluster bootstrap of each comparison of the seed-1
@@ -526,7 +525,7 @@ def test_06_exercise_1_three_listeners_give_at_most_ten_resamples(demo_run):
         assert 1 <= np.unique(reps).size <= math.comb(3 + 3 - 1, 3), c
 
 
-def test_06_exercise_2_four_times_the_listeners_halve_the_spread(demo_run):
+def test_06_exercise_2_four_times_the_listeners_halve_the_spread():
     """ANSWER (06 / 2, ``n_subjects=12``): "Four times the listeners should halve the intervals
     (1/√4). With 12 listeners … the means land near the planted values … Listeners s01–s03
     answer exactly as in the default run: the seed draws the same first three listeners."
