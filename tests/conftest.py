@@ -60,7 +60,8 @@ def pytest_runtest_makereport(item, call):
 #: second asks for it only at its end, so that its worker does not wait on the build's lock.
 SLOW_FIRST = ("test_abtest_build.py", "test_sweep.py", "test_notebook_07.py", "test_claims.py",
               "test_pipeline.py", "test_readme.py", "test_coupling_demo.py",
-              "test_claims_tracking.py", "test_notebooks_alone.py", "test_step3_systems.py",
+              "test_claims_tracking.py", "test_notebooks_alone.py", "test_exercise_claims.py",
+              "test_step3_systems.py",
               "test_notebook_runner.py", "test_hmm_end.py", "test_preview_browser.py",
               "test_frame_rate.py")
 
