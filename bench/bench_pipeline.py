@@ -15,9 +15,11 @@ markdown table (median of the repeats). Scale rows (issue 23):
   and the bootstrap included) on the demo at 4 × Mi minutes, each size in a fresh process (peak
   RSS per size, ``ru_maxrss``), one run per size; then the time ratio per doubling of every step
   (target ≤ 2.2: linear cost). ``7,14,28`` gives the issue's 28, 56 and 112 minutes of speech; a
-  step that grows faster shows at ``1,2,4`` already. Γ_gp's rows include its EM iterations
-  (restarts and move candidates) and the time per iteration: the count varies with the data,
-  the cost per iteration is what must be linear.
+  step that grows faster shows at ``1,2,4`` already. Γ_gp and the IOHMM are fitted side by side
+  (``models.train_stage2``, as notebook 03), Λ_g and Λ_p too (``models.train_stage1``, notebook
+  02); Γ_gp's EM iterations (restarts and move candidates) are counted, and Γ_gp is fitted once
+  more on its own, outside the total, for its time per iteration: the count varies with the
+  data, the cost per iteration is what must be linear.
 * ``--hour``: ``run_pipeline`` (notebooks 00 → 05, what ``analysis run`` does) on the demo at
   4 × 15 min, wall time and the kernels' peak RSS (target < 5 min on 2 cores), then each
   notebook's wall and CPU seconds (its kernel's, ffmpeg included) and the slowest cells.
@@ -110,18 +112,16 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
                                                        fps=fps))
            for r in corpus.train + corpus.test}
     t["Stage-I labels"] = _now() - t0
-    t0 = _now()
-    gg = models.train_joint_model([models.joint_label_stream(*lab[r.id]) for r in corpus.train],
-                                  n_gesture=5, n_prosody=5, random_state=seed)
-    t["Γ_gp (6×4)"] = _now() - t0
+    t0 = _now()  # as notebook 03: side by side (train_stage2), the same models as in a row
+    gg, io = models.train_stage2([models.joint_label_stream(*lab[r.id]) for r in corpus.train],
+                                 [lab[r.id][1] for r in corpus.train],
+                                 [lab[r.id][0] for r in corpus.train], n_gesture=5, n_prosody=5,
+                                 joint=dict(random_state=seed), iohmm=dict(random_state=seed))
+    t["Γ_gp (6×4) + IOHMM (24) side by side"] = _now() - t0
     # EM iterations of the restarts and of the move candidates (public records): the fit's cost
     # is iterations × cost per iteration, and only the second must be linear in the frames
     gg_iter = (sum(r["n_iter"] for r in gg.restarts_)
                + sum(m.get("n_iter", 0) for m in getattr(gg, "moves_", [])))
-    t0 = _now()
-    io = models.train_iohmm([lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
-                            n_prosody=5, n_gesture=5, random_state=seed)
-    t["IOHMM (24)"] = _now() - t0
     bundle = models.ModelBundle(
         lg, lp, gg, io, {}, fps, np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
         models.label_statistics([lab[r.id][0] for r in corpus.train], 5))
@@ -134,7 +134,13 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
         _now() - t0)
     t["total"] = sum(t.values())
     t["Γ_gp: EM iterations (restarts + moves)"] = float(gg_iter)
-    t["Γ_gp: ms per EM iteration"] = 1e3 * t["Γ_gp (6×4)"] / max(1, gg_iter)
+    t["IOHMM: EM iterations"] = float(len(io.monitor_) - 1)
+    # Γ_gp once more on its own (outside the total): its time per EM iteration, the figure whose
+    # growth with the frames must be linear (the iteration count varies with the data)
+    t0 = _now()
+    models.train_joint_model([models.joint_label_stream(*lab[r.id]) for r in corpus.train],
+                             n_gesture=5, n_prosody=5, random_state=seed)
+    t["Γ_gp alone: ms per EM iteration"] = 1e3 * (_now() - t0) / max(1, gg_iter)
     t.update(coupling_and_bootstrap(bundle, lab, held, corpus, seed, n_draws))
     t.update(step3_variants(bundle, lab, held, corpus, seed, n_draws))
     t.update(neural_baseline(bundle, held, corpus, seed, n_draws, total=t["total"]))

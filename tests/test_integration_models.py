@@ -397,3 +397,23 @@ def test_stage1_side_by_side_raises_either_fits_error(trained):
     with pytest.raises(ModelError):  # Λ_p of nothing: its own error, after Λ_g has finished
         models.train_stage1(angles, [], fps=30.0, gesture=dict(random_state=0, **FIT),
                             prosody_model=dict(random_state=0, **FIT), n_jobs=2)
+
+
+@pytest.mark.parametrize("n_jobs", (2, 1))
+def test_stage2_side_by_side_is_the_two_fits_in_a_row(trained, n_jobs, tmp_path):
+    """``train_stage2`` (Γ_gp and the IOHMM on two threads with n_jobs=2, in a row with 1)
+    against the fixture's ``train_joint_model`` then ``train_iohmm``: the same models, their saved
+    files byte for byte (Γ_gp's ``n_jobs`` apart, as given)."""
+    c, lab, b = trained["corpus"], trained["labels"], trained["bundle"]
+    gg, io = models.train_stage2(
+        [models.joint_label_stream(*lab[r.id]) for r in c.train], [lab[r.id][1] for r in c.train],
+        [lab[r.id][0] for r in c.train], n_gesture=5, n_prosody=5,
+        joint=dict(random_state=0, **FIT), iohmm=dict(random_state=0, **FIT), n_jobs=n_jobs)
+    assert gg.monitor_ == b.gamma_gp.monitor_ and gg.n_jobs == n_jobs
+    assert _saved(gg, tmp_path / "gg_got") == _saved(b.gamma_gp, tmp_path / "gg_want")
+    io.save(tmp_path / "io_got")
+    b.iohmm.save(tmp_path / "io_want")
+    assert io.monitor_ == b.iohmm.monitor_
+    for a, w in zip(sorted(tmp_path.glob("io_got*")), sorted(tmp_path.glob("io_want*"))):
+        assert a.read_bytes() == w.read_bytes(), a.name
+    assert sorted(tmp_path.glob("io_got*"))

@@ -95,12 +95,12 @@ def train_bundle(angles: Mapping[str, np.ndarray], prosody: Mapping[str, np.ndar
     lab_p = [models.prosody_labels_at_gesture_rate(lp, prosody[i], angles[i].shape[0], fps=fps)
              for i in train_ids]
     fit2 = dict(n_init=s2["n_init"], max_iter=s2["max_iter"], tol=s2["tol"], random_state=seed)
-    gg = models.train_joint_model([models.joint_label_stream(g, p) for g, p in zip(lab_g, lab_p)],
-                                  n_gesture=lg.n_branches, n_prosody=lp.n_branches,
-                                  n_branches=s2["joint_branches"], n_states=s2["joint_states"],
-                                  backend=s1["backend"], **fit2)
-    io = models.train_iohmm(lab_p, lab_g, n_prosody=lp.n_branches, n_gesture=lg.n_branches,
-                            n_states=s2["iohmm_states"], **fit2)
+    gg, io = models.train_stage2(  # side by side: the same models as one fit after the other
+        [models.joint_label_stream(g, p) for g, p in zip(lab_g, lab_p)], lab_p, lab_g,
+        n_gesture=lg.n_branches, n_prosody=lp.n_branches,
+        joint=dict(n_branches=s2["joint_branches"], n_states=s2["joint_states"],
+                   backend=s1["backend"], **fit2),
+        iohmm=dict(n_states=s2["iohmm_states"], **fit2))
     return models.ModelBundle(
         lambda_g=lg, lambda_p=lp, gamma_gp=gg, iohmm=io, prosody_params=dict(prosody_params or {}),
         fps=float(fps), mean_pose=np.concatenate([angles[i] for i in train_ids]).mean(0).tolist(),

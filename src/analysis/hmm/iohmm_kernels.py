@@ -11,6 +11,9 @@ depend on the input). See :mod:`analysis.hmm.iohmm` for the model and the EM alg
 * :func:`predictive_filter` / :func:`output_marginal` — P(s_t | u_1..t) and P(y_t | u_1..T);
 * :func:`viterbi_states` — the most probable state path of the input-driven chain;
 * :func:`sample_paths` — states and outputs drawn along given inputs.
+
+The kernels release the GIL (``nogil``): another thread may run meanwhile
+(:func:`analysis.models.stage2.train_stage2` fits the IOHMM beside Γ_gp).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ __all__ = ["e_step", "forward", "output_marginal", "predictive_filter", "sample_
 
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def forward(u, b, start, trans):
     """Scaled forward pass.  Returns (alpha_hat (T, K), log scales (T,)); -inf scale on failure."""
     T, K = b.shape
@@ -65,7 +68,7 @@ def forward(u, b, start, trans):
     return alpha, logc
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def e_step(u, ue, y, b, start, trans, start_counts, trans_counts, emis_counts):
     """Forward–backward on one sequence; adds expected counts in place; returns log P(y | u).
 
@@ -112,7 +115,7 @@ def e_step(u, ue, y, b, start, trans, start_counts, trans_counts, emis_counts):
     return ll
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def predictive_filter(u, start, trans):
     """P(s_t | u_1..t) for every t (no outputs), shape (T, K)."""
     T = u.shape[0]
@@ -137,7 +140,7 @@ def predictive_filter(u, start, trans):
     return p
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def output_marginal(p, ue, emis):
     """P(y_t | u) = Σ_s p[t, s] emis[ue_t, s, y], shape (T, n_outputs)."""
     T, K = p.shape
@@ -153,7 +156,7 @@ def output_marginal(p, ue, emis):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def viterbi_states(u, log_start, log_trans):
     """argmax over state paths of P(s_1..T | u_1..T); returns (log_prob, path)."""
     T = u.shape[0]
@@ -191,7 +194,7 @@ def viterbi_states(u, log_start, log_trans):
     return best, path
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sample_paths(u, ue, start, trans, emis, r_state, r_out):
     """Ancestral sampling by inverse CDF from pre-drawn uniforms (T,) and (T,)."""
     T = u.shape[0]

@@ -10,9 +10,10 @@ from analysis.models.stage1 import (FPS_TOLERANCE, GESTURE_DEFAULTS, PROSODY_DEF
                                     hmm_fit_kwargs, prosody_labels_at_gesture_rate,
                                     train_gesture_model, train_prosody_model, train_stage1)
 from analysis.models.stage2 import (IOHMM_DEFAULTS, JOINT_DEFAULTS, joint_label_stream,
-                                    label_statistics, train_iohmm, train_joint_model)
+                                    label_statistics, train_iohmm, train_joint_model,
+                                    train_stage2)
 
 __all__ = ["BUNDLE_VERSION", "ModelBundle", "FPS_TOLERANCE", "GESTURE_DEFAULTS", "PROSODY_DEFAULTS",
            "gesture_rate", "hmm_fit_kwargs", "prosody_labels_at_gesture_rate", "train_gesture_model",
            "train_prosody_model", "train_stage1", "IOHMM_DEFAULTS", "JOINT_DEFAULTS", "joint_label_stream",
-           "label_statistics", "train_iohmm", "train_joint_model"]
+           "label_statistics", "train_iohmm", "train_joint_model", "train_stage2"]
