@@ -15,6 +15,7 @@ from analysis.hmm.em import EM
 from analysis.hmm.emissions import make_emission
 from analysis.hmm.init import chunks as make_chunks
 from analysis.hmm.parallel import ParallelHMM
+from analysis.hmm.sampling import branch_path, run_path
 
 
 # ------------------------------------------------------------------ planted models
@@ -253,6 +254,48 @@ def test_sample_branch_duration_distribution_is_exact_conditional(rng):
     draws = np.array([(model.sample_branch(0, L, rng)[0] == 0).sum() for _ in range(4000)])
     freq = np.bincount(draws, minlength=L)[1:] / len(draws)
     np.testing.assert_allclose(freq, p, atol=0.025)
+
+
+def _old_gaussian_sample(model, states, rng):
+    """The emission draw of sample_branch / sample_run before sample_runs (issue 23's oracle)."""
+    z = rng.standard_normal((len(states), model.means_.shape[1]))
+    return model.means_[states] + np.einsum("tij,tj->ti", np.linalg.cholesky(model.covars_)[states], z)
+
+
+def _old_categorical_sample(model, states, rng):
+    out = np.empty((len(states), len(model.emissionprob_)), dtype=np.int64)
+    for s, B in enumerate(model.emissionprob_):
+        cdf = np.cumsum(B[states], axis=1)
+        out[:, s] = np.minimum((rng.random(len(states))[:, None] > cdf).sum(1), B.shape[1] - 1)
+    return out
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "categorical"])
+@pytest.mark.parametrize("one_pass", [False, True])
+def test_sample_runs_is_bit_identical_to_the_run_by_run_draws(rng, kind, one_pass):
+    """Oracle: the code before sample_runs — per run run_path / branch_path, then the emission's
+    draw, from one generator — concatenated; the generators end in the same state too."""
+    M, N = 4, 5
+    model = planted_gaussian(rng, M, N, 6) if kind == "gaussian" else planted_categorical(rng, M, N)
+    model.selfloop_ = rng.uniform(0.0, 0.95, M * N)
+    model.branch_entry_ = rng.dirichlet(np.ones(M))
+    lengths = rng.integers(N, 4 * N, size=40)
+    stops = np.cumsum(lengths)
+    segments = [(int(b - L), int(b), int(m)) for b, L, m in zip(stops, lengths, rng.integers(0, M, 40))]
+    old_draw = _old_gaussian_sample if kind == "gaussian" else _old_categorical_sample
+    r_old, r_new = np.random.default_rng(11), np.random.default_rng(11)
+    states, X = [], []
+    for a, b, m in segments:
+        s = (branch_path(model.selfloop_, m, N, b - a, r_old) if one_pass
+             else run_path(model.selfloop_, model.branch_entry_, m, N, b - a, r_old))
+        states.append(s)
+        X.append(old_draw(model, s, r_old))
+    got_s, got_x = model.sample_runs(segments, r_new, one_pass=one_pass)
+    np.testing.assert_array_equal(got_s, np.concatenate(states))
+    assert np.array_equal(got_x, np.concatenate(X)) and got_x.dtype == X[0].dtype
+    assert r_new.random() == r_old.random()
+    with pytest.raises(ModelError, match="at least one segment"):
+        model.sample_runs([], r_new)
 
 
 def test_sample_branch_too_short_raises(rng):

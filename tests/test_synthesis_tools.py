@@ -6,10 +6,12 @@ import time
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from analysis.core.errors import ParameterError
 from analysis.features.gesture import deltas, gesture_features
 from analysis.synthesis import (gaussian_kernel, merge_short_runs, mlpg, mlpg_system, runs_to_segments, segments_to_labels, smooth_angles)
+from analysis.synthesis.smoothing import median_nearest
 
 # ---------------------------------------------------------------- segments
 
@@ -126,6 +128,27 @@ def test_smoothing_equals_direct_formula_in_interior(rng):
     t = 50
     expected = (med[t - 5 - 7:t - 5 + 8] * k[:, None]).sum(axis=0)
     np.testing.assert_allclose(out[t], expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("m", [1, 3, 11, 21])
+def test_median_nearest_equals_scipy_median_filter(rng, m):
+    """Oracle: scipy's median filter with repeated edges (what smooth_angles used before issue
+    23), value for value, on signals with many ties, shorter than the window, and 1-D."""
+    for T in (1, 4, 15, 300):
+        for x in (rng.normal(size=(T, 3)), np.round(rng.normal(size=(T, 3)) * 2) / 2 + 0.25):
+            np.testing.assert_array_equal(median_nearest(x, m),
+                                          ndimage.median_filter(x, size=(m, 1), mode="nearest"))
+    x = rng.normal(size=50)
+    np.testing.assert_array_equal(median_nearest(x, m), ndimage.median_filter(x, size=m, mode="nearest"))
+
+
+def test_smoothing_equals_scipy_median_then_convolution_bit_for_bit(rng):
+    x = np.cumsum(rng.normal(size=(2000, 3)), axis=0)
+    old = ndimage.convolve1d(ndimage.median_filter(x, size=(11, 1), mode="nearest"),
+                             gaussian_kernel(15), axis=0, mode="nearest")
+    assert np.array_equal(smooth_angles(x), old)
+    with pytest.raises(ParameterError, match="finite"):
+        median_nearest(np.array([[0.0], [np.inf]]), 3)
 
 
 def test_smoothing_bad_windows():
@@ -251,3 +274,25 @@ def test_mlpg_precision_checks():
     asym[2, 0, 1] = 0.3
     with pytest.raises(ParameterError, match=r"precisions\[2\] is not symmetric"):
         mlpg(np.zeros((3, 6)), precisions=asym)
+
+
+def test_mlpg_states_index_a_table_bit_for_bit(rng):
+    """``states=``: rows of a per-state table give exactly what the rows frame by frame give
+    (full and diagonal, covariances and precisions); out-of-range states are refused."""
+    K, T = 7, 500
+    states = rng.integers(0, K, T)
+    mu = rng.normal(size=(T, 6))
+    cov = _random_spd(rng, K, 6)
+    var = rng.uniform(0.5, 2.0, (K, 6))
+    for kw in ({"precisions": np.linalg.inv(cov)}, {"covariances": cov}, {"covariances": var},
+               {"precisions": 1.0 / var}):
+        (name, table), = kw.items()
+        assert np.array_equal(mlpg(mu, states=states, **kw), mlpg(mu, **{name: table[states]}))
+    with pytest.raises(ParameterError, match="index the 7 rows"):
+        mlpg(mu, precisions=np.linalg.inv(cov), states=np.full(T, 7))
+    with pytest.raises(ParameterError, match="states must be integer"):
+        mlpg(mu, precisions=np.linalg.inv(cov), states=states[:-1])
+    bad = np.linalg.inv(cov)
+    bad[3, 4, 4] = -5.0
+    with pytest.raises(ParameterError, match=r"precisions\[3\]"):
+        mlpg(mu, precisions=bad, states=states)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from analysis.core.errors import ParameterError
-from analysis.evaluation.timing import (audio_onsets, beat_align, beat_align_frames, motion_beats,
-                                        speech_speed_corr, windowed_mean)
+from analysis.evaluation.timing import (audio_onsets, beat_align, beat_align_frames, find_peaks,
+                                        motion_beats, speech_speed_corr, windowed_mean)
 
 FPS = 30.0
 
@@ -95,6 +95,23 @@ def _onset_speech(rng, n):
 def test_audio_onsets_are_the_rises(rng):
     x, onsets = _onset_speech(rng, 900)
     np.testing.assert_array_equal(audio_onsets(x, fps=FPS), onsets)
+
+
+def test_find_peaks_equals_scipy_find_peaks(rng):
+    """Oracle: scipy.signal.find_peaks (what audio_onsets called before issue 23) on signals
+    with plateaus (rounded values), flat ends, ties in height, several heights and distances."""
+    signal = pytest.importorskip("scipy.signal")
+    for _ in range(400):
+        n = int(rng.integers(0, 200))
+        x = np.round(rng.normal(size=n) * rng.choice([0.5, 3.0])) / 2
+        if rng.random() < 0.3:
+            x = np.maximum(x, 0.0)
+        height = float(rng.choice([-np.inf, 0.0, 0.5, 1.0]))
+        distance = float(rng.choice([1, 2, 3, 5.5, 8]))
+        np.testing.assert_array_equal(find_peaks(x, height, distance),
+                                      signal.find_peaks(x, height=height, distance=distance)[0])
+    with pytest.raises(ParameterError, match="distance"):
+        find_peaks(np.zeros(5), 0.0, 0)
 
 
 def test_beat_align_closed_form():

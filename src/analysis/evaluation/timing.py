@@ -24,7 +24,8 @@ from analysis.core.errors import ParameterError
 from analysis.evaluation.metrics import angular_speed
 
 __all__ = ["SPEECH_WINDOW_S", "BEAT_SIGMA_S", "windowed_mean", "speech_speed_series",
-           "speech_speed_corr", "motion_beats", "audio_onsets", "beat_align_frames", "beat_align"]
+           "speech_speed_corr", "motion_beats", "find_peaks", "audio_onsets", "beat_align_frames",
+           "beat_align"]
 
 
 def _fps(fps) -> float:
@@ -205,12 +206,55 @@ def motion_beats(angles, fps: float = 30.0, smooth_s: float = 1 / 15, order_s: f
     return np.flatnonzero(beat).astype(np.int64)
 
 
+def find_peaks(x, height: float, distance: int) -> np.ndarray:
+    """Local maxima of ``x`` at least ``height`` high and ``distance`` frames apart: the peaks
+    ``scipy.signal.find_peaks(x, height=height, distance=distance)`` returns, by its rules.
+
+    A maximum is a run of equal samples with a smaller sample on either side (the first and last
+    runs are not), reported at its middle (rounded down); those below ``height`` are dropped;
+    then, highest first (in ``np.argsort`` order of the heights, as scipy), each kept peak
+    removes the others closer than ``distance``. Choice: spares :func:`audio_onsets` importing
+    ``scipy.signal`` (~0.9 s of CPU in a fresh process, most of the evaluation's first call).
+
+    Returns
+    -------
+    ndarray of int64 — frame indices, increasing
+    """
+    x = np.asarray(x, dtype=np.float64).ravel()
+    if not distance >= 1:
+        raise ParameterError(f"distance={distance!r} must be at least 1 frame")
+    d = int(np.ceil(distance))
+    if x.size < 3:
+        return np.zeros(0, dtype=np.int64)
+    start = np.flatnonzero(np.concatenate([[True], x[1:] != x[:-1]]))   # runs of equal samples
+    last = np.append(start[1:], x.size) - 1
+    v = x[start]
+    peak = np.zeros(start.size, dtype=bool)
+    peak[1:-1] = (v[:-2] < v[1:-1]) & (v[2:] < v[1:-1])
+    peaks = ((start + last) // 2)[peak]
+    peaks = peaks[x[peaks] >= height]
+    keep = np.ones(peaks.size, dtype=bool)
+    pk = peaks.tolist()
+    for j in np.argsort(x[peaks])[::-1].tolist():
+        if not keep[j]:
+            continue
+        k = j - 1
+        while k >= 0 and pk[j] - pk[k] < d:
+            keep[k] = False
+            k -= 1
+        k = j + 1
+        while k < len(pk) and pk[k] - pk[j] < d:
+            keep[k] = False
+            k += 1
+    return peaks[keep].astype(np.int64)
+
+
 def audio_onsets(intensity, active=None, fps: float = 30.0, min_gap_s: float = 0.2
                  ) -> np.ndarray:
     """Audio onsets from the intensity contour: peaks of its rise, on active frames.
 
     The onset strength is the half-wave rectified first difference of the intensity (a rise in
-    loudness: a syllable starting). Peaks of it (:func:`scipy.signal.find_peaks`) at least
+    loudness: a syllable starting). Peaks of it (:func:`find_peaks`) at least
     ``min_gap_s`` apart (0.2 s: at most 5 syllables/s), above the median strength of the active
     frames, and on active frames, are the onsets. Choice: the intensity of f^p rather than a
     spectral flux of the waveform, because f^p is what every system and the evaluation already
@@ -225,8 +269,6 @@ def audio_onsets(intensity, active=None, fps: float = 30.0, min_gap_s: float = 0
     -------
     ndarray of int64 — frame indices, increasing
     """
-    from scipy.signal import find_peaks  # only here: saves start-up
-
     x = np.asarray(intensity, dtype=np.float64).ravel()
     m = np.ones(x.size, bool) if active is None else np.asarray(active, bool).ravel()
     if m.shape != x.shape:
@@ -237,8 +279,8 @@ def audio_onsets(intensity, active=None, fps: float = 30.0, min_gap_s: float = 0
     if not np.any(on > 0):
         return np.zeros(0, dtype=np.int64)
     height = float(np.median(on[m])) if m.any() else 0.0
-    peaks, _ = find_peaks(on, height=max(height, 1e-12),
-                          distance=max(1, int(round(min_gap_s * _fps(fps)))))
+    peaks = find_peaks(on, height=max(height, 1e-12),
+                       distance=max(1, int(round(min_gap_s * _fps(fps)))))
     return peaks[m[peaks]].astype(np.int64)
 
 

@@ -384,8 +384,17 @@ class GaussianEmission:
 
     # ---- sampling and persistence
     def sample(self, states, rng):
+        return self.from_noise(states, self.noise(len(states), rng))
+
+    def noise(self, n, rng):
+        """The draws :meth:`sample` makes for ``n`` frames: N(0, 1), shape (n, D) (their number
+        does not depend on the states, so many segments' draws can be made first)."""
+        return rng.standard_normal((n, self.mu.shape[1]))
+
+    def from_noise(self, states, z):
+        """Emissions of ``states`` from :meth:`noise`'s draws ``z``: μ_k + L_k z (frame by frame,
+        so one call over concatenated segments equals one call per segment)."""
         means, L = self._sampler()
-        z = rng.standard_normal((len(states), self.mu.shape[1]))
         return means[states] + np.einsum("tij,tj->ti", L[states], z)
 
     def _sampler(self):
@@ -566,11 +575,19 @@ class CategoricalEmission:
         return np.concatenate([b.reshape(M, -1) for b in params["B"]], axis=1)
 
     def sample(self, states, rng):
+        return self.from_noise(states, self.noise(len(states), rng))
+
+    def noise(self, n, rng):
+        """The draws :meth:`sample` makes for ``n`` frames: one ``rng.random(n)`` per stream,
+        shape (n, S)."""
+        return np.stack([rng.random(n) for _ in self.B], axis=1)
+
+    def from_noise(self, states, u):
+        """Symbols of ``states`` from :meth:`noise`'s uniforms (inverse CDF per stream)."""
         out = np.empty((len(states), len(self.B)), dtype=np.int64)
         for s, B in enumerate(self.B):
             cdf = np.cumsum(B[states], axis=1)
-            u = rng.random(len(states))[:, None]
-            out[:, s] = np.minimum((u > cdf).sum(1), B.shape[1] - 1)
+            out[:, s] = np.minimum((u[:, s][:, None] > cdf).sum(1), B.shape[1] - 1)
         return out
 
     def to_arrays(self):

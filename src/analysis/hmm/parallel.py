@@ -41,7 +41,7 @@ from analysis.hmm.em import EM, log_edges, row_mapper, thread_count
 from analysis.hmm.emissions import make_emission
 from analysis.hmm.init import INIT_METHODS
 from analysis.hmm.moves import MOVES
-from analysis.hmm.sampling import branch_path, free_path, run_path
+from analysis.hmm.sampling import free_path, segment_paths
 from analysis.hmm.topology import ParallelTopology
 
 __all__ = ["ParallelHMM"]
@@ -672,14 +672,7 @@ class ParallelHMM:
             Non-decreasing states m·N .. m·N + N − 1, each visited at least once.
         emissions : ndarray, shape (L, D) float (Gaussian, data units) or (L, S) int (categorical)
         """
-        self._check_fitted()
-        if not 0 <= int(m) < self.n_branches:
-            raise ModelError(f"branch m must be in 0..{self.n_branches - 1}, got {m!r}")
-        N, L = self.n_states, int(n_frames)
-        if L < N:
-            raise ModelError(f"n_frames={n_frames} is shorter than a branch (n_states={N}): need n_frames >= {N}")
-        states = branch_path(self.selfloop_, int(m), N, L, rng)
-        return states, self._emission.sample(states, rng)
+        return self.sample_runs([(0, n_frames, m)], rng, one_pass=True)
 
     def sample_run(self, m: int, n_frames: int, rng: np.random.Generator):
         """A path for a run of ``n_frames`` frames labelled branch m, and emissions along it (§4 iv):
@@ -689,14 +682,30 @@ class ParallelHMM:
         consecutive pass of its branch, so a run twice a pass long is mostly two passes, not one
         pass stretched in its slowest states (issue 21). Returns ``(states, emissions)`` as
         :meth:`sample_branch`."""
+        return self.sample_runs([(0, n_frames, m)], rng)
+
+    def sample_runs(self, segments, rng: np.random.Generator, one_pass: bool = False):
+        """Runs ``(start, stop, m)`` (stop exclusive) each drawn as :meth:`sample_run` (``one_pass``:
+        :meth:`sample_branch`) draws it, in order from one ``rng``: bit-identical to those calls, run by
+        run. A run's draws (path uniforms, then emission noise) do not depend on what is drawn: they come
+        first, then the paths and emissions in one pass each (synthesis draws thousands of runs a minute)."""
         self._check_fitted()
-        if not 0 <= int(m) < self.n_branches:
-            raise ModelError(f"branch m must be in 0..{self.n_branches - 1}, got {m!r}")
-        if int(n_frames) < self.n_states:
-            raise ModelError(f"n_frames={n_frames} is shorter than a branch (n_states={self.n_states}): "
-                             f"need n_frames >= {self.n_states}")
-        states = run_path(self.selfloop_, self.branch_entry_, int(m), self.n_states, int(n_frames), rng)
-        return states, self._emission.sample(states, rng)
+        seg = np.asarray(segments, dtype=np.int64).reshape(-1, 3)
+        lengths, branches, N = (seg[:, 1] - seg[:, 0]).tolist(), seg[:, 2], self.n_states
+        for m, L in zip(branches.tolist(), lengths):
+            if not 0 <= m < self.n_branches:
+                raise ModelError(f"branch m must be in 0..{self.n_branches - 1}, got {m!r}")
+            if L < N:
+                raise ModelError(f"n_frames={L} is shorter than a branch (n_states={N}): need n_frames >= {N}")
+        if not lengths:
+            raise ModelError("sample_runs needs at least one segment (start, stop, branch)")
+        u, z = [], []
+        for L in lengths:  # the draws in the order of the run-by-run calls
+            u.append(rng.random(L))
+            z.append(self._emission.noise(L, rng))
+        states = segment_paths(self.selfloop_, self.branch_entry_, N, branches, lengths, np.concatenate(u),
+                               one_pass=one_pass)
+        return states, self._emission.from_noise(states, np.concatenate(z))
 
     def sample(self, n_frames: int, rng: np.random.Generator):
         """Free-running sample of ``n_frames`` frames (the end constraint is ignored: the last segment

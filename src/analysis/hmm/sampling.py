@@ -7,7 +7,9 @@
   more complete passes of the branch (a run of equal Viterbi labels holds every consecutive pass
   of its branch, issue 21), the passes and their dwell times drawn exactly from the model
   conditioned on the run's length;
-* :func:`free_path` — a free-running path (branch entries from π, re-entries after each exit).
+* :func:`free_path` — a free-running path (branch entries from π, re-entries after each exit);
+* :func:`segment_paths` — the paths of many consecutive runs at once from their uniforms (what
+  :func:`run_path` / :func:`branch_path` give run by run, without the Python work per run).
 
 Emissions along a path come from the emission component (``emission.sample(states, rng)``).
 """
@@ -17,9 +19,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from analysis.core.errors import ModelError
 from analysis.hmm.backends.kernels import logaddexp
 
-__all__ = ["branch_path", "free_path", "run_path", "sample_branch_states", "sample_run_states"]
+__all__ = ["branch_path", "free_path", "run_path", "sample_branch_states", "sample_run_states",
+           "segment_paths"]
 
 
 @njit(cache=True, nogil=True)
@@ -104,6 +108,52 @@ def branch_path(selfloop, m: int, n_states: int, n_frames: int, rng: np.random.G
     with np.errstate(divide="ignore"):
         la = np.log(selfloop[m * N:(m + 1) * N])
     return m * N + sample_branch_states(la, L, rng.random(L))
+
+
+@njit(cache=True, nogil=True)
+def _segment_states(la, lb, lr, branches, lengths, u, one_pass):
+    """States of consecutive segments: segment i is branch ``branches[i]`` for ``lengths[i]``
+    frames from the next ``lengths[i]`` uniforms of ``u``; la, lb (M, N), lr (M,)."""
+    N = la.shape[1]
+    out = np.empty(u.shape[0], dtype=np.int64)
+    a = 0
+    for i in range(branches.shape[0]):
+        m, L = branches[i], lengths[i]
+        if one_pass:
+            s = sample_branch_states(la[m], L, u[a:a + L])
+        else:
+            s = sample_run_states(la[m], lb[m], lr[m], L, u[a:a + L])
+        for t in range(L):
+            out[a + t] = m * N + s[t]
+        a += L
+    return out
+
+
+def segment_paths(selfloop, entry, n_states: int, branches, lengths, u, one_pass: bool = False
+                  ) -> np.ndarray:
+    """The state paths of consecutive segments, concatenated, shape (Σ lengths,), int64.
+
+    Segment i is a run of ``lengths[i]`` frames labelled branch ``branches[i]``, drawn as
+    :func:`run_path` (``one_pass``: :func:`branch_path`) draws it, from the uniforms
+    ``u[a_i:a_i + lengths[i]]`` (a_i = the lengths before it) — the ``rng.random(L)`` of that
+    call, so the result is bit-identical to calling it segment by segment. The log-probabilities
+    are taken per branch with the same expressions as those functions. Needs every length
+    ``>= n_states``.
+    """
+    N = int(n_states)
+    M = len(entry)
+    la, lb, lr = np.empty((M, N)), np.empty((M, N)), np.empty(M)
+    with np.errstate(divide="ignore"):
+        for m in range(M):
+            a = np.asarray(selfloop[m * N:(m + 1) * N], dtype=np.float64)
+            la[m] = np.log(selfloop[m * N:(m + 1) * N]) if one_pass else np.log(a)
+            lb[m], lr[m] = np.log1p(-a), np.log(float(entry[m]))
+    branches = np.asarray(branches, dtype=np.int64)
+    lengths = np.asarray(lengths, dtype=np.int64)
+    u = np.ascontiguousarray(u, dtype=np.float64)
+    if u.shape != (int(lengths.sum()),):
+        raise ModelError(f"u has shape {u.shape}, the segments need {int(lengths.sum())} uniforms")
+    return _segment_states(la, lb, lr, branches, lengths, u, bool(one_pass))
 
 
 def free_path(selfloop, entry, n_states: int, n_frames: int, rng: np.random.Generator) -> np.ndarray:

@@ -169,17 +169,12 @@ def generate_angles(lambda_g, gesture_labels: np.ndarray, rng, method: str = "sa
         raise ParameterError(f"cannot synthesise {n_frames} frames: the gesture branches need at "
                              f"least {n_states} frames (≈ {n_states / 30:.2f} s)")
     labels = merge_short_runs(labels, n_states)
-    states = np.empty(n_frames, dtype=np.int64)
-    samples = np.empty((n_frames, lambda_g.means_.shape[1]))
-    for start, stop, m in runs_to_segments(labels):
-        draw = lambda_g.sample_run if runs == "passes" else lambda_g.sample_branch
-        s, x = draw(int(m), stop - start, rng)
-        states[start:stop] = s
-        samples[start:stop] = x
-    # the K states' precisions once (the same inverses mlpg would take frame by frame: ~30 % of it)
-    precisions = np.linalg.inv(lambda_g.covars_)[states]
+    # every run as sample_run / sample_branch draws it, in order (one call: no Python work per run)
+    states, samples = lambda_g.sample_runs(runs_to_segments(labels), rng, one_pass=runs == "one_pass")
+    # the K states' precisions once (the same inverses mlpg would take frame by frame: ~30 % of
+    # it), indexed by the path inside mlpg (checked once per state)
     target = samples if method == "sample" else lambda_g.means_[states]
-    return mlpg(target, precisions=precisions), labels
+    return mlpg(target, precisions=np.linalg.inv(lambda_g.covars_), states=states), labels
 
 
 def synthesize_from_labels(models: ModelBundle, gesture_labels: np.ndarray, rng, *,

@@ -49,7 +49,7 @@ def _blocks(x, name: str, T: int, D2: int) -> np.ndarray:
     return a
 
 
-def _precisions(means, covariances, precisions) -> tuple[np.ndarray, np.ndarray]:
+def _precisions(means, covariances, precisions, states=None) -> tuple[np.ndarray, np.ndarray]:
     mu = np.asarray(means, dtype=np.float64)
     if mu.ndim != 2 or mu.shape[1] % 2 or mu.shape[0] == 0:
         raise ParameterError(
@@ -60,6 +60,18 @@ def _precisions(means, covariances, precisions) -> tuple[np.ndarray, np.ndarray]
         raise ParameterError("means contains NaN or inf")
     if (covariances is None) == (precisions is None):
         raise ParameterError("give exactly one of covariances= or precisions=")
+    if states is not None:  # one row per state: check the K rows, then index them
+        s = np.asarray(states)
+        table = np.asarray(covariances if precisions is None else precisions, dtype=np.float64)
+        if s.shape != mu.shape[:1] or s.dtype.kind not in "iu" or table.ndim not in (2, 3):
+            raise ParameterError(f"states must be integer, shape ({mu.shape[0]},), with a table "
+                                 f"of (n_states, ...) rows; got {s.shape} and {table.shape}")
+        if s.size and (s.min() < 0 or s.max() >= table.shape[0]):
+            raise ParameterError(f"states must index the {table.shape[0]} rows of the table")
+        rows = np.zeros((table.shape[0], mu.shape[1]))
+        _, P = _precisions(rows, table if precisions is None else None,
+                           None if precisions is None else table)
+        return mu, P[s]
     T, D2 = mu.shape
     if covariances is not None:
         cov = np.asarray(covariances, dtype=np.float64)
@@ -89,12 +101,12 @@ def _precisions(means, covariances, precisions) -> tuple[np.ndarray, np.ndarray]
     return mu, prec
 
 
-def mlpg_system(means, covariances=None, *, precisions=None):
+def mlpg_system(means, covariances=None, *, precisions=None, states=None):
     """The banded normal equations of MLPG.
 
     Parameters
     ----------
-    means, covariances, precisions
+    means, covariances, precisions, states
         As in :func:`mlpg`.
 
     Returns
@@ -104,7 +116,7 @@ def mlpg_system(means, covariances=None, *, precisions=None):
     rhs : ndarray, shape (T·D,)
         ``Wᵀ P μ``.
     """
-    mu, P = _precisions(means, covariances, precisions)
+    mu, P = _precisions(means, covariances, precisions, states)
     T, D2 = mu.shape
     D = D2 // 2
     Pss, Psd = P[:, :D, :D], P[:, :D, D:]
@@ -133,7 +145,7 @@ def mlpg_system(means, covariances=None, *, precisions=None):
     return ab, rhs.reshape(N)
 
 
-def mlpg(means, covariances=None, *, precisions=None) -> np.ndarray:
+def mlpg(means, covariances=None, *, precisions=None, states=None) -> np.ndarray:
     """Static trajectory maximising the static+delta likelihood (MLPG).
 
     Parameters
@@ -145,6 +157,11 @@ def mlpg(means, covariances=None, *, precisions=None) -> np.ndarray:
     precisions : array_like, same shapes, optional
         Σ_t⁻¹ instead of Σ_t (exactly one of the two). A zero precision leaves that feature
         unconstrained (e.g. zero delta precision → statics = static means).
+    states : array_like of int, shape (n_frames,), optional
+        Frame t's covariance (precision) is row ``states[t]`` of ``covariances``
+        (``precisions``), then of shape (n_states, 2·D, 2·D) or (n_states, 2·D): the same result
+        as passing the rows frame by frame, with the checks made once per state (the states of
+        an HMM path: a few dozen matrices for thousands of frames).
 
     Returns
     -------
@@ -157,7 +174,7 @@ def mlpg(means, covariances=None, *, precisions=None) -> np.ndarray:
         Bad shapes, non-finite values, non-positive-definite covariances, or a singular system
         (e.g. zero static precision everywhere, which leaves a constant offset undetermined).
     """
-    ab, rhs = mlpg_system(means, covariances, precisions=precisions)
+    ab, rhs = mlpg_system(means, covariances, precisions=precisions, states=states)
     D = ab.shape[0] // 2
     try:
         c = linalg.solveh_banded(ab, rhs, lower=True, check_finite=False)

@@ -16,11 +16,12 @@ Choices (the paper gives only the window lengths):
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 from analysis.core.errors import ParameterError
 
-__all__ = ["MEDIAN_FRAMES", "GAUSSIAN_FRAMES", "gaussian_kernel", "smooth_angles"]
+__all__ = ["MEDIAN_FRAMES", "GAUSSIAN_FRAMES", "gaussian_kernel", "median_nearest", "smooth_angles"]
 
 #: median window of §4 step v (frames at 30 fps)
 MEDIAN_FRAMES = 11
@@ -59,6 +60,48 @@ def gaussian_kernel(n_frames: int = GAUSSIAN_FRAMES, sigma: float | None = None)
     return w / w.sum()
 
 
+@njit(cache=True, nogil=True)
+def _median_columns(a, m):
+    """Running medians: a sorted copy of the window, one sample out and one in per frame."""
+    T, C = a.shape
+    h = m // 2
+    out = np.empty_like(a)
+    buf = np.empty(m)
+    for c in range(C):
+        for k in range(m):  # the first window (edge frame repeated)
+            buf[k] = a[min(max(k - h, 0), T - 1), c]
+        buf.sort()
+        out[0, c] = buf[h]
+        for t in range(1, T):
+            old, new = a[max(t - 1 - h, 0), c], a[min(t + h, T - 1), c]
+            p = 0
+            while buf[p] != old:  # old is in the window
+                p += 1
+            while p > 0 and buf[p - 1] > new:  # slide the gap left past larger samples
+                buf[p] = buf[p - 1]
+                p -= 1
+            while p < m - 1 and buf[p + 1] < new:  # ... or right past smaller ones
+                buf[p] = buf[p + 1]
+                p += 1
+            buf[p] = new
+            out[t, c] = buf[h]
+    return out
+
+
+def median_nearest(a, m: int) -> np.ndarray:
+    """Running median of each column of ``a`` (n_frames, n_axes) over ``m`` frames (odd),
+    the ends padded by repeating the edge frame: ``scipy.ndimage.median_filter(a, size=(m, 1),
+    mode="nearest")``, value for value (a median is one of the window's samples; of equal
+    samples 0.0 and −0.0 either may be returned). Choice: a compiled sliding window, several
+    times faster than scipy's general rank filter on these thin arrays (synthesis smooths every
+    draw of every system)."""
+    m = _check_window("median_frames", m)
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ParameterError("the median filter needs finite samples; a has NaN or inf")
+    return _median_columns(a.reshape(a.shape[0], -1), m).reshape(a.shape)
+
+
 def smooth_angles(angles, median_frames: int = MEDIAN_FRAMES,
                   gaussian_frames: int = GAUSSIAN_FRAMES,
                   sigma: float | None = None) -> np.ndarray:
@@ -88,8 +131,7 @@ def smooth_angles(angles, median_frames: int = MEDIAN_FRAMES,
     kern = gaussian_kernel(gaussian_frames, sigma)
     if a.shape[0] == 0:
         return a.copy()
-    size = (m,) if a.ndim == 1 else (m, 1)
-    out = ndimage.median_filter(a, size=size, mode="nearest") if m > 1 else a.copy()
+    out = median_nearest(a, m) if m > 1 else a.copy()
     if kern.size > 1:
         out = ndimage.convolve1d(out, kern, axis=0, mode="nearest")
     return out
