@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.stats import multivariate_normal
 
 from analysis.core.errors import AnalysisWarning, ModelError
+from analysis.hmm.backends.kernels import logaddexp
 from analysis.hmm.em import EM
 from analysis.hmm.emissions import make_emission
 from analysis.hmm.init import chunks as make_chunks
@@ -270,11 +272,43 @@ def _old_categorical_sample(model, states, rng):
     return out
 
 
+def _old_path(la, lb, lr, L, u, one_pass):
+    """The path kernels before issue 23 in plain Python: a backward table for exactly L frames
+    (sample_branch_states / sample_run_states as they were), then the walk."""
+    N = len(la)
+    g = np.full((N + 1, L + 1), -np.inf)
+    if one_pass:
+        g[N, 0] = 0.0
+        for n in range(N - 1, -1, -1):
+            for r in range(1, L + 1):
+                g[n, r] = logaddexp.py_func(g[n + 1, r - 1], la[n] + g[n, r - 1])
+    else:
+        g[N - 1, 1] = lb[N - 1]
+        for r in range(2, L + 1):
+            for n in range(N - 1, -1, -1):
+                nxt = lb[n] + (g[n + 1, r - 1] if n < N - 1 else lr + g[0, r - 1])
+                g[n, r] = logaddexp.py_func(la[n] + g[n, r - 1], nxt)
+    out, n, r = np.empty(L, dtype=np.int64), 0, L
+    for t in range(L):
+        out[t] = n
+        if r == 1:
+            break
+        stay = la[n] + g[n, r - 1]
+        move = g[n + 1, r - 1] if one_pass else lb[n] + (g[n + 1, r - 1] if n < N - 1 else lr + g[0, r - 1])
+        p_stay = 0.0 if stay == -np.inf else 1.0 / (1.0 + math.exp(move - stay))
+        if not u[t] < p_stay and (n < N - 1 or not one_pass):
+            n = n + 1 if n < N - 1 else 0
+        r -= 1
+    return out
+
+
 @pytest.mark.parametrize("kind", ["gaussian", "categorical"])
 @pytest.mark.parametrize("one_pass", [False, True])
 def test_sample_runs_is_bit_identical_to_the_run_by_run_draws(rng, kind, one_pass):
-    """Oracle: the code before sample_runs — per run run_path / branch_path, then the emission's
-    draw, from one generator — concatenated; the generators end in the same state too."""
+    """Oracle: the code before sample_runs — per run a path from its own uniforms (the old
+    kernels, :func:`_old_path`), then the emission's draw, from one generator — concatenated;
+    the generator ends in the same state too. The run lengths vary, so the new kernel's one
+    table per branch (for its longest run) serves shorter runs."""
     M, N = 4, 5
     model = planted_gaussian(rng, M, N, 6) if kind == "gaussian" else planted_categorical(rng, M, N)
     model.selfloop_ = rng.uniform(0.0, 0.95, M * N)
@@ -285,11 +319,21 @@ def test_sample_runs_is_bit_identical_to_the_run_by_run_draws(rng, kind, one_pas
     old_draw = _old_gaussian_sample if kind == "gaussian" else _old_categorical_sample
     r_old, r_new = np.random.default_rng(11), np.random.default_rng(11)
     states, X = [], []
+    with np.errstate(divide="ignore"):
+        la, lb, lr = np.log(model.selfloop_), np.log1p(-model.selfloop_), np.log(model.branch_entry_)
     for a, b, m in segments:
-        s = (branch_path(model.selfloop_, m, N, b - a, r_old) if one_pass
-             else run_path(model.selfloop_, model.branch_entry_, m, N, b - a, r_old))
+        k = slice(m * N, (m + 1) * N)
+        s = m * N + _old_path(la[k], lb[k], lr[m], b - a, r_old.random(b - a), one_pass)
         states.append(s)
         X.append(old_draw(model, s, r_old))
+    if one_pass:  # the public one-run path functions draw the same
+        assert np.array_equal(branch_path(model.selfloop_, 1, N, 9, np.random.default_rng(3)),
+                              N + _old_path(la[N:2 * N], lb[N:2 * N], lr[1], 9,
+                                            np.random.default_rng(3).random(9), True))
+    else:
+        assert np.array_equal(run_path(model.selfloop_, model.branch_entry_, 1, N, 17, np.random.default_rng(3)),
+                              N + _old_path(la[N:2 * N], lb[N:2 * N], lr[1], 17,
+                                            np.random.default_rng(3).random(17), False))
     got_s, got_x = model.sample_runs(segments, r_new, one_pass=one_pass)
     np.testing.assert_array_equal(got_s, np.concatenate(states))
     assert np.array_equal(got_x, np.concatenate(X)) and got_x.dtype == X[0].dtype

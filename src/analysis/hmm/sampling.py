@@ -34,12 +34,25 @@ def sample_branch_states(la, L, u):
     g[n, r] = log total weight of spending exactly r frames in states n..N−1 gives each frame
     the exact conditional probability of staying, ``a_n g(n, r−1) / g(n, r)``.
     """
+    return _branch_walk(la, _branch_table(la, L), L, u)
+
+
+@njit(cache=True, nogil=True)
+def _branch_table(la, L):
+    """g of :func:`sample_branch_states` for r = 0..L (an entry does not depend on L: a table
+    for the longest run serves every shorter one, value for value)."""
     N = la.shape[0]
     g = np.full((N + 1, L + 1), -np.inf)
     g[N, 0] = 0.0
     for n in range(N - 1, -1, -1):
         for r in range(1, L + 1):
             g[n, r] = logaddexp(g[n + 1, r - 1], la[n] + g[n, r - 1])
+    return g
+
+
+@njit(cache=True, nogil=True)
+def _branch_walk(la, g, L, u):
+    N = la.shape[0]
     out = np.empty(L, dtype=np.int64)
     n, r = 0, L
     for t in range(L):
@@ -68,6 +81,13 @@ def sample_run_states(la, lb, log_reenter, L, u):
     re-enter choice its exact conditional probability. With ``log_reenter = −inf`` this is
     :func:`sample_branch_states` (one pass).
     """
+    return _run_walk(la, lb, log_reenter, _run_table(la, lb, log_reenter, L), L, u)
+
+
+@njit(cache=True, nogil=True)
+def _run_table(la, lb, log_reenter, L):
+    """g of :func:`sample_run_states` for r = 0..L (independent of L entry by entry, as
+    :func:`_branch_table`)."""
     N = la.shape[0]
     g = np.full((N, L + 1), -np.inf)
     g[N - 1, 1] = lb[N - 1]
@@ -75,6 +95,12 @@ def sample_run_states(la, lb, log_reenter, L, u):
         for n in range(N - 1, -1, -1):
             nxt = lb[n] + g[n + 1, r - 1] if n < N - 1 else lb[n] + log_reenter + g[0, r - 1]
             g[n, r] = logaddexp(la[n] + g[n, r - 1], nxt)
+    return g
+
+
+@njit(cache=True, nogil=True)
+def _run_walk(la, lb, log_reenter, g, L, u):
+    N = la.shape[0]
     out = np.empty(L, dtype=np.int64)
     n, r = 0, L
     for t in range(L):
@@ -113,16 +139,24 @@ def branch_path(selfloop, m: int, n_states: int, n_frames: int, rng: np.random.G
 @njit(cache=True, nogil=True)
 def _segment_states(la, lb, lr, branches, lengths, u, one_pass):
     """States of consecutive segments: segment i is branch ``branches[i]`` for ``lengths[i]``
-    frames from the next ``lengths[i]`` uniforms of ``u``; la, lb (M, N), lr (M,)."""
-    N = la.shape[1]
+    frames from the next ``lengths[i]`` uniforms of ``u``; la, lb (M, N), lr (M,). One backward
+    table per branch, for its longest segment."""
+    M, N = la.shape
+    longest = np.zeros(M, dtype=np.int64)
+    for i in range(branches.shape[0]):
+        longest[branches[i]] = max(longest[branches[i]], lengths[i])
+    tables = []
+    for m in range(M):
+        L = max(longest[m], 1)
+        tables.append(_branch_table(la[m], L) if one_pass else _run_table(la[m], lb[m], lr[m], L))
     out = np.empty(u.shape[0], dtype=np.int64)
     a = 0
     for i in range(branches.shape[0]):
         m, L = branches[i], lengths[i]
         if one_pass:
-            s = sample_branch_states(la[m], L, u[a:a + L])
+            s = _branch_walk(la[m], tables[m], L, u[a:a + L])
         else:
-            s = sample_run_states(la[m], lb[m], lr[m], L, u[a:a + L])
+            s = _run_walk(la[m], lb[m], lr[m], tables[m], L, u[a:a + L])
         for t in range(L):
             out[a + t] = m * N + s[t]
         a += L
