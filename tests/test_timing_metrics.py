@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.ndimage import gaussian_filter1d
 
 from analysis.core.errors import ParameterError
 from analysis.evaluation.timing import (audio_onsets, beat_align, beat_align_frames, find_peaks,
@@ -112,6 +114,28 @@ def test_find_peaks_equals_scipy_find_peaks(rng):
                                       signal.find_peaks(x, height=height, distance=distance)[0])
     with pytest.raises(ParameterError, match="distance"):
         find_peaks(np.zeros(5), 0.0, 0)
+
+
+def _old_motion_beats(angles, fps, smooth_s=1 / 15, order_s=1 / 6):
+    """motion_beats before issue 23 (window copies, nanmax): the oracle of the shifted minima."""
+    sp = np.linalg.norm(np.diff(angles, axis=0), axis=1) * fps
+    sp = gaussian_filter1d(np.concatenate([sp[:1], sp]), smooth_s * fps, mode="nearest")
+    k = max(1, int(round(order_s * fps)))
+    win = sliding_window_view(np.pad(sp, k, mode="constant", constant_values=np.inf), 2 * k + 1)
+    centre, others = win[:, k], np.delete(win, k, axis=1)
+    rng_ = np.nanmax(np.where(np.isfinite(win), win, np.nan), axis=1) - centre
+    return np.flatnonzero((centre < others.min(axis=1))
+                          & (rng_ > 1e-9 * max(sp.max(initial=0.0), 1e-300)))
+
+
+def test_motion_beats_equal_the_window_copy_formula(rng):
+    for n in (3, 7, 40, 900):
+        a = _smooth_noise(rng, n)[:, None] * rng.normal(size=3)
+        a[n // 3: n // 2] = a[n // 3]                      # a frozen stretch: plateaus of speed 0
+        for order_s in (1 / 6, 1 / 30, 0.5):
+            np.testing.assert_array_equal(motion_beats(a, FPS, order_s=order_s),
+                                          _old_motion_beats(a, FPS, order_s=order_s))
+    assert motion_beats(np.zeros((50, 3)), FPS).size == 0
 
 
 def test_beat_align_closed_form():

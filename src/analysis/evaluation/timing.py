@@ -18,7 +18,6 @@ columns brought to the same rate (:func:`analysis.features.prosody.to_gesture_ra
 from __future__ import annotations
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from analysis.core.errors import ParameterError
 from analysis.evaluation.metrics import angular_speed
@@ -197,12 +196,18 @@ def motion_beats(angles, fps: float = 30.0, smooth_s: float = 1 / 15, order_s: f
     if sig > 0:
         sp = gaussian_filter1d(sp, sig, mode="nearest")
     k = max(1, int(round(float(order_s) * f)))
-    pad = np.pad(sp, k, mode="constant", constant_values=np.inf)
-    win = sliding_window_view(pad, 2 * k + 1)
-    centre = win[:, k]
-    others = np.delete(win, k, axis=1)
-    rng_ = np.nanmax(np.where(np.isfinite(win), win, np.nan), axis=1) - centre
-    beat = (centre < others.min(axis=1)) & (rng_ > 1e-9 * max(sp.max(initial=0.0), 1e-300))
+    # over the ±k window (beyond the ends: nothing): the least of the others, and the largest
+    # finite sample, by shifted minima / maxima (exact: no window copies)
+    n = sp.size
+    hi = np.pad(sp, k, mode="constant", constant_values=np.inf)
+    lo = np.pad(np.where(np.isfinite(sp), sp, -np.inf), k, mode="constant",
+                constant_values=-np.inf)
+    others, top = np.full(n, np.inf), np.full(n, -np.inf)
+    for j in range(2 * k + 1):
+        if j != k:
+            np.minimum(others, hi[j:j + n], out=others)
+        np.maximum(top, lo[j:j + n], out=top)
+    beat = (sp < others) & (top - sp > 1e-9 * max(sp.max(initial=0.0), 1e-300))
     return np.flatnonzero(beat).astype(np.int64)
 
 

@@ -49,7 +49,9 @@ def _blocks(x, name: str, T: int, D2: int) -> np.ndarray:
     return a
 
 
-def _precisions(means, covariances, precisions, states=None) -> tuple[np.ndarray, np.ndarray]:
+def _precisions(means, covariances, precisions, states=None):
+    """(means, precision rows, index): frame t's precision is ``rows[index[t]]``, or ``rows[t]``
+    when index is None."""
     mu = np.asarray(means, dtype=np.float64)
     if mu.ndim != 2 or mu.shape[1] % 2 or mu.shape[0] == 0:
         raise ParameterError(
@@ -69,9 +71,9 @@ def _precisions(means, covariances, precisions, states=None) -> tuple[np.ndarray
         if s.size and (s.min() < 0 or s.max() >= table.shape[0]):
             raise ParameterError(f"states must index the {table.shape[0]} rows of the table")
         rows = np.zeros((table.shape[0], mu.shape[1]))
-        _, P = _precisions(rows, table if precisions is None else None,
-                           None if precisions is None else table)
-        return mu, P[s]
+        _, P, _ = _precisions(rows, table if precisions is None else None,
+                              None if precisions is None else table)
+        return mu, P, s
     T, D2 = mu.shape
     if covariances is not None:
         cov = np.asarray(covariances, dtype=np.float64)
@@ -79,7 +81,7 @@ def _precisions(means, covariances, precisions, states=None) -> tuple[np.ndarray
             if not np.all(np.isfinite(cov)) or np.any(cov <= 0):
                 raise ParameterError("diagonal covariances must be finite and > 0 "
                                      "(use precisions=0 for an unconstrained feature)")
-            return mu, _blocks(1.0 / cov, "covariances", T, D2)
+            return mu, _blocks(1.0 / cov, "covariances", T, D2), None
         cov = _blocks(cov, "covariances", T, D2)
         try:
             np.linalg.cholesky(cov)
@@ -88,7 +90,7 @@ def _precisions(means, covariances, precisions, states=None) -> tuple[np.ndarray
             t = int(np.flatnonzero(~ok)[0])
             raise ParameterError(f"covariances[{t}] is not positive definite; floor the "
                                  "variances (e.g. add 1e-6·I)") from None
-        return mu, np.linalg.inv(cov)
+        return mu, np.linalg.inv(cov), None
     prec = _blocks(precisions, "precisions", T, D2)
     # positive semi-definite up to round-off ⇔ P + ε·I has a Cholesky factor (cheaper than eigvalsh)
     eps = 1e-10 * (np.abs(prec).max(axis=(1, 2)) + 1e-300)
@@ -98,7 +100,7 @@ def _precisions(means, covariances, precisions, states=None) -> tuple[np.ndarray
         lo = np.linalg.eigvalsh(prec).min(axis=1)
         t = int(np.flatnonzero(lo < -eps)[0])
         raise ParameterError(f"precisions[{t}] is not positive semi-definite") from None
-    return mu, prec
+    return mu, prec, None
 
 
 def mlpg_system(means, covariances=None, *, precisions=None, states=None):
@@ -116,21 +118,27 @@ def mlpg_system(means, covariances=None, *, precisions=None, states=None):
     rhs : ndarray, shape (T·D,)
         ``Wᵀ P μ``.
     """
-    mu, P = _precisions(means, covariances, precisions, states)
+    mu, Pt, idx = _precisions(means, covariances, precisions, states)
+    # sums of blocks per row of the table, then per frame (with states=: a few dozen rows
+    # instead of every frame; the same values as summing frame by frame)
+    take = (lambda X: X) if idx is None else (lambda X: X[idx])
     T, D2 = mu.shape
     D = D2 // 2
+    P = take(Pt)
     Pss, Psd = P[:, :D, :D], P[:, :D, D:]
     Pds, Pdd = P[:, D:, :D], P[:, D:, D:]
+    Tss, Tsd, Tds, Tdd = Pt[:, :D, :D], Pt[:, :D, D:], Pt[:, D:, :D], Pt[:, D:, D:]
     ms, md = mu[:, :D], mu[:, D:]
     ein = np.einsum
     # diagonal blocks: B0ᵀ P_t B0 (+ B1ᵀ P_{t+1} B1 = Pdd_{t+1}); B0 = [I; I] (t ≥ 1), [I; 0] (t = 0)
-    diag = Pss + Psd + Pds + Pdd
+    diag = take(Tss + Tsd + Tds + Tdd)
     diag[0] = Pss[0]
     diag[:-1] += Pdd[1:]
     # sub-diagonal blocks (t, t−1), t ≥ 1: B0ᵀ P_t B1 with B1 = [0; −I]
-    sub = -(Psd[1:] + Pdd[1:])
+    sd = take(Tsd + Tdd)
+    sub = -sd[1:]
     # right-hand side: B0ᵀ P_t μ_t + B1ᵀ P_{t+1} μ_{t+1}
-    rhs = ein("tij,tj->ti", Pss + Pds, ms) + ein("tij,tj->ti", Psd + Pdd, md)
+    rhs = ein("tij,tj->ti", take(Tss + Tds), ms) + ein("tij,tj->ti", sd, md)
     rhs[0] = Pss[0] @ ms[0] + Psd[0] @ md[0]
     rhs[:-1] -= ein("tij,tj->ti", Pds[1:], ms[1:]) + ein("tij,tj->ti", Pdd[1:], md[1:])
 
