@@ -250,10 +250,10 @@ def _forward_backward_log(log_b, src, dst, log_a, log_start, log_end, gamma):
 
 
 @njit(cache=True)
-def _viterbi(log_b, src, dst, log_a, log_start, log_end):
+def _viterbi(log_b, src, dst, log_a, log_start, log_end, back):
+    """``back`` (T, K): the back-pointers' buffer, of the narrowest integer type holding K."""
     T, K = log_b.shape
     E = src.shape[0]
-    back = np.full((T, K), -1, dtype=np.int64)
     delta = np.empty(K)
     new = np.empty(K)
     for k in range(K):
@@ -439,7 +439,10 @@ def viterbi(log_b, src, dst, log_a, log_start, log_end):
     log_b, src, dst, log_a, log_start, log_end = _check(log_b, src, dst, log_a, log_start, log_end)
     if _row_shift(log_b)[1]:
         raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
-    log_prob, path, status = _viterbi(log_b, src, dst, log_a, log_start, log_end)
+    # int16 back-pointers while K allows: a quarter of the (T, K) memory written and faulted in
+    # (a long recording's table is tens of MB; the path is the same)
+    back = np.full(log_b.shape, -1, dtype=np.int16 if log_b.shape[1] <= np.iinfo(np.int16).max else np.int64)
+    log_prob, path, status = _viterbi(log_b, src, dst, log_a, log_start, log_end, back)
     if status or not np.isfinite(log_prob):
         raise ModelError(
             f"the sequence of {log_b.shape[0]} frames has zero probability under the model: "
