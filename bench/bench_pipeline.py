@@ -14,7 +14,12 @@ markdown table (median of the repeats). Scale rows (issue 23):
 * ``--scale M1,M2,...``: the analysis of :func:`analyse` (every step, the coupling's shift null
   and the bootstrap included) on the demo at 4 × Mi minutes, each size in a fresh process (peak
   RSS per size, ``ru_maxrss``), one run per size; then the time ratio per doubling of every step
-  (target ≤ 2.2: linear cost). ``7,14,28`` gives the issue's 28, 56 and 112 minutes of speech; a
+  (target ≤ 2.2: linear cost). A step shorter than 2 s (:data:`REPEAT_BELOW_S`) is rerun within
+  the run, ``--step-repeats`` (5) runs in all, and its row is the median: one sample of a
+  sub-second step on a shared box moves by ±25 %, so its ratio per doubling was noise (the
+  first run is kept in the median, so a one-time cost such as an import or a compiled kernel's
+  load counts as one run of five). The whole-analysis rows leave the reruns out. The
+  paper-scale table runs every step once (what a user pays, first calls included). ``7,14,28`` gives the issue's 28, 56 and 112 minutes of speech; a
   step that grows faster shows at ``1,2,4`` already. Γ_gp's rows include its EM iterations
   (restarts and move candidates) and the time per iteration: the count varies with the data,
   the cost per iteration is what must be linear.
@@ -83,6 +88,35 @@ def _now() -> float:
     return CLOCKS[_CLOCK[0]]()
 
 
+#: runs of a step under :data:`REPEAT_BELOW_S` on the step clock: 1 (the paper-scale table:
+#: what a user pays, first calls included) or ``--step-repeats`` in the ``--scale`` children
+_REPEATS = [1]
+#: steps shorter than this (seconds on the step clock) are rerun in the ``--scale`` rows
+REPEAT_BELOW_S = 2.0
+
+
+#: wall and CPU seconds spent in reruns (taken out of a size's whole-analysis figures)
+_RERUNS = [0.0, 0.0]
+
+
+def _timed(fn):
+    """``(fn(), seconds)`` of one step on the step clock; a step under :data:`REPEAT_BELOW_S`
+    is run ``_REPEATS`` times in all and the median is reported (the first run's result is
+    returned: every step is seeded, the reruns compute the same)."""
+    t0 = _now()
+    out = fn()
+    runs = [_now() - t0]
+    if _REPEATS[0] > 1 and runs[0] < REPEAT_BELOW_S:
+        w0, c0 = time.perf_counter(), _cpu_with_workers()
+        for _ in range(_REPEATS[0] - 1):
+            t0 = _now()
+            fn()
+            runs.append(_now() - t0)
+        _RERUNS[0] += time.perf_counter() - w0
+        _RERUNS[1] += _cpu_with_workers() - c0
+    return out, statistics.median(runs)
+
+
 def _machine() -> str:
     return (f"{platform.machine()}, {os.cpu_count()} CPUs ({cpu_model()}), "
             f"Python {platform.python_version()}")
@@ -91,47 +125,40 @@ def _machine() -> str:
 def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     """The computations of notebooks 01–05 as library calls; seconds per step."""
     t = {}
-    t0 = _now()
     recs = list(corpus.recordings)  # as notebook 01: one recording per CPU from 10 min of audio
-    pf = dict(zip([r.id for r in recs], extract_prosody_many(
-        [r.audio_path for r in recs], [np.random.default_rng([seed, i]) for i in range(len(recs))])))
-    t["prosody features"] = _now() - t0
+    feats, t["prosody features"] = _timed(lambda: extract_prosody_many(
+        [r.audio_path for r in recs], [np.random.default_rng([seed, i]) for i in range(len(recs))]))
+    pf = dict(zip([r.id for r in recs], feats))
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
     fps = models.gesture_rate(corpus.train + corpus.test)
-    t0 = _now()
-    lg = models.train_gesture_model([ang[r.id] for r in corpus.train], fps=fps, random_state=seed)
-    t["Λ_g (5×10, full)"] = _now() - t0
-    t0 = _now()
-    lp = models.train_prosody_model([pf[r.id].features for r in corpus.train], random_state=seed)
-    t["Λ_p (5×5, full)"] = _now() - t0
-    t0 = _now()
-    lab = {r.id: (lg.branch_labels(gesture_features(ang[r.id])),
-                  models.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
-                                                       fps=fps))
-           for r in corpus.train + corpus.test}
-    t["Stage-I labels"] = _now() - t0
-    t0 = _now()
-    gg = models.train_joint_model([models.joint_label_stream(*lab[r.id]) for r in corpus.train],
-                                  n_gesture=5, n_prosody=5, random_state=seed)
-    t["Γ_gp (6×4)"] = _now() - t0
+    lg, t["Λ_g (5×10, full)"] = _timed(lambda: models.train_gesture_model(
+        [ang[r.id] for r in corpus.train], fps=fps, random_state=seed))
+    lp, t["Λ_p (5×5, full)"] = _timed(lambda: models.train_prosody_model(
+        [pf[r.id].features for r in corpus.train], random_state=seed))
+    lab, t["Stage-I labels"] = _timed(lambda: {
+        r.id: (lg.branch_labels(gesture_features(ang[r.id])),
+               models.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
+                                                     fps=fps))
+        for r in corpus.train + corpus.test})
+    gg, t["Γ_gp (6×4)"] = _timed(lambda: models.train_joint_model(
+        [models.joint_label_stream(*lab[r.id]) for r in corpus.train],
+        n_gesture=5, n_prosody=5, random_state=seed))
     # EM iterations of the restarts and of the move candidates (public records): the fit's cost
     # is iterations × cost per iteration, and only the second must be linear in the frames
     gg_iter = (sum(r["n_iter"] for r in gg.restarts_)
                + sum(m.get("n_iter", 0) for m in getattr(gg, "moves_", [])))
-    t0 = _now()
-    io = models.train_iohmm([lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
-                            n_prosody=5, n_gesture=5, random_state=seed)
-    t["IOHMM (24)"] = _now() - t0
+    io, t["IOHMM (24)"] = _timed(lambda: models.train_iohmm(
+        [lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
+        n_prosody=5, n_gesture=5, random_state=seed))
     bundle = models.ModelBundle(
         lg, lp, gg, io, {}, fps, np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
         models.label_statistics([lab[r.id][0] for r in corpus.train], 5))
     held = {r.id: HeldOutRecording(r.id, ang[r.id], pf[r.id].features, pf[r.id].rate,
                                    pf[r.id].active) for r in corpus.train + corpus.test}
     train, tests = [held[r.id] for r in corpus.train], [held[r.id] for r in corpus.test]
-    t0 = _now()
-    res = evaluate_systems(bundle, tests, train=train, n_draws=n_draws, seed=seed)
-    t[f"evaluation ({len(res['systems'])} systems × {n_draws} draws, with bootstrap)"] = (
-        _now() - t0)
+    res, sec = _timed(lambda: evaluate_systems(bundle, tests, train=train, n_draws=n_draws,
+                                               seed=seed))
+    t[f"evaluation ({len(res['systems'])} systems × {n_draws} draws, with bootstrap)"] = sec
     t["total"] = sum(t.values())
     t["Γ_gp: EM iterations (restarts + moves)"] = float(gg_iter)
     t["Γ_gp: ms per EM iteration"] = 1e3 * t["Γ_gp (6×4)"] / max(1, gg_iter)
@@ -153,17 +180,14 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
     fg = [gesture_features(held[k].angles) for k in tr]
     t, parts = {}, {}
     for v in VARIANTS:
-        t0 = _now()
-        parts[v] = train_step3([lab[k][0] for k in tr], [lab[k][1] for k in tr], pros_g, fg,
-                               n_gesture=5, n_prosody=5, variants=(v,), random_state=seed,
-                               gamma_gp=bundle.gamma_gp)  # Γ_gp_lag warm-started (issue 11)
-        train_s = _now() - t0
+        parts[v], train_s = _timed(lambda: train_step3(
+            [lab[k][0] for k in tr], [lab[k][1] for k in tr], pros_g, fg, n_gesture=5,
+            n_prosody=5, variants=(v,), random_state=seed,
+            gamma_gp=bundle.gamma_gp))  # Γ_gp_lag warm-started (issue 11)
         bundle.step3 = parts[v]
-        t0 = _now()
-        evaluate_systems(bundle, [held[r.id] for r in corpus.test],
-                         train=[held[k] for k in tr], n_draws=n_draws, seed=seed,
-                         systems=beyond_systems((v,), paper=False))
-        eval_s = _now() - t0
+        _, eval_s = _timed(lambda: evaluate_systems(
+            bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr],
+            n_draws=n_draws, seed=seed, systems=beyond_systems((v,), paper=False)))
         t[f"{v}: training"] = train_s
         t[f"{v}: evaluation (+ shifted, × {n_draws} draws)"] = eval_s
         t[f"{v}: **added in all** (target < 10 % of total)"] = train_s + eval_s
@@ -194,10 +218,9 @@ def neural_baseline(bundle, held, corpus, seed: int, n_draws: int, total: float 
     t["neural: training, CPU s"] = time.process_time() - c0
     t["neural: epochs run (early stopping)"] = float(net.history_["epochs"])
     bundle.neural = net
-    t0 = time.perf_counter()
-    evaluate_systems(bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr],
-                     n_draws=n_draws, seed=seed, systems=beyond_systems(("neural",), paper=False))
-    t[f"neural: evaluation (+ shifted, × {n_draws} draws)"] = time.perf_counter() - t0
+    _, t[f"neural: evaluation (+ shifted, × {n_draws} draws)"] = _timed(lambda: evaluate_systems(
+        bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr], n_draws=n_draws,
+        seed=seed, systems=beyond_systems(("neural",), paper=False)))
     added = t["neural: training (target < 60 s)"] + t[f"neural: evaluation (+ shifted, × {n_draws} draws)"]
     t["neural: **added in all**"] = added
     if total:
@@ -218,18 +241,16 @@ def coupling_and_bootstrap(bundle, lab, held, corpus, seed: int, n_draws: int) -
                 "angles": h.angles, "prosody": h.prosody, "active": h.active}
 
     t = {}
-    t0 = _now()
-    coupling_diagnostic([inp(r) for r in corpus.train], [inp(r) for r in corpus.test],
-                        fps=bundle.fps, n_shifts=500, seed=seed)
-    t["coupling diagnostic (500 shifts)"] = _now() - t0
+    _, t["coupling diagnostic (500 shifts)"] = _timed(lambda: coupling_diagnostic(
+        [inp(r) for r in corpus.train], [inp(r) for r in corpus.test], fps=bundle.fps,
+        n_shifts=500, seed=seed))
     systems = system_names(default_only=True)
     weights = fit_fixed_cca_weights([held[r.id] for r in corpus.train], fps=bundle.fps)
     collected = [collect_system_draws(bundle, held[r.id], index=i, weights=weights,
                                       systems=systems, n_draws=n_draws, seed=seed)
                  for i, r in enumerate(corpus.test)]
-    t0 = _now()
-    differences(collected, systems, n_boot=1000, fps=bundle.fps, seed=seed)
-    t["bootstrap of the paired differences (1000 replicates)"] = _now() - t0
+    _, t["bootstrap of the paired differences (1000 replicates)"] = _timed(
+        lambda: differences(collected, systems, n_boot=1000, fps=bundle.fps, seed=seed))
     t["coupling diagnostic + bootstrap (issue 8 target < 5 s)"] = sum(t.values())
     return t
 
@@ -253,8 +274,10 @@ def one_size(minutes: float, seed: int = 0, n_draws: int = 10) -> dict:
     w0, c0 = time.perf_counter(), _cpu_with_workers()
     t = analyse(corpus, seed=seed, n_draws=n_draws)
     steps = {k: v for k, v in t.items() if not k.startswith("_")}
-    return {"minutes": 4 * minutes, "steps": steps, "wall": time.perf_counter() - w0,
-            "cpu": _cpu_with_workers() - c0, "peak_rss_mb": _peak_rss_mb()}
+    return {"minutes": 4 * minutes, "steps": steps,
+            "wall": time.perf_counter() - w0 - _RERUNS[0],
+            "cpu": _cpu_with_workers() - c0 - _RERUNS[1], "peak_rss_mb": _peak_rss_mb(),
+            "step_repeats": _REPEATS[0]}
 
 
 #: a fresh Python process that runs ``body`` and reports its peak RSS on stderr: its own VmHWM
@@ -290,12 +313,15 @@ def _child(body: str, args: list[str]) -> tuple[subprocess.CompletedProcess, flo
     return proc, wall, int(kb[-1]) / 1024 if kb else float("nan")
 
 
-def scale_rows(sizes: list[float], clock: str) -> list[str]:
-    """Issue 23: every step at 4 × each size (fresh process each), ratio per doubling, peak RSS."""
+def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5) -> list[str]:
+    """Issue 23: every step at 4 × each size (fresh process each; a step under
+    :data:`REPEAT_BELOW_S` as the median of ``step_repeats`` runs), ratio per doubling, peak RSS."""
     results = []
     for m in sizes:
         build_demo_corpus(seed=0, duration_s=60.0 * m)  # built outside the timed process
-        proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')", [__file__, "--one-size", str(m), "--clock", clock])
+        proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
+                            [__file__, "--one-size", str(m), "--clock", clock,
+                             "--step-repeats", str(step_repeats)])
         results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
         print(f"size {4 * m:g} min: wall {results[-1]['wall']:.1f} s, "
               f"RSS {results[-1]['peak_rss_mb']:.0f} MB", file=sys.stderr, flush=True)
@@ -329,7 +355,9 @@ def scale_rows(sizes: list[float], clock: str) -> list[str]:
                  + " | " + " | ".join(f"{b['peak_rss_mb'] / a['peak_rss_mb']:.2f}" for a, b in
                                       zip(results, results[1:]))
                  + f" | {(results[-1]['peak_rss_mb'] / results[0]['peak_rss_mb']) ** (1 / span):.2f} |")
-    lines += ["", "Ratio per doubling of the speech (target ≤ 2.2 for every step and doubling, steps "
+    lines += ["", f"Steps under {REPEAT_BELOW_S:g} s ({clock} clock): the median of {step_repeats} runs "
+              "in the same process; the whole-analysis rows leave the reruns out.",
+              "", "Ratio per doubling of the speech (target ≤ 2.2 for every step and doubling, steps "
               "over 50 ms; an EM fit's iteration count varies with the data, so one doubling can "
               "exceed it where the overall growth is linear: read both columns): "
               + ("**met**" if not worst else "**not met** by " + "; ".join(
@@ -421,11 +449,14 @@ def main(argv=None) -> int:
     ap.add_argument("--hour", action="store_true", help="time `analysis run` on 4 × 15 min")
     ap.add_argument("--synth-minutes", type=float, help="time `analysis synthesize` on this "
                     "much speech (issue 23: 10)")
+    ap.add_argument("--step-repeats", type=int, default=5,
+                    help=f"--scale: runs of each step under {REPEAT_BELOW_S:g} s (median reported)")
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
     ap.add_argument("--hour-child", help=argparse.SUPPRESS)  # the --hour child
     args = ap.parse_args(argv)
     _CLOCK[0] = args.clock  # the step rows of --scale and of the paper-scale table
     if args.one_size is not None:
+        _REPEATS[0] = max(1, args.step_repeats)
         print(json.dumps(one_size(args.one_size)))
         return 0
     if args.hour_child is not None:  # the parent set the data and runs dirs
@@ -441,7 +472,8 @@ def main(argv=None) -> int:
     if args.scale or args.hour or args.synth_minutes:
         print("\n## Pipeline at scale (issue 23)\n")
     if args.scale:
-        print("\n".join(scale_rows([float(m) for m in args.scale.split(",")], args.clock)) + "\n",
+        print("\n".join(scale_rows([float(m) for m in args.scale.split(",")], args.clock,
+                                    args.step_repeats)) + "\n",
               flush=True)
     if args.hour or args.synth_minutes:
         print("| what | wall s | CPU s | peak RSS MB |\n|---|---|---|---|", flush=True)
