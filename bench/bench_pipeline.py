@@ -14,12 +14,14 @@ markdown table (median of the repeats). Scale rows (issue 23):
 * ``--scale M1,M2,...``: the analysis of :func:`analyse` (every step, the coupling's shift null
   and the bootstrap included) on the demo at 4 × Mi minutes, each size in a fresh process (peak
   RSS per size, ``ru_maxrss``), one run per size; then the time ratio per doubling of every step
-  (target ≤ 2.2: linear cost). A step shorter than 2 s (:data:`REPEAT_BELOW_S`) is rerun within
-  the run, ``--step-repeats`` (5) runs in all, and its row is the median: one sample of a
-  sub-second step on a shared box moves by ±25 %, so its ratio per doubling was noise (the
-  first run is kept in the median, so a one-time cost such as an import or a compiled kernel's
-  load counts as one run of five). The whole-analysis rows leave the reruns out. The
-  paper-scale table runs every step once (what a user pays, first calls included). ``7,14,28`` gives the issue's 28, 56 and 112 minutes of speech; a
+  (target ≤ 2.2: linear cost). A step shorter than 2 s (:data:`REPEAT_BELOW_S`) at the smallest
+  size is rerun within the run at every size, ``--step-repeats`` (5) runs in all, and its row
+  is the median: one sample of a sub-second step on a shared box moves by ±25 %, so its ratio
+  per doubling was noise. The set of rerun steps is chosen once, so that a step is measured the
+  same way at every size (a one-time cost, such as sklearn's import in a variant's first
+  training, is one run of five, outside the median, at every size). The whole-analysis rows
+  leave the reruns out. The paper-scale table runs every step once (what a user pays, first
+  calls included). ``7,14,28`` gives the issue's 28, 56 and 112 minutes of speech; a
   step that grows faster shows at ``1,2,4`` already. Γ_gp's rows include its EM iterations
   (restarts and move candidates) and the time per iteration: the count varies with the data,
   the cost per iteration is what must be linear.
@@ -88,25 +90,31 @@ def _now() -> float:
     return CLOCKS[_CLOCK[0]]()
 
 
-#: runs of a step under :data:`REPEAT_BELOW_S` on the step clock: 1 (the paper-scale table:
-#: what a user pays, first calls included) or ``--step-repeats`` in the ``--scale`` children
+#: runs of a rerun step: 1 (the paper-scale table: what a user pays, first calls included) or
+#: ``--step-repeats`` in the ``--scale`` children
 _REPEATS = [1]
-#: steps shorter than this (seconds on the step clock) are rerun in the ``--scale`` rows
+#: in the ``--scale`` rows the smallest size reruns every step shorter than this (seconds on the
+#: step clock); the larger sizes rerun the same steps (their keys, passed in this variable), so a
+#: step is measured the same way at every size
 REPEAT_BELOW_S = 2.0
-
-
-#: wall and CPU seconds spent in reruns (taken out of a size's whole-analysis figures)
+_REPEAT_ENV = "BENCH_PIPELINE_RERUN_STEPS"
+#: wall and CPU seconds spent in reruns (taken out of a size's whole-analysis figures), and the
+#: keys of the steps rerun
 _RERUNS = [0.0, 0.0]
+_RERUN_KEYS: list[str] = []
 
 
-def _timed(fn):
-    """``(fn(), seconds)`` of one step on the step clock; a step under :data:`REPEAT_BELOW_S`
-    is run ``_REPEATS`` times in all and the median is reported (the first run's result is
-    returned: every step is seeded, the reruns compute the same)."""
+def _timed(key: str, fn):
+    """``(fn(), seconds)`` of the step ``key`` on the step clock. A rerun step (see
+    :data:`REPEAT_BELOW_S`) is run ``_REPEATS`` times in all and the median is reported; the
+    first run's result is returned (every step is seeded: the reruns compute the same)."""
     t0 = _now()
     out = fn()
     runs = [_now() - t0]
-    if _REPEATS[0] > 1 and runs[0] < REPEAT_BELOW_S:
+    chosen = os.environ.get(_REPEAT_ENV)
+    rerun = (key in json.loads(chosen)) if chosen is not None else runs[0] < REPEAT_BELOW_S
+    if _REPEATS[0] > 1 and rerun:
+        _RERUN_KEYS.append(key)
         w0, c0 = time.perf_counter(), _cpu_with_workers()
         for _ in range(_REPEATS[0] - 1):
             t0 = _now()
@@ -126,28 +134,28 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     """The computations of notebooks 01–05 as library calls; seconds per step."""
     t = {}
     recs = list(corpus.recordings)  # as notebook 01: one recording per CPU from 10 min of audio
-    feats, t["prosody features"] = _timed(lambda: extract_prosody_many(
+    feats, t["prosody features"] = _timed("prosody", lambda: extract_prosody_many(
         [r.audio_path for r in recs], [np.random.default_rng([seed, i]) for i in range(len(recs))]))
     pf = dict(zip([r.id for r in recs], feats))
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
     fps = models.gesture_rate(corpus.train + corpus.test)
-    lg, t["Λ_g (5×10, full)"] = _timed(lambda: models.train_gesture_model(
+    lg, t["Λ_g (5×10, full)"] = _timed("lambda_g", lambda: models.train_gesture_model(
         [ang[r.id] for r in corpus.train], fps=fps, random_state=seed))
-    lp, t["Λ_p (5×5, full)"] = _timed(lambda: models.train_prosody_model(
+    lp, t["Λ_p (5×5, full)"] = _timed("lambda_p", lambda: models.train_prosody_model(
         [pf[r.id].features for r in corpus.train], random_state=seed))
-    lab, t["Stage-I labels"] = _timed(lambda: {
+    lab, t["Stage-I labels"] = _timed("labels", lambda: {
         r.id: (lg.branch_labels(gesture_features(ang[r.id])),
                models.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
                                                      fps=fps))
         for r in corpus.train + corpus.test})
-    gg, t["Γ_gp (6×4)"] = _timed(lambda: models.train_joint_model(
+    gg, t["Γ_gp (6×4)"] = _timed("gamma_gp", lambda: models.train_joint_model(
         [models.joint_label_stream(*lab[r.id]) for r in corpus.train],
         n_gesture=5, n_prosody=5, random_state=seed))
     # EM iterations of the restarts and of the move candidates (public records): the fit's cost
     # is iterations × cost per iteration, and only the second must be linear in the frames
     gg_iter = (sum(r["n_iter"] for r in gg.restarts_)
                + sum(m.get("n_iter", 0) for m in getattr(gg, "moves_", [])))
-    io, t["IOHMM (24)"] = _timed(lambda: models.train_iohmm(
+    io, t["IOHMM (24)"] = _timed("iohmm", lambda: models.train_iohmm(
         [lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
         n_prosody=5, n_gesture=5, random_state=seed))
     bundle = models.ModelBundle(
@@ -156,8 +164,8 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     held = {r.id: HeldOutRecording(r.id, ang[r.id], pf[r.id].features, pf[r.id].rate,
                                    pf[r.id].active) for r in corpus.train + corpus.test}
     train, tests = [held[r.id] for r in corpus.train], [held[r.id] for r in corpus.test]
-    res, sec = _timed(lambda: evaluate_systems(bundle, tests, train=train, n_draws=n_draws,
-                                               seed=seed))
+    res, sec = _timed("evaluation", lambda: evaluate_systems(bundle, tests, train=train,
+                                                             n_draws=n_draws, seed=seed))
     t[f"evaluation ({len(res['systems'])} systems × {n_draws} draws, with bootstrap)"] = sec
     t["total"] = sum(t.values())
     t["Γ_gp: EM iterations (restarts + moves)"] = float(gg_iter)
@@ -180,12 +188,12 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
     fg = [gesture_features(held[k].angles) for k in tr]
     t, parts = {}, {}
     for v in VARIANTS:
-        parts[v], train_s = _timed(lambda: train_step3(
+        parts[v], train_s = _timed(f"{v}: training", lambda: train_step3(
             [lab[k][0] for k in tr], [lab[k][1] for k in tr], pros_g, fg, n_gesture=5,
             n_prosody=5, variants=(v,), random_state=seed,
             gamma_gp=bundle.gamma_gp))  # Γ_gp_lag warm-started (issue 11)
         bundle.step3 = parts[v]
-        _, eval_s = _timed(lambda: evaluate_systems(
+        _, eval_s = _timed(f"{v}: evaluation", lambda: evaluate_systems(
             bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr],
             n_draws=n_draws, seed=seed, systems=beyond_systems((v,), paper=False)))
         t[f"{v}: training"] = train_s
@@ -218,9 +226,10 @@ def neural_baseline(bundle, held, corpus, seed: int, n_draws: int, total: float 
     t["neural: training, CPU s"] = time.process_time() - c0
     t["neural: epochs run (early stopping)"] = float(net.history_["epochs"])
     bundle.neural = net
-    _, t[f"neural: evaluation (+ shifted, × {n_draws} draws)"] = _timed(lambda: evaluate_systems(
-        bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr], n_draws=n_draws,
-        seed=seed, systems=beyond_systems(("neural",), paper=False)))
+    _, t[f"neural: evaluation (+ shifted, × {n_draws} draws)"] = _timed(
+        "neural: evaluation", lambda: evaluate_systems(
+            bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr],
+            n_draws=n_draws, seed=seed, systems=beyond_systems(("neural",), paper=False)))
     added = t["neural: training (target < 60 s)"] + t[f"neural: evaluation (+ shifted, × {n_draws} draws)"]
     t["neural: **added in all**"] = added
     if total:
@@ -241,7 +250,7 @@ def coupling_and_bootstrap(bundle, lab, held, corpus, seed: int, n_draws: int) -
                 "angles": h.angles, "prosody": h.prosody, "active": h.active}
 
     t = {}
-    _, t["coupling diagnostic (500 shifts)"] = _timed(lambda: coupling_diagnostic(
+    _, t["coupling diagnostic (500 shifts)"] = _timed("coupling", lambda: coupling_diagnostic(
         [inp(r) for r in corpus.train], [inp(r) for r in corpus.test], fps=bundle.fps,
         n_shifts=500, seed=seed))
     systems = system_names(default_only=True)
@@ -250,7 +259,7 @@ def coupling_and_bootstrap(bundle, lab, held, corpus, seed: int, n_draws: int) -
                                       systems=systems, n_draws=n_draws, seed=seed)
                  for i, r in enumerate(corpus.test)]
     _, t["bootstrap of the paired differences (1000 replicates)"] = _timed(
-        lambda: differences(collected, systems, n_boot=1000, fps=bundle.fps, seed=seed))
+        "bootstrap", lambda: differences(collected, systems, n_boot=1000, fps=bundle.fps, seed=seed))
     t["coupling diagnostic + bootstrap (issue 8 target < 5 s)"] = sum(t.values())
     return t
 
@@ -277,7 +286,7 @@ def one_size(minutes: float, seed: int = 0, n_draws: int = 10) -> dict:
     return {"minutes": 4 * minutes, "steps": steps,
             "wall": time.perf_counter() - w0 - _RERUNS[0],
             "cpu": _cpu_with_workers() - c0 - _RERUNS[1], "peak_rss_mb": _peak_rss_mb(),
-            "step_repeats": _REPEATS[0]}
+            "step_repeats": _REPEATS[0], "rerun": _RERUN_KEYS}
 
 
 #: a fresh Python process that runs ``body`` and reports its peak RSS on stderr: its own VmHWM
@@ -317,12 +326,17 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5) -> list[st
     """Issue 23: every step at 4 × each size (fresh process each; a step under
     :data:`REPEAT_BELOW_S` as the median of ``step_repeats`` runs), ratio per doubling, peak RSS."""
     results = []
-    for m in sizes:
-        build_demo_corpus(seed=0, duration_s=60.0 * m)  # built outside the timed process
-        proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
-                            [__file__, "--one-size", str(m), "--clock", clock,
-                             "--step-repeats", str(step_repeats)])
-        results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    os.environ.pop(_REPEAT_ENV, None)  # the smallest size chooses the rerun steps
+    try:
+        for m in sorted(sizes):
+            build_demo_corpus(seed=0, duration_s=60.0 * m)  # built outside the timed process
+            proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
+                                [__file__, "--one-size", str(m), "--clock", clock,
+                                 "--step-repeats", str(step_repeats)])
+            results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+            os.environ[_REPEAT_ENV] = json.dumps(results[0]["rerun"])
+    finally:
+        os.environ.pop(_REPEAT_ENV, None)
         print(f"size {4 * m:g} min: wall {results[-1]['wall']:.1f} s, "
               f"RSS {results[-1]['peak_rss_mb']:.0f} MB", file=sys.stderr, flush=True)
     head = " | ".join(f"{r['minutes']:g} min" for r in results)
@@ -355,8 +369,10 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5) -> list[st
                  + " | " + " | ".join(f"{b['peak_rss_mb'] / a['peak_rss_mb']:.2f}" for a, b in
                                       zip(results, results[1:]))
                  + f" | {(results[-1]['peak_rss_mb'] / results[0]['peak_rss_mb']) ** (1 / span):.2f} |")
-    lines += ["", f"Steps under {REPEAT_BELOW_S:g} s ({clock} clock): the median of {step_repeats} runs "
-              "in the same process; the whole-analysis rows leave the reruns out.",
+    lines += ["", f"Steps under {REPEAT_BELOW_S:g} s ({clock} clock) at {results[0]['minutes']:g} min, "
+              f"at every size: the median of {step_repeats} runs in the same process "
+              f"({', '.join(results[0]['rerun']) or 'none'}); the whole-analysis rows leave the "
+              "reruns out.",
               "", "Ratio per doubling of the speech (target ≤ 2.2 for every step and doubling, steps "
               "over 50 ms; an EM fit's iteration count varies with the data, so one doubling can "
               "exceed it where the overall growth is linear: read both columns): "

@@ -8,7 +8,7 @@ from scipy import linalg
 from scipy.spatial.distance import mahalanobis as scipy_mahalanobis
 
 from analysis.core.errors import ParameterError
-from analysis.evaluation.metrics import (METRIC_NAMES, angular_speed, cca, euclidean, evaluate, frechet, gaussian_frechet, mahalanobis, mean_jerk, velocity_hellinger, window_statistics)
+from analysis.evaluation.metrics import (METRIC_NAMES, angular_speed, cca, euclidean, evaluate, frechet, gaussian_frechet, mahalanobis, mean_jerk, original_parts, velocity_hellinger, window_statistics)
 
 
 @pytest.fixture
@@ -244,3 +244,20 @@ def test_identical_sequences_give_zero_for_every_distance(walk):
     assert m["cca"] == 0.0  # constant prosody
     assert m["jerk"] == mean_jerk(walk)
     assert np.isnan(evaluate(walk, walk)["cca"])
+
+
+def test_evaluate_with_original_parts_gives_the_same_numbers(rng):
+    """Oracle: evaluate() without parts (every metric from orig itself), bit for bit; parts of
+    another frame rate, window or length are refused."""
+    orig = np.cumsum(rng.normal(size=(600, 3)), axis=0)
+    cov = np.cov(orig, rowvar=False)
+    parts = original_parts(orig, fps=25.0)
+    for _ in range(3):
+        synth = orig + np.cumsum(rng.normal(size=orig.shape), axis=0) * 0.3
+        got, want = evaluate(orig, synth, fps=25.0, cov=cov, parts=parts), evaluate(orig, synth, fps=25.0, cov=cov)
+        assert got.keys() == want.keys() and np.isnan(got.pop("cca")) and np.isnan(want.pop("cca"))
+        assert got == want
+    with pytest.raises(ParameterError, match="original_parts"):
+        evaluate(orig, orig, fps=30.0, parts=parts)
+    with pytest.raises(ParameterError, match="original_parts"):
+        evaluate(orig[:500], orig[:500], fps=25.0, parts=parts)

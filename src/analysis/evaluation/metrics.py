@@ -50,6 +50,7 @@ __all__ = [
     "window_statistics",
     "frechet",
     "gaussian_frechet",
+    "original_parts",
     "evaluate",
 ]
 
@@ -377,7 +378,7 @@ def angular_speed(angles, fps: float = 30.0) -> np.ndarray:
 
 
 def velocity_hellinger(orig, synth, fps: float = 30.0, bins=32,
-                       upper_quantile: float = 0.99) -> float:
+                       upper_quantile: float = 0.99, *, orig_speed=None) -> float:
     """Hellinger distance between the angular-speed histograms of two trajectories.
 
     Parameters
@@ -391,6 +392,9 @@ def velocity_hellinger(orig, synth, fps: float = 30.0, bins=32,
         bin edges (deg/s), strictly increasing.
         Speeds beyond the outer edges are counted in the outermost bins.
     upper_quantile : float in (0, 1]
+    orig_speed : ndarray, optional
+        ``angular_speed(orig, fps)``, when the caller scores many trajectories against one
+        original (:func:`original_parts`).
 
     Returns
     -------
@@ -400,7 +404,8 @@ def velocity_hellinger(orig, synth, fps: float = 30.0, bins=32,
         first bin and so scores far from a moving original.
     """
     a, b = _pair(orig, synth, min_frames=2)
-    sa, sb = angular_speed(a, fps), angular_speed(b, fps)
+    sa = angular_speed(a, fps) if orig_speed is None else orig_speed
+    sb = angular_speed(b, fps)
     if np.ndim(bins) == 0:
         nb = int(bins)
         if nb != bins or nb < 1:
@@ -477,7 +482,8 @@ def gaussian_frechet(mu1, cov1, mu2, cov2) -> float:
     return float(max(0.0, d @ d + np.trace(C1) + np.trace(C2) - 2.0 * tr_sqrt))
 
 
-def frechet(orig, synth, window: int = 30, hop: int | None = None) -> float:
+def frechet(orig, synth, window: int = 30, hop: int | None = None, *,
+            orig_windows=None) -> float:
     """Fréchet distance between Gaussians fitted to pose-window statistics.
 
     Each trajectory is summarised by :func:`window_statistics` (per-window mean and std of
@@ -491,6 +497,9 @@ def frechet(orig, synth, window: int = 30, hop: int | None = None) -> float:
         Same length; at least ``window + hop`` frames (two windows).
     window, hop : int
         As in :func:`window_statistics`.
+    orig_windows : ndarray, optional
+        ``window_statistics(orig, window, hop)``, when the caller scores many trajectories
+        against one original (:func:`original_parts`).
 
     Returns
     -------
@@ -499,7 +508,8 @@ def frechet(orig, synth, window: int = 30, hop: int | None = None) -> float:
         (the window means shift by δ, the stds do not change).
     """
     a, b = _pair(orig, synth)
-    fa, fb = window_statistics(a, window, hop), window_statistics(b, window, hop)
+    fa = window_statistics(a, window, hop) if orig_windows is None else orig_windows
+    fb = window_statistics(b, window, hop)
     if fa.shape[0] < 2:
         raise ParameterError(f"only {fa.shape[0]} window of {window} frames fits in "
                              f"{a.shape[0]} frames; Fréchet needs >= 2 (shorter window or hop)")
@@ -510,8 +520,18 @@ def frechet(orig, synth, window: int = 30, hop: int | None = None) -> float:
 # ---------------------------------------------------------------------------- all at once
 
 
+def original_parts(orig, fps: float = 30.0, window: int = 30) -> dict:
+    """What :func:`evaluate` computes from ``orig`` alone — its angular speed and window
+    statistics — once, for scoring many trajectories against one original (Table 1: every
+    system × draw against the recording's true angles). Pass it as ``evaluate(...,
+    parts=...)`` with the same ``fps`` and ``window``; the metrics are the same numbers."""
+    a = _one(orig, "orig")
+    return {"fps": float(fps), "window": int(window), "speed": angular_speed(a, fps),
+            "windows": window_statistics(a, window)}
+
+
 def evaluate(orig, synth, prosody=None, fps: float = 30.0, cov=None,
-             window: int = 30, bins=32) -> dict[str, float]:
+             window: int = 30, bins=32, parts=None) -> dict[str, float]:
     """All metrics of one synthesised trajectory against the original.
 
     Parameters
@@ -521,6 +541,8 @@ def evaluate(orig, synth, prosody=None, fps: float = 30.0, cov=None,
         Prosody features at the gesture rate ``fps`` for :func:`cca` (of ``synth``); ``cca`` is NaN without it.
     fps, cov, window, bins
         Passed to the individual metrics.
+    parts : dict, optional
+        :func:`original_parts` of ``orig`` (same ``fps`` and ``window``).
 
     Returns
     -------
@@ -530,12 +552,19 @@ def evaluate(orig, synth, prosody=None, fps: float = 30.0, cov=None,
         (deg²).
     """
     a, b = _pair(orig, synth)
+    if parts is not None and (parts["fps"] != float(fps) or parts["window"] != window
+                              or parts["speed"].shape[0] != a.shape[0] - 1):
+        raise ParameterError(f"parts= were made for fps={parts['fps']:g}, "
+                             f"window={parts['window']} and another length; make them with "
+                             "original_parts(orig, fps, window) of this orig")
     return {
         "euclidean": euclidean(a, b),
         "mahalanobis": mahalanobis(a, b, cov),
         "cca": float("nan") if prosody is None else cca(prosody, b),
         "jerk": mean_jerk(b, fps),
-        "velocity_hellinger": velocity_hellinger(a, b, fps, bins=bins),
-        "frechet": frechet(a, b, window=window),
+        "velocity_hellinger": velocity_hellinger(
+            a, b, fps, bins=bins, orig_speed=None if parts is None else parts["speed"]),
+        "frechet": frechet(a, b, window=window,
+                           orig_windows=None if parts is None else parts["windows"]),
     }
 

@@ -79,7 +79,7 @@ import numpy as np
 from analysis.core.errors import AnalysisWarning, ParameterError
 from analysis.core.threads import blas_one_thread
 from analysis.evaluation.metrics import (CanonicalWeights, evaluate, fit_motion_cca, fixed_cca,
-                                         jerk_per_frame, mean_jerk)
+                                         jerk_per_frame, mean_jerk, original_parts)
 from analysis.evaluation.registry import REGISTRY, SystemInput, system_names
 from analysis.evaluation.stats import bootstrap_statistic, moving_block_bootstrap
 from analysis.evaluation.timing import (audio_onsets, beat_align_frames, motion_beats,
@@ -315,6 +315,7 @@ def collect_system_draws(models: ModelBundle, recording: HeldOutRecording, *, in
                  "beat_align": float(bv_o.sum() / bi_o.sum()) if bi_o.sum() else 0.0,
                  "speech_speed_corr_all": r_oa}
     L = np.linalg.cholesky(cov)
+    parts = original_parts(angles, fps)  # the true angles' side of evaluate(), once
     lo, hi = shift_range(pros100.shape[0], recording.prosody_rate, min_shift_s, recording.id)
     need_shift = any(REGISTRY[s].shifted_of for s in systems)
     metrics = {s: [] for s in systems}
@@ -341,7 +342,7 @@ def collect_system_draws(models: ModelBundle, recording: HeldOutRecording, *, in
                 if motion.shape != (n, 3):
                     raise ParameterError(f"system {s} returned motion of shape {motion.shape}, "
                                          f"expected ({n}, 3)")
-                met = evaluate(angles, motion, prosody=None, fps=fps, cov=cov)
+                met = evaluate(angles, motion, prosody=None, fps=fps, cov=cov, parts=parts)
                 met["cca"] = fixed_cca(weights, pros30, motion, active30)
                 met["cca_gap"] = abs(met["cca"] - cca_orig)
                 s_v, _, _ = speech_speed_series(motion, pros30[:, _INTENSITY], active30, fps)
