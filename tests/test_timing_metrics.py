@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.ndimage import gaussian_filter1d
 
 from analysis.core.errors import ParameterError
 from analysis.evaluation.timing import (audio_onsets, beat_align, beat_align_frames, motion_beats,
@@ -95,6 +97,28 @@ def _onset_speech(rng, n):
 def test_audio_onsets_are_the_rises(rng):
     x, onsets = _onset_speech(rng, 900)
     np.testing.assert_array_equal(audio_onsets(x, fps=FPS), onsets)
+
+
+def _old_motion_beats(angles, fps, smooth_s=1 / 15, order_s=1 / 6):
+    """motion_beats before issue 23 (window copies, nanmax): the oracle of the shifted minima."""
+    sp = np.linalg.norm(np.diff(angles, axis=0), axis=1) * fps
+    sp = gaussian_filter1d(np.concatenate([sp[:1], sp]), smooth_s * fps, mode="nearest")
+    k = max(1, int(round(order_s * fps)))
+    win = sliding_window_view(np.pad(sp, k, mode="constant", constant_values=np.inf), 2 * k + 1)
+    centre, others = win[:, k], np.delete(win, k, axis=1)
+    rng_ = np.nanmax(np.where(np.isfinite(win), win, np.nan), axis=1) - centre
+    return np.flatnonzero((centre < others.min(axis=1))
+                          & (rng_ > 1e-9 * max(sp.max(initial=0.0), 1e-300)))
+
+
+def test_motion_beats_equal_the_window_copy_formula(rng):
+    for n in (3, 7, 40, 900):
+        a = _smooth_noise(rng, n)[:, None] * rng.normal(size=3)
+        a[n // 3: n // 2] = a[n // 3]                      # a frozen stretch: plateaus of speed 0
+        for order_s in (1 / 6, 1 / 30, 0.5):
+            np.testing.assert_array_equal(motion_beats(a, FPS, order_s=order_s),
+                                          _old_motion_beats(a, FPS, order_s=order_s))
+    assert motion_beats(np.zeros((50, 3)), FPS).size == 0
 
 
 def test_beat_align_closed_form():

@@ -49,7 +49,9 @@ def _blocks(x, name: str, T: int, D2: int) -> np.ndarray:
     return a
 
 
-def _precisions(means, covariances, precisions) -> tuple[np.ndarray, np.ndarray]:
+def _precisions(means, covariances, precisions, states=None):
+    """(means, precision rows, index): frame t's precision is ``rows[index[t]]``, or ``rows[t]``
+    when index is None."""
     mu = np.asarray(means, dtype=np.float64)
     if mu.ndim != 2 or mu.shape[1] % 2 or mu.shape[0] == 0:
         raise ParameterError(
@@ -60,6 +62,18 @@ def _precisions(means, covariances, precisions) -> tuple[np.ndarray, np.ndarray]
         raise ParameterError("means contains NaN or inf")
     if (covariances is None) == (precisions is None):
         raise ParameterError("give exactly one of covariances= or precisions=")
+    if states is not None:  # one row per state: check the K rows, then index them
+        s = np.asarray(states)
+        table = np.asarray(covariances if precisions is None else precisions, dtype=np.float64)
+        if s.shape != mu.shape[:1] or s.dtype.kind not in "iu" or table.ndim not in (2, 3):
+            raise ParameterError(f"states must be integer, shape ({mu.shape[0]},), with a table "
+                                 f"of (n_states, ...) rows; got {s.shape} and {table.shape}")
+        if s.size and (s.min() < 0 or s.max() >= table.shape[0]):
+            raise ParameterError(f"states must index the {table.shape[0]} rows of the table")
+        rows = np.zeros((table.shape[0], mu.shape[1]))
+        _, P, _ = _precisions(rows, table if precisions is None else None,
+                              None if precisions is None else table)
+        return mu, P, s
     T, D2 = mu.shape
     if covariances is not None:
         cov = np.asarray(covariances, dtype=np.float64)
@@ -67,7 +81,7 @@ def _precisions(means, covariances, precisions) -> tuple[np.ndarray, np.ndarray]
             if not np.all(np.isfinite(cov)) or np.any(cov <= 0):
                 raise ParameterError("diagonal covariances must be finite and > 0 "
                                      "(use precisions=0 for an unconstrained feature)")
-            return mu, _blocks(1.0 / cov, "covariances", T, D2)
+            return mu, _blocks(1.0 / cov, "covariances", T, D2), None
         cov = _blocks(cov, "covariances", T, D2)
         try:
             np.linalg.cholesky(cov)
@@ -76,7 +90,7 @@ def _precisions(means, covariances, precisions) -> tuple[np.ndarray, np.ndarray]
             t = int(np.flatnonzero(~ok)[0])
             raise ParameterError(f"covariances[{t}] is not positive definite; floor the "
                                  "variances (e.g. add 1e-6·I)") from None
-        return mu, np.linalg.inv(cov)
+        return mu, np.linalg.inv(cov), None
     prec = _blocks(precisions, "precisions", T, D2)
     # positive semi-definite up to round-off ⇔ P + ε·I has a Cholesky factor (cheaper than eigvalsh)
     eps = 1e-10 * (np.abs(prec).max(axis=(1, 2)) + 1e-300)
@@ -86,15 +100,15 @@ def _precisions(means, covariances, precisions) -> tuple[np.ndarray, np.ndarray]
         lo = np.linalg.eigvalsh(prec).min(axis=1)
         t = int(np.flatnonzero(lo < -eps)[0])
         raise ParameterError(f"precisions[{t}] is not positive semi-definite") from None
-    return mu, prec
+    return mu, prec, None
 
 
-def mlpg_system(means, covariances=None, *, precisions=None):
+def mlpg_system(means, covariances=None, *, precisions=None, states=None):
     """The banded normal equations of MLPG.
 
     Parameters
     ----------
-    means, covariances, precisions
+    means, covariances, precisions, states
         As in :func:`mlpg`.
 
     Returns
@@ -104,21 +118,27 @@ def mlpg_system(means, covariances=None, *, precisions=None):
     rhs : ndarray, shape (T·D,)
         ``Wᵀ P μ``.
     """
-    mu, P = _precisions(means, covariances, precisions)
+    mu, Pt, idx = _precisions(means, covariances, precisions, states)
+    # sums of blocks per row of the table, then per frame (with states=: a few dozen rows
+    # instead of every frame; the same values as summing frame by frame)
+    take = (lambda X: X) if idx is None else (lambda X: X[idx])
     T, D2 = mu.shape
     D = D2 // 2
+    P = take(Pt)
     Pss, Psd = P[:, :D, :D], P[:, :D, D:]
     Pds, Pdd = P[:, D:, :D], P[:, D:, D:]
+    Tss, Tsd, Tds, Tdd = Pt[:, :D, :D], Pt[:, :D, D:], Pt[:, D:, :D], Pt[:, D:, D:]
     ms, md = mu[:, :D], mu[:, D:]
     ein = np.einsum
     # diagonal blocks: B0ᵀ P_t B0 (+ B1ᵀ P_{t+1} B1 = Pdd_{t+1}); B0 = [I; I] (t ≥ 1), [I; 0] (t = 0)
-    diag = Pss + Psd + Pds + Pdd
+    diag = take(Tss + Tsd + Tds + Tdd)
     diag[0] = Pss[0]
     diag[:-1] += Pdd[1:]
     # sub-diagonal blocks (t, t−1), t ≥ 1: B0ᵀ P_t B1 with B1 = [0; −I]
-    sub = -(Psd[1:] + Pdd[1:])
+    sd = take(Tsd + Tdd)
+    sub = -sd[1:]
     # right-hand side: B0ᵀ P_t μ_t + B1ᵀ P_{t+1} μ_{t+1}
-    rhs = ein("tij,tj->ti", Pss + Pds, ms) + ein("tij,tj->ti", Psd + Pdd, md)
+    rhs = ein("tij,tj->ti", take(Tss + Tds), ms) + ein("tij,tj->ti", sd, md)
     rhs[0] = Pss[0] @ ms[0] + Psd[0] @ md[0]
     rhs[:-1] -= ein("tij,tj->ti", Pds[1:], ms[1:]) + ein("tij,tj->ti", Pdd[1:], md[1:])
 
@@ -133,7 +153,7 @@ def mlpg_system(means, covariances=None, *, precisions=None):
     return ab, rhs.reshape(N)
 
 
-def mlpg(means, covariances=None, *, precisions=None) -> np.ndarray:
+def mlpg(means, covariances=None, *, precisions=None, states=None) -> np.ndarray:
     """Static trajectory maximising the static+delta likelihood (MLPG).
 
     Parameters
@@ -145,6 +165,11 @@ def mlpg(means, covariances=None, *, precisions=None) -> np.ndarray:
     precisions : array_like, same shapes, optional
         Σ_t⁻¹ instead of Σ_t (exactly one of the two). A zero precision leaves that feature
         unconstrained (e.g. zero delta precision → statics = static means).
+    states : array_like of int, shape (n_frames,), optional
+        Frame t's covariance (precision) is row ``states[t]`` of ``covariances``
+        (``precisions``), then of shape (n_states, 2·D, 2·D) or (n_states, 2·D): the same result
+        as passing the rows frame by frame, with the checks made once per state (the states of
+        an HMM path: a few dozen matrices for thousands of frames).
 
     Returns
     -------
@@ -157,7 +182,7 @@ def mlpg(means, covariances=None, *, precisions=None) -> np.ndarray:
         Bad shapes, non-finite values, non-positive-definite covariances, or a singular system
         (e.g. zero static precision everywhere, which leaves a constant offset undetermined).
     """
-    ab, rhs = mlpg_system(means, covariances, precisions=precisions)
+    ab, rhs = mlpg_system(means, covariances, precisions=precisions, states=states)
     D = ab.shape[0] // 2
     try:
         c = linalg.solveh_banded(ab, rhs, lower=True, check_finite=False)
