@@ -45,6 +45,7 @@ bench: $(STAMP)
 	$(PY) bench/bench_prosody.py
 	$(PY) bench/bench_hmm.py
 	$(PY) bench/bench_pipeline.py
+	$(PY) bench/bench_mlpg.py
 	$(PY) bench/bench_render.py
 	$(PY) bench/bench_tracking.py
 	$(PY) bench/bench_abtest.py
