@@ -26,6 +26,8 @@ import pytest
 
 from analysis.core import config
 
+import _jit_warmup
+
 #: The words a skip reason carries when the skip is legitimate in CI as well.
 CI_MAY_SKIP = "(skip allowed in CI)"
 
@@ -71,6 +73,27 @@ def pytest_collection_modifyitems(session, config, items):
     every file its tests' order (a stable sort)."""
     rank = {name: i for i, name in enumerate(SLOW_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+def pytest_sessionstart(session):
+    """A fresh clone: fill numba's on-disk cache in this process before pytest-xdist starts its
+    workers (xdist's hook is ``trylast``; so is the terminal's clock, so the "passed in" time
+    leaves the warm-up out: it prints its own), so that the kernels are
+    compiled once instead of by every process at once (:mod:`_jit_warmup`). Only in the
+    controller of a run on several workers, only when the cache looks empty;
+    ``ANALYSIS_TEST_JIT_WARMUP=0`` turns it off."""
+    workers = getattr(session.config.option, "numprocesses", None)
+    if (os.environ.get("PYTEST_XDIST_WORKER") is not None or not isinstance(workers, int)
+            or workers < 2 or os.environ.get(_jit_warmup.SWITCH, "").strip() == "0"
+            or _jit_warmup.cache_is_warm()):
+        return
+    say = session.config.pluginmanager.get_plugin("terminalreporter").write_line
+    try:
+        seconds = _jit_warmup.warm()
+    except Exception as exc:  # the tests that reach the failing code report it, by name
+        say(f"numba warm-up failed ({type(exc).__name__}: {exc}); the tests compile as they go")
+    else:
+        say(f"numba's cache filled in {seconds:.1f} s before the workers start (tests/_jit_warmup.py)")
 
 
 @pytest.fixture
