@@ -49,14 +49,16 @@ def _speaker(seed: int, root):
     return recs, pf
 
 
-def _analyse(seed: int, recs, pf):
-    """Train on the training stories, then Stage-I recovery, coupling and Table 1 on the test."""
+def _analyse(seed: int, recs, pf, lambda_g=None):
+    """Train on the training stories, then Stage-I recovery, coupling and Table 1 on the test;
+    ``lambda_g``: a Λ_g fitted on the same angles, reused (the mismatched pairs re-pair only the
+    audio; the same model as a refit, held by tests/test_integration_models.py)."""
     held = [HeldOutRecording(r.id, r.load_pose()[0], p.features, p.rate, p.active)
             for r, p in zip(recs, pf)]
     train, test = held[:N_TRAIN], held[N_TRAIN:]
     b = train_bundle({h.id: h.angles for h in held}, {h.id: h.prosody for h in held},
                      [h.id for h in train], stage1=dict(n_init=1, max_iter=50),
-                     stage2=dict(n_init=1, max_iter=100), seed=seed, fps=30.0)
+                     stage2=dict(n_init=1, max_iter=100), seed=seed, fps=30.0, lambda_g=lambda_g)
 
     def inp(h):
         return {"id": h.id, "gesture_labels": b.lambda_g.branch_labels(gesture_features(h.angles)),
@@ -74,7 +76,7 @@ def _analyse(seed: int, recs, pf):
         warnings.simplefilter("ignore")
         res = evaluate_systems(b, test, train=train, n_draws=5, seed=seed, n_boot=1000,
                                block_s=BLOCK_S, systems=("joint_hmm",) + CONTROLS)
-    return {"recovery": recovery, "coupling": coupling, "table1": res}
+    return {"recovery": recovery, "coupling": coupling, "table1": res, "lambda_g": b.lambda_g}
 
 
 @pytest.fixture(scope="module")
@@ -85,8 +87,9 @@ def speakers(tmp_path_factory):
     out = {}
     for seed in SEEDS:
         recs, pf = _speaker(seed, root)
-        out[seed] = {"planted": _analyse(seed, recs, pf),
-                     "mismatched": _analyse(seed, recs, pf[1:] + pf[:1])}
+        planted = _analyse(seed, recs, pf)
+        out[seed] = {"planted": planted,
+                     "mismatched": _analyse(seed, recs, pf[1:] + pf[:1], planted["lambda_g"])}
     return out
 
 

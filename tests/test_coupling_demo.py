@@ -44,11 +44,14 @@ def demo(tmp_path_factory):
     return [r.id for r in recs], [r.load_pose()[0] for r in recs], pf
 
 
-def analyse(ids, angles, pf):
-    """Train on the first three recordings, diagnose and evaluate on the fourth."""
+def analyse(ids, angles, pf, lambda_g=None):
+    """Train on the first three recordings, diagnose and evaluate on the fourth; ``lambda_g``: the
+    planted analysis' Λ_g, reused where only the audio is re-paired (the same model as a refit:
+    ``train_bundle``'s docstring, held by tests/test_integration_models.py)."""
     held = [HeldOutRecording(i, a, p.features, p.rate, p.active) for i, a, p in zip(ids, angles, pf)]
     b = train_bundle({h.id: h.angles for h in held}, {h.id: h.prosody for h in held}, ids[:3],
-                     stage1=QUICK, stage2=dict(n_init=1, max_iter=100), seed=SEED, fps=30.0)
+                     stage1=QUICK, stage2=dict(n_init=1, max_iter=100), seed=SEED, fps=30.0,
+                     lambda_g=lambda_g)
 
     def inp(h):
         return {"id": h.id, "gesture_labels": b.lambda_g.branch_labels(gesture_features(h.angles)),
@@ -62,11 +65,16 @@ def analyse(ids, angles, pf):
         warnings.simplefilter("ignore")
         res = evaluate_systems(b, held[3:], train=held[:3], n_draws=5, seed=SEED,
                                systems=SYSTEMS)
-    return coupling, res
+    return coupling, res, b
 
 
-def test_planted_coupling_is_found_and_used(demo):
-    coupling, res = analyse(*demo)
+@pytest.fixture(scope="module")
+def planted(demo):
+    return analyse(*demo)
+
+
+def test_planted_coupling_is_found_and_used(planted):
+    coupling, res, _ = planted
     assert coupling["labels"]["pooled"]["p_value"] < 0.01
     assert coupling["labels"]["pooled"]["mi"] > coupling["labels"]["pooled"]["null_q95"]
     assert coupling["continuous"]["p_value"] < 0.01
@@ -81,10 +89,11 @@ def test_planted_coupling_is_found_and_used(demo):
 
 
 @pytest.mark.parametrize("k", [1, 2, 3])
-def test_mismatched_pairs_show_no_coupling(demo, k):
-    """Pose of recording i with the audio of recording i + k (mod 4)."""
+def test_mismatched_pairs_show_no_coupling(demo, planted, k):
+    """Pose of recording i with the audio of recording i + k (mod 4): the same angles, so the
+    planted analysis' Λ_g."""
     ids, angles, pf = demo
-    coupling, res = analyse(ids, angles, pf[k:] + pf[:k])
+    coupling, res, _ = analyse(ids, angles, pf[k:] + pf[:k], lambda_g=planted[2].lambda_g)
     assert coupling["labels"]["pooled"]["p_value"] > 0.05
     for metric in ("euclidean", "mahalanobis"):
         d = res["differences"]["shifted_prosody"][metric]

@@ -417,3 +417,31 @@ def test_stage2_side_by_side_is_the_two_fits_in_a_row(trained, n_jobs, tmp_path)
     for a, w in zip(sorted(tmp_path.glob("io_got*")), sorted(tmp_path.glob("io_want*"))):
         assert a.read_bytes() == w.read_bytes(), a.name
     assert sorted(tmp_path.glob("io_got*"))
+
+
+def test_train_bundle_reuses_a_given_gesture_model_bit_for_bit(trained, tmp_path):
+    """``train_bundle(lambda_g=...)`` with the Λ_g of the same angles, on re-paired audio (each
+    training pose with the next training recording's prosody: the mismatched-pairs control):
+    the bundle a full refit gives, every model's saved files byte for byte. The oracle is the
+    refit; the fixture's Λ_g (fitted on its own) is the refit's too."""
+    c, b = trained["corpus"], trained["bundle"]
+    ids = [r.id for r in c.train]
+    repaired = {i: trained["prosody"][ids[(k + 1) % len(ids)]].features for k, i in enumerate(ids)}
+    kw = dict(stage1=FIT, stage2=FIT, seed=0, fps=30.0)
+    full = train_bundle(trained["angles"], repaired, ids, **kw)
+    reused = train_bundle(trained["angles"], repaired, ids, lambda_g=b.lambda_g, **kw)
+    assert reused.lambda_g is b.lambda_g
+    assert _saved(full.lambda_g, tmp_path / "g_full") == _saved(b.lambda_g, tmp_path / "g_fixture")
+    for name in ("lambda_p", "gamma_gp"):
+        assert (_saved(getattr(reused, name), tmp_path / f"{name}_reused")
+                == _saved(getattr(full, name), tmp_path / f"{name}_full")), name
+    reused.iohmm.save(tmp_path / "io_reused")
+    full.iohmm.save(tmp_path / "io_full")
+    pairs = list(zip(sorted(tmp_path.glob("io_reused*")), sorted(tmp_path.glob("io_full*"))))
+    assert pairs and all(a.read_bytes() == w.read_bytes() for a, w in pairs)
+    assert reused.mean_pose == full.mean_pose
+    assert json.dumps(reused.label_stats, default=np.ndarray.tolist) == json.dumps(
+        full.label_stats, default=np.ndarray.tolist)
+    with pytest.raises(ParameterError, match="5 branches × 10 states, the settings ask for 5 × 4"):
+        train_bundle(trained["angles"], repaired, ids, lambda_g=b.lambda_g,
+                     **{**kw, "stage1": {**FIT, "gesture_states": 4}})

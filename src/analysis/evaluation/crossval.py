@@ -25,6 +25,7 @@ import numpy as np
 from analysis import models
 from analysis.core.errors import ParameterError
 from analysis.evaluation.table1 import Fold, HeldOutRecording
+from analysis.hmm.parallel import ParallelHMM
 from analysis.features.gesture import gesture_features
 
 __all__ = ["fold_splits", "train_bundle", "make_folds", "STAGE1_KEYS", "STAGE2_KEYS"]
@@ -66,7 +67,8 @@ def fold_splits(ids: Sequence[str], folds: int, *, train: Sequence[str] = (),
 
 def train_bundle(angles: Mapping[str, np.ndarray], prosody: Mapping[str, np.ndarray],
                  train_ids: Sequence[str], *, stage1: Mapping, stage2: Mapping, seed: int = 0,
-                 fps: float, prosody_params: Mapping | None = None) -> models.ModelBundle:
+                 fps: float, prosody_params: Mapping | None = None,
+                 lambda_g: ParallelHMM | None = None) -> models.ModelBundle:
     """Notebooks 02 and 03 on ``train_ids``: Λ_g, Λ_p, labels, Γ_gp, IOHMM, controls' statistics.
 
     Parameters
@@ -76,6 +78,12 @@ def train_bundle(angles: Mapping[str, np.ndarray], prosody: Mapping[str, np.ndar
     stage1, stage2 : dict
         Settings with the keys :data:`STAGE1_KEYS` / :data:`STAGE2_KEYS` (missing keys take
         the notebooks' defaults).
+    lambda_g : ParallelHMM, optional
+        Λ_g of an earlier call with the same ``angles``, ``train_ids``, ``stage1`` and ``seed``,
+        reused instead of refitted: the bundle is the same, bit for bit, since Λ_g sees only the
+        angles. For controls that re-pair the audio (the mismatched pairs: each pose with another
+        recording's prosody), where only Λ_p and Stage II change. Its branches and states must
+        match ``stage1``; that it was fitted on these recordings is the caller's promise.
     """
     s1 = {"gesture_branches": 5, "gesture_states": 10, "prosody_branches": 5,
           "prosody_states": 5, "covariance": "full", "n_init": 3, "max_iter": 50, "tol": 1e-4,
@@ -85,12 +93,23 @@ def train_bundle(angles: Mapping[str, np.ndarray], prosody: Mapping[str, np.ndar
     if not train_ids:
         raise ParameterError("a fold needs at least one training recording")
     fit1 = dict(n_init=s1["n_init"], max_iter=s1["max_iter"], tol=s1["tol"], backend=s1["backend"])
-    lg, lp = models.train_stage1(  # side by side: the same models as one fit after the other
-        [angles[i] for i in train_ids], [prosody[i] for i in train_ids], fps=fps,
-        gesture=dict(n_branches=s1["gesture_branches"], n_states=s1["gesture_states"],
-                     covariance=s1["covariance"], random_state=seed, **fit1),
-        prosody_model=dict(n_branches=s1["prosody_branches"], n_states=s1["prosody_states"],
-                           covariance=s1["covariance"], random_state=seed, **fit1))
+    gesture = dict(n_branches=s1["gesture_branches"], n_states=s1["gesture_states"],
+                   covariance=s1["covariance"], random_state=seed, **fit1)
+    prosody_model = dict(n_branches=s1["prosody_branches"], n_states=s1["prosody_states"],
+                         covariance=s1["covariance"], random_state=seed, **fit1)
+    if lambda_g is None:
+        lg, lp = models.train_stage1(  # side by side: the same models as one fit after the other
+            [angles[i] for i in train_ids], [prosody[i] for i in train_ids], fps=fps,
+            gesture=gesture, prosody_model=prosody_model)
+    else:
+        if (lambda_g.n_branches, lambda_g.n_states) != (s1["gesture_branches"], s1["gesture_states"]):
+            raise ParameterError(
+                f"train_bundle(lambda_g=...): the Λ_g given has {lambda_g.n_branches} branches × "
+                f"{lambda_g.n_states} states, the settings ask for {s1['gesture_branches']} × "
+                f"{s1['gesture_states']}: pass the Λ_g of a call with the same stage1 settings, "
+                "or none (it is then fitted)")
+        lg = lambda_g
+        lp = models.train_prosody_model([prosody[i] for i in train_ids], **prosody_model)
     lab_g = [lg.branch_labels(gesture_features(angles[i])) for i in train_ids]
     lab_p = [models.prosody_labels_at_gesture_rate(lp, prosody[i], angles[i].shape[0], fps=fps)
              for i in train_ids]
