@@ -20,6 +20,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import signal
 import statistics
 import subprocess
@@ -213,8 +214,9 @@ def test_sweep_csv_one_row_per_cell(sweep):
         agree = m["stage1_planted_gesture_agreement"]
         assert float(by_id[cid]["stage1_recovery.test"]) == pytest.approx(agree["story4"])
     assert by_id[BAD[0]]["failed_notebook"] == "02_stage1_patterns" and by_id[BAD[0]]["joint_hmm.euclidean"] == ""
-    figs = sorted(p.name for p in SweepLayout(sweep["out"]).figures_dir.glob("*.png"))
-    assert "sweep_euclidean_vs_train_minutes.png" in figs and "sweep_recovery_vs_train_minutes.png" in figs
+    # a sweep without figures (--no-figures, figures=False) draws none of its own curves either
+    figures_dir = SweepLayout(sweep["out"]).figures_dir
+    assert not (figures_dir.is_dir() and list(figures_dir.glob("*.png")))
 
 
 def test_sweep_md_reads_each_cell(sweep):
@@ -251,8 +253,16 @@ def test_sweep_md_means_over_seeds(tmp_path):
             c.path.mkdir(parents=True)
             c.layout.metrics.write_text(json.dumps(
                 {"test": ["t"], "systems": {"joint_hmm": {"euclidean": {"mean": v, "std": 0.1}}}}))
-    write_reports(root, cells, ["train_minutes"])
+    drawn = write_reports(root, cells, ["train_minutes"])
     text = SweepLayout(root).report.read_text()
+    # the curves of the one metric the cells hold (no recovery numbers: no recovery curve) ...
+    assert set(drawn) == {"euclidean_vs_train_minutes"}
+    assert drawn["euclidean_vs_train_minutes"].read_bytes()[:4] == b"\x89PNG"
+    # ... and without figures the same tables, no curves
+    shutil.rmtree(SweepLayout(root).figures_dir)
+    assert write_reports(root, cells, ["train_minutes"], figures=False) == {}
+    assert not SweepLayout(root).figures_dir.exists()
+    assert SweepLayout(root).report.read_text() == text
     for minutes, vals in values.items():
         n, m, sd = len(vals), statistics.mean(vals), statistics.stdev(vals)
         h = scipy.stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n)

@@ -207,7 +207,8 @@ def _sweep_parser(sub) -> None:
                    help="leave a notebook out of each cell (only 00_corpus or 04_synthesis)")
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
     w.add_argument("--no-figures", action="store_true",
-                   help="the cells leave out their notebooks' figure cells (the same numbers)")
+                   help="no figures: the cells leave out their notebooks' figure cells (the "
+                        "same numbers) and the sweep draws none of its curves")
     w.set_defaults(handler=_sweep)
 
 

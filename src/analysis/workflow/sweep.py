@@ -56,8 +56,9 @@ Outputs in ``runs/<sweep>/``
     ``coupling.<path>`` — the coupling test's p-value among them), ``sweep.md`` (mean ± standard
     deviation over seeds per cell of the grid, controls beside the model) and ``figures/``: each
     metric against each swept parameter, one line per system with a ±1 sd band over seeds
-    (:func:`analysis.plots.sweep_curves`). These four are summaries derived from the cells and are
-    rewritten by every invocation; the cells' own files are never rewritten.
+    (:func:`analysis.plots.sweep_curves`; none in a sweep without figures, ``--no-figures``).
+    These four are summaries derived from the cells and are rewritten by every invocation; the
+    cells' own files are never rewritten.
 
 Several speakers
     ``--manifest a.yaml --manifest b.yaml`` (``manifest=[...]``): one cell per speaker × grid ×
@@ -392,7 +393,8 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
         Called in the client as each cell ends.
     figures : bool
         False: the cells' notebooks leave out their figure cells (the same numbers, no figures:
-        :func:`~analysis.workflow.pipeline.run_pipeline`); a cell is done either way.
+        :func:`~analysis.workflow.pipeline.run_pipeline`; a cell is done either way), and the
+        sweep draws none of its own curves (:func:`write_reports`): a sweep without figures.
 
     Returns
     -------
@@ -446,7 +448,7 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
                 client.close()
             if cluster is not None:
                 cluster.close()
-    write_reports(root, cells, list(parse_grid(grid)))
+    write_reports(root, cells, list(parse_grid(grid)), figures=figures)
     return cells
 
 
@@ -552,8 +554,11 @@ def _fmt(m: float, sd: float, n: int = 0) -> str:
     return f"{m:.3f} ± {sd:.3f} [{m - h:.3f}, {m + h:.3f}]"
 
 
-def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str]) -> dict[str, Path]:
-    """``sweep.csv``, ``sweep.md`` and ``figures/sweep_<metric>.png`` from the cells' results."""
+def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str], *,
+                  figures: bool = True) -> dict[str, Path]:
+    """``sweep.csv``, ``sweep.md`` and (``figures``) ``figures/sweep_<metric>.png`` from the
+    cells' results. ``figures=False`` (a sweep without figures, ``--no-figures``) draws no curves:
+    at about 0.5 s a figure, they were most of a finished smoke sweep's report time."""
     files = SweepLayout(root)
     rows, columns = collect(cells)
     keys = list(keys)
@@ -567,7 +572,9 @@ def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str]) -> dic
     summary = _summary(rows, group_keys, columns)
     files.report.write_text(_markdown(root, summary, group_keys, cells)
                             + "\n" + speaker_summary(rows, keys))
-    figures = {}
+    drawn: dict[str, Path] = {}
+    if not figures:
+        return drawn
     finished = [r for r in rows if r["status"] in ("done", "skipped")]
     metrics = sorted({c.split(".", 1)[1] for c in columns if c.count(".") == 1
                       and not c.startswith(("coupling", "stage1", "stage2"))})
@@ -584,8 +591,8 @@ def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str]) -> dic
                 path = files.figure(f"sweep_{metric}_vs_{key}{tag}.png")
                 path.parent.mkdir(exist_ok=True)
                 fig.savefig(path, dpi=100)
-                figures[f"{metric}_vs_{key}{tag}"] = path
-    return figures
+                drawn[f"{metric}_vs_{key}{tag}"] = path
+    return drawn
 
 
 def _markdown(root: Path, summary, keys: list[str], cells: Sequence[Cell]) -> str:
