@@ -30,6 +30,7 @@ def test_recorded_failure():
 @pytest.mark.parametrize("ci, failed, skipped", [("true", 1, 1), ("", 0, 2)])
 def test_a_skip_fails_under_ci(pytester, monkeypatch, ci, failed, skipped):
     shutil.copy(CONFTEST, pytester.path / "conftest.py")
+    shutil.copy(CONFTEST.with_name("_jit_warmup.py"), pytester.path)  # the conftest imports it
     pytester.makepyfile(test_inner=INNER)
     monkeypatch.setenv("CI", ci)
     res = pytester.runpytest_subprocess("-p", "no:cacheprovider")
