@@ -100,6 +100,55 @@ def cpu_mhz() -> str:
         return "unknown"
 
 
+def transparent_hugepages() -> str:
+    """The kernel's transparent-huge-page modes, e.g. "enabled madvise, defrag madvise"."""
+    out = []
+    for name in ("enabled", "defrag"):
+        try:
+            text = Path(f"/sys/kernel/mm/transparent_hugepage/{name}").read_text()
+        except OSError:
+            return "unknown"
+        m = re.search(r"\[([^\]]+)\]", text)
+        out.append(f"{name} {m.group(1) if m else text.strip()}")
+    return ", ".join(out)
+
+
+def fresh_array_ms(mb: float, reps: int = 7) -> float:
+    """Milliseconds (median of ``reps``) to allocate a float64 array of ``mb`` MB, write it once
+    and free it. Below glibc's mmap threshold (at most 32 MB) a freed array's memory is reused;
+    above it every allocation is a fresh mapping whose pages the kernel faults in and zeroes
+    again (huge pages, where numpy may ask for them, make that cheaper). The HMM's E-step makes
+    T × K arrays every EM iteration: 38 MB at 112 minutes of speech for Γ_gp (24 states), 9.7 MB at
+    28. Measured on the 2-core box (session 9): 0.5 ms at 9.7 MB, 10 ms at 38.7 MB, 45 ms at
+    38.7 MB with numpy's huge-page advice turned off — a box without transparent huge pages pays
+    that in every iteration at scale."""
+    import time
+
+    import numpy as np
+
+    n = int(mb * 1e6 / 8)
+    times = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        a = np.empty(n)
+        a.fill(1.0)
+        del a
+        times.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(times))
+
+
+def memory_line() -> str:
+    """Transparent huge pages, glibc, the malloc variables and the fresh-array probe."""
+    import os
+    import platform
+
+    mall = [f"{k}={v}" for k, v in os.environ.items() if k.startswith("MALLOC_")]
+    libc = " ".join(platform.libc_ver()).strip() or "unknown libc"
+    return (f"memory: transparent huge pages {transparent_hugepages()}; {libc}; "
+            f"{', '.join(mall) or 'no MALLOC_* variables'}; a fresh float64 array written once: "
+            f"9.7 MB {fresh_array_ms(9.7):.2f} ms, 38.7 MB {fresh_array_ms(38.7):.2f} ms")
+
+
 def environment() -> list[str]:
     """What tells two boxes apart for the numerical code: CPUs the process may use, SIMD flags,
     the BLAS libraries loaded and the kernel each chose (threadpoolctl), the thread variables,
@@ -115,7 +164,8 @@ def environment() -> list[str]:
              f"CPUs: os.cpu_count() {os.cpu_count()}, affinity "
              f"{len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}, "
              f"cgroup quota {cpu_quota()}, 1-min load {os.getloadavg()[0]:.1f}",
-             f"CPU flags: {cpu_flags()}; cpu0's SMT siblings {smt_siblings()}; clock {cpu_mhz()}"]
+             f"CPU flags: {cpu_flags()}; cpu0's SMT siblings {smt_siblings()}; clock {cpu_mhz()}",
+             memory_line()]
     env = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
            "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES",
            "NUMBA_CACHE_DIR", "NUMBA_THREADING_LAYER", "ANALYSIS_HMM_THREADS")
@@ -178,6 +228,11 @@ def diagnose(lines: list[str]) -> list[str]:
                        "run ~2.3× slower; a current numpy does not need it: unset "
                        "OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE for this command")
             break
+    if "never" in transparent_hugepages().split(",")[0]:
+        out.append("WARNING: transparent huge pages are off (enabled never): every fresh array "
+                   "above glibc's 32 MB mmap threshold is faulted in 4 KB pages, ~4× the cost "
+                   "with huge pages (fresh_array_ms); the E-step's arrays at 112 minutes of "
+                   "speech are 38 MB")
     from analysis.core.threads import available_cpus
     if (os.cpu_count() or 1) > available_cpus():
         out.append(f"WARNING: os.cpu_count() {os.cpu_count()} > available_cpus() "
