@@ -56,6 +56,32 @@ def test_categorical_m_step_is_dirichlet_map(rng):
     np.testing.assert_array_equal(dirichlet_map(np.zeros((2, 3)), 0.0), np.full((2, 3), 1 / 3))
 
 
+def test_categorical_fit_time_density_reuses_its_buffers_with_the_same_bits(rng):
+    """At fit time (``data`` given) the density is written into the fit's buffers; its values are
+    the brute-force Σ_s κ_s log B_s[k, x_ts] (bit for bit the sum onto zeros in stream order, as
+    the inference path computes it), after new parameters too (the buffers hold no stale rows),
+    with a zero-probability symbol (−inf) and a stream of weight 0."""
+    L = np.column_stack([rng.integers(0, 3, 200), rng.integers(0, 4, 200)])
+    comp = CategoricalEmission(n_symbols=[3, 4], stream_weights=[1.0, 0.5], pseudocount=0.5)
+    comp.setup(L)
+    data = comp.prepare(L)
+    for trial in range(3):
+        B = [rng.dirichlet(np.ones(V), size=5) for V in (3, 4)]
+        B[0][:, 1] = 0.0 if trial == 2 else B[0][:, 1]  # symbol 1 of stream 0 impossible
+        comp.set_params({"B": B})
+        comp.kappa = np.array([0.0, 1.0]) if trial == 1 else np.array([1.0, 0.5])
+        got = comp.log_density(None, data=data)
+        assert got is data["_log_b"] and got.shape == (200, 5)
+        with np.errstate(divide="ignore"):
+            want = np.zeros((200, 5))
+            for t in range(200):
+                for s in range(2):
+                    want[t] += comp.kappa[s] * np.log(B[s][:, L[t, s]])
+        assert got.tobytes() == want.tobytes()
+        assert comp.log_density(L).tobytes() == want.tobytes()  # the inference path
+    assert np.isneginf(got[L[:, 0] == 1]).all()
+
+
 @pytest.mark.parametrize("kind", ["gaussian", "categorical"])
 def test_arrays_round_trip_and_bad_shapes(rng, kind):
     X = rng.normal(size=(200, 2)) if kind == "gaussian" else rng.integers(0, 3, (200, 2))

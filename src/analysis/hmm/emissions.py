@@ -534,13 +534,30 @@ class CategoricalEmission:
         return {"B": self.B}
 
     def log_density(self, X, cols=None, data=None, mapper=None):
-        if data is not None:
-            X = data["X"]
+        """Σ_s κ_s log B_s[k, x_ts] over the streams ``cols``, (T, K). With ``data`` (fit time) the
+        result goes into the fit's buffer ``data["_log_b"]`` (valid until the next such call) and
+        each stream's term is gathered into a second one, ``data["_log_b_term"]``: a fit's EM
+        iterations allocate no (T, K) array. Why: above glibc's mmap threshold (at most 32 MB;
+        Γ_gp's arrays pass it between 56 and 112 minutes of speech) every fresh array is faulted
+        in and zeroed again, ~10 ms per 38 MB here (``bench/_report.py``'s ``fresh_array_ms``),
+        three of them per iteration before. The same values bit for bit: each term is κ_s times
+        the gathered log-probability, summed onto zeros in stream order."""
         cols = list(range(len(self.B))) if cols is None else cols
-        out = np.zeros((X.shape[0], self.B[0].shape[0]))
+        if data is None:
+            out = np.zeros((X.shape[0], self.B[0].shape[0]))
+            with np.errstate(divide="ignore"):
+                for j, s in enumerate(cols):
+                    out += self.kappa[s] * np.log(self.B[s]).T[X[:, j]]
+            return out
+        X = data["X"]
+        shape = (X.shape[0], self.B[0].shape[0])
+        out, term = (_fit_buffer(data, name, shape) for name in ("_log_b", "_log_b_term"))
+        out.fill(0.0)
         with np.errstate(divide="ignore"):
             for j, s in enumerate(cols):
-                out += self.kappa[s] * np.log(self.B[s]).T[X[:, j]]
+                np.take(np.log(self.B[s]).T, X[:, j], axis=0, out=term)
+                term *= self.kappa[s]
+                out += term
         return out
 
     def rows(self, data, a, b):
@@ -608,6 +625,14 @@ class CategoricalEmission:
         self.kappa = arrays["kappa"]
         self.V = [b.shape[1] for b in B]
         return {"B": B}
+
+
+def _fit_buffer(data, name, shape):
+    """The float64 array ``data[name]`` of ``shape``, made on first use (a fit's scratch space)."""
+    buf = data.get(name)
+    if buf is None or buf.shape != shape:
+        buf = data[name] = np.empty(shape)
+    return buf
 
 
 def make_emission(emission, *, covariance="full", covar_floor=1e-3, n_symbols=None, stream_weights=None,
