@@ -14,7 +14,11 @@ from analysis.workflow.notebook_runner import execute_notebook
 def test_notebook_07_smoke(tmp_runs):
     run_dir = tmp_runs / "runs" / "lc07"
     files = SweepLayout(run_dir)
-    params = {"run_dir": str(run_dir), "smoke": True, "workers": 2}
+    # one Dask worker: the cells run one after the other, and the suite's other xdist worker has
+    # the second core (two Dask workers here only added a second worker's start-up, ~4 CPU s a
+    # sweep; the speed-up on two workers is bench/bench_sweep.py's, the 2-worker LocalCluster
+    # tests/test_sweep.py's)
+    params = {"run_dir": str(run_dir), "smoke": True, "workers": 1}
     execute_notebook("07_sweeps", tmp_runs / "out", params)
     cells = {p.parent.name for p in run_dir.glob("*/metrics.json")}
     assert cells == {"train_minutes-0.25__seed-0", "train_minutes-0.5__seed-0"}
