@@ -87,32 +87,65 @@ def hard_loglik(X, floor):
     return float(-0.5 * n * (np.log(np.maximum(w, floor)).sum() + D * (1.0 + np.log(2 * np.pi))))
 
 
-def _best_state_pair(Xs, frames, second, floor):
+class _HardCosts:
+    """:func:`hard_loglik` of frame sets ``Xs[f]`` of one data matrix, memoised by the indices ``f``.
+
+    The moves of one :func:`move_candidates` call score the same sets again and again (the
+    states' own frames in :func:`state_move` and in each :func:`rest_state_move`, a state whose
+    frames a step left alone), and one call costs tens of microseconds of numpy overhead on the
+    few frames of a smoke fit. Equal to :func:`hard_loglik` bit for bit: each set's mean and
+    covariance are computed as there (``np.add.reduce(X, 0) / n`` is what ``X.mean(0)`` does),
+    only the eigenvalues of all the sets of one call come from one stacked ``eigvalsh`` (LAPACK
+    runs the same routine on each matrix) and the last line runs on the stacked rows. A key is
+    the index array's bytes, in its order: the order of the frames sets the order of the sums."""
+
+    def __init__(self, Xs, floor):
+        self.Xs, self.floor, self._memo = Xs, floor, {}
+
+    def __call__(self, sets):
+        """The costs of the index arrays ``sets`` (int64, any order), an array of floats."""
+        keys = [f.tobytes() for f in sets]
+        todo = {k: f for k, f in zip(keys, sets) if k not in self._memo}
+        if todo:
+            self._memo.update(zip(todo, self._compute(list(todo.values()))))
+        return np.array([self._memo[k] for k in keys])
+
+    def _compute(self, sets):
+        D = self.Xs.shape[1]
+        n = np.array([len(f) for f in sets])
+        out = np.zeros(len(sets))  # an empty set costs 0, as in hard_loglik
+        full = np.flatnonzero(n)
+        if len(full) == 0:
+            return out
+        covs = np.empty((len(full), D, D))
+        for i, s in enumerate(full.tolist()):
+            X = self.Xs[sets[s]]
+            d = X - np.add.reduce(X, 0) / int(n[s])
+            covs[i] = d.T @ d / int(n[s])
+        w = np.linalg.eigvalsh(covs)
+        out[full] = -0.5 * n[full] * (np.log(np.maximum(w, self.floor)).sum(1) + D * (1.0 + np.log(2 * np.pi)))
+        return out
+
+
+def _best_state_pair(frames, second, cost):
     """The (merge j into t, split k) of one branch with the largest gain of hard log-likelihood,
-    ``(gain, (j, t, k))``; gain 0 and None when no pair gains."""
+    ``(gain, (j, t, k))``; gain 0 and None when no pair gains. ``frames[n]``: the frames of the
+    branch's state n; ``second[n]``: which of them the split gives the new state;
+    ``cost``: a :class:`_HardCosts` of the fit's frames."""
     N = len(frames)
-    own = np.array([hard_loglik(Xs[f], floor) for f in frames])
-    split = np.array([hard_loglik(Xs[f[~second[f]]], floor) + hard_loglik(Xs[f[second[f]]], floor) - own[n]
-                      for n, f in enumerate(frames)])
+    pairs = [(j, t) for j in range(N) for t in (j - 1, j + 1) if 0 <= t < N]
+    sets = (frames + [f[~s] for f, s in zip(frames, second)] + [f[s] for f, s in zip(frames, second)]
+            + [np.concatenate([frames[j], frames[t]]) for j, t in pairs])
+    c = cost(sets)
+    own, first, last, merged = c[:N], c[N:2 * N], c[2 * N:3 * N], c[3 * N:]
+    split = first + last - own
     best = (0.0, None)
-    for j in range(N):
-        for t in (j - 1, j + 1):
-            if not 0 <= t < N:
-                continue
-            loss = hard_loglik(Xs[np.r_[frames[j], frames[t]]], floor) - own[j] - own[t]
-            for k in range(N):
-                if k not in (j, t) and split[k] + loss > best[0]:
-                    best = (split[k] + loss, (j, t, k))
+    for (j, t), m in zip(pairs, merged):
+        loss = m - own[j] - own[t]
+        for k in range(N):
+            if k not in (j, t) and split[k] + loss > best[0]:
+                best = (split[k] + loss, (j, t, k))
     return best
-
-
-def _second_halves(path):
-    """Whether each frame lies in the second half of its run of equal states."""
-    run_start = np.r_[True, path[1:] != path[:-1]]
-    run_id = np.cumsum(run_start) - 1
-    starts = np.flatnonzero(run_start)
-    lengths = np.diff(np.r_[starts, len(path)])
-    return (np.arange(len(path)) - starts[run_id]) >= (lengths[run_id] + 1) // 2
 
 
 def _gauss_logpdf(Xq, Xfit, floor):
@@ -125,49 +158,49 @@ def _gauss_logpdf(Xq, Xfit, floor):
     return -0.5 * ((z ** 2).sum(1) + np.log(w).sum() + len(w) * np.log(2 * np.pi))
 
 
-def _aligned_halves(Xs, path, states, floor, iters=_ALIGN_ITERS):
-    """Whether each frame of ``states`` lies in the second part of its run when each state's runs
-    are cut in two in time: from the halves of the runs, a few rounds of hard alignment (two ML
-    Gaussians, the first and the second parts; each run cut where the pair scores highest, both
-    parts at least one frame). Frames of other states: the halves of their runs."""
-    out = _second_halves(path)
-    run_start = np.r_[True, path[1:] != path[:-1]]
-    run_id = np.cumsum(run_start) - 1
+def _aligned_second(Xs, f, floor, iters=_ALIGN_ITERS):
+    """Whether each of the frames ``f`` of one state (sorted global indices) lies in the second
+    part of its run when the state's runs are cut in two in time: from the halves of the runs, a
+    few rounds of hard alignment (two ML Gaussians, the first and the second parts; each run cut
+    where the pair scores highest, both parts at least one frame). A state of under 2 (D + 1)
+    frames: the halves of its runs.
+
+    A function of ``f`` alone (its runs are its stretches of consecutive frames), so that
+    :func:`state_move` computes it once per frame set, not once per state and step."""
     D = Xs.shape[1]
-    for k in states:
-        f = np.flatnonzero(path == k)
-        if len(f) < 2 * (D + 1):
-            continue
-        rid = run_id[f]
-        starts = np.flatnonzero(np.r_[True, rid[1:] != rid[:-1]])
-        lens = np.diff(np.r_[starts, len(f)])
-        pos = np.arange(len(f)) - np.repeat(starts, lens)
-        last = np.repeat(np.maximum(lens - 2, 0), lens)  # the last valid cut index in the run
-        sec = out[f]
-        for _ in range(iters):
-            if (~sec).sum() <= D or sec.sum() <= D:
-                break
-            gain = _gauss_logpdf(Xs[f], Xs[f[~sec]], floor) - _gauss_logpdf(Xs[f], Xs[f[sec]], floor)
-            cs = np.cumsum(gain)
-            pref = cs - np.repeat(np.r_[0.0, cs][starts], lens)  # first part = frames 0..pos
-            pref = np.where(pos <= last, pref, -np.inf)
-            best = np.repeat(np.maximum.reduceat(pref, starts), lens)
-            cut = np.minimum.reduceat(np.where(pref == best, pos, len(f)), starts)
-            new = pos > np.repeat(cut, lens)
-            if (new == sec).all():
-                break
-            sec = new
-        out[f] = sec
-    return out
+    starts = np.flatnonzero(np.r_[True, f[1:] != f[:-1] + 1])
+    lens = np.diff(np.r_[starts, len(f)])
+    pos = np.arange(len(f)) - np.repeat(starts, lens)
+    sec = pos >= np.repeat((lens + 1) // 2, lens)  # the halves of the runs
+    if len(f) < 2 * (D + 1):
+        return sec
+    last = np.repeat(np.maximum(lens - 2, 0), lens)  # the last valid cut index in the run
+    Xf = Xs[f]
+    for _ in range(iters):
+        if (~sec).sum() <= D or sec.sum() <= D:
+            break
+        gain = _gauss_logpdf(Xf, Xs[f[~sec]], floor) - _gauss_logpdf(Xf, Xs[f[sec]], floor)
+        cs = np.cumsum(gain)
+        pref = cs - np.repeat(np.r_[0.0, cs][starts], lens)  # first part = frames 0..pos
+        pref = np.where(pos <= last, pref, -np.inf)
+        best = np.repeat(np.maximum.reduceat(pref, starts), lens)
+        cut = np.minimum.reduceat(np.where(pref == best, pos, len(f)), starts)
+        new = pos > np.repeat(cut, lens)
+        if (new == sec).all():
+            break
+        sec = new
+    return sec
 
 
-def state_move(em, path, data, max_steps=None):
+def state_move(em, path, data, max_steps=None, cost=None):
     """Within-branch merge–split of states (issue 21), a hard local search: in every branch,
     merge a state into a neighbour and split another one in time (each of its runs cut in two,
     the first part stays, the second becomes a new state just after it; the states between move
     by one place; the cuts from the halves of the runs refined by a few rounds of hard alignment,
-    :func:`_aligned_halves`, since the halves alone underrate a split: issue 21), taking the (merge, split) pair with the largest gain of hard log-likelihood (each
-    state's frames under their own ML Gaussian, :func:`hard_loglik`), and repeat while a pair gains
+    :func:`_aligned_second`, since the halves alone underrate a split: issue 21), taking the
+    (merge, split) pair with the largest gain of hard log-likelihood (each state's frames under
+    their own ML Gaussian, :func:`hard_loglik`; ``cost``, a :class:`_HardCosts` of ``data["Xs"]``
+    shared with other moves of the same path, or a new one), and repeat while a pair gains
     (at most ``max_steps`` times per branch, default N). EM from a hard segmentation leaves a
     branch with states aligned unlike the truth's — a state squeezed to one frame per visit beside
     one that spans several planted states — and EM cannot move a state past its neighbours; this
@@ -175,15 +208,22 @@ def state_move(em, path, data, max_steps=None):
     M, N = em.n_branches, em.n_states
     Xs = data["Xs"]
     floor = getattr(em.emission, "covar_floor", 1e-3)
+    cost = _HardCosts(Xs, floor) if cost is None else cost
+    halves = {}  # frame set (index bytes) -> _aligned_second of it: most states survive a step
     new = path.copy()
     changed = False
     for m in range(M):
         for _ in range(N if max_steps is None else max_steps):
-            second = _aligned_halves(Xs, new, range(m * N, (m + 1) * N), floor)
             frames = [np.flatnonzero(new == m * N + n) for n in range(N)]
             if any(len(f) == 0 for f in frames):
                 break
-            gain, pair = _best_state_pair(Xs, frames, second, floor)
+            second = []
+            for f in frames:
+                key = f.tobytes()
+                if key not in halves:
+                    halves[key] = _aligned_second(Xs, f, floor)
+                second.append(halves[key])
+            gain, pair = _best_state_pair(frames, second, cost)
             if pair is None:
                 break
             j, t, k = pair
@@ -192,58 +232,77 @@ def state_move(em, path, data, max_steps=None):
             order[pos:pos + 1] = [k, -1 - k]  # -1 - k: the second halves of k's runs
             for new_n, old in enumerate(order):
                 if old >= 0:
-                    sel = frames[old] if old != k else frames[k][~second[frames[k]]]
+                    sel = frames[old] if old != k else frames[k][~second[k]]
                     if old == t:
                         sel = np.r_[sel, frames[j]]
                 else:
-                    sel = frames[k][second[frames[k]]]
+                    sel = frames[k][second[k]]
                 new[sel] = m * N + new_n
             changed = True
     return new if changed else None
 
 
-def rest_state_move(em, path, data, bounds, which, share=0.5):
+def _rest_runs(loc, br, last):
+    """For every segment start ``t`` of one sequence (a frame of local state 0 after one of local
+    state ``last``; ``loc``, ``br``: the frames' local states and branches, in the orientation of
+    :func:`rest_state_move`): the length of the run of frames before it that hold state ``last``
+    of the branch of frame ``t - 1`` (frame 0 of the sequence never counts). ``(starts, lengths)``.
+
+    Each run ends at its own start and begins after another frame of another state or branch, so
+    the runs of different starts do not overlap (for ``last >= 1``)."""
+    starts = np.flatnonzero((loc[1:] == 0) & (loc[:-1] == last)) + 1
+    if len(starts) == 0:
+        return starts, starts
+    i = np.arange(len(loc))
+    # the first frame of each run of one branch's state `last` (every other frame starts its own)
+    begins = np.r_[True, (loc[1:] != last) | (loc[:-1] != last) | (br[1:] != br[:-1])]
+    first = np.maximum.accumulate(np.where(begins, i, 0))
+    return starts, starts - np.maximum(first[starts - 1], 1)
+
+
+def rest_state_move(em, path, data, bounds, which, share=0.5, cost=None):
     """Rest at both ends of every branch, at the level of states (issue 21).
 
     ``which = "last"``: the model holds a boundary's rest frames in the last state of the branch
     before it (and has a spare state inside every branch). The second half of every run of
     last-state frames becomes the first state of the next segment; in every branch the states
     move one place on, and the pair of neighbours (j − 1, j), j < N − 1, whose merge loses the
-    least hard log-likelihood (:func:`hard_loglik`) becomes one state. ``"first"`` is the mirror
-    image (the rest held in first states: the first half of their runs closes the segment
-    before). ``share = 1``: the whole run moves and every branch's states move one place, with
-    no merge (a model that holds a boundary's two rest states both at the start of the next
-    branch: the first of them becomes the last state of the branch before). Returns the new state
-    path (the fit then starts from it, :func:`analysis.hmm.init.params_from_states`)."""
+    least hard log-likelihood (:func:`hard_loglik`; ``cost`` as in :func:`state_move`) becomes
+    one state. ``"first"`` is the mirror image (the rest held in first states: the first half of
+    their runs closes the segment before). ``share = 1``: the whole run moves and every branch's
+    states move one place, with no merge (a model that holds a boundary's two rest states both
+    at the start of the next branch: the first of them becomes the last state of the branch
+    before). Returns the new state path (the fit then starts from it,
+    :func:`analysis.hmm.init.params_from_states`). Needs N >= 2."""
     M, N = em.n_branches, em.n_states
     Xs = data["Xs"]
     floor = getattr(em.emission, "covar_floor", 1e-3)
+    cost = _HardCosts(Xs, floor) if cost is None else cost
     rev = which == "first"
     local = (N - 1 - path % N) if rev else path % N  # positions in the "last" orientation
     branch = path // N
     old_to_new = np.empty((M, N), dtype=np.int64)
     for m in range(M):
-        frames = [np.flatnonzero((branch == m) & (local == n)) for n in range(N)]
-        own = [hard_loglik(Xs[f], floor) for f in frames]
-        loss = [(hard_loglik(Xs[np.r_[frames[j - 1], frames[j]]], floor) - own[j - 1] - own[j], j)
-                for j in range(1, N - 1)]
-        j = N - 1 if share >= 1 else (max(loss)[1] if loss else 1)
+        if share >= 1:  # no merge: every state moves one place on but the last
+            j = N - 1
+        else:
+            frames = [np.flatnonzero((branch == m) & (local == n)) for n in range(N)]
+            c = cost(frames + [np.concatenate([frames[j - 1], frames[j]]) for j in range(1, N - 1)])
+            own, merged = c[:N], c[N:]
+            loss = [(merged[j - 1] - own[j - 1] - own[j], j) for j in range(1, N - 1)]
+            j = max(loss)[1] if loss else 1
         old_to_new[m] = [n + 1 if n < j else n for n in range(N)]  # old j - 1 and j both land on j
     new_local = old_to_new[branch, local]
     for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
         idx = np.arange(a, b)[::-1] if rev else np.arange(a, b)
         loc, br = local[idx], branch[idx]
         out = new_local[idx]
-        # segment starts (in this orientation): a first state after a last state
-        starts = np.flatnonzero((loc[1:] == 0) & (loc[:-1] == N - 1)) + 1
-        for t in starts:
-            e = t
-            while e - 1 > 0 and loc[e - 1] == N - 1 and br[e - 1] == br[t - 1]:
-                e -= 1
-            half = (t - e) if share >= 1 else (t - e) // 2  # of the run loc[e:t] of the last state
-            if half > 0:
-                out[t - half:t] = 0
-                br[t - half:t] = br[t]
+        starts, run = _rest_runs(loc, br, N - 1)
+        half = run if share >= 1 else run // 2  # of the run of the last state before each start
+        starts, half = starts[half > 0], half[half > 0]
+        moved = np.repeat(starts - half, half) + np.arange(half.sum()) - np.repeat(np.cumsum(half) - half, half)
+        out[moved] = 0  # the frames just before each start join the next segment's first state
+        br[moved] = np.repeat(br[starts], half)
         new_local[idx] = out
         branch[idx] = br
     new_local = (N - 1 - new_local) if rev else new_local
@@ -357,15 +416,17 @@ def move_candidates(em, gamma, segs, path, data, bounds, rng, *, moves, n_moves)
             if new is not None:
                 cands.append((f"merge{a}{b}-split{kk}", new))
                 tried += 1
+    # the state-level moves of one path score many of the same frame sets: one memo for all
+    cost = _HardCosts(data["Xs"], getattr(em.emission, "covar_floor", 1e-3)) if gaussian else None
     if "states" in moves and gaussian:
-        new = state_move(em, path, data)
+        new = state_move(em, path, data, cost=cost)
         if new is not None:
             cands.append(("states", new))
     if "rest_states" in moves and gaussian:
-        cands += [("rest-states-last", rest_state_move(em, path, data, bounds, "last")),
-                  ("rest-states-first", rest_state_move(em, path, data, bounds, "first")),
-                  ("rest-shift-last", rest_state_move(em, path, data, bounds, "last", 1.0)),
-                  ("rest-shift-first", rest_state_move(em, path, data, bounds, "first", 1.0))]
+        cands += [("rest-states-last", rest_state_move(em, path, data, bounds, "last", cost=cost)),
+                  ("rest-states-first", rest_state_move(em, path, data, bounds, "first", cost=cost)),
+                  ("rest-shift-last", rest_state_move(em, path, data, bounds, "last", 1.0, cost=cost)),
+                  ("rest-shift-first", rest_state_move(em, path, data, bounds, "first", 1.0, cost=cost))]
     return cands
 
 
