@@ -374,9 +374,15 @@ class GaussianEmission:
         return (sums / sizes.reshape(-1, 1)).reshape(len(pieces), -1)
 
     def loose_summaries(self, data, pieces):
+        """The N piece means of each row of ``pieces`` (C, N + 1), concatenated, (C, N·D), for
+        pieces that need not tile (the segments of one branch, in the moves). Each mean is
+        ``Xs[a:b].mean(0)`` as numpy computes it (the sum of the rows in order, then divided by
+        ``b - a``), called without ``mean``'s per-call overhead: a paper-scale fit takes tens of
+        thousands of them. ``np.add.reduceat`` sums in another order (other bits)."""
         N = pieces.shape[1] - 1
-        Xs = data["Xs"]
-        return np.stack([np.concatenate([Xs[p[n]:p[n + 1]].mean(0) for n in range(N)]) for p in pieces])
+        Xs, total = data["Xs"], np.add.reduce
+        rows = [[total(Xs[p[n]:p[n + 1]], 0) / (p[n + 1] - p[n]) for n in range(N)] for p in pieces.tolist()]
+        return np.array(rows).reshape(len(rows), N * Xs.shape[1])
 
     def blocks(self, params, M):
         """Per-branch parameter rows (M, ...) — for fingerprints and merge criteria."""

@@ -87,6 +87,15 @@ def hard_loglik(X, floor):
     return float(-0.5 * n * (np.log(np.maximum(w, floor)).sum() + D * (1.0 + np.log(2 * np.pi))))
 
 
+def _mean_cov(X):
+    """Mean and ML covariance of the rows ``X`` (n, D), n >= 1: ``X.mean(0)`` (written as the sum
+    and division it does, without its overhead on a few rows) and ``d.T @ d / n``."""
+    n = len(X)
+    mu = np.add.reduce(X, 0) / n
+    d = X - mu
+    return mu, d.T @ d / n
+
+
 class _HardCosts:
     """:func:`hard_loglik` of frame sets ``Xs[f]`` of one data matrix, memoised by the indices ``f``.
 
@@ -94,10 +103,10 @@ class _HardCosts:
     states' own frames in :func:`state_move` and in each :func:`rest_state_move`, a state whose
     frames a step left alone), and one call costs tens of microseconds of numpy overhead on the
     few frames of a smoke fit. Equal to :func:`hard_loglik` bit for bit: each set's mean and
-    covariance are computed as there (``np.add.reduce(X, 0) / n`` is what ``X.mean(0)`` does),
-    only the eigenvalues of all the sets of one call come from one stacked ``eigvalsh`` (LAPACK
-    runs the same routine on each matrix) and the last line runs on the stacked rows. A key is
-    the index array's bytes, in its order: the order of the frames sets the order of the sums."""
+    covariance are computed as there (:func:`_mean_cov`), only the eigenvalues of all the sets
+    of one call come from one stacked ``eigvalsh`` (LAPACK runs the same routine on each matrix)
+    and the last line runs on the stacked rows. A key is the index array's bytes, in its order:
+    the order of the frames sets the order of the sums."""
 
     def __init__(self, Xs, floor):
         self.Xs, self.floor, self._memo = Xs, floor, {}
@@ -117,12 +126,7 @@ class _HardCosts:
         full = np.flatnonzero(n)
         if len(full) == 0:
             return out
-        covs = np.empty((len(full), D, D))
-        for i, s in enumerate(full.tolist()):
-            X = self.Xs[sets[s]]
-            d = X - np.add.reduce(X, 0) / int(n[s])
-            covs[i] = d.T @ d / int(n[s])
-        w = np.linalg.eigvalsh(covs)
+        w = np.linalg.eigvalsh(np.stack([_mean_cov(self.Xs[sets[s]])[1] for s in full.tolist()]))
         out[full] = -0.5 * n[full] * (np.log(np.maximum(w, self.floor)).sum(1) + D * (1.0 + np.log(2 * np.pi)))
         return out
 
@@ -148,48 +152,59 @@ def _best_state_pair(frames, second, cost):
     return best
 
 
-def _gauss_logpdf(Xq, Xfit, floor):
-    """Log-density of the rows ``Xq`` under the ML Gaussian of ``Xfit`` (eigenvalues floored)."""
-    mu = Xfit.mean(0)
-    d = Xfit - mu
-    w, V = np.linalg.eigh(d.T @ d / len(Xfit))
+def _gauss_logpdf(Xq, mu, w, V, floor):
+    """Log-density of the rows ``Xq`` under the Gaussian of mean ``mu`` and covariance
+    ``V diag(w) V^T`` (eigenvalues floored at ``floor``)."""
     w = np.maximum(w, floor)
     z = ((Xq - mu) @ V) / np.sqrt(w)
     return -0.5 * ((z ** 2).sum(1) + np.log(w).sum() + len(w) * np.log(2 * np.pi))
 
 
-def _aligned_second(Xs, f, floor, iters=_ALIGN_ITERS):
-    """Whether each of the frames ``f`` of one state (sorted global indices) lies in the second
-    part of its run when the state's runs are cut in two in time: from the halves of the runs, a
-    few rounds of hard alignment (two ML Gaussians, the first and the second parts; each run cut
-    where the pair scores highest, both parts at least one frame). A state of under 2 (D + 1)
-    frames: the halves of its runs.
+def _aligned_seconds(Xs, sets, floor, iters=_ALIGN_ITERS):
+    """For the frames ``f`` of each state in ``sets`` (sorted global indices): whether each frame
+    lies in the second part of its run when the state's runs are cut in two in time. From the
+    halves of the runs, a few rounds of hard alignment (two ML Gaussians, the first and the
+    second parts; each run cut where the pair scores highest, both parts at least one frame).
+    A state of under 2 (D + 1) frames: the halves of its runs.
 
     A function of ``f`` alone (its runs are its stretches of consecutive frames), so that
-    :func:`state_move` computes it once per frame set, not once per state and step."""
+    :func:`state_move` computes it once per frame set. The states run their rounds side by side
+    only so that each round's eigendecompositions are one stacked ``eigh`` call (LAPACK runs the
+    same routine on each matrix: the same bits as one call per state)."""
     D = Xs.shape[1]
-    starts = np.flatnonzero(np.r_[True, f[1:] != f[:-1] + 1])
-    lens = np.diff(np.r_[starts, len(f)])
-    pos = np.arange(len(f)) - np.repeat(starts, lens)
-    sec = pos >= np.repeat((lens + 1) // 2, lens)  # the halves of the runs
-    if len(f) < 2 * (D + 1):
-        return sec
-    last = np.repeat(np.maximum(lens - 2, 0), lens)  # the last valid cut index in the run
-    Xf = Xs[f]
+    runs, secs = [], []
+    for f in sets:
+        starts = np.flatnonzero(np.r_[True, f[1:] != f[:-1] + 1])
+        lens = np.diff(np.r_[starts, len(f)])
+        pos = np.arange(len(f)) - np.repeat(starts, lens)
+        last = np.repeat(np.maximum(lens - 2, 0), lens)  # the last valid cut index in the run
+        runs.append((starts, lens, pos, last))
+        secs.append(pos >= np.repeat((lens + 1) // 2, lens))  # the halves of the runs
+    live = [i for i, f in enumerate(sets) if len(f) >= 2 * (D + 1)]
+    Xf = {i: Xs[sets[i]] for i in live}
     for _ in range(iters):
-        if (~sec).sum() <= D or sec.sum() <= D:
+        live = [i for i in live if (~secs[i]).sum() > D and secs[i].sum() > D]
+        if not live:
             break
-        gain = _gauss_logpdf(Xf, Xs[f[~sec]], floor) - _gauss_logpdf(Xf, Xs[f[sec]], floor)
-        cs = np.cumsum(gain)
-        pref = cs - np.repeat(np.r_[0.0, cs][starts], lens)  # first part = frames 0..pos
-        pref = np.where(pos <= last, pref, -np.inf)
-        best = np.repeat(np.maximum.reduceat(pref, starts), lens)
-        cut = np.minimum.reduceat(np.where(pref == best, pos, len(f)), starts)
-        new = pos > np.repeat(cut, lens)
-        if (new == sec).all():
-            break
-        sec = new
-    return sec
+        fits = [_mean_cov(Xs[sets[i][part]]) for i in live for part in (~secs[i], secs[i])]
+        w, V = np.linalg.eigh(np.stack([c for _, c in fits]))
+        still = []
+        for q, i in enumerate(live):
+            (mu1, _), (mu2, _) = fits[2 * q], fits[2 * q + 1]
+            gain = (_gauss_logpdf(Xf[i], mu1, w[2 * q], V[2 * q], floor)
+                    - _gauss_logpdf(Xf[i], mu2, w[2 * q + 1], V[2 * q + 1], floor))
+            starts, lens, pos, last = runs[i]
+            cs = np.cumsum(gain)
+            pref = cs - np.repeat(np.r_[0.0, cs][starts], lens)  # first part = frames 0..pos
+            pref = np.where(pos <= last, pref, -np.inf)
+            best = np.repeat(np.maximum.reduceat(pref, starts), lens)
+            cut = np.minimum.reduceat(np.where(pref == best, pos, len(sets[i])), starts)
+            new = pos > np.repeat(cut, lens)
+            if not (new == secs[i]).all():
+                secs[i] = new
+                still.append(i)
+        live = still
+    return secs
 
 
 def state_move(em, path, data, max_steps=None, cost=None):
@@ -197,7 +212,7 @@ def state_move(em, path, data, max_steps=None, cost=None):
     merge a state into a neighbour and split another one in time (each of its runs cut in two,
     the first part stays, the second becomes a new state just after it; the states between move
     by one place; the cuts from the halves of the runs refined by a few rounds of hard alignment,
-    :func:`_aligned_second`, since the halves alone underrate a split: issue 21), taking the
+    :func:`_aligned_seconds`, since the halves alone underrate a split: issue 21), taking the
     (merge, split) pair with the largest gain of hard log-likelihood (each state's frames under
     their own ML Gaussian, :func:`hard_loglik`; ``cost``, a :class:`_HardCosts` of ``data["Xs"]``
     shared with other moves of the same path, or a new one), and repeat while a pair gains
@@ -209,7 +224,7 @@ def state_move(em, path, data, max_steps=None, cost=None):
     Xs = data["Xs"]
     floor = getattr(em.emission, "covar_floor", 1e-3)
     cost = _HardCosts(Xs, floor) if cost is None else cost
-    halves = {}  # frame set (index bytes) -> _aligned_second of it: most states survive a step
+    halves = {}  # frame set (index bytes) -> its _aligned_seconds: most states survive a step
     new = path.copy()
     changed = False
     for m in range(M):
@@ -217,12 +232,9 @@ def state_move(em, path, data, max_steps=None, cost=None):
             frames = [np.flatnonzero(new == m * N + n) for n in range(N)]
             if any(len(f) == 0 for f in frames):
                 break
-            second = []
-            for f in frames:
-                key = f.tobytes()
-                if key not in halves:
-                    halves[key] = _aligned_second(Xs, f, floor)
-                second.append(halves[key])
+            todo = [f for f in frames if f.tobytes() not in halves]
+            halves.update((f.tobytes(), sec) for f, sec in zip(todo, _aligned_seconds(Xs, todo, floor)))
+            second = [halves[f.tobytes()] for f in frames]
             gain, pair = _best_state_pair(frames, second, cost)
             if pair is None:
                 break
