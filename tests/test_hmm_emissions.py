@@ -129,3 +129,19 @@ def test_gaussian_sampler_follows_new_parameters(rng):
         x = again[states == k]
         np.testing.assert_allclose(x.mean(0), em.means[k], atol=0.15 * np.sqrt(em.covars[k].diagonal().max()))
         np.testing.assert_allclose(np.cov(x.T), em.covars[k], rtol=0.1, atol=0.1 * em.covars[k].diagonal().max())
+
+
+def test_gaussian_loose_summaries_are_the_pieces_means_bit_for_bit(rng):
+    """The summaries of pieces that do not tile (segments of one branch, gaps between them) are
+    each piece's ``mean(0)``, concatenated, to the last bit (the oracle: numpy's ``mean`` per
+    piece), on features of very different scales."""
+    X = rng.normal(size=(3000, 6)) * 10.0 ** rng.uniform(-3, 3, size=6)
+    comp = GaussianEmission("full")
+    comp.setup(X)
+    data = comp.prepare(X)
+    N = 5
+    starts = np.sort(rng.choice(np.arange(0, 2800, 40), size=30, replace=False))
+    pieces = np.array([np.linspace(a, a + rng.integers(N, 40), N + 1).round() for a in starts], dtype=np.int64)
+    want = np.stack([np.concatenate([data["Xs"][p[n]:p[n + 1]].mean(0) for n in range(N)]) for p in pieces])
+    got = comp.loose_summaries(data, pieces)
+    assert got.shape == (30, N * 6) and got.tobytes() == want.tobytes()

@@ -9,7 +9,7 @@ import pytest
 
 from analysis.core.errors import ModelError
 from analysis.evaluation.recovery import matched_agreement
-from analysis.hmm.moves import hard_loglik, state_move
+from analysis.hmm.moves import hard_loglik, hard_logliks, rest_state_move, state_move
 from analysis.hmm.parallel import ParallelHMM
 from analysis.hmm.planted import GENERATORS, REST_GENERATORS, branch_labels, draw, gesture_rest, gesture_rest_dwell
 
@@ -79,6 +79,187 @@ def test_state_move_undoes_a_misaligned_branch():
     before, after = (bad[b0] == s[b0]).mean(), (fixed[b0] == s[b0]).mean()
     assert after >= 0.85 and after > before + 0.3  # the planted states, nearly (halves of runs are approximate)
     assert (fixed // N == s // N).all()  # branches untouched
+
+
+def _fake_em(M, N):
+    """What the state-level moves read of a fit's EM: its sizes and the covariance floor."""
+    return type("FakeEM", (), {"n_branches": M, "n_states": N,
+                               "emission": type("E", (), {"covar_floor": 1e-3})})
+
+
+def _reference_state_move(em, path, Xs, floor=1e-3, iters=4):
+    """The brute force of :func:`state_move`: its definition step by step (as the module computed
+    it before the sets' costs were memoised and batched), one :func:`hard_loglik` per frame set
+    and one hard alignment per state and step."""
+    M, N = em.n_branches, em.n_states
+    D = Xs.shape[1]
+
+    def gauss_logpdf(Xq, Xfit):
+        mu = Xfit.mean(0)
+        d = Xfit - mu
+        w, V = np.linalg.eigh(d.T @ d / len(Xfit))
+        w = np.maximum(w, floor)
+        z = ((Xq - mu) @ V) / np.sqrt(w)
+        return -0.5 * ((z ** 2).sum(1) + np.log(w).sum() + len(w) * np.log(2 * np.pi))
+
+    def aligned(f):  # second part of each run of the frames f of one state
+        starts = [i for i in range(len(f)) if i == 0 or f[i] != f[i - 1] + 1]
+        runs = [np.arange(a, b) for a, b in zip(starts, starts[1:] + [len(f)])]
+        sec = np.zeros(len(f), bool)
+        for r in runs:
+            sec[r[(len(r) + 1) // 2:]] = True
+        if len(f) < 2 * (D + 1):
+            return sec
+        for _ in range(iters):
+            if (~sec).sum() <= D or sec.sum() <= D:
+                break
+            gain = gauss_logpdf(Xs[f], Xs[f[~sec]]) - gauss_logpdf(Xs[f], Xs[f[sec]])
+            new = np.zeros(len(f), bool)
+            for r in runs:  # cut after frame c of the run: first part r[:c + 1], c <= len - 2
+                score = [gain[r[:c + 1]].sum() for c in range(max(len(r) - 1, 1))]
+                new[r[int(np.argmax(score)) + 1:]] = True
+            if (new == sec).all():
+                break
+            sec = new
+        return sec
+
+    new = path.copy()
+    changed = False
+    for m in range(M):
+        for _ in range(N):
+            frames = [np.flatnonzero(new == m * N + n) for n in range(N)]
+            if any(len(f) == 0 for f in frames):
+                break
+            second = [aligned(f) for f in frames]
+            own = [hard_loglik(Xs[f], floor) for f in frames]
+            split = [hard_loglik(Xs[f[~s]], floor) + hard_loglik(Xs[f[s]], floor) - o
+                     for f, s, o in zip(frames, second, own)]
+            best = (0.0, None)
+            for j in range(N):
+                for t in (j - 1, j + 1):
+                    if 0 <= t < N:
+                        loss = hard_loglik(Xs[np.r_[frames[j], frames[t]]], floor) - own[j] - own[t]
+                        for k in range(N):
+                            if k not in (j, t) and split[k] + loss > best[0]:
+                                best = (split[k] + loss, (j, t, k))
+            if best[1] is None:
+                break
+            j, t, k = best[1]
+            order = [n for n in range(N) if n != j]
+            order[order.index(k):order.index(k) + 1] = [k, -1 - k]
+            for new_n, old in enumerate(order):
+                if old >= 0:
+                    sel = frames[old] if old != k else frames[k][~second[k]]
+                    if old == t:
+                        sel = np.r_[sel, frames[j]]
+                else:
+                    sel = frames[k][second[k]]
+                new[sel] = m * N + new_n
+            changed = True
+    return new if changed else None
+
+
+def _reference_rest_state_move(em, path, Xs, bounds, which, share, floor=1e-3):
+    """The brute force of :func:`rest_state_move`: its definition frame by frame (each segment
+    start's run of last-state frames found by walking back from it, one start after the other, as
+    the module did before that walk was vectorised)."""
+    M, N = em.n_branches, em.n_states
+    rev = which == "first"
+    local = (N - 1 - path % N) if rev else path % N
+    branch = path // N
+    old_to_new = np.empty((M, N), dtype=np.int64)
+    for m in range(M):
+        frames = [np.flatnonzero((branch == m) & (local == n)) for n in range(N)]
+        own = [hard_loglik(Xs[f], floor) for f in frames]
+        loss = [(hard_loglik(Xs[np.r_[frames[j - 1], frames[j]]], floor) - own[j - 1] - own[j], j)
+                for j in range(1, N - 1)]
+        j = N - 1 if share >= 1 else (max(loss)[1] if loss else 1)
+        old_to_new[m] = [n + 1 if n < j else n for n in range(N)]
+    new_local = old_to_new[branch, local]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        idx = np.arange(a, b)[::-1] if rev else np.arange(a, b)
+        loc, br, out = local[idx], branch[idx], new_local[idx]
+        for t in range(1, len(idx)):
+            if loc[t] == 0 and loc[t - 1] == N - 1:  # a segment start
+                e = t
+                while e - 1 > 0 and loc[e - 1] == N - 1 and br[e - 1] == br[t - 1]:
+                    e -= 1
+                half = (t - e) if share >= 1 else (t - e) // 2
+                if half > 0:
+                    out[t - half:t] = 0
+                    br[t - half:t] = br[t]
+        new_local[idx] = out
+        branch[idx] = br
+    new_local = (N - 1 - new_local) if rev else new_local
+    return branch * N + new_local
+
+
+def _move_cases(seed):
+    """(M, N, Xs, path, bounds): planted rest-to-rest paths, the same paths with states moved by
+    one place in some runs (misaligned branches), and random paths of short runs (any state after
+    any other), on the planted frames."""
+    rng = np.random.default_rng([5, seed])
+    M, N, D = 3, 5, 3
+    truth = gesture_rest(seed, M=M, N=N, D=D)
+    X, S, _, _ = draw(truth, seed, lengths=(500, 300), held_out=10)
+    x, s = np.concatenate(X), np.concatenate(S)
+    Xs = (x - x.mean(0)) / x.std(0)
+    bounds = np.array([0, 500, 800])
+    run_start = np.r_[True, s[1:] != s[:-1]]
+    rid = np.cumsum(run_start) - 1
+    shift = rng.integers(-1, 2, size=rid[-1] + 1)[rid]  # each run: a state back, none, or on
+    moved = s // N * N + np.clip(s % N + shift, 0, N - 1)
+    runs = rng.integers(1, 7, size=len(s))
+    noisy = np.repeat(rng.integers(0, M * N, size=len(s)), runs)[:len(s)]
+    return [(M, N, Xs, p, bounds) for p in (s, moved, noisy)]
+
+
+def test_hard_logliks_equal_hard_loglik_bit_for_bit():
+    """The batched costs are :func:`hard_loglik` of each set, to the last bit (the oracle: one
+    call per set), on sets of every kind: empty, one frame, fewer frames than dimensions,
+    repeated and unsorted frames, several dimensions, data of very different scales."""
+    rng = np.random.default_rng(3)
+    for D in (1, 3, 6):
+        Xs = rng.normal(size=(400, D)) * 10.0 ** rng.uniform(-3, 3, size=D)
+        sets = [np.array([], dtype=np.int64), np.array([7]), np.arange(D - 1 if D > 1 else 1),
+                np.array([5, 5, 9]), rng.permutation(400)[:50]]
+        sets += [np.sort(rng.choice(400, size=int(n), replace=False)) for n in rng.integers(2, 300, 40)]
+        got = hard_logliks(Xs, sets, 1e-3)
+        want = np.array([hard_loglik(Xs[f], 1e-3) for f in sets])
+        assert got.tobytes() == want.tobytes()
+
+
+def test_state_move_equals_its_brute_force():
+    """:func:`state_move` returns exactly the path of its step-by-step definition (the oracle:
+    one hard log-likelihood per frame set, one alignment per state and step, the cuts by brute
+    force over every cut of every run), on planted, misaligned and random paths; some of them
+    move, some not."""
+    moved = 0
+    for seed in range(3):
+        for M, N, Xs, path, _ in _move_cases(seed):
+            em = _fake_em(M, N)
+            got, want = state_move(em, path, {"Xs": Xs}), _reference_state_move(em, path, Xs)
+            assert (got is None) == (want is None)
+            if got is not None:
+                assert np.array_equal(got, want)
+                moved += 1
+    assert 3 <= moved < 9
+
+
+@pytest.mark.parametrize("which, share", [("last", 0.5), ("first", 0.5), ("last", 1.0), ("first", 1.0)])
+def test_rest_state_move_equals_its_brute_force(which, share):
+    """:func:`rest_state_move` returns exactly the path of its frame-by-frame definition (the
+    oracle: every segment start's run found by walking back from it, one start after the other),
+    on planted, misaligned and random paths of two sequences, in both orientations and shares."""
+    changed = 0
+    for seed in range(3):
+        for M, N, Xs, path, bounds in _move_cases(seed):
+            em = _fake_em(M, N)
+            got = rest_state_move(em, path, {"Xs": Xs}, bounds, which, share)
+            want = _reference_rest_state_move(em, path, Xs, bounds, which, share)
+            assert got.dtype == want.dtype and np.array_equal(got, want)
+            changed += int((got != path).sum())
+    assert changed > 0
 
 
 def test_default_fit_reaches_truth_basin_reduced():

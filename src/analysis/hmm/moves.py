@@ -24,7 +24,7 @@ from scipy.cluster.vq import kmeans2
 
 from analysis.hmm.init import params_from_segments, params_from_states
 
-__all__ = ["MOVES", "hard_loglik", "merge_split_move", "move_candidates", "refine", "rest_state_move",
+__all__ = ["MOVES", "hard_loglik", "hard_logliks", "merge_split_move", "move_candidates", "refine", "rest_state_move",
            "shift_move", "split_gain", "state_move", "viterbi_segments"]
 
 #: the values of ``ParallelHMM(moves=...)``
@@ -96,39 +96,41 @@ def _mean_cov(X):
     return mu, d.T @ d / n
 
 
+def hard_logliks(Xs, sets, floor):
+    """:func:`hard_loglik` of ``Xs[f]`` for each index array ``f`` in ``sets``, bit for bit, as an
+    array: each set's mean and covariance computed as there (:func:`_mean_cov`), the eigenvalues
+    of all the sets from one stacked ``eigvalsh`` (LAPACK runs the same routine on each matrix)
+    and the last line on the stacked rows. Tens of microseconds of numpy overhead per set fewer
+    than one call each: the state-level moves score thousands of sets on a few frames each."""
+    D = Xs.shape[1]
+    n = np.array([len(f) for f in sets], dtype=np.int64)
+    out = np.zeros(len(sets))  # an empty set costs 0, as in hard_loglik
+    full = np.flatnonzero(n)
+    if len(full) == 0:
+        return out
+    w = np.linalg.eigvalsh(np.stack([_mean_cov(Xs[sets[s]])[1] for s in full.tolist()]))
+    out[full] = -0.5 * n[full] * (np.log(np.maximum(w, floor)).sum(1) + D * (1.0 + np.log(2 * np.pi)))
+    return out
+
+
 class _HardCosts:
-    """:func:`hard_loglik` of frame sets ``Xs[f]`` of one data matrix, memoised by the indices ``f``.
+    """:func:`hard_logliks` of frame sets of one data matrix, memoised by the indices.
 
     The moves of one :func:`move_candidates` call score the same sets again and again (the
-    states' own frames in :func:`state_move` and in each :func:`rest_state_move`, a state whose
-    frames a step left alone), and one call costs tens of microseconds of numpy overhead on the
-    few frames of a smoke fit. Equal to :func:`hard_loglik` bit for bit: each set's mean and
-    covariance are computed as there (:func:`_mean_cov`), only the eigenvalues of all the sets
-    of one call come from one stacked ``eigvalsh`` (LAPACK runs the same routine on each matrix)
-    and the last line runs on the stacked rows. A key is the index array's bytes, in its order:
-    the order of the frames sets the order of the sums."""
+    states' own frames and their neighbours' merges in :func:`state_move` and in each
+    :func:`rest_state_move`, a state whose frames a step left alone). A key is the index array's
+    length and bytes, in its order: the order of the frames sets the order of the sums."""
 
     def __init__(self, Xs, floor):
         self.Xs, self.floor, self._memo = Xs, floor, {}
 
     def __call__(self, sets):
         """The costs of the index arrays ``sets`` (int64, any order), an array of floats."""
-        keys = [f.tobytes() for f in sets]
+        keys = [(len(f), f.tobytes()) for f in sets]
         todo = {k: f for k, f in zip(keys, sets) if k not in self._memo}
         if todo:
-            self._memo.update(zip(todo, self._compute(list(todo.values()))))
+            self._memo.update(zip(todo, hard_logliks(self.Xs, list(todo.values()), self.floor)))
         return np.array([self._memo[k] for k in keys])
-
-    def _compute(self, sets):
-        D = self.Xs.shape[1]
-        n = np.array([len(f) for f in sets])
-        out = np.zeros(len(sets))  # an empty set costs 0, as in hard_loglik
-        full = np.flatnonzero(n)
-        if len(full) == 0:
-            return out
-        w = np.linalg.eigvalsh(np.stack([_mean_cov(self.Xs[sets[s]])[1] for s in full.tolist()]))
-        out[full] = -0.5 * n[full] * (np.log(np.maximum(w, self.floor)).sum(1) + D * (1.0 + np.log(2 * np.pi)))
-        return out
 
 
 def _best_state_pair(frames, second, cost):
