@@ -176,8 +176,8 @@ def _aligned_seconds(Xs, sets, floor, iters=_ALIGN_ITERS):
     D = Xs.shape[1]
     runs, secs = [], []
     for f in sets:
-        starts = np.flatnonzero(np.r_[True, f[1:] != f[:-1] + 1])
-        lens = np.diff(np.r_[starts, len(f)])
+        starts = np.flatnonzero(np.concatenate(([True], f[1:] != f[:-1] + 1)))
+        lens = np.diff(starts, append=len(f))
         pos = np.arange(len(f)) - np.repeat(starts, lens)
         last = np.repeat(np.maximum(lens - 2, 0), lens)  # the last valid cut index in the run
         runs.append((starts, lens, pos, last))
@@ -188,7 +188,7 @@ def _aligned_seconds(Xs, sets, floor, iters=_ALIGN_ITERS):
         live = [i for i in live if (~secs[i]).sum() > D and secs[i].sum() > D]
         if not live:
             break
-        fits = [_mean_cov(Xs[sets[i][part]]) for i in live for part in (~secs[i], secs[i])]
+        fits = [_mean_cov(Xf[i][part]) for i in live for part in (~secs[i], secs[i])]
         w, V = np.linalg.eigh(np.stack([c for _, c in fits]))
         still = []
         for q, i in enumerate(live):
@@ -197,7 +197,8 @@ def _aligned_seconds(Xs, sets, floor, iters=_ALIGN_ITERS):
                     - _gauss_logpdf(Xf[i], mu2, w[2 * q + 1], V[2 * q + 1], floor))
             starts, lens, pos, last = runs[i]
             cs = np.cumsum(gain)
-            pref = cs - np.repeat(np.r_[0.0, cs][starts], lens)  # first part = frames 0..pos
+            before = np.concatenate(([0.0], cs))[starts]  # the sum before each run
+            pref = cs - np.repeat(before, lens)  # first part = frames 0..pos
             pref = np.where(pos <= last, pref, -np.inf)
             best = np.repeat(np.maximum.reduceat(pref, starts), lens)
             cut = np.minimum.reduceat(np.where(pref == best, pos, len(sets[i])), starts)
@@ -248,7 +249,7 @@ def state_move(em, path, data, max_steps=None, cost=None):
                 if old >= 0:
                     sel = frames[old] if old != k else frames[k][~second[k]]
                     if old == t:
-                        sel = np.r_[sel, frames[j]]
+                        sel = np.concatenate([sel, frames[j]])
                 else:
                     sel = frames[k][second[k]]
                 new[sel] = m * N + new_n
@@ -269,7 +270,7 @@ def _rest_runs(loc, br, last):
         return starts, starts
     i = np.arange(len(loc))
     # the first frame of each run of one branch's state `last` (every other frame starts its own)
-    begins = np.r_[True, (loc[1:] != last) | (loc[:-1] != last) | (br[1:] != br[:-1])]
+    begins = np.concatenate(([True], (loc[1:] != last) | (loc[:-1] != last) | (br[1:] != br[:-1])))
     first = np.maximum.accumulate(np.where(begins, i, 0))
     return starts, starts - np.maximum(first[starts - 1], 1)
 
