@@ -13,6 +13,11 @@ ends and the one that starts (gestures that leave from rest and return to it). :
 tries the candidates of :func:`move_candidates` greedily. Every
 function takes the fit's :class:`analysis.hmm.em.EM` as ``em``. Measurements behind the choices:
 ``bench/README.md`` (HMM history).
+
+The state-level moves score thousands of small frame sets per round, so they share one memo of
+:func:`hard_logliks` per path and batch the eigendecompositions, computing every number as one
+call per set does, bit for bit: a fit's result does not depend on how its moves were computed
+(``tests/test_hmm_rest.py`` holds them against their step-by-step definitions).
 """
 
 from __future__ import annotations
@@ -24,8 +29,8 @@ from scipy.cluster.vq import kmeans2
 
 from analysis.hmm.init import params_from_segments, params_from_states
 
-__all__ = ["MOVES", "hard_loglik", "hard_logliks", "merge_split_move", "move_candidates", "refine", "rest_state_move",
-           "shift_move", "split_gain", "state_move", "viterbi_segments"]
+__all__ = ["MOVES", "hard_loglik", "hard_logliks", "merge_split_move", "move_candidates", "refine",
+           "rest_state_move", "shift_move", "split_gain", "state_move", "viterbi_segments"]
 
 #: the values of ``ParallelHMM(moves=...)``
 MOVES = ("shift", "merge_split", "states", "rest_states")
@@ -217,8 +222,9 @@ def state_move(em, path, data, max_steps=None, cost=None):
     by one place; the cuts from the halves of the runs refined by a few rounds of hard alignment,
     :func:`_aligned_seconds`, since the halves alone underrate a split: issue 21), taking the
     (merge, split) pair with the largest gain of hard log-likelihood (each state's frames under
-    their own ML Gaussian, :func:`hard_loglik`; ``cost``, a :class:`_HardCosts` of ``data["Xs"]``
-    shared with other moves of the same path, or a new one), and repeat while a pair gains
+    their own ML Gaussian, :func:`hard_loglik`; ``cost``: the memo of them that
+    :func:`move_candidates` shares between the moves of one path, else a new one), and repeat
+    while a pair gains
     (at most ``max_steps`` times per branch, default N). EM from a hard segmentation leaves a
     branch with states aligned unlike the truth's — a state squeezed to one frame per visit beside
     one that spans several planted states — and EM cannot move a state past its neighbours; this
@@ -315,8 +321,9 @@ def rest_state_move(em, path, data, bounds, which, share=0.5, cost=None):
         starts, run = _rest_runs(loc, br, N - 1)
         half = run if share >= 1 else run // 2  # of the run of the last state before each start
         starts, half = starts[half > 0], half[half > 0]
+        # the `half` frames just before each start join the next segment's first state
         moved = np.repeat(starts - half, half) + np.arange(half.sum()) - np.repeat(np.cumsum(half) - half, half)
-        out[moved] = 0  # the frames just before each start join the next segment's first state
+        out[moved] = 0
         br[moved] = np.repeat(br[starts], half)
         new_local[idx] = out
         branch[idx] = br
