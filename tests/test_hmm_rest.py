@@ -9,7 +9,7 @@ import pytest
 
 from analysis.core.errors import ModelError
 from analysis.evaluation.recovery import matched_agreement
-from analysis.hmm.moves import hard_loglik, hard_logliks, rest_state_move, state_move
+from analysis.hmm.moves import MOVES, hard_loglik, hard_logliks, rest_state_move, state_move
 from analysis.hmm.parallel import ParallelHMM
 from analysis.hmm.planted import GENERATORS, REST_GENERATORS, branch_labels, draw, gesture_rest, gesture_rest_dwell
 
@@ -304,3 +304,15 @@ def test_paper_size_generators(name):
         gaps.append((model.score(X) - truth.score(X)) / sum(len(x) for x in X))
     assert np.median(gaps) >= -0.02
     assert ok >= 9
+
+
+def test_one_state_per_branch_fits_with_the_default_moves():
+    """N = 1: the rest-state moves have no (last, first) pair of states and are not tried (they
+    crashed in params_from_states before); the fit equals one without them asked for."""
+    rng = np.random.default_rng(0)
+    X = np.concatenate([rng.normal(m, 0.3, (40, 2)) for m in (0, 3, 6)] * 4)
+    full = ParallelHMM(3, 1, random_state=0, n_init=1, max_iter=10).fit([X])
+    without = ParallelHMM(3, 1, random_state=0, n_init=1, max_iter=10,
+                          moves=tuple(m for m in MOVES if m != "rest_states")).fit([X])
+    assert full.monitor_ == without.monitor_
+    assert not any(m["move"].startswith("rest") for m in full.moves_)

@@ -444,7 +444,9 @@ def move_candidates(em, gamma, segs, path, data, bounds, rng, *, moves, n_moves)
         new = state_move(em, path, data, cost=cost)
         if new is not None:
             cands.append(("states", new))
-    if "rest_states" in moves and gaussian:
+    if "rest_states" in moves and gaussian and em.n_states >= 2:
+        # a boundary's rest is shared between one branch's last state and the next one's first:
+        # with one state per branch there is no such pair (and no candidate)
         cands += [("rest-states-last", rest_state_move(em, path, data, bounds, "last", cost=cost)),
                   ("rest-states-first", rest_state_move(em, path, data, bounds, "first", cost=cost)),
                   ("rest-shift-last", rest_state_move(em, path, data, bounds, "last", 1.0, cost=cost)),

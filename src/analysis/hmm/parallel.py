@@ -159,7 +159,7 @@ class ParallelHMM:
         neighbouring states and split another in time where that raises the hard log-likelihood
         of the Viterbi path (:func:`analysis.hmm.moves.state_move`; EM cannot move a state past
         its neighbours, and a fit from a hard segmentation ends with states squeezed to one frame
-        beside states spanning several planted ones); ``"rest_states"`` (Gaussian only) — four
+        beside states spanning several planted ones); ``"rest_states"`` (Gaussian, two states per branch or more) — four
         candidates that move the frames at branch boundaries between the branch that ends and the
         one that starts (half or all of a boundary's first- or last-state run,
         :func:`analysis.hmm.moves.rest_state_move`): a model that keeps the rest pose of gestures
