@@ -547,7 +547,10 @@ class CategoricalEmission:
         Γ_gp's arrays pass it between 56 and 112 minutes of speech) every fresh array is faulted
         in and zeroed again, ~10 ms per 38 MB here (``bench/_report.py``'s ``fresh_array_ms``),
         three of them per iteration before. The same values bit for bit: each term is κ_s times
-        the gathered log-probability, summed onto zeros in stream order."""
+        the gathered log-probability, summed onto zeros in stream order. The gather is
+        ``np.take(..., out=, mode="clip")``: with the default ``mode="raise"`` numpy gathers into a
+        temporary and copies; the fit's labels were checked to lie in 0..V_s − 1 (:meth:`setup`),
+        so nothing is clipped."""
         cols = list(range(len(self.B))) if cols is None else cols
         if data is None:
             out = np.zeros((X.shape[0], self.B[0].shape[0]))
@@ -561,7 +564,7 @@ class CategoricalEmission:
         out.fill(0.0)
         with np.errstate(divide="ignore"):
             for j, s in enumerate(cols):
-                np.take(np.log(self.B[s]).T, X[:, j], axis=0, out=term)
+                np.take(np.log(self.B[s]).T, X[:, j], axis=0, out=term, mode="clip")
                 term *= self.kappa[s]
                 out += term
         return out
