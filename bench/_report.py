@@ -115,13 +115,15 @@ def transparent_hugepages() -> str:
 
 def fresh_array_ms(mb: float, reps: int = 7) -> float:
     """Milliseconds (median of ``reps``) to allocate a float64 array of ``mb`` MB, write it once
-    and free it. Below glibc's mmap threshold (at most 32 MB) a freed array's memory is reused;
-    above it every allocation is a fresh mapping whose pages the kernel faults in and zeroes
-    again (huge pages, where numpy may ask for them, make that cheaper). The HMM's E-step makes
-    T × K arrays every EM iteration: 38 MB at 112 minutes of speech for Γ_gp (24 states), 9.7 MB at
-    28. Measured on the 2-core box (session 9): 0.5 ms at 9.7 MB, 10 ms at 38.7 MB, 45 ms at
-    38.7 MB with numpy's huge-page advice turned off — a box without transparent huge pages pays
-    that in every iteration at scale."""
+    and free it. The cost per MB grows with the size: beyond the cache the write goes to memory,
+    and above glibc's mmap threshold (dynamic, at most 32 MB) a freed array's memory is not
+    reused: every allocation is a fresh mapping whose pages the kernel faults in and zeroes
+    (huge pages, where numpy may ask for them, make that cheaper). The HMM's E-step works on
+    T × K arrays: for Γ_gp (24 states) 7.3 MB on the training split of 28 minutes of speech,
+    29 MB on that of 112 minutes. Measured on the 2-core box (session 9), a (T × 24) array zeroed,
+    touched and added to once: 0.45 ms at 7.3 MB, 5–6 ms at 29 MB, 13 ms at 38.7 MB, and 43–48 ms
+    at 38.7 MB with numpy's huge-page advice turned off — what a box without transparent huge
+    pages pays."""
     import time
 
     import numpy as np
@@ -146,7 +148,8 @@ def memory_line() -> str:
     libc = " ".join(platform.libc_ver()).strip() or "unknown libc"
     return (f"memory: transparent huge pages {transparent_hugepages()}; {libc}; "
             f"{', '.join(mall) or 'no MALLOC_* variables'}; a fresh float64 array written once: "
-            f"9.7 MB {fresh_array_ms(9.7):.2f} ms, 38.7 MB {fresh_array_ms(38.7):.2f} ms")
+            f"7.3 MB {fresh_array_ms(7.3):.2f} ms, 29 MB {fresh_array_ms(29.0):.2f} ms, "
+            f"38.7 MB {fresh_array_ms(38.7):.2f} ms")
 
 
 def environment() -> list[str]:
@@ -231,8 +234,8 @@ def diagnose(lines: list[str]) -> list[str]:
     if "never" in transparent_hugepages().split(",")[0]:
         out.append("WARNING: transparent huge pages are off (enabled never): every fresh array "
                    "above glibc's 32 MB mmap threshold is faulted in 4 KB pages, ~4× the cost "
-                   "with huge pages (fresh_array_ms); the E-step's arrays at 112 minutes of "
-                   "speech are 38 MB")
+                   "with huge pages (fresh_array_ms); Γ_gp's E-step arrays on the training "
+                   "split of 112 minutes of speech are 29 MB, Λ_p's 100 MB")
     from analysis.core.threads import available_cpus
     if (os.cpu_count() or 1) > available_cpus():
         out.append(f"WARNING: os.cpu_count() {os.cpu_count()} > available_cpus() "

@@ -543,10 +543,11 @@ class CategoricalEmission:
         """Σ_s κ_s log B_s[k, x_ts] over the streams ``cols``, (T, K). With ``data`` (fit time) the
         result goes into the fit's buffer ``data["_log_b"]`` (valid until the next such call) and
         each stream's term is gathered into a second one, ``data["_log_b_term"]``: a fit's EM
-        iterations allocate no (T, K) array. Why: above glibc's mmap threshold (at most 32 MB;
-        Γ_gp's arrays pass it between 56 and 112 minutes of speech) every fresh array is faulted
-        in and zeroed again, ~10 ms per 38 MB here (``bench/_report.py``'s ``fresh_array_ms``),
-        three of them per iteration before. The same values bit for bit: each term is κ_s times
+        iterations allocate no (T, K) array. Why: a fresh array costs more per MB the larger it
+        is — beyond the cache, and above glibc's mmap threshold (at most 32 MB) every fresh
+        array is faulted in and zeroed again: for Γ_gp (24 states) 0.45 ms at 7.3 MB (the
+        training split of 28 minutes of speech), 5–6 ms at 29 MB (112 minutes), 13 ms at 39 MB
+        (``bench/_report.py``'s ``fresh_array_ms``), and there were three per iteration. The same values bit for bit: each term is κ_s times
         the gathered log-probability, summed onto zeros in stream order. The gather is
         ``np.take(..., out=, mode="clip")``: with the default ``mode="raise"`` numpy gathers into a
         temporary and copies; the fit's labels were checked to lie in 0..V_s − 1 (:meth:`setup`),
