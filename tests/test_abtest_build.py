@@ -169,6 +169,23 @@ def test_incomplete_runs_are_clear_errors(smoke_run, tmp_path, capsys):
     assert not run.abtest_dir.exists()
 
 
+def test_default_stimulus_size_follows_the_runs_smoke_flag(smoke_run, tmp_path):
+    """640x480 for a run made without --smoke (its params.yaml says so) and for a folder without
+    params.yaml; 160x120 (notebook 06's smoke size) for a smoke run."""
+    import yaml
+
+    from analysis.abtest.build import default_size
+
+    assert default_size(smoke_run) == (160, 120)
+    run = RunLayout(tmp_path / "run")
+    run.root.mkdir()
+    assert default_size(run.root) == (640, 480)
+    params = yaml.safe_load(RunLayout(smoke_run).params.read_text())
+    assert params["smoke"] is True
+    run.params.write_text(yaml.safe_dump({**params, "smoke": False}))
+    assert default_size(run.root) == (640, 480)
+
+
 def test_cli_build_with_pause_segments_and_hand_made_list(smoke_run, tmp_path, monkeypatch, capsys):
     writer = StandInWriter()
     monkeypatch.setattr(stimuli_mod, "default_writer", lambda: writer)
@@ -178,13 +195,16 @@ def test_cli_build_with_pause_segments_and_hand_made_list(smoke_run, tmp_path, m
                  "--n-startup", "0", "--n-identical", "1"]) == 0
     segs = ABTestLayout(tmp_path / "p").segments.read_text().splitlines()
     assert len(segs) == 3 and segs[1].startswith("seg01,story4,0.0000,")
+    # no --size on a smoke run: notebook 06's smoke size, recorded
+    assert json.loads(ABTestLayout(tmp_path / "p").build.read_text())["size"] == [160, 120]
     table = tmp_path / "segs.csv"
     table.write_text("recording,start_s,stop_s\n" + "".join(
         f"story4,{2 * k},{2 * k + 2}\n" for k in range(4)))
     assert main(["abtest", "build", "--run", str(smoke_run), "--subjects", "1", "--out",
                  str(tmp_path / "h"), "--segments", str(table), "--n-drawn", "3",
-                 "--n-startup", "1"]) == 0
+                 "--n-startup", "1", "--size", "320x240"]) == 0
     assert len(read_answer_key(ABTestLayout(tmp_path / "h").answer_key)) == 13
+    assert json.loads(ABTestLayout(tmp_path / "h").build.read_text())["size"] == [320, 240]
     assert main(["abtest", "build", "--run", str(smoke_run), "--subjects", "1", "--out",
                  str(tmp_path / "x"), "--n-segments", "15"]) == 2
     assert "n_segments=15" in capsys.readouterr().err

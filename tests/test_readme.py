@@ -169,7 +169,14 @@ def test_readme_first_commands_run_in_order_from_a_fresh_copy(tmp_path, demo_run
         in r.stdout
     key = read_answer_key(folder.answer_key)
     assert len(key) == 15 * (3 * most + 3 + 3)
-    assert len(list((folder.page_dir / "stimuli").glob("*.mp4"))) == 3 * most
+    stimuli = sorted((folder.page_dir / "stimuli").glob("*.mp4"))
+    assert len(stimuli) == 3 * most
+    # a smoke run's stimuli are drawn at notebook 06's smoke size, 160x120, unless --size says
+    from analysis.render import probe_video
+    assert yaml.safe_load(run.params.read_text())["smoke"] is True
+    assert info["size"] == [160, 120] and "stimuli at 160x120" in r.stdout
+    probed = probe_video(stimuli[0])
+    assert (probed["width"], probed["height"]) == (160, 120)
     assert folder.page.is_file() and not list(folder.page_dir.rglob("*.csv"))
 
 

@@ -175,7 +175,8 @@ def _abtest_parser(sub) -> None:
                    "printed, only when no length down to 4 s gives 8 segments)")
     b.add_argument("--n-startup", type=int, default=3, help="start-up pairs (answers dropped)")
     b.add_argument("--n-identical", type=int, default=3, help="identical-algorithm pairs")
-    b.add_argument("--size", default="640x480", help="video size WxH")
+    b.add_argument("--size", help="video size WxH (default 640x480; 160x120 for a smoke run, "
+                   "as in notebook 06's smoke mode)")
     n = asub.add_parser("analyse", help="Table 2 from an answer key and responses")
     n.add_argument("--key", required=True, help="answer_key.csv")
     n.add_argument("--responses", required=True, help="subject,pair,score csv (or the page's json)")
@@ -355,7 +356,8 @@ def _abtest(args) -> int:
     out = build_abtest(args.run, args.subjects, out=args.out, seed=args.seed,
                        segments=args.segments, n_segments=args.n_segments,
                        segment_s=args.segment_s, n_drawn=args.n_drawn, n_startup=args.n_startup,
-                       n_identical=args.n_identical, size=parse_size(args.size), progress=True)
+                       n_identical=args.n_identical,
+                       size=None if args.size is None else parse_size(args.size), progress=True)
     layout = ABTestLayout(out)
     print(f"A-B test written to {out}: give the subjects {layout.page_dir}/ only (open "
           f"{layout.page}#s01 in a browser); keep {layout.key_dir}/ away from them")

@@ -64,7 +64,15 @@ from analysis.abtest.protocol import (COMPARISONS, PAPER_COUNTS, STARTUP, check_
 from analysis.abtest.sheets import write_answer_key, write_sheet_csv, write_sheet_html
 from analysis.abtest.stimuli import render_stimuli, stimulus_names, write_stimuli_key
 
-__all__ = ["build_abtest", "load_run_systems", "parse_size", "write_segments"]
+__all__ = ["SIZE", "SMOKE_SIZE", "build_abtest", "default_size", "load_run_systems",
+           "parse_size", "write_segments"]
+
+#: Stimulus size (width, height) of an A-B test built from a run.
+SIZE = (640, 480)
+#: ... from a smoke run (``analysis run --smoke``): a plumbing check that nobody judges, drawn as
+#: notebook 06's smoke mode draws it. A tenth of the CPU of a 640×480 stimulus (the 3-D head's
+#: vertex work and the encoder's pixels; the smoke story's 9 stimuli: about 8 s against 45 s).
+SMOKE_SIZE = (160, 120)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -76,6 +84,15 @@ def parse_size(text: str) -> tuple[int, int]:
     if w < 16 or h < 16:
         raise ParameterError(f"--size {text!r}: at least 16x16 pixels")
     return w, h
+
+
+def default_size(run_dir: str | Path) -> tuple[int, int]:
+    """The stimulus size of :func:`build_abtest` when none is given: :data:`SMOKE_SIZE` for a
+    smoke run (its ``params.yaml`` says ``smoke: true``), :data:`SIZE` otherwise (a run without
+    ``params.yaml`` is refused later, by :func:`load_run_systems`)."""
+    params = RunLayout(Path(run_dir)).params
+    smoke = params.is_file() and bool((yaml.safe_load(params.read_text()) or {}).get("smoke"))
+    return SMOKE_SIZE if smoke else SIZE
 
 
 def _run_params(run: RunLayout) -> dict:
@@ -153,7 +170,7 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
                  seed: int = 0, segments=None, n_segments: int | None = None,
                  segment_s: float | None = None, n_drawn: int | None = None, n_startup: int = 3,
                  n_identical: int = 3,
-                 size: tuple[int, int] = (640, 480), writer: Callable | None = None,
+                 size: tuple[int, int] | None = None, writer: Callable | None = None,
                  systems: Mapping | None = None, archive_existing: bool = False,
                  progress: bool = False, baseline: str = "iohmm") -> Path:
     """Build the A-B test folder (module docstring) and return its path.
@@ -175,8 +192,9 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
         ``None`` (default): derived from the test speech (module docstring); 15, 12 s, 8 in §5.
     n_startup, n_identical : int
         Protocol counts (3, 3 in §5).
-    size : (width, height)
-        Video size, passed to the writer when it takes ``size``.
+    size : (width, height), optional
+        Video size, passed to the writer when it takes ``size``; default :func:`default_size`
+        (640×480, or 160×120 for a smoke run), printed with ``progress``.
     writer : callable, optional
         Video writer; default :func:`analysis.render.to_video`.
     systems : dict, optional
@@ -205,6 +223,13 @@ def build_abtest(run_dir: str | Path, n_subjects: int, *, out: str | Path | None
             target, n = out.with_name(f"{out.name}.{stamp}-{n}"), n + 1
         out.rename(target)
     fps = data["fps"]
+    if size is None:
+        size = default_size(run)
+        if progress:
+            print(f"abtest: stimuli at {size[0]}x{size[1]}"
+                  + (" (a smoke run's size; --size to choose)" if size == SMOKE_SIZE else ""),
+                  flush=True)
+    size = tuple(int(v) for v in size)
     if segments is None:
         segs, plan = plan_segments(
             [(r, data["utterances"][r], data["durations"][r]) for r in data["recordings"]],
