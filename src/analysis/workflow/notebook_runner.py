@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Any, Mapping
 
+import analysis.workflow._lean_imports  # noqa: F401  (first: jsonschema without its IRI parser, 1.7 s)
 import nbformat
 import papermill as pm
 from jupyter_client.manager import KernelManager

@@ -16,6 +16,7 @@ from contextlib import nullcontext
 from pathlib import Path
 from typing import Any, Mapping
 
+import analysis.workflow._lean_imports  # noqa: F401  (first: jsonschema without its IRI parser, 1.7 s)
 import papermill as pm
 import yaml
 
