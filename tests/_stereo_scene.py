@@ -30,9 +30,32 @@ def _texture(p, seed):
     return np.cos(p @ k.T + ph).mean(axis=-1)
 
 
+def _candidates(c, o, calib: StereoCalibration, width: int, height: int) -> np.ndarray:
+    """Flat indices of the pixels whose rays may meet the head: the image box of the head's
+    bounding sphere (radius max(AXES) about ``c``, camera at ``o``), 2 px wider; every other
+    ray misses the ellipsoid (``disc <= 0`` there), so testing these alone gives the same frame."""
+    r = AXES.max()
+    x, y, z = c - o
+    if z - r <= 0:  # the sphere reaches the camera plane: every pixel
+        return np.arange(width * height)
+    box = []
+    for q, f, cq, n in ((x, calib.fx, calib.cx, width), (y, calib.fy, calib.cy, height)):
+        ends = [(q + sgn * r) / (z + dz) for sgn in (-1, 1) for dz in (-r, r)]
+        lo = int(np.floor(cq + f * min(ends))) - 2
+        hi = int(np.ceil(cq + f * max(ends))) + 2
+        box.append((max(lo, 0), min(hi, n - 1)))
+    (u0, u1), (v0, v1) = box
+    if u0 > u1 or v0 > v1:
+        return np.zeros(0, dtype=np.intp)
+    return (np.arange(v0, v1 + 1)[:, None] * width + np.arange(u0, u1 + 1)[None, :]).ravel()
+
+
 def render_pair(angles, calib: StereoCalibration, width=320, height=240, seed=0,
                 translation=None):
-    """Left/right uint8 RGB frames (T, H, W, 3) of the head at project angles (T, 3) degrees."""
+    """Left/right uint8 RGB frames (T, H, W, 3) of the head at project angles (T, 3) degrees.
+
+    Each frame ray-casts only the pixels of :func:`_candidates` (the head's bounding box): the
+    same frames as testing every pixel, at about a quarter of the CPU."""
     angles = np.atleast_2d(angles)
     T = len(angles)
     trans = np.zeros((T, 3)) if translation is None else np.asarray(translation)
@@ -49,15 +72,17 @@ def render_pair(angles, calib: StereoCalibration, width=320, height=240, seed=0,
         for k in range(T):
             R = CV_TO_PROJECT @ Rp[k] @ CV_TO_PROJECT
             c = CENTRE + trans[k]
+            box = _candidates(c, o, calib, width, height)
             pl = (R.T @ (o - c)) / AXES
-            dl = (d @ R) / AXES
+            dl = (d[box] @ R) / AXES
             A = (dl ** 2).sum(1)
             B = 2 * dl @ pl
             Cq = (pl ** 2).sum() - 1
             disc = B ** 2 - 4 * A * Cq
-            hit = np.flatnonzero(disc > 0)
-            tt = (-B[hit] - np.sqrt(disc[hit])) / (2 * A[hit])
-            ploc = (pl + tt[:, None] * dl[hit]) * AXES
+            inside = np.flatnonzero(disc > 0)
+            hit = box[inside]
+            tt = (-B[inside] - np.sqrt(disc[inside])) / (2 * A[inside])
+            ploc = (pl + tt[:, None] * dl[inside]) * AXES
             img = wall.copy()
             img[hit] = 0.55 + 0.4 * _texture(ploc, seed)
             frames[k] = np.clip(img * 255, 0, 255).astype(np.uint8).reshape(height, width, 1)
