@@ -75,17 +75,34 @@ def pytest_collection_modifyitems(session, config, items):
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 
 
+#: One thread per xdist worker (the sweep's rule for its cells: analysis.workflow.sweep.THREAD_ENV).
+ONE_THREAD_ENV = ("ANALYSIS_HMM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                  "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def pytest_sessionstart(session):
-    """A fresh clone: fill numba's on-disk cache in this process before pytest-xdist starts its
-    workers (xdist's hook is ``trylast``; so is the terminal's clock, so the "passed in" time
-    leaves the warm-up out: it prints its own), so that the kernels are
-    compiled once instead of by every process at once (:mod:`_jit_warmup`). Only in the
-    controller of a run on several workers, only when the cache looks empty;
-    ``ANALYSIS_TEST_JIT_WARMUP=0`` turns it off."""
+    """Under pytest-xdist on several workers, in the controller before the workers start (they,
+    and every kernel and command they start, inherit it):
+
+    * **one thread per worker.** The workers already keep every core busy; a worker's HMM
+      E-step on two threads (its default: the CPUs the process may use), or BLAS on two, only
+      adds threads that wait for each other. Each :data:`ONE_THREAD_ENV` variable the caller has
+      not set is set to 1, as :mod:`analysis.workflow.sweep` does for its cells. Results do not
+      depend on it (threads change no result: tests/test_integration_models.py and
+      tests/test_hmm_parallel.py give ``n_jobs`` explicitly where the threads are the subject).
+      Measured on the shared 2-core box: tests/test_claims.py 80 → 62 CPU s, the same wall time.
+    * **a fresh clone: numba's on-disk cache filled** in this process (xdist's hook is
+      ``trylast``; so is the terminal's clock, so the "passed in" time leaves the warm-up out: it
+      prints its own), so that the kernels are compiled once instead of by every process at once
+      (:mod:`_jit_warmup`). Only when the cache looks empty; ``ANALYSIS_TEST_JIT_WARMUP=0`` turns
+      it off."""
     workers = getattr(session.config.option, "numprocesses", None)
     if (os.environ.get("PYTEST_XDIST_WORKER") is not None or not isinstance(workers, int)
-            or workers < 2 or os.environ.get(_jit_warmup.SWITCH, "").strip() == "0"
-            or _jit_warmup.cache_is_warm()):
+            or workers < 2):
+        return
+    for name in ONE_THREAD_ENV:
+        os.environ.setdefault(name, "1")
+    if (os.environ.get(_jit_warmup.SWITCH, "").strip() == "0" or _jit_warmup.cache_is_warm()):
         return
     say = session.config.pluginmanager.get_plugin("terminalreporter").write_line
     try:
