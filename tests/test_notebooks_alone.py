@@ -1,5 +1,10 @@
 """A notebook opened alone with its defaults stops in its setup cell, naming the notebook to run
-first (analysis.workflow.runs.require), instead of a FileNotFoundError half-way down."""
+first (analysis.workflow.runs.require), instead of a FileNotFoundError half-way down.
+
+The six notebooks run one after the other in one kernel (:class:`ChainKernel`: its namespace
+cleared before each, which tests/test_notebook_runner.py holds equal to a kernel of its own), with
+one data folder: a kernel and the demo corpus each paid once instead of six times (~15 CPU s).
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,7 @@ import pytest
 
 from analysis.core.errors import RunError
 from analysis.core.layout import RunLayout
-from analysis.workflow.notebook_runner import execute_notebook
+from analysis.workflow.notebook_runner import ChainKernel, execute_notebook
 from analysis.workflow.runs import new_run, require
 
 
@@ -34,6 +39,18 @@ def test_require_names_the_first_missing_writer(tmp_path):
         require(run, ["x"])
 
 
+@pytest.fixture(scope="module")
+def alone(tmp_path_factory):
+    """One runs/data folder (the environment set before the kernel starts: it inherits it) and
+    one chain kernel for the module's notebooks."""
+    root = tmp_path_factory.mktemp("alone")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ANALYSIS_RUNS_DIR", str(root / "runs"))
+        mp.setenv("ANALYSIS_DATA_DIR", str(root / "data"))
+        with ChainKernel() as kernel:
+            yield root, kernel
+
+
 @pytest.mark.parametrize("notebook, first", [
     ("02_stage1_patterns", "01_prosody_features"),
     ("03_stage2_joint", "02_stage1_patterns"),
@@ -42,8 +59,9 @@ def test_require_names_the_first_missing_writer(tmp_path):
     ("05b_beyond", "01_prosody_features"),
     ("06_ab_test", "04_synthesis"),
 ])
-def test_notebook_alone_stops_in_its_setup_cell(tmp_runs, notebook, first):
-    run_dir = tmp_runs / "runs" / "alone"
+def test_notebook_alone_stops_in_its_setup_cell(alone, notebook, first):
+    root, kernel = alone
+    run_dir = root / "runs" / f"alone-{notebook}"
     files = RunLayout(run_dir)
     if notebook in ("03_stage2_joint", "06_ab_test"):  # 01 has run, 02 not (06: 01-03, 04 not)
         run_dir.mkdir(parents=True)
@@ -52,7 +70,8 @@ def test_notebook_alone_stops_in_its_setup_cell(tmp_runs, notebook, first):
         files.models_dir.mkdir()
         files.bundle.write_text("{}")
     with pytest.raises(RunError) as err:
-        execute_notebook(notebook, tmp_runs / "out", {"run_dir": str(run_dir)})
+        execute_notebook(notebook, root / "out" / notebook, {"run_dir": str(run_dir)},
+                         kernel=kernel)
     msg = str(err.value)
     assert f"which notebook {first} writes: run {first}" in msg and "FileNotFoundError" not in msg
     assert "failed in cell 3:" in msg  # the cell after the parameters (and papermill's injected) cell
