@@ -468,7 +468,8 @@ def test_notebook_06_outside_smoke_mode_derives_the_counts_from_the_speech(smoke
     shutil.copytree(smoke_run, run)
     nb = execute_notebook("06_ab_test", tmp_path, {"run_dir": str(run), "smoke": False,
                                                    "n_subjects": 2, "width": 96, "height": 64,
-                                                   "n_boot": 200}, progress_bar=False)
+                                                   "n_boot": 200}, progress_bar=False,
+                         figures=False)  # the counts only: the figures are the smoke test's
     utt, dur = systems["utterances"]["story4"], systems["durations"]["story4"]
     mids = 0.5 * (utt[:-1, 1] + utt[1:, 0])
     grid = np.arange(12.0, MIN_SEGMENT_S - 1e-9, -0.5)

@@ -50,7 +50,8 @@ def test_notebook_01_smoke(tmp_runs):
 def test_notebook_01_speaker_range(tmp_runs):
     run_dir = tmp_runs / "runs" / "nb01-speaker"
     execute_notebook("01_prosody_features", tmp_runs / "out",
-                     {"run_dir": str(run_dir), "seed": 3, "smoke": True, "speaker_range": True})
+                     {"run_dir": str(run_dir), "seed": 3, "smoke": True, "speaker_range": True},
+                     figures=False)  # the summary only: the figures are the smoke test's
     summary = json.loads(RunLayout(run_dir).prosody_summary.read_text())
     req = summary["requested"]
     assert isinstance(req["pitch_floor"], float) and req["pitch_floor"] < req["pitch_ceiling"]
