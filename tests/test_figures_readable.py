@@ -7,6 +7,7 @@ box against the unlabelled frame; the systems table against the result dict it p
 
 from __future__ import annotations
 
+import base64
 import re
 
 import numpy as np
@@ -139,3 +140,25 @@ def test_video_caption_stays_inside_the_frame(size, text):
     assert u.max() <= w - 1 - margin and v.max() <= h - 1 - margin  # nor cut by it
     # the text itself (white) is drawn, inside its dark box
     assert (out[v, u] > 200).all(axis=-1).sum() > 10
+
+
+def test_shown_displays_the_saved_png_without_drawing_again(tmp_path):
+    """``plots.shown(fig)`` after ``save_figure``: IPython formats it as the saved file's bytes
+    (the oracle: the file itself) and the figure is not drawn again (matplotlib's draw events
+    counted); an unsaved figure, or one whose file is gone, is shown as the figure."""
+    from IPython.core.formatters import DisplayFormatter
+    from matplotlib.figure import Figure
+
+    from analysis import plots
+
+    fig = Figure(figsize=(3, 2))
+    fig.add_subplot().plot([0, 1, 3])
+    draws = []
+    fig.canvas.mpl_connect("draw_event", lambda event: draws.append(event))
+    assert plots.shown(fig) is fig  # not saved yet
+    path = plots.save_figure(fig, tmp_path / "sub" / "f.png", dpi=80)
+    assert len(draws) == 1
+    data, _ = DisplayFormatter().format(plots.shown(fig))  # base64, as a notebook stores it
+    assert base64.b64decode(data["image/png"]) == path.read_bytes() and len(draws) == 1
+    path.unlink()
+    assert plots.shown(fig) is fig

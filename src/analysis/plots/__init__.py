@@ -2,7 +2,8 @@
 
 Figures are built with the object-oriented API (``matplotlib.figure.Figure``, no
 ``pyplot``), so they work headless (Agg) and never pile up in pyplot"s global state; in a
-notebook the returned figure displays itself, and ``fig.savefig(path)`` writes it.
+notebook the returned figure displays itself, and ``fig.savefig(path)`` writes it; the notebooks
+save with :func:`save_figure` and display ``shown(fig)``, the saved PNG (drawn once, not twice).
 
 One module per notebook topic: :mod:`.corpus` (00), :mod:`.prosody` (01), :mod:`.tracking` (01b),
 :mod:`.models` (Stage I / II, 02–03), :mod:`.evaluation` (synthesis and Table 1, 04–05),
@@ -13,7 +14,7 @@ One module per notebook topic: :mod:`.corpus` (00), :mod:`.prosody` (01), :mod:`
 
 from analysis.plots.common import (ANGLE_NAMES, LABEL_COLORS, METRIC_LABELS, SYSTEM_NAMES,
                                    label_colour, label_runs, metric_label, save_figure,
-                                   shade_labels, system_name)
+                                   shade_labels, shown, system_name)
 from analysis.plots.corpus import plot_pose_angles, plot_waveform
 from analysis.plots.prosody import (plot_pitch_activity, plot_prosody_features,
                                     plot_waveform_envelope, prosody_figure)
@@ -32,5 +33,5 @@ __all__ = ["ANGLE_NAMES", "GESTURE_WORDS", "LABEL_COLORS", "METRIC_LABELS", "SYS
            "motion_comparison", "paired_differences", "parallel_hmm_topology",
            "plot_pitch_activity", "plot_pose_angles", "plot_prosody_features", "plot_waveform",
            "plot_waveform_envelope", "prosody_figure", "restart_log_likelihoods", "save_figure",
-           "segmentation", "shade_labels", "sweep_curves", "system_comparison",
+           "segmentation", "shade_labels", "shown", "sweep_curves", "system_comparison",
            "tracking_diagnostics", "tracking_error", "tracking_reference", "variations"]

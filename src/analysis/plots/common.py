@@ -119,8 +119,29 @@ def label_colour(k: int) -> str:
 
 
 def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
-    """Save ``fig`` as PNG (folders created)."""
+    """Save ``fig`` as PNG (folders created); :func:`shown` then displays this file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
+    fig._analysis_saved_png = path
     return path
+
+
+def shown(fig):
+    """What a notebook displays for ``fig``: the PNG :func:`save_figure` last wrote for it, or
+    ``fig`` itself when it was not saved (or its file is gone).
+
+    Why: a figure saved and then displayed is drawn twice — the inline backend draws it again,
+    with a tight bounding box (a layout pass more): on the shared 2-core box about 0.9 s of CPU
+    of a smoke figure's 1.6 s, some 25 figures in a smoke run. The file is the figure as it was
+    saved: save again after changing the figure. ``IPython.display.Image`` (a PNG output, as the
+    inline backend's) when IPython is there, else ``fig``.
+    """
+    path = getattr(fig, "_analysis_saved_png", None)
+    if path is None or not Path(path).is_file():
+        return fig
+    try:
+        from IPython.display import Image
+    except ImportError:  # pragma: no cover - the notebooks' environment has IPython
+        return fig
+    return Image(filename=str(path))
