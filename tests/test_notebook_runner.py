@@ -128,12 +128,15 @@ def _notebook(path, *sources):
 
 
 def _printed(path) -> tuple[list, dict]:
-    """The code cells' execution counts, and ``{key: value}`` of every ``KEY value`` line printed."""
+    """The code cells' execution counts, and ``{key: value}`` of every ``KEY value`` line printed
+    (stdout only, line by line: a kernel's stderr, a warning on a loaded box, is not mixed in)."""
     import nbformat
 
     cells = [c for c in nbformat.read(path, 4).cells if c.cell_type == "code"]
-    text = "".join(o.get("text", "") for c in cells for o in c.get("outputs", []))
-    found = dict(line.split(" ", 1) for line in text.splitlines() if " " in line)
+    lines = [line for c in cells for o in c.get("outputs", [])
+             if o.get("output_type") == "stream" and o.get("name") == "stdout"
+             for line in o.get("text", "").splitlines()]
+    found = dict(line.split(" ", 1) for line in lines if " " in line)
     return [c.execution_count for c in cells], found
 
 
