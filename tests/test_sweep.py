@@ -37,8 +37,8 @@ from analysis.__main__ import main
 from analysis.core.errors import ParameterError, RunError
 from analysis.core.layout import RunLayout, SweepLayout
 from analysis.evaluation.registry import SYSTEMS
-from analysis.workflow.sweep import (Cell, cell_row, collect, parse_grid, parse_seeds, plan_sweep,
-                                     run_sweep, write_reports)
+from analysis.workflow.sweep import (Cell, SharedCluster, cell_row, collect, parse_grid,
+                                     parse_seeds, plan_sweep, run_sweep, write_reports)
 
 NOTEBOOKS = ("01_prosody_features", "02_stage1_patterns", "03_stage2_joint", "05_evaluation",
              "05b_beyond")
@@ -100,9 +100,21 @@ def sweep(tmp_path_factory):
                           figures=False)
         replan = plan_sweep("demo", out, ["train_minutes=0.25,0.5,2"], "0", smoke=True,
                             notebooks=NOTEBOOKS)
+        # the finished cells again (copied: the reports above stay as they are), on a shared
+        # cluster (notebook 07's): nothing to run, so the cluster is never started
+        for cid in GOOD:
+            shutil.copytree(out / cid, root / "runs" / "again" / cid)
+        shared = SharedCluster(1)
+        again = run_sweep("demo", root / "runs" / "again", ["train_minutes=0.25,0.5"], "0",
+                          smoke=True,
+                          scheduler=shared, notebooks=NOTEBOOKS, progress_bar=False,
+                          figures=False)
+        shared_started = shared.cluster is not None
+        shared.close()
     return {"out": out, "before": before, "finished_a": finished_a, "killed": killed,
             "planned": planned, "cells": {c.id: c for c in cells}, "ran": [c.id for c in seen],
-            "replan": {c.id: c.status for c in replan}}
+            "replan": {c.id: c.status for c in replan},
+            "again": {c.id: c.status for c in again}, "shared_started": shared_started}
 
 
 GOOD = [f"train_minutes-{m}__seed-0" for m in ("0.25", "0.5")]
@@ -116,6 +128,13 @@ def test_interrupted_sweep_resumes_only_the_rest(sweep):
         assert cells[cid].status == "skipped"
         assert _checksums(sweep["out"] / cid) == sweep["before"][cid]  # not a byte touched
     assert sorted(sweep["ran"]) == sorted(set(GOOD + BAD) - set(sweep["finished_a"]))
+
+
+def test_a_shared_cluster_starts_only_for_cells_to_run(sweep):
+    """Every cell done: run_sweep skips them all and the SharedCluster it was given is never
+    started (a started one is notebook 07's, tests/test_notebook_07.py)."""
+    assert sweep["again"] == {cid: "skipped" for cid in GOOD}
+    assert sweep["shared_started"] is False
 
 
 def test_cell_killed_in_05b_is_rerun_to_the_end(sweep):

@@ -109,7 +109,7 @@ from analysis.workflow.runs import completion, run_path
 from analysis.workflow.speakers import speaker_summary
 
 __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "collect",
-           "write_reports", "THREAD_ENV"]
+           "write_reports", "SharedCluster", "THREAD_ENV"]
 
 #: Environment every cell runs under (``{n}``: threads per cell).
 THREAD_ENV = ("ANALYSIS_HMM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
@@ -348,8 +348,10 @@ def run_cell(manifest: str, out: str, seed: int, smoke: bool, overrides: dict, n
 def _client(scheduler, workers: int | None, threads: int):
     # distributed is imported only where cells run: it costs ~1 s, which planning, resuming a
     # finished sweep and the reports do not need
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
+    if isinstance(scheduler, SharedCluster):  # started here if no sweep has started it yet
+        return Client(scheduler.start()), None, True
     if scheduler is not None:
         if isinstance(scheduler, Client):
             return scheduler, None, False
@@ -358,13 +360,48 @@ def _client(scheduler, workers: int | None, threads: int):
         except (OSError, TimeoutError) as exc:
             raise RunError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc}); "
                            "check the address, or leave --scheduler out for a LocalCluster") from None
+    cluster = _local_cluster(workers, threads)
+    return Client(cluster), cluster, True
+
+
+class SharedCluster:
+    """A Dask ``LocalCluster`` shared by several :func:`run_sweep` calls (``scheduler=`` it),
+    started by the first that has cells to run, closed by :meth:`close`.
+
+    Why: a LocalCluster's start and its worker processes' imports cost ~3 CPU s (measured on the
+    shared 2-core box); notebook 07's two sweeps pay them once, and a rerun with nothing left to
+    do (every cell done) starts none. ``workers`` processes (default ``available_cpus() //
+    threads_per_cell``), one cell at a time each, every :data:`THREAD_ENV` variable set to
+    ``threads_per_cell`` in them — what :func:`run_sweep` starts without a ``scheduler``.
+    """
+
+    def __init__(self, workers: int | None = None, threads_per_cell: int = 1):
+        if workers is not None and workers < 1:
+            raise ParameterError(f"--workers {workers}: give at least 1")
+        self.workers, self.threads_per_cell = workers, threads_per_cell
+        self.cluster = None
+
+    def start(self):
+        """The cluster, started on the first call."""
+        if self.cluster is None:
+            self.cluster = _local_cluster(self.workers, self.threads_per_cell)
+        return self.cluster
+
+    def close(self) -> None:
+        if self.cluster is not None:
+            self.cluster.close()
+            self.cluster = None
+
+
+def _local_cluster(workers: int | None, threads: int):
+    from distributed import LocalCluster  # ~1 s to import: only where cells run
+
     n = workers or max(1, available_cpus() // max(1, threads))
     if n < 1:
         raise ParameterError(f"--workers {workers}: give at least 1")
     env = {name: str(threads) for name in THREAD_ENV}
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env,
-                           dashboard_address=None, silence_logs=40)
-    return Client(cluster), cluster, True
+    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env,
+                        dashboard_address=None, silence_logs=40)
 
 
 def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: bool = False,
@@ -381,8 +418,9 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
         The sweep folder (a bare name goes under ``runs/``).
     grid : list of "key=v1,v2" or {key: [values]}
     seeds : "0-9", "0,3", int or list of int
-    scheduler : str or distributed.Client, optional
-        An existing cluster; default a LocalCluster of ``workers`` processes.
+    scheduler : str, distributed.Client or SharedCluster, optional
+        An existing cluster (a :class:`SharedCluster`: started here if not yet); default a
+        LocalCluster of ``workers`` processes, started only when some cell is to run.
     workers : int, optional
         LocalCluster size; default ``available_cpus() // threads_per_cell`` (the CPUs this process
         may use: :func:`analysis.core.threads.available_cpus`).
