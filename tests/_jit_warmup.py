@@ -1,4 +1,4 @@
-"""Fill numba's on-disk cache once, before pytest-xdist starts its workers (issue 20).
+"""Fill numba's on-disk cache once, while pytest-xdist starts its workers (issue 20).
 
 The package's compiled kernels (``@njit(cache=True)``) are cached beside their sources, in
 ``src/analysis/**/__pycache__``. A fresh clone (CI's) starts with that cache empty, and then every
@@ -7,6 +7,12 @@ workers, the shared demo run's kernel, the Dask workers of the sweep tests, the 
 several at once, on two cores. Measured on the 2-core box (session 9): the default suite from a
 clean clone took 466 s wall and 811 CPU s with the cache empty, 427 s and 743 CPU s with it full;
 one process compiles the lot in about 11 s.
+
+How (tests/conftest.py): the xdist controller starts this file as a process of its own
+(:func:`start`) and lets the workers start at once; they import and collect the tests meanwhile
+(~10 s of CPU each, which needs no compiled kernel), and each waits for the warm-up's marker file
+(:func:`wait`) before its first test. The warm-up used one core of two for its ~15 s, before the
+workers started; now it shares them with the collection.
 
 :func:`warm` runs the package's real code paths once, on a tiny demo corpus, so that the kernels
 are compiled with the argument types the suite uses and written to the cache: the demo's audio,
@@ -19,7 +25,10 @@ module with cached kernels already has index files newer than its source (a used
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 import warnings
@@ -31,6 +40,10 @@ import analysis
 
 #: the environment variable that turns the warm-up off (``0``)
 SWITCH = "ANALYSIS_TEST_JIT_WARMUP"
+#: the environment variable naming the marker file the workers wait for (set by :func:`start`)
+MARKER = "ANALYSIS_TEST_JIT_WARMUP_DONE"
+#: how long a worker waits for the marker before it starts its tests anyway (seconds)
+WAIT_S = 600.0
 
 
 def kernel_modules() -> list[Path]:
@@ -77,3 +90,46 @@ def warm() -> float:
             evaluate_systems(bundle, held[2:], train=held[:2], n_draws=1, seed=0, n_boot=100,
                              block_s=3.0)
     return time.perf_counter() - t0
+
+
+def start(folder: Path) -> tuple[subprocess.Popen, Path]:
+    """Run :func:`warm` in a process of its own (this interpreter, this environment), writing
+    ``folder/done.json`` when it ends (``{"seconds": ..., "error": null or the message}``) and
+    its output to ``folder/warmup.log``; sets :data:`MARKER` in this process's environment, so
+    that processes started from here on (the xdist workers) find the marker."""
+    folder.mkdir(parents=True, exist_ok=True)
+    marker = folder / "done.json"
+    log = open(folder / "warmup.log", "wb")
+    proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), str(marker)],
+                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    log.close()
+    os.environ[MARKER] = str(marker)
+    return proc, marker
+
+
+def wait(marker: Path, timeout_s: float = WAIT_S) -> dict | None:
+    """Block until the warm-up's marker exists (its record), or ``None`` after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if marker.is_file():  # written whole, by a rename
+            return json.loads(marker.read_text())
+        if time.monotonic() >= deadline:
+            return None
+        time.sleep(0.1)
+
+
+def _main(marker: str) -> int:
+    error = None
+    t0 = time.perf_counter()
+    try:
+        warm()
+    except Exception as exc:  # noqa: BLE001 - the tests that reach the failing code report it
+        error = f"{type(exc).__name__}: {exc}"
+    tmp = Path(marker).with_suffix(".partial")
+    tmp.write_text(json.dumps({"seconds": time.perf_counter() - t0, "error": error}))
+    os.replace(tmp, marker)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1]))

@@ -82,7 +82,7 @@ ONE_THREAD_ENV = ("ANALYSIS_HMM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THR
 
 def pytest_sessionstart(session):
     """Under pytest-xdist on several workers, in the controller before the workers start (they,
-    and every kernel and command they start, inherit it):
+    and every kernel and command they start, inherit what is set here):
 
     * **one thread per worker.** The workers already keep every core busy; a worker's HMM
       E-step on two threads (its default: the CPUs the process may use), or BLAS on two, only
@@ -91,11 +91,12 @@ def pytest_sessionstart(session):
       depend on it (threads change no result: tests/test_integration_models.py and
       tests/test_hmm_parallel.py give ``n_jobs`` explicitly where the threads are the subject).
       Measured on the shared 2-core box: tests/test_claims.py 80 → 62 CPU s, the same wall time.
-    * **a fresh clone: numba's on-disk cache filled** in this process (xdist's hook is
-      ``trylast``; so is the terminal's clock, so the "passed in" time leaves the warm-up out: it
-      prints its own), so that the kernels are compiled once instead of by every process at once
-      (:mod:`_jit_warmup`). Only when the cache looks empty; ``ANALYSIS_TEST_JIT_WARMUP=0`` turns
-      it off."""
+    * **a fresh clone: numba's on-disk cache filled** by a process of its own
+      (:func:`_jit_warmup.start`), so that the kernels are compiled once instead of by every
+      process at once. The workers start meanwhile and collect the tests; each waits for the
+      warm-up's marker before its first test (:func:`_numba_cache_filled`). pytest's "passed in"
+      clock includes it; the warm-up's own time is printed at the end. Only when the cache looks
+      empty; ``ANALYSIS_TEST_JIT_WARMUP=0`` turns it off."""
     workers = getattr(session.config.option, "numprocesses", None)
     if (os.environ.get("PYTEST_XDIST_WORKER") is not None or not isinstance(workers, int)
             or workers < 2):
@@ -104,13 +105,53 @@ def pytest_sessionstart(session):
         os.environ.setdefault(name, "1")
     if (os.environ.get(_jit_warmup.SWITCH, "").strip() == "0" or _jit_warmup.cache_is_warm()):
         return
-    say = session.config.pluginmanager.get_plugin("terminalreporter").write_line
-    try:
-        seconds = _jit_warmup.warm()
-    except Exception as exc:  # the tests that reach the failing code report it, by name
-        say(f"numba warm-up failed ({type(exc).__name__}: {exc}); the tests compile as they go")
+    import tempfile
+
+    folder = Path(tempfile.mkdtemp(prefix="analysis-jit-warmup-"))
+    session.config._jit_warmup = _jit_warmup.start(folder)
+    session.config.pluginmanager.get_plugin("terminalreporter").write_line(
+        "numba's cache is being filled by a process of its own while the workers start; each "
+        "waits for it before its first test (tests/_jit_warmup.py)")
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The warm-up's own time (controller), or why it failed."""
+    started = getattr(config, "_jit_warmup", None)
+    if started is None:
+        return
+    proc, marker = started
+    rec = _jit_warmup.wait(marker, timeout_s=0.0)
+    if rec is None:
+        terminalreporter.write_line("numba warm-up: no record (still running, or it died); the "
+                                    "tests compiled as they went")
+    elif rec["error"]:
+        terminalreporter.write_line(f"numba warm-up failed ({rec['error']}); the tests compiled "
+                                    "as they went")
     else:
-        say(f"numba's cache filled in {seconds:.1f} s before the workers start (tests/_jit_warmup.py)")
+        terminalreporter.write_line(f"numba's cache was filled in {rec['seconds']:.1f} s, while "
+                                    "the workers started (tests/_jit_warmup.py)")
+
+
+def pytest_unconfigure(config):
+    started = getattr(config, "_jit_warmup", None)
+    if started is None:
+        return
+    proc, marker = started
+    if proc.poll() is None:  # interrupted: do not leave it behind
+        proc.terminate()
+    proc.wait(timeout=30)
+    import shutil
+
+    shutil.rmtree(marker.parent, ignore_errors=True)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _numba_cache_filled():
+    """An xdist worker of a run whose controller started the warm-up waits for its marker
+    before its first test (at most :data:`_jit_warmup.WAIT_S`; then it compiles as it goes)."""
+    marker = os.environ.get(_jit_warmup.MARKER)
+    if os.environ.get("PYTEST_XDIST_WORKER") is not None and marker:
+        _jit_warmup.wait(Path(marker))
 
 
 @pytest.fixture
