@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from analysis.core.errors import ModelError
+from analysis.hmm.em import row_mapper
 from analysis.hmm.emissions import (CategoricalEmission, GaussianEmission, dirichlet_map, make_emission)
 
 INTERFACE = ("check_values", "setup", "prepare", "set_params", "params", "log_density", "rows", "m_step",
@@ -60,7 +61,8 @@ def test_categorical_fit_time_density_reuses_its_buffers_with_the_same_bits(rng)
     """At fit time (``data`` given) the density is written into the fit's buffers; its values are
     the brute-force Σ_s κ_s log B_s[k, x_ts] (bit for bit the sum onto zeros in stream order, as
     the inference path computes it), after new parameters too (the buffers hold no stale rows),
-    with a zero-probability symbol (−inf) and a stream of weight 0."""
+    with a zero-probability symbol (−inf) and a stream of weight 0, in one block or in the
+    fit's row blocks."""
     L = np.column_stack([rng.integers(0, 3, 200), rng.integers(0, 4, 200)])
     comp = CategoricalEmission(n_symbols=[3, 4], stream_weights=[1.0, 0.5], pseudocount=0.5)
     comp.setup(L)
@@ -79,6 +81,9 @@ def test_categorical_fit_time_density_reuses_its_buffers_with_the_same_bits(rng)
                     want[t] += comp.kappa[s] * np.log(B[s][:, L[t, s]])
         assert got.tobytes() == want.tobytes()
         assert comp.log_density(L).tobytes() == want.tobytes()  # the inference path
+        row_blocks = row_mapper(3)  # the fit's threads: three row blocks, the same bits
+        data["_log_b"][:] = np.nan  # no stale row survives
+        assert comp.log_density(None, data=data, mapper=row_blocks).tobytes() == want.tobytes()
     assert np.isneginf(got[L[:, 0] == 1]).all()
 
 

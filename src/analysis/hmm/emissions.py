@@ -113,6 +113,24 @@ def _standardise(X, mean, scale, full):
     return Xs, Z
 
 
+@njit(cache=True, nogil=True)
+def _categorical_log_density(X, W, out):
+    """out[t, k] = Σ_s W[s, X[t, s], k], summed onto 0.0 in stream order: with W[s] = κ_s log B_sᵀ
+    the bits of ``zeros + κ_0 log B_0[:, x_0] + κ_1 log B_1[:, x_1] + …`` (no fused multiply-add:
+    the products are numpy's, the kernel only adds). One pass writing ``out``; the labels are
+    trusted to lie in 0..V_s − 1 (checked by :meth:`CategoricalEmission.setup`)."""
+    T, S = X.shape
+    K = out.shape[1]
+    for t in range(T):
+        row = out[t]
+        for k in range(K):
+            row[k] = 0.0
+        for s in range(S):
+            w = W[s, X[t, s]]
+            for k in range(K):
+                row[k] += w[k]
+
+
 def dirichlet_map(counts, pseudocount: float) -> np.ndarray:
     """MAP categorical table(s) from expected counts: ``(counts + pseudocount)`` normalised along the
     last axis (a symmetric Dirichlet prior of concentration 1 + pseudocount); a row whose total is
@@ -541,17 +559,19 @@ class CategoricalEmission:
 
     def log_density(self, X, cols=None, data=None, mapper=None):
         """Σ_s κ_s log B_s[k, x_ts] over the streams ``cols``, (T, K). With ``data`` (fit time) the
-        result goes into the fit's buffer ``data["_log_b"]`` (valid until the next such call) and
-        each stream's term is gathered into a second one, ``data["_log_b_term"]``: a fit's EM
-        iterations allocate no (T, K) array. Why: a fresh array costs more per MB the larger it
-        is — beyond the cache, and above glibc's mmap threshold (at most 32 MB) every fresh
-        array is faulted in and zeroed again: for Γ_gp (24 states) 0.45 ms at 7.3 MB (the
-        training split of 28 minutes of speech), 5–6 ms at 29 MB (112 minutes), 13 ms at 39 MB
-        (``bench/_report.py``'s ``fresh_array_ms``), and there were three per iteration. The same values bit for bit: each term is κ_s times
-        the gathered log-probability, summed onto zeros in stream order. The gather is
-        ``np.take(..., out=, mode="clip")``: with the default ``mode="raise"`` numpy gathers into a
-        temporary and copies; the fit's labels were checked to lie in 0..V_s − 1 (:meth:`setup`),
-        so nothing is clipped."""
+        result goes into the fit's buffer ``data["_log_b"]`` (valid until the next such call), in
+        one pass of :func:`_categorical_log_density` over row blocks (``mapper``: the fit's
+        threads), each row summed onto zeros in stream order from the weighted tables
+        κ_s log B_sᵀ (V_s × K, numpy's products): the bits of the inference path below.
+
+        Why (issue 23): a fit's EM iterations then allocate no (T, K) array and pass over one.
+        A fresh array costs more per MB the larger it is — beyond the cache, and above glibc's
+        mmap threshold (at most 32 MB) it is faulted in and zeroed again: for Γ_gp (24 states)
+        0.45 ms at 7.3 MB (the training split of 28 minutes of speech), 13 ms at 39 MB
+        (``bench/_report.py``'s ``fresh_array_ms``). The gather of before (zeros, then per stream
+        ``np.take`` into a term buffer, scaled and added: five passes over (T, K) for two
+        streams) also grew faster than the frames once the arrays left the cache: 2.7× per
+        doubling from 7 to 14 minutes per recording (bench/README.md, "Γ_gp's E-step at scale")."""
         cols = list(range(len(self.B))) if cols is None else cols
         if data is None:
             out = np.zeros((X.shape[0], self.B[0].shape[0]))
@@ -560,14 +580,17 @@ class CategoricalEmission:
                     out += self.kappa[s] * np.log(self.B[s]).T[X[:, j]]
             return out
         X = data["X"]
-        shape = (X.shape[0], self.B[0].shape[0])
-        out, term = (_fit_buffer(data, name, shape) for name in ("_log_b", "_log_b_term"))
-        out.fill(0.0)
+        K = self.B[0].shape[0]
+        out = _fit_buffer(data, "_log_b", (X.shape[0], K))
+        W = np.zeros((len(cols), max(self.B[s].shape[1] for s in cols), K))
         with np.errstate(divide="ignore"):
             for j, s in enumerate(cols):
-                np.take(np.log(self.B[s]).T, X[:, j], axis=0, out=term, mode="clip")
-                term *= self.kappa[s]
-                out += term
+                W[j, :self.B[s].shape[1]] = self.kappa[s] * np.log(self.B[s]).T
+        Xc = np.ascontiguousarray(X[:, :len(cols)], dtype=np.int64)  # column j: stream cols[j], as above
+        if mapper is None:
+            _categorical_log_density(Xc, W, out)
+        else:
+            mapper(lambda ab: _categorical_log_density(Xc[ab[0]:ab[1]], W, out[ab[0]:ab[1]]), len(out))
         return out
 
     def rows(self, data, a, b):
