@@ -3,7 +3,7 @@ analysis on a paper-scale demo corpus (3 × 7 min train + 1 × 7 min test, like 
 scale rows.
 
     python bench/bench_pipeline.py [--repeats 3] [--skip-demo] [--paper-minutes 7]
-    python bench/bench_pipeline.py --skip-demo --skip-paper --scale 7,14,28 [--hour] \
+    python bench/bench_pipeline.py --skip-demo --skip-paper --scale 7,14,28 [--rounds 3] [--hour] \
         [--synth-minutes 10]
 
 Prints the environment first (CPUs the process may use, cgroup quota, SIMD flags, the BLAS
@@ -20,13 +20,16 @@ markdown table (median of the repeats). Scale rows (issue 23):
   per doubling was noise. The set of rerun steps is chosen once, so that a step is measured the
   same way at every size (a one-time cost, such as sklearn's import in a variant's first
   training, is one run of five, outside the median, at every size). The whole-analysis rows
-  leave the reruns out. The paper-scale table runs every step once (what a user pays, first
+  leave the reruns out. ``--rounds 3`` runs the sizes in turn three times and reports medians
+  (the box's drift over the run then falls on every size alike). The paper-scale table runs every step once (what a user pays, first
   calls included). ``7,14,28`` gives the issue's 28, 56 and 112 minutes of speech; a
   step that grows faster shows at ``1,2,4`` already. Γ_gp and the IOHMM are fitted side by side
   (``models.train_stage2``, as notebook 03), Λ_g and Λ_p too (``models.train_stage1``, notebook
   02); Γ_gp's EM iterations (restarts and move candidates) are counted, and Γ_gp is fitted once
   more on its own, outside the total, for its time per iteration: the count varies with the
-  data, the cost per iteration is what must be linear.
+  data, the cost per iteration is what must be linear. Λ_g and Λ_p get the same row (a warm
+  start of the fitted model, :data:`PER_ITER_N` iterations, outside the total), and ``neural``
+  its ms per epoch (early stopping decides the epochs).
 * ``--hour``: ``run_pipeline`` (notebooks 00 → 05, what ``analysis run`` does) on the demo at
   4 × 15 min, wall time and the kernels' peak RSS (target < 5 min on 2 cores), then each
   notebook's wall and CPU seconds (its kernel's, ffmpeg included) and the slowest cells.
@@ -177,11 +180,38 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
         [models.joint_label_stream(*lab[r.id]) for r in corpus.train], n_gesture=5, n_prosody=5,
         random_state=seed))
     t["Γ_gp alone: ms per EM iteration"] = 1e3 * sec / max(1, gg_iter)
+    # Λ_g and Λ_p: their cost per EM iteration on their own (outside the total), as Γ_gp's: a
+    # warm start from the fitted model, a fixed number of iterations, no moves
+    t.update(stage1_per_iteration(lg, lp, [gesture_features(ang[r.id]) for r in corpus.train],
+                                  [pf[r.id].features for r in corpus.train]))
     t.update(coupling_and_bootstrap(bundle, lab, held, corpus, seed, n_draws))
     t.update(step3_variants(bundle, lab, held, corpus, seed, n_draws))
     t.update(neural_baseline(bundle, held, corpus, seed, n_draws, total=t["total"]))
     t["_bundle"] = bundle  # type: ignore[assignment]
     t["_prosody"] = pf     # type: ignore[assignment]
+    return t
+
+
+#: EM iterations of each warm-started fit in :func:`stage1_per_iteration`
+PER_ITER_N = 6
+
+
+def stage1_per_iteration(lg, lp, feats_g, feats_p) -> dict:
+    """ms per EM iteration of Λ_g and of Λ_p, each on its own (all E-step threads): a copy of the
+    fitted model warm-started (``fit(init="given")``) for :data:`PER_ITER_N` iterations, never
+    converging, without moves. The fits' iteration counts vary with the data (restarts, move
+    candidates, convergence); the cost per iteration is what must be linear in the frames."""
+    from analysis.hmm.parallel import ParallelHMM
+
+    t = {}
+    for name, model, feats in (("Λ_g", lg, feats_g), ("Λ_p", lp, feats_p)):
+        with tempfile.TemporaryDirectory() as d:  # a copy (the model holds its backend module)
+            model.save(Path(d) / "m")
+            m = ParallelHMM.load(Path(d) / "m")
+        m.max_iter, m.tol, m.moves = PER_ITER_N, -np.inf, ()
+        t0 = _now()
+        m.fit(feats, init="given")
+        t[f"{name} alone: ms per EM iteration"] = 1e3 * (_now() - t0) / max(1, m.n_iter_)
     return t
 
 
@@ -232,6 +262,8 @@ def neural_baseline(bundle, held, corpus, seed: int, n_draws: int, total: float 
     t["neural: training (target < 60 s)"] = time.perf_counter() - t0
     t["neural: training, CPU s"] = time.process_time() - c0
     t["neural: epochs run (early stopping)"] = float(net.history_["epochs"])
+    # early stopping decides the epochs; the cost per epoch is what must be linear in the frames
+    t["neural: ms per epoch"] = 1e3 * t["neural: training (target < 60 s)"] / max(1.0, t["neural: epochs run (early stopping)"])
     bundle.neural = net
     _, t[f"neural: evaluation (+ shifted, × {n_draws} draws)"] = _timed(
         "neural: evaluation", lambda: evaluate_systems(
@@ -329,23 +361,43 @@ def _child(body: str, args: list[str]) -> tuple[subprocess.CompletedProcess, flo
     return proc, wall, int(kb[-1]) / 1024 if kb else float("nan")
 
 
-def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5) -> list[str]:
+def _median_round(runs: list[dict]) -> dict:
+    """One size's rounds as one result: every step's median, wall and CPU medians, peak RSS the
+    largest."""
+    out = dict(runs[0])
+    out["steps"] = {k: statistics.median(r["steps"][k] for r in runs) for k in runs[0]["steps"]}
+    out["wall"] = statistics.median(r["wall"] for r in runs)
+    out["cpu"] = statistics.median(r["cpu"] for r in runs)
+    out["peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs)
+    return out
+
+
+def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: int = 1) -> list[str]:
     """Issue 23: every step at 4 × each size (fresh process each; a step under
-    :data:`REPEAT_BELOW_S` as the median of ``step_repeats`` runs), ratio per doubling, peak RSS."""
-    results = []
-    os.environ.pop(_REPEAT_ENV, None)  # the smallest size chooses the rerun steps
+    :data:`REPEAT_BELOW_S` as the median of ``step_repeats`` runs), ratio per doubling, peak RSS.
+
+    ``rounds`` > 1 runs the sizes in turn that many times (28, 56, 112, 28, 56, 112, …) and
+    reports each step's median over the rounds: this box's speed drifts by ±20 % within minutes
+    (the same E-step 7.0 and 12.2 ms in runs a minute apart), and one run per size, the sizes one
+    after the other, puts that drift into the ratios per doubling; alternating rounds spread it
+    over every size."""
+    sizes = sorted(sizes)
+    per_size: dict[float, list[dict]] = {m: [] for m in sizes}
+    os.environ.pop(_REPEAT_ENV, None)  # the smallest size's first run chooses the rerun steps
     try:
-        for m in sorted(sizes):
-            build_demo_corpus(seed=0, duration_s=60.0 * m)  # built outside the timed process
-            proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
-                                [__file__, "--one-size", str(m), "--clock", clock,
-                                 "--step-repeats", str(step_repeats)])
-            results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
-            os.environ[_REPEAT_ENV] = json.dumps(results[0]["rerun"])
+        for rnd in range(rounds):
+            for m in sizes:
+                build_demo_corpus(seed=0, duration_s=60.0 * m)  # built outside the timed process
+                proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
+                                    [__file__, "--one-size", str(m), "--clock", clock,
+                                     "--step-repeats", str(step_repeats)])
+                per_size[m].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+                os.environ[_REPEAT_ENV] = json.dumps(per_size[sizes[0]][0]["rerun"])
+                print(f"round {rnd + 1}/{rounds}, size {4 * m:g} min: wall {per_size[m][-1]['wall']:.1f} s, "
+                      f"RSS {per_size[m][-1]['peak_rss_mb']:.0f} MB", file=sys.stderr, flush=True)
     finally:
         os.environ.pop(_REPEAT_ENV, None)
-        print(f"size {4 * m:g} min: wall {results[-1]['wall']:.1f} s, "
-              f"RSS {results[-1]['peak_rss_mb']:.0f} MB", file=sys.stderr, flush=True)
+    results = [_median_round(per_size[m]) for m in sizes if per_size[m]]
     head = " | ".join(f"{r['minutes']:g} min" for r in results)
     ratio_head = " | ".join(f"{a['minutes']:g}→{b['minutes']:g}" for a, b in zip(results, results[1:]))
     span = math.log2(results[-1]["minutes"] / results[0]["minutes"]) if len(results) > 1 else 1.0
@@ -376,7 +428,11 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5) -> list[st
                  + " | " + " | ".join(f"{b['peak_rss_mb'] / a['peak_rss_mb']:.2f}" for a, b in
                                       zip(results, results[1:]))
                  + f" | {(results[-1]['peak_rss_mb'] / results[0]['peak_rss_mb']) ** (1 / span):.2f} |")
-    lines += ["", f"Steps under {REPEAT_BELOW_S:g} s ({clock} clock) at {results[0]['minutes']:g} min, "
+    lines += ["", (f"Each size run {rounds} times, the sizes in turn; every figure is the median "
+                   "over the rounds (peak RSS: the largest)." if rounds > 1 else
+                   "Each size run once (`--rounds 1`): the sizes one after the other, so the box's "
+                   "drift over the run is in the ratios."),
+              "", f"Steps under {REPEAT_BELOW_S:g} s ({clock} clock) at {results[0]['minutes']:g} min, "
               f"at every size: the median of {step_repeats} runs in the same process "
               f"({', '.join(results[0]['rerun']) or 'none'}); the whole-analysis rows leave the "
               "reruns out.",
@@ -474,6 +530,9 @@ def main(argv=None) -> int:
                     "much speech (issue 23: 10)")
     ap.add_argument("--step-repeats", type=int, default=5,
                     help=f"--scale: runs of each step under {REPEAT_BELOW_S:g} s (median reported)")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="--scale: run the sizes in turn this many times, medians reported "
+                    "(3: what the ratios per doubling are judged on)")
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
     ap.add_argument("--hour-child", help=argparse.SUPPRESS)  # the --hour child
     args = ap.parse_args(argv)
@@ -496,7 +555,7 @@ def main(argv=None) -> int:
         print("\n## Pipeline at scale (issue 23)\n")
     if args.scale:
         print("\n".join(scale_rows([float(m) for m in args.scale.split(",")], args.clock,
-                                    args.step_repeats)) + "\n",
+                                    args.step_repeats, max(1, args.rounds))) + "\n",
               flush=True)
     if args.hour or args.synth_minutes:
         print("| what | wall s | CPU s | peak RSS MB |\n|---|---|---|---|", flush=True)
