@@ -218,3 +218,41 @@ def test_stage1_trainers_pass_n_screen_through():
     full = models.train_prosody_model(X, n_screen=20, **kw).restarts_
     assert sum(r["ll_final"] is not None for r in screened) == 1
     assert all(r["ll_final"] is not None for r in full) and len(full) == 3
+
+
+@pytest.mark.parametrize("emission", ["gaussian", "categorical"])
+def test_em_writes_gamma_over_its_own_dead_gamma_only(small, monkeypatch, emission):
+    """EM.run writes each E-step's γ over the γ its M-step has just read (issue 23: no fresh
+    (T, K) array per iteration), never over the γ of the statistics a run() call started from
+    (restarts and move candidates hold those); the fit is the same, bit for bit, as with a fresh
+    array at every E-step (the oracle: the plain E-step, its buffer argument dropped)."""
+    from analysis.hmm.em import EM
+
+    _, X, *_ = small
+    if emission == "categorical":
+        X = [np.stack([np.digitize(x[:, 0], [-0.5, 0.5]), np.digitize(x[:, 1], [0.0])], 1) for x in X]
+    kw = dict(n_init=2, n_screen=3, max_iter=12, random_state=3,
+              **({"emission": "categorical"} if emission == "categorical" else {}))
+    plain_e_step, plain_run = EM.e_step, EM.run
+    entries, reused = [], []
+
+    def watched_run(self, run, data, bounds, rng, until):
+        entries.append((run["stats"]["gamma"], run["stats"]["gamma"].copy()))
+        return plain_run(self, run, data, bounds, rng, until)
+
+    def watched_e_step(self, params, data, bounds, gamma=None):
+        reused.append(gamma is not None)
+        return plain_e_step(self, params, data, bounds, gamma=gamma)
+
+    monkeypatch.setattr(EM, "run", watched_run)
+    monkeypatch.setattr(EM, "e_step", watched_e_step)
+    got = ParallelHMM(3, 4, **kw).fit(X)
+    assert sum(reused) > len(reused) // 2  # most E-steps wrote over a dead γ
+    assert all(np.array_equal(g, snap) for g, snap in entries)  # no run's starting γ was touched
+    monkeypatch.setattr(EM, "e_step", lambda self, params, data, bounds, gamma=None:
+                        plain_e_step(self, params, data, bounds))
+    want = ParallelHMM(3, 4, **kw).fit(X)
+    assert np.asarray(got.monitor_).tobytes() == np.asarray(want.monitor_).tobytes()
+    for a, b in zip(got._emission.to_arrays().values(), want._emission.to_arrays().values()):
+        assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+    assert got.selfloop_.tobytes() == want.selfloop_.tobytes()

@@ -178,16 +178,22 @@ class EM:
             if tmp is not None:
                 tmp.shutdown()
 
-    def e_step(self, params, data, bounds):
+    def e_step(self, params, data, bounds, gamma=None):
         """Forward–backward over every sequence: ``(total log-likelihood, stats)`` with ``stats`` =
         ``gamma`` (T, K) posterior occupancies, ``xi`` (E,) expected edge counts, ``start`` / ``end``
-        (K,) occupancies of first / last frames, ``params`` and (Gaussian) ``moments`` γᵀZ."""
+        (K,) occupancies of first / last frames, ``params`` and (Gaussian) ``moments`` γᵀZ.
+
+        ``gamma``: a (T, K) float64 array to write the posteriors into (every entry is
+        overwritten), e.g. the γ of an earlier E-step that nothing reads any more (:meth:`run`);
+        None: a new array."""
         self.emission.set_params(params)
         src, dst = self.topology.edges
         log_a, log_start, log_end = self.log_edges(params["selfloop"], params["entry"])
         log_b = self.log_b(data["X"], data=data)
         T, K = log_b.shape
-        gamma = np.empty((T, K))
+        if gamma is None or gamma.shape != (T, K) or gamma.dtype != np.float64 \
+                or not gamma.flags.c_contiguous:
+            gamma = np.empty((T, K))
         xi = np.zeros(len(src))
         start = np.zeros(K)
         end = np.zeros(K)
@@ -275,9 +281,17 @@ class EM:
         return {"params": params, "stats": stats, "monitor": [ll], "converged": False, "reinit": []}
 
     def run(self, run, data, bounds, rng, until) -> dict:
-        """Continue EM on ``run`` (in place) until ``until`` M-steps in all or convergence."""
+        """Continue EM on ``run`` (in place) until ``until`` M-steps in all or convergence.
+
+        Choice (issue 23): from this call's second E-step on, each E-step writes its γ over the
+        γ of the E-step before it, which the M-step has read and nothing else holds (the
+        statistics this call started from may be held elsewhere, so their γ is never reused).
+        A fresh (T, K) array per iteration was 100 MB for Λ_p at 112 minutes of speech, faulted
+        in and zeroed by the kernel at every iteration (the pass that first wrote it grew 3.9×
+        per doubling, bench/README.md); the values are the same bits."""
         n_frames = bounds[-1]
         params, stats, monitor = run["params"], run["stats"], run["monitor"]
+        made_here = False  # whether ``stats`` came from this call's own E-step
         for it in range(len(monitor), until + 1):
             if run["converged"]:
                 break
@@ -287,7 +301,9 @@ class EM:
             revived = self.reinit_dead(params, stats, data, rng)
             if revived:
                 run["reinit"].append(it)
-            ll, stats = self.e_step(params, data, bounds)
+            ll, stats = self.e_step(params, data, bounds,
+                                    gamma=stats["gamma"] if made_here else None)
+            made_here = True
             monitor.append(ll)
             if not revived and (monitor[-1] - monitor[-2]) < self.tol * n_frames:
                 run["converged"] = True
