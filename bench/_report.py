@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import time
 from pathlib import Path
 
 README = Path(__file__).with_name("README.md")
@@ -195,7 +196,7 @@ def environment() -> list[str]:
         lines.append(f"numba {numba.__version__}: threads {numba.config.NUMBA_NUM_THREADS}, "
                      f"threading layer {layer}, LLVM host CPU {ll.get_host_cpu_name()}, "
                      f"target CPU {nconfig.CPU_NAME or 'host'}, cache dir "
-                     f"{nconfig.CACHE_DIR or '__pycache__ beside the sources'}")
+                     f"{nconfig.CACHE_DIR or '__pycache__ beside the sources'} ({numba_cache_state()})")
     except ImportError:
         lines.append("numba: not installed")
     from analysis.core.threads import available_cpus
@@ -206,6 +207,59 @@ def environment() -> list[str]:
     return lines
 
 
+def numba_cache_state() -> str:
+    """Whether numba can keep its compiled kernels: the cache folder of the HMM backend's kernels
+    (``NUMBA_CACHE_DIR`` or ``__pycache__`` beside the sources) writable or not, and how many
+    cached kernel files it holds. Where it cannot be written, numba falls back to a per-user
+    folder; where it is empty (a fresh clone, a new container), every process pays the
+    compilation (:class:`CompileTimer` measures it)."""
+    import os
+
+    import analysis.hmm.backends.numba_backend as nb
+    from numba.core import config as nconfig
+
+    src = Path(nb.__file__).parent
+    where = Path(nconfig.CACHE_DIR) if nconfig.CACHE_DIR else src / "__pycache__"
+    probe = where if where.exists() else where.parent
+    files = list(where.rglob("*.nbc")) if where.exists() else []
+    return (f"{'writable' if os.access(probe, os.W_OK) else 'NOT writable'}, "
+            f"{len(files)} cached kernel files")
+
+
+class CompileTimer:
+    """Seconds and count of numba's compilations (cache misses; loading a cached kernel is not
+    one) in this process from :meth:`start` on, through numba's ``numba:compile`` events. A
+    nested compilation (a kernel's callees) counts once, inside its caller's. Other processes
+    (the prosody step's workers, notebook kernels) are not seen."""
+
+    def __init__(self):
+        self.seconds, self.count, self._depth, self._t0 = 0.0, 0, 0, 0.0
+        self._listener = None
+
+    def start(self) -> "CompileTimer":
+        """Listen from now on (a second call changes nothing)."""
+        from numba.core import event
+
+        if self._listener is not None:
+            return self
+
+        class _Listener(event.Listener):
+            def on_start(inner, ev):
+                if self._depth == 0:
+                    self._t0 = time.perf_counter()
+                self._depth += 1
+
+            def on_end(inner, ev):
+                self._depth -= 1
+                if self._depth == 0:
+                    self.seconds += time.perf_counter() - self._t0
+                    self.count += 1
+
+        self._listener = _Listener()
+        event.register("numba:compile", self._listener)
+        return self
+
+
 #: OpenBLAS kernels without AVX2/FMA (what OPENBLAS_CORETYPE=Nehalem, Prescott, ... select)
 OLD_BLAS_KERNELS = ("katmai", "coppermine", "northwood", "prescott", "banias", "yonah", "core2",
                     "penryn", "dunnington", "nehalem", "sandybridge", "atom", "opteron",
@@ -214,7 +268,8 @@ OLD_BLAS_KERNELS = ("katmai", "coppermine", "northwood", "prescott", "banias", "
 
 def diagnose(lines: list[str]) -> list[str]:
     """Warnings for the settings that make the same code slower on one box than another: a BLAS
-    kernel older than the CPU (OPENBLAS_CORETYPE), more CPUs counted than may be used."""
+    kernel older than the CPU (OPENBLAS_CORETYPE), transparent huge pages off, a cold or
+    unwritable numba cache, more CPUs counted than may be used."""
     import os
 
     out = []
@@ -236,6 +291,12 @@ def diagnose(lines: list[str]) -> list[str]:
                    "above glibc's 32 MB mmap threshold is faulted in 4 KB pages, ~4× the cost "
                    "with huge pages (fresh_array_ms); Γ_gp's E-step arrays on the training "
                    "split of 112 minutes of speech are 29 MB, Λ_p's 100 MB")
+    for ln in lines:
+        if ln.startswith("numba ") and ("NOT writable" in ln or " 0 cached kernel files" in ln):
+            out.append("WARNING: numba's cache folder is empty or cannot be written: this process "
+                       "compiles every kernel it calls (about 9 s at paper scale on a 2-core EPYC), "
+                       "inside the first repeat's steps; the 'numba: compiling within the steps' "
+                       "row says how much")
     from analysis.core.threads import available_cpus
     if (os.cpu_count() or 1) > available_cpus():
         out.append(f"WARNING: os.cpu_count() {os.cpu_count()} > available_cpus() "

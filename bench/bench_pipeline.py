@@ -76,7 +76,11 @@ from analysis.synthesis.generate import synthesize
 from analysis.workflow.pipeline import run_pipeline
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import cpu_model, cpu_share, cpu_times, environment  # noqa: E402
+from _report import CompileTimer, cpu_model, cpu_share, cpu_times, environment  # noqa: E402
+
+#: numba's compilations in this process (started by :func:`main`): a cold cache's cost shows as
+#: its own row of :func:`analyse`, instead of hiding in the first steps that call a kernel
+COMPILES = CompileTimer()
 
 
 def _cpu_with_workers() -> float:
@@ -138,6 +142,7 @@ def _machine() -> str:
 def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     """The computations of notebooks 01–05 as library calls; seconds per step."""
     t = {}
+    compiled0 = (COMPILES.seconds, COMPILES.count)
     recs = list(corpus.recordings)  # as notebook 01: one recording per CPU from 10 min of audio
     feats, t["prosody features"] = _timed("prosody", lambda: extract_prosody_many(
         [r.audio_path for r in recs], [np.random.default_rng([seed, i]) for i in range(len(recs))]))
@@ -187,6 +192,10 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     t.update(coupling_and_bootstrap(bundle, lab, held, corpus, seed, n_draws))
     t.update(step3_variants(bundle, lab, held, corpus, seed, n_draws))
     t.update(neural_baseline(bundle, held, corpus, seed, n_draws, total=t["total"]))
+    # inside the steps above (outside the total): a cold cache (fresh clone, new container,
+    # unwritable cache folder) puts seconds of compilation into the first repeat's fits
+    t["numba: compiling within the steps (cache misses), s"] = COMPILES.seconds - compiled0[0]
+    t["numba: kernels compiled (cache misses)"] = float(COMPILES.count - compiled0[1])
     t["_bundle"] = bundle  # type: ignore[assignment]
     t["_prosody"] = pf     # type: ignore[assignment]
     return t
@@ -536,6 +545,7 @@ def main(argv=None) -> int:
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
     ap.add_argument("--hour-child", help=argparse.SUPPRESS)  # the --hour child
     args = ap.parse_args(argv)
+    COMPILES.start()
     _CLOCK[0] = args.clock  # the step rows of --scale and of the paper-scale table
     if args.one_size is not None:
         _REPEATS[0] = max(1, args.step_repeats)

@@ -1,0 +1,43 @@
+"""bench/_report.py's numba compile timer: what the benches print to tell a cold cache apart."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from numba import njit
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from _report import CompileTimer, numba_cache_state  # noqa: E402
+
+
+def test_compile_timer_counts_compilations_not_calls(tmp_path):
+    timer = CompileTimer().start()
+    assert timer.start() is timer  # idempotent: one listener
+
+    @njit
+    def inner(x):
+        return x + 1.0
+
+    @njit
+    def outer(x):
+        return inner(x) * 2.0
+
+    assert outer(1.0) == 4.0
+    assert timer.count == 1 and timer.seconds > 0  # inner compiled inside outer's compilation
+    seconds = timer.seconds
+    assert outer(2.0) == 6.0 and outer(3.0) == 8.0  # compiled: calls are not compilations
+    assert timer.count == 1 and timer.seconds == seconds
+    assert outer(1) == 4.0  # a new signature is a compilation
+    assert timer.count == 2 and timer.seconds > seconds
+
+
+def test_cache_state_counts_the_cached_kernels(tmp_path, monkeypatch):
+    from numba.core import config
+
+    monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / "cache"))
+    assert numba_cache_state() == "writable, 0 cached kernel files"  # not made yet: its parent
+    for name in ("a/k-1.py311.1.nbc", "a/k-1.py311.nbi", "b/j-9.py311.2.nbc"):
+        (tmp_path / "cache" / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / "cache" / name).write_bytes(b"")
+    assert numba_cache_state() == "writable, 2 cached kernel files"  # the .nbc files, not the index
