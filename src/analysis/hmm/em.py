@@ -287,8 +287,9 @@ class EM:
         γ of the E-step before it, which the M-step has read and nothing else holds (the
         statistics this call started from may be held elsewhere, so their γ is never reused).
         A fresh (T, K) array per iteration was 100 MB for Λ_p at 112 minutes of speech, faulted
-        in and zeroed by the kernel at every iteration (the pass that first wrote it grew 3.9×
-        per doubling, bench/README.md); the values are the same bits."""
+        in and zeroed by the kernel at every iteration (the pass that first writes it,
+        ``_shift_rows``, grew 4.4× from 14 to 28 minutes per recording: bench/README.md, "E-step
+        at scale"); the values are the same bits."""
         n_frames = bounds[-1]
         params, stats, monitor = run["params"], run["stats"], run["monitor"]
         made_here = False  # whether ``stats`` came from this call's own E-step

@@ -570,8 +570,8 @@ class CategoricalEmission:
         0.45 ms at 7.3 MB (the training split of 28 minutes of speech), 13 ms at 39 MB
         (``bench/_report.py``'s ``fresh_array_ms``). The gather of before (zeros, then per stream
         ``np.take`` into a term buffer, scaled and added: five passes over (T, K) for two
-        streams) also grew faster than the frames once the arrays left the cache: 2.7× per
-        doubling from 7 to 14 minutes per recording (bench/README.md, "Γ_gp's E-step at scale")."""
+        streams) also grew faster than the frames once the arrays left the cache: 3.0× from 7 to
+        14 minutes per recording (bench/README.md, "E-step at scale")."""
         cols = list(range(len(self.B))) if cols is None else cols
         if data is None:
             out = np.zeros((X.shape[0], self.B[0].shape[0]))
