@@ -44,6 +44,7 @@ lab: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/bench_prosody.py
 	$(PY) bench/bench_hmm.py
+	$(PY) bench/bench_estep.py
 	$(PY) bench/bench_pipeline.py
 	$(PY) bench/bench_mlpg.py
 	$(PY) bench/bench_render.py
