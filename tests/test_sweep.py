@@ -370,3 +370,40 @@ def test_sweep_curves_plot_the_mean_and_sd_over_cells():
     band = v[v[:, 0] == 1.0, 1]
     assert band.min() == pytest.approx(3 - 2 ** 0.5) and band.max() == pytest.approx(3 + 2 ** 0.5)
     assert sweep_curves(rows, "k", "recovery") is None
+
+
+def test_cell_kernels_get_glibc_default_malloc_not_the_nanny_tuning(monkeypatch, tmp_path):
+    """A Dask nanny sets MALLOC_TRIM_THRESHOLD_ in its worker (its config says so); a cell's
+    kernels must not inherit it (it switches glibc's dynamic mmap threshold off: a smoke cell took
+    44–49 s instead of 37–39 s), but a value the user chose stays, and the thread caps are set."""
+    import dask
+    import distributed  # noqa: F401 - loads its configuration, as in every Dask worker
+
+    import analysis.workflow.sweep as sweep_mod
+    from analysis.workflow.sweep import THREAD_ENV, cell_environment
+
+    nanny = {k: str(v) for k, v in
+             dask.config.get("distributed.nanny.pre-spawn-environ", default={}).items()}
+    assert "MALLOC_TRIM_THRESHOLD_" in nanny  # the premise: what a Dask worker's environment holds
+    worker = {"PATH": "/bin", "OMP_NUM_THREADS": "8", **nanny}
+    env = cell_environment(2, worker)
+    assert not {k for k in env if k.startswith("MALLOC_")}
+    assert env["PATH"] == "/bin" and all(env[n] == "2" for n in THREAD_ENV)
+    assert worker["MALLOC_TRIM_THRESHOLD_"] == nanny["MALLOC_TRIM_THRESHOLD_"]  # not mutated
+    mine = cell_environment(1, {**worker, "MALLOC_TRIM_THRESHOLD_": "1048576"})
+    assert mine["MALLOC_TRIM_THRESHOLD_"] == "1048576"
+
+    # run_cell starts the pipeline (and so its kernels) under that environment
+    seen = {}
+
+    def fake_pipeline(*args, **kwargs):
+        seen.update(os.environ)
+
+    for name in THREAD_ENV:
+        monkeypatch.setenv(name, "7")
+    for name, value in nanny.items():
+        monkeypatch.setenv(name, value)
+    monkeypatch.setattr(sweep_mod, "run_pipeline", fake_pipeline)
+    res = sweep_mod.run_cell("demo", str(tmp_path / "cell"), 0, True, {}, ["05_evaluation"], threads=1)
+    assert res["status"] == "done", res
+    assert "MALLOC_TRIM_THRESHOLD_" not in seen and all(seen[n] == "1" for n in THREAD_ENV)

@@ -19,6 +19,13 @@ Scheduling (no home-made pool)
     set in the worker before its kernels start (they inherit the environment), so ``n`` workers use
     ``n`` cores. ``threads_per_cell`` changes the cap (e.g. 4 workers × 4 threads on a 16-core node).
 
+    The kernels do not inherit the glibc ``malloc`` tuning a Dask nanny gives its worker
+    (``distributed.nanny.pre-spawn-environ``: ``MALLOC_TRIM_THRESHOLD_=65536``), which is meant
+    for the worker's own memory: setting that variable at all switches off glibc's dynamic
+    ``mmap`` threshold, so every array over 128 kB is mapped fresh and faulted in page by page,
+    and a smoke cell took 44–49 s instead of 37–39 s (session 12, the 2-core box). A value the
+    user set themselves (any other value) is kept: :func:`cell_environment`.
+
     ``--scheduler tcp://host:8786`` (``scheduler=``) sends the cells to an existing Dask cluster
     instead. Its workers must import this package and see the same files: the same checkout
     (``ANALYSIS_ROOT``), corpus and ``runs/`` on a shared file system. On Slurm/PBS/SGE
@@ -109,7 +116,7 @@ from analysis.workflow.runs import completion, run_path
 from analysis.workflow.speakers import speaker_summary
 
 __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "collect",
-           "write_reports", "SharedCluster", "THREAD_ENV"]
+           "write_reports", "SharedCluster", "THREAD_ENV", "cell_environment"]
 
 #: Environment every cell runs under (``{n}``: threads per cell).
 THREAD_ENV = ("ANALYSIS_HMM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
@@ -316,6 +323,33 @@ def _archive(path: Path) -> Path:
     return target
 
 
+def _nanny_malloc_env() -> dict[str, str]:
+    """The ``MALLOC_*`` variables a Dask nanny sets in its worker (distributed's configuration;
+    none where ``distributed`` is not imported: no nanny started this process)."""
+    if "distributed" not in sys.modules:
+        return {}
+    import dask
+
+    cfg = dask.config.get("distributed.nanny.pre-spawn-environ", default={}) or {}
+    return {k: str(v) for k, v in cfg.items() if k.startswith("MALLOC_")}
+
+
+def cell_environment(threads: int, environ: Mapping[str, str]) -> dict[str, str]:
+    """The environment a cell's kernels start with, from the worker's ``environ``.
+
+    Every :data:`THREAD_ENV` variable is ``threads``; a ``MALLOC_*`` variable whose value is the
+    one Dask's nanny sets (``distributed.nanny.pre-spawn-environ``) is dropped, so the kernels
+    get glibc's default allocator behaviour, as a run outside Dask does (see the module's
+    *Scheduling*); one with any other value (the user's own) is kept.
+    """
+    env = dict(environ)
+    for name, value in _nanny_malloc_env().items():
+        if env.get(name) == value:
+            del env[name]
+    env.update({name: str(threads) for name in THREAD_ENV})
+    return env
+
+
 def run_cell(manifest: str, out: str, seed: int, smoke: bool, overrides: dict, notebooks: Sequence[str],
              threads: int = 1, figures: bool = True) -> dict:
     """Run one cell (on a Dask worker): the pipeline into ``out``; never raises.
@@ -323,8 +357,10 @@ def run_cell(manifest: str, out: str, seed: int, smoke: bool, overrides: dict, n
     Returns ``{"status": "done" | "failed", "error", "notebook", "seconds", "archived"}``; a
     failure is also written to the cell's ``sweep_cell.json`` (:attr:`RunLayout.sweep_cell`).
     """
-    for name in THREAD_ENV:
-        os.environ[name] = str(threads)
+    env = cell_environment(threads, os.environ)
+    for name in set(os.environ) - set(env):
+        del os.environ[name]
+    os.environ.update(env)
     t0 = time.perf_counter()
     out_path = Path(out)
     result: dict[str, Any] = {"status": "done", "error": None, "notebook": None, "archived": None}
