@@ -139,6 +139,39 @@ def test_label_coupling_is_seeded_and_checks_input(rng):
         label_coupling([g], [p[:-1]])
 
 
+def test_label_coupling_equals_rolled_streams_over_several_shift_blocks(rng):
+    """Recordings longer than a block of shifts (SHIFT_BLOCK): the MI at lag 0, the lag profile
+    and the shift null, per recording and pooled, equal the plug-in MI of the rolled streams
+    (brute force, :func:`mutual_information`); the p-values follow from that null."""
+    from analysis.evaluation.coupling import SHIFT_BLOCK, _null_shifts
+
+    fps, n_shifts = 30.0, 200
+    lengths = (SHIFT_BLOCK + 900, 2 * SHIFT_BLOCK + 333)
+    g = [markov_labels(n, 4, 0.9, rng) for n in lengths]
+    p = [np.where(rng.random(n) < 0.6, np.roll(x, 5) % 3, markov_labels(n, 3, 0.9, rng))
+         for n, x in zip(lengths, g)]
+    got = label_coupling(g, p, ids=["a", "b"], fps=fps, n_shifts=n_shifts, max_lag_s=0.2,
+                         rng=np.random.default_rng(11))
+    shifts = _null_shifts(min(lengths), fps, n_shifts, 2.0, np.random.default_rng(11))
+
+    def mi(parts, s):  # p rolled by s within each recording: out[t] = p[t − s]
+        return mutual_information(np.concatenate([x for x, _ in parts]),
+                                  np.concatenate([np.roll(y, s) for _, y in parts]), 4, 3)
+
+    for name, parts in (("a", [(g[0], p[0])]), ("b", [(g[1], p[1])]),
+                        ("pooled", list(zip(g, p)))):
+        out = got["pooled"] if name == "pooled" else got["per_recording"][name]
+        null = np.array([mi(parts, int(s)) for s in shifts])
+        mi0 = mi(parts, 0)
+        assert out["mi"] == pytest.approx(mi0, rel=1e-12, abs=1e-15)
+        prof = [mi(parts, int(lag)) for lag in range(-6, 7)]
+        np.testing.assert_allclose(out["lag_profile"]["mi"], prof, rtol=1e-7, atol=1e-8)
+        p_value, critical = shift_test(mi0, null)
+        assert out["p_value"] == pytest.approx(p_value)
+        assert out["null_q95"] == pytest.approx(critical, rel=1e-12, abs=1e-15)
+    assert got["pooled"]["p_value"] < 0.05  # the planted lag-5 coupling
+
+
 def _coupled_recording(n, rng, coupled=True, fps=30.0):
     """Prosody at 100 Hz with gaps; head pitch follows intensity (delayed) when coupled."""
     n100 = int(n * 100 / fps)

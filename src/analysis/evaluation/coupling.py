@@ -52,10 +52,10 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+from scipy.special import xlogy
 
 from analysis.core.errors import ParameterError
-from analysis.core.labels import (entropy, label_stream, mutual_information,
-                                  mutual_information_from_counts)
+from analysis.core.labels import entropy, label_stream, mutual_information
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import to_gesture_rate
 from analysis.evaluation.metrics import fit_canonical_weights
@@ -84,7 +84,38 @@ def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.n
     G = np.fft.rfft(np.eye(n_g)[g].T, axis=1)          # (n_g, F)
     P = np.fft.rfft(np.eye(n_p)[p].T, axis=1)          # (n_p, F)
     cc = np.fft.irfft(G[:, None, :] * np.conj(P[None, :, :]), n=T, axis=2)  # (n_g, n_p, T)
-    return np.rint(np.moveaxis(cc, 2, 0)).clip(min=0.0)
+    np.rint(cc, out=cc)
+    np.maximum(cc, 0.0, out=cc)
+    return np.moveaxis(cc, 2, 0)
+
+
+#: Shifts whose MI :func:`_mi_at_shifts` computes at once: the count tables of a block (4096 ×
+#: n_g × n_p) stay in cache, where the whole grid's (T × n_g × n_p, 10 MB a recording at 28 min
+#: and 5 × 5 labels) did not, and the step grew 2.3× per doubling of the speech.
+SHIFT_BLOCK = 4096
+
+
+def _mi_at_shifts(count_fn, shifts: np.ndarray) -> np.ndarray:
+    """``mutual_information_from_counts(count_fn(shifts))``, the same numbers bit for bit, sooner.
+
+    A circular shift moves neither stream's labels, so the margins (``n``, ``Σ c_i· log c_i·``,
+    ``Σ c_·j log c_·j``) are the same at every shift: they are computed once, from the first
+    shift's table, and only ``Σ c log c`` per shift, by looking the integer counts up in a table
+    of ``k log k`` (``xlogy``, as :func:`~analysis.core.labels.mutual_information_from_counts`),
+    one :data:`SHIFT_BLOCK` of shifts at a time.
+    """
+    first = np.asarray(count_fn(shifts[:1]), dtype=np.float64)[0]
+    n = first.sum()
+    ci, cj = first.sum(axis=-1), first.sum(axis=-2)
+    margins_i, margins_j = xlogy(ci, ci).sum(), xlogy(cj, cj).sum()
+    k = np.arange(int(n) + 1, dtype=np.float64)
+    klogk = xlogy(k, k)
+    out = np.empty(shifts.size)
+    for a in range(0, shifts.size, SHIFT_BLOCK):
+        c = count_fn(shifts[a:a + SHIFT_BLOCK]).astype(np.intp)
+        h = klogk[c].sum(axis=(-2, -1)) - margins_i - margins_j
+        out[a:a + SHIFT_BLOCK] = np.maximum(h / n + np.log(n), 0.0)
+    return out
 
 
 def _null_shifts(n_frames_min: int, fps: float, n_shifts: int, min_shift_s: float,
@@ -197,7 +228,7 @@ def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=No
     def one(count_fn, g_all, p_all, n_frames):
         # MI at every shift that is looked up below (−L .. T_min + L), computed once
         grid = np.arange(-L, int(T.min()) + L + 1)
-        table = mutual_information_from_counts(count_fn(grid))
+        table = _mi_at_shifts(count_fn, grid)
         mi_all = lambda s: table[np.asarray(s) + L]  # noqa: E731  (s: int array)
         mi0 = float(mi_all(np.array([0]))[0])
         null = mi_all(shifts)
