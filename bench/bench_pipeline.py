@@ -28,7 +28,8 @@ markdown table (median of the repeats). Scale rows (issue 23):
   02); Γ_gp's EM iterations (restarts and move candidates) are counted, and Γ_gp is fitted once
   more on its own, outside the total, for its time per iteration: the count varies with the
   data, the cost per iteration is what must be linear. Λ_g and Λ_p get the same row (a warm
-  start of the fitted model, :data:`PER_ITER_N` iterations, outside the total), and ``neural``
+  start of the fitted model, :data:`PER_ITER_N` iterations, outside the total, on the E-step
+  threads the pipeline gives each: :func:`stage1_per_iteration`), and ``neural``
   its ms per epoch (early stopping decides the epochs).
 * ``--hour``: ``run_pipeline`` (notebooks 00 → 05, what ``analysis run`` does) on the demo at
   4 × 15 min, wall time and the kernels' peak RSS (target < 5 min on 2 cores), then each
@@ -206,21 +207,32 @@ PER_ITER_N = 6
 
 
 def stage1_per_iteration(lg, lp, feats_g, feats_p) -> dict:
-    """ms per EM iteration of Λ_g and of Λ_p, each on its own (all E-step threads): a copy of the
-    fitted model warm-started (``fit(init="given")``) for :data:`PER_ITER_N` iterations, never
-    converging, without moves. The fits' iteration counts vary with the data (restarts, move
-    candidates, convergence); the cost per iteration is what must be linear in the frames."""
+    """ms per EM iteration of Λ_g and of Λ_p, each on its own with the E-step threads the
+    pipeline gives it (:func:`analysis.models.stage1.train_stage1` fits the two side by side,
+    Λ_g on ``threads − threads // 2`` and Λ_p on ``threads // 2`` of the E-step's threads; all of
+    them when there is one): a copy of the fitted model warm-started (``fit(init="given")``) for
+    :data:`PER_ITER_N` iterations, never converging, without moves. The fits' iteration counts
+    vary with the data (restarts, move candidates, convergence); the cost per iteration is what
+    must be linear in the frames. (On both threads Λ_p's iteration grows faster between 28 and
+    56 min on this 2-core box, 2.43 at session 11: two sequences' passes then leave the L3 cache;
+    ``bench_estep.py`` measures any thread count.)"""
+    from analysis.hmm.em import thread_count
     from analysis.hmm.parallel import ParallelHMM
 
+    threads = thread_count("numba", None)
+    share = ({"Λ_g": threads - threads // 2, "Λ_p": threads // 2} if threads >= 2
+             else {"Λ_g": threads, "Λ_p": threads})
     t = {}
     for name, model, feats in (("Λ_g", lg, feats_g), ("Λ_p", lp, feats_p)):
         with tempfile.TemporaryDirectory() as d:  # a copy (the model holds its backend module)
             model.save(Path(d) / "m")
             m = ParallelHMM.load(Path(d) / "m")
-        m.max_iter, m.tol, m.moves = PER_ITER_N, -np.inf, ()
+        m.max_iter, m.tol, m.moves, m.n_jobs = PER_ITER_N, -np.inf, (), share[name]
         t0 = _now()
         m.fit(feats, init="given")
-        t[f"{name} alone: ms per EM iteration"] = 1e3 * (_now() - t0) / max(1, m.n_iter_)
+        n = share[name]
+        t[f"{name} alone: ms per EM iteration ({n} E-step thread{'s' if n > 1 else ''}, as in the "
+          "pipeline)"] = 1e3 * (_now() - t0) / max(1, m.n_iter_)
     return t
 
 
