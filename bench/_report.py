@@ -266,13 +266,27 @@ OLD_BLAS_KERNELS = ("katmai", "coppermine", "northwood", "prescott", "banias", "
                     "opteron_sse3", "barcelona", "bobcat", "athlon", "bulldozer", "piledriver")
 
 
+#: glibc tunables whose presence in the environment switches its dynamic mmap threshold off
+#: (mallopt(3): M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD, M_MMAP_MAX)
+MALLOC_FIXING = ("MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_", "MALLOC_MMAP_THRESHOLD_",
+                 "MALLOC_MMAP_MAX_")
+
+
 def diagnose(lines: list[str]) -> list[str]:
     """Warnings for the settings that make the same code slower on one box than another: a BLAS
     kernel older than the CPU (OPENBLAS_CORETYPE), transparent huge pages off, a cold or
-    unwritable numba cache, more CPUs counted than may be used."""
+    unwritable numba cache, glibc's dynamic mmap threshold switched off by a ``MALLOC_*``
+    variable, more CPUs counted than may be used."""
     import os
 
     out = []
+    fixed = [k for k in MALLOC_FIXING if k in os.environ]
+    if fixed:
+        out.append(f"WARNING: {', '.join(f'{k}={os.environ[k]}' for k in fixed)} is set: glibc "
+                   "then keeps its mmap threshold fixed (128 kB unless set), so every array above "
+                   "it is mapped fresh and faulted in page by page at each allocation; a smoke "
+                   "demo run took 44–49 s instead of 37–39 s with MALLOC_TRIM_THRESHOLD_=65536, "
+                   "which a Dask nanny sets in its workers (session 12): unset it for this command")
     flags = cpu_flags().split()
     for ln in lines:
         if ln.startswith("threadpool: openblas") and "numpy.libs" not in ln and \

@@ -1,4 +1,4 @@
-"""bench/_report.py's numba compile timer: what the benches print to tell a cold cache apart."""
+"""bench/_report.py: the numba compile timer and the warnings the benches print to tell a slow box apart."""
 
 from __future__ import annotations
 
@@ -41,3 +41,22 @@ def test_cache_state_counts_the_cached_kernels(tmp_path, monkeypatch):
         (tmp_path / "cache" / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / "cache" / name).write_bytes(b"")
     assert numba_cache_state() == "writable, 2 cached kernel files"  # the .nbc files, not the index
+
+
+def test_diagnose_warns_when_a_malloc_variable_fixes_the_mmap_threshold(monkeypatch):
+    """mallopt(3): setting any of M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD or M_MMAP_MAX
+    switches glibc's dynamic mmap threshold off; MALLOC_ARENA_MAX_ does not."""
+    from _report import diagnose
+
+    for name in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_", "MALLOC_MMAP_THRESHOLD_",
+                 "MALLOC_MMAP_MAX_", "MALLOC_ARENA_MAX"):
+        monkeypatch.delenv(name, raising=False)
+    quiet = [w for w in diagnose([]) if "MALLOC" in w]
+    assert quiet == []
+    monkeypatch.setenv("MALLOC_ARENA_MAX", "2")
+    assert [w for w in diagnose([]) if "MALLOC" in w] == []
+    for name in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_"):
+        monkeypatch.setenv(name, "65536")
+        warned = [w for w in diagnose([]) if "MALLOC" in w]
+        assert len(warned) == 1 and f"{name}=65536" in warned[0]
+        monkeypatch.delenv(name)
