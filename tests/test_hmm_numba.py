@@ -255,3 +255,86 @@ def test_no_subnormal_posteriors_and_the_exp_floor_match_log_space(rng):
     assert ll == pytest.approx(ref_ll, rel=1e-12)
     np.testing.assert_allclose(gamma, ref_gamma, rtol=1e-8, atol=1e-290)
     np.testing.assert_allclose(xi, ref_xi, rtol=1e-8, atol=1e-290)
+
+
+def _general_passes(monkeypatch):
+    """The backend with its parallel-topology passes switched off: every graph takes the general
+    (edge-list) passes, the second implementation the parallel ones are held to."""
+    monkeypatch.setattr(nb, "parallel_shape", lambda src, dst, n_total: None)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_parallel_passes_give_the_general_passes_bits(seed, monkeypatch):
+    """The parallel topology's own passes (analysis.hmm.backends.parallel_passes) against the
+    general edge-list passes on random models: single-state and single-branch topologies,
+    self-loops of exactly 0 and 1, a branch never entered, both end rules, emissions from mild
+    to thousands of nats apart (the exact-shift frames and dropped masses): the same
+    log-likelihood, γ and ξ to the last bit, or the same error."""
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        M, N = int(rng.integers(1, 7)), int(rng.integers(1, 8))
+        topo = ParallelTopology(M, N)
+        K = topo.n_total
+        selfloop = rng.uniform(0.0, 1.0, K)
+        selfloop[rng.random(K) < 0.1] = rng.choice([0.0, 1.0])
+        entry = rng.dirichlet(np.ones(M))
+        if M > 1 and rng.random() < 0.3:
+            entry[0] = 0.0
+            entry /= entry.sum()
+        src, dst = topo.edges
+        log_a, log_start, log_end = topo.log_edge_probs(selfloop, entry)
+        if rng.random() < 0.5:
+            log_end = np.zeros(K)  # the censored end rule
+        log_b = rng.normal(0.0, float(rng.choice([1.0, 10.0, 300.0])), (int(rng.integers(1, 200)), K))
+        outcomes = []
+        for general in (False, True):
+            if general:
+                _general_passes(monkeypatch)
+            try:
+                outcomes.append(nb.forward_backward(log_b, src, dst, log_a, log_start, log_end))
+            except ModelError as exc:
+                outcomes.append(str(exc))
+        fast, slow = outcomes
+        monkeypatch.undo()
+        if isinstance(fast, str) or isinstance(slow, str):
+            assert fast == slow
+            continue
+        assert fast[0] == slow[0]
+        np.testing.assert_array_equal(fast[1], slow[1])
+        np.testing.assert_array_equal(fast[2], slow[2])
+
+
+def test_parallel_shape_knows_the_topology_and_nothing_else(rng):
+    for M, N in [(1, 1), (1, 4), (4, 1), (5, 10), (5, 5), (6, 4)]:
+        src, dst = ParallelTopology(M, N).edges
+        assert nb.parallel_shape(src, dst, M * N) == (M, N)
+    src, dst = ParallelTopology(3, 4).edges
+    perm = rng.permutation(src.size)  # the same graph in another order: the general passes
+    assert nb.parallel_shape(src[perm], dst[perm], 12) is None
+    assert nb.parallel_shape(src, dst, 13) is None
+    dst2 = dst.copy()
+    dst2[-1] = 1  # one re-entry into a middle state
+    assert nb.parallel_shape(src, dst2, 12) is None
+    K = 6  # an ergodic graph of another length (the chain start's)
+    src3, dst3 = np.repeat(np.arange(K), K), np.tile(np.arange(K), K)
+    assert nb.parallel_shape(src3, dst3, K) is None
+
+
+def test_a_stage1_fit_is_the_same_with_the_general_passes(monkeypatch):
+    """A whole Λ-style fit (restarts and moves, Gaussian, full covariance) with the parallel
+    passes and with the general ones: the same monitor and parameters, bit for bit."""
+    from analysis.hmm.parallel import ParallelHMM
+    from analysis.hmm.planted import draw, gesture_rest
+
+    X, _, _, _ = draw(gesture_rest(0, M=3, N=5, D=3), 0, lengths=(900, 700), held_out=10)
+    fits = []
+    for general in (False, True):
+        if general:
+            _general_passes(monkeypatch)
+        fits.append(ParallelHMM(n_branches=3, n_states=5, n_init=2, max_iter=12, random_state=0,
+                                n_jobs=1).fit(X))
+    a, b = fits
+    assert a.monitor_ == b.monitor_
+    np.testing.assert_array_equal(a.means_, b.means_)
+    np.testing.assert_array_equal(a.covars_, b.covars_)
+    np.testing.assert_array_equal(a.transmat_, b.transmat_)

@@ -54,6 +54,8 @@ from numba import njit
 
 from analysis.core.errors import ModelError
 from analysis.hmm.backends.kernels import logaddexp
+from analysis.hmm.backends.parallel_passes import (backward_parallel, forward_parallel, parallel_shape,
+                                                   parallel_weights)
 
 __all__ = ["forward_backward", "forward_pass", "backward_pass", "viterbi", "ScratchOverwritten"]
 
@@ -384,10 +386,6 @@ def forward_pass(log_b, src, dst, log_a, log_start, log_end, *, out=None, work=N
     K = log_b.shape[1]
     with np.errstate(over="ignore", under="ignore"):
         a, start, end = np.exp(log_a), np.exp(log_start), np.exp(log_end)
-    by_dst = np.argsort(dst, kind="stable")
-    by_src = np.argsort(src, kind="stable")
-    in_ptr = np.searchsorted(dst[by_dst], np.arange(K + 1))
-    out_ptr = np.searchsorted(src[by_src], np.arange(K + 1))
     gamma = _buffer(out, "out", log_b.shape)
     pred = _buffer(work, "work", log_b.shape)
     shift, bad = _shift_rows(log_b, gamma)
@@ -395,7 +393,21 @@ def forward_pass(log_b, src, dst, log_a, log_start, log_end, *, out=None, work=N
         raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
     with np.errstate(under="ignore"):
         np.exp(gamma, out=gamma)  # b̂, in the buffer that receives α̂ then γ
-    status, frame, log_lik, z = _forward(log_b, shift, in_ptr, src[by_dst], a[by_dst], start, end, gamma, pred)
+    shape = parallel_shape(src, dst, K)
+    if shape is not None:  # the parallel topology's own passes: the same bits, ~3× sooner
+        M, N = shape
+        a_self, a_in, a_out, a_re = parallel_weights(a, M, N)
+        status, frame, log_lik, z = forward_parallel(log_b, shift, M, N, a_self, a_in, a_re, start, end,
+                                                     gamma, pred)
+        after = ("parallel", M, N, a_self, a_out, a_re, end)
+    else:
+        by_dst = np.argsort(dst, kind="stable")
+        by_src = np.argsort(src, kind="stable")
+        in_ptr = np.searchsorted(dst[by_dst], np.arange(K + 1))
+        out_ptr = np.searchsorted(src[by_src], np.arange(K + 1))
+        status, frame, log_lik, z = _forward(log_b, shift, in_ptr, src[by_dst], a[by_dst], start, end,
+                                             gamma, pred)
+        after = ("edges", out_ptr, dst[by_src], a[by_src], end, by_src)
     if status:  # the scaled pass lost every admissible path (or there is none): redo in log space
         if np.shares_memory(pred, log_b):
             raise ScratchOverwritten(
@@ -409,14 +421,18 @@ def forward_pass(log_b, src, dst, log_a, log_start, log_end, *, out=None, work=N
             f"the sequence of {log_b.shape[0]} frames has zero probability under the model ({where}): "
             "it may be shorter than the shortest path through the topology, or emissions are impossible"
         )
-    return (float(log_lik), z, gamma, pred, out_ptr, dst[by_src], a[by_src], end, by_src)
+    return (float(log_lik), z, gamma, pred, after)
 
 
 def backward_pass(state):
     """Second half of :func:`forward_backward`: ``(log_lik, gamma, xi)`` from :func:`forward_pass`'s state."""
     if state[0] == "log":  # the log-space fallback did both passes
         return state[1], state[2], state[3]
-    log_lik, z, gamma, pred, out_ptr, out_dst, out_a, end, by_src = state
+    log_lik, z, gamma, pred, after = state
+    if after[0] == "parallel":
+        _, M, N, a_self, a_out, a_re, end = after
+        return log_lik, gamma, backward_parallel(M, N, a_self, a_out, a_re, end, z, gamma, pred)
+    _, out_ptr, out_dst, out_a, end, by_src = after
     xi_out = _backward(out_ptr, out_dst, out_a, end, z, gamma, pred)
     xi = np.empty_like(xi_out)
     xi[by_src] = xi_out
