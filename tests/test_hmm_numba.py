@@ -138,6 +138,11 @@ def test_bad_arrays_raise():
                 nb.forward_backward(log_b, src, dst, *args)
             with pytest.raises(ModelError, match="NaN or \\+inf"):
                 nb.viterbi(log_b, src, dst, *args)
+    log_b = np.full((4, 4), -1.0)
+    log_b[1] = -np.inf  # no state can emit frame 1: the scaled pass stops there ...
+    log_b[3, 2] = np.nan  # ... before it reaches the NaN, which is still the error reported
+    with pytest.raises(ModelError, match="NaN or \\+inf"):
+        nb.forward_backward(log_b, src, dst, *args)
 
 
 def test_row_shift_is_the_finite_row_max():

@@ -27,6 +27,12 @@ backward pass, since ξ_t and γ_t are the last uses of α̂_t) and ``pred``; ca
 destination (forward sums) and by source (backward sums), stably, so each state's sum runs in a
 register in the edge list's order: the results are those of a plain loop over the edge list.
 
+Parallel topology: when the edge list is exactly :class:`~analysis.hmm.topology.ParallelTopology`'s
+(every fit of :class:`~analysis.hmm.parallel.ParallelHMM`), :mod:`.parallel_passes` runs the same
+recursions with one loop per kind of edge and the shift and exponential inside the forward loop
+(skipped where the predicted mass is dropped): the same bits, about 2–3× sooner. Other graphs take
+the passes below.
+
 Beyond the backend interface (numba-backend extensions, used by :class:`analysis.hmm.parallel.ParallelHMM`):
 ``out=`` / ``work=`` buffers of :func:`forward_backward`, and :func:`forward_pass` /
 :func:`backward_pass`, its two halves, so a caller can run one sequence's backward pass while
@@ -388,19 +394,23 @@ def forward_pass(log_b, src, dst, log_a, log_start, log_end, *, out=None, work=N
         a, start, end = np.exp(log_a), np.exp(log_start), np.exp(log_end)
     gamma = _buffer(out, "out", log_b.shape)
     pred = _buffer(work, "work", log_b.shape)
-    shift, bad = _shift_rows(log_b, gamma)
-    if bad:
-        raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
-    with np.errstate(under="ignore"):
-        np.exp(gamma, out=gamma)  # b̂, in the buffer that receives α̂ then γ
     shape = parallel_shape(src, dst, K)
-    if shape is not None:  # the parallel topology's own passes: the same bits, ~3× sooner
+    if shape is not None:  # the parallel topology's own passes (parallel_passes): the same bits, sooner
         M, N = shape
         a_self, a_in, a_out, a_re = parallel_weights(a, M, N)
-        status, frame, log_lik, z = forward_parallel(log_b, shift, M, N, a_self, a_in, a_re, start, end,
+        status, frame, log_lik, z = forward_parallel(log_b, M, N, a_self, a_in, a_re, start, end,
                                                      gamma, pred)
+        # the kernel checks each frame as it goes: a frame after the one that stopped it is
+        # checked here (rows it overwrote as its scratch are finite), before any fallback
+        if status == 2 or (status == 1 and _row_shift(log_b)[1]):
+            raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
         after = ("parallel", M, N, a_self, a_out, a_re, end)
     else:
+        shift, bad = _shift_rows(log_b, gamma)
+        if bad:
+            raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
+        with np.errstate(under="ignore"):
+            np.exp(gamma, out=gamma)  # b̂, in the buffer that receives α̂ then γ
         by_dst = np.argsort(dst, kind="stable")
         by_src = np.argsort(src, kind="stable")
         in_ptr = np.searchsorted(dst[by_dst], np.arange(K + 1))

@@ -3,13 +3,15 @@ for the parallel topology of §3.1 (:class:`~analysis.hmm.topology.ParallelTopol
 
 The numba backend's general passes read a state's incoming (forward) or outgoing (backward) edges
 through an index list, one edge at a time: ~20 CPU cycles per state and frame on Λ_g
-(bench/README.md, "Stage-I fit time split"), and no loop the compiler can vectorise. The parallel
+(measured with ``bench/bench_stage1.py``'s fits), and no loop the compiler can vectorise. The parallel
 topology has only three kinds of edge: every state's self-loop, the advance from state k − 1 to
 k inside a branch, and the M² re-entries from each branch's last state to each branch's first
 state. Here each kind is one loop over plain arrays:
 
 * forward, per frame: ``p = prev · a_self`` over all states, ``p[k] += prev[k − 1] · a_in[k]``
-  (``a_in`` = 0 at first states), then each first state adds its M re-entries in order;
+  (``a_in`` = 0 at first states), then each first state adds its M re-entries in order; the
+  emissions' row shift and exponential are taken in the same loop, and only where the predicted
+  mass is kept (:func:`forward_parallel`);
 * backward, per frame: ``w_self = a_self · u``, ``w_adv[k] = a_out[k] · u[k + 1]`` (``a_out`` = 0
   at last states) and their ξ, then each last state adds its M re-entries.
 
@@ -36,6 +38,7 @@ __all__ = ["parallel_shape", "parallel_weights", "forward_parallel", "backward_p
 
 _TINY = 1e-300  # as numba_backend: masses, terms and posteriors at or below it are dropped
 _SAFE = 1e-200  # as numba_backend: below this scale sum, the frame is redone with the exact shift
+_EXP_FLOOR = -700.0  # as numba_backend: shifted logs below it change nothing
 
 
 def parallel_shape(src: np.ndarray, dst: np.ndarray, n_total: int) -> tuple[int, int] | None:
@@ -75,9 +78,20 @@ def parallel_weights(a: np.ndarray, M: int, N: int):
 
 
 @njit(cache=True, nogil=True)
-def forward_parallel(log_b, shift, M, N, a_self, a_in, a_re, start, end, alpha, pred):
-    """:func:`~analysis.hmm.backends.numba_backend._forward` for the parallel topology (same
-    arguments and returns, the edge weights as :func:`parallel_weights` gives them)."""
+def forward_parallel(log_b, M, N, a_self, a_in, a_re, start, end, alpha, pred):
+    """:func:`~analysis.hmm.backends.numba_backend._forward` for the parallel topology, with the
+    emissions' shift and exponential inside: returns (status, frame, log_lik, z); status 0 = ok,
+    1 = zero probability, 2 = a NaN or +inf in ``log_b`` at ``frame``. The edge weights come as
+    :func:`parallel_weights` gives them; ``alpha`` (T, K) receives α̂ (its contents on entry do not
+    matter), ``pred`` (T, K) the predicted masses (it may be ``log_b`` itself: row t is written
+    once frame t is done).
+
+    Per frame: the row maximum ``c_t`` of ``log_b`` (as :func:`numba_backend._shift_rows`), the
+    predicted masses, then ``b̂_t(k) = exp(max(log_b_t(k) − c_t, −700))`` only where the
+    predicted mass is kept (> 1e-300): elsewhere the term ``pred · b̂`` is 0 whatever b̂ is. numba's
+    ``np.exp`` is the C library's, as numpy's float64 exp is on CPUs without AVX-512, so the terms
+    are the general pass's, bit for bit; on Λ_g about 40 % of the exponentials are skipped, and
+    the two passes over (T, K) memory that wrote the shifted logs and their exponentials are gone."""
     T, K = log_b.shape
     log_lik = 0.0
     v = np.empty(K)
@@ -85,6 +99,13 @@ def forward_parallel(log_b, shift, M, N, a_self, a_in, a_re, start, end, alpha, 
     for t in range(T):
         at = alpha[t]
         lb = log_b[t]
+        mx = -np.inf
+        for k in range(K):
+            x = lb[k]
+            if x != x or x == np.inf:
+                return 2, t, 0.0, 0.0
+            mx = max(mx, x)
+        c = mx if mx > -np.inf else 0.0
         if t == 0:
             for k in range(K):
                 p[k] = start[k]
@@ -100,14 +121,15 @@ def forward_parallel(log_b, shift, M, N, a_self, a_in, a_re, start, end, alpha, 
                 for mf in range(M):
                     acc += prev[mf * N + N - 1] * a_re[mf * M + mt]
                 p[k] = acc
-        c = shift[t]
         s = 0.0
         for k in range(K):
-            pk = p[k] if p[k] > _TINY else 0.0
-            p[k] = pk
-            y = pk * at[k]
-            if y <= _TINY:
-                y = 0.0
+            y = 0.0
+            if p[k] > _TINY:
+                y = p[k] * np.exp(max(lb[k] - c, _EXP_FLOOR))
+                if y <= _TINY:
+                    y = 0.0
+            else:
+                p[k] = 0.0
             at[k] = y
             s += y
         if s < _SAFE:
