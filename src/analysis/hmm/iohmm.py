@@ -311,14 +311,16 @@ class IOHMM:
     def _e_step_all(self, pairs, start, trans, emis):
         emis3 = self._emis3(emis)
         start_c = np.zeros_like(start)
-        trans_c = np.zeros_like(trans)
+        trans_ct = np.zeros_like(trans)  # [u, j, i]: the kernel's layout (iohmm_kernels.e_step)
         emis_c = np.zeros_like(emis3)
+        trans_t = np.ascontiguousarray(trans.transpose(0, 2, 1))
         ll = 0.0
         for u, y in pairs:
             b = self._frame_emissions(u, y, emis3)
-            ll_i = e_step(u, self._input_index_for_emission(u), y, b, start, trans,
-                           start_c, trans_c, emis_c)
+            ll_i = e_step(u, self._input_index_for_emission(u), y, b, start, trans, trans_t,
+                           start_c, trans_ct, emis_c)
             ll += ll_i
+        trans_c = np.ascontiguousarray(trans_ct.transpose(0, 2, 1))
         return ll, start_c, trans_c, emis_c.reshape(emis.shape)
 
     def _m_step(self, start_c, trans_c, emis_c):
