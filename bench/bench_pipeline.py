@@ -29,8 +29,9 @@ markdown table (median of the repeats). Scale rows (issue 23):
   more on its own, outside the total, for its time per iteration: the count varies with the
   data, the cost per iteration is what must be linear. Λ_g and Λ_p get the same row (a warm
   start of the fitted model, :data:`PER_ITER_N` iterations, outside the total, on the E-step
-  threads the pipeline gives each: :func:`stage1_per_iteration`), and ``neural``
-  its ms per epoch (early stopping decides the epochs).
+  threads the pipeline gives each: :func:`stage1_per_iteration`), ``joint_hmm_lag``'s training
+  its E-steps and ms per E-step (:func:`step3_variants`), and ``neural`` its ms per epoch (early
+  stopping decides the epochs).
 * ``--hour``: ``run_pipeline`` (notebooks 00 → 05, what ``analysis run`` does) on the demo at
   4 × 15 min, wall time and the kernels' peak RSS (target < 5 min on 2 cores), then each
   notebook's wall and CPU seconds (its kernel's, ffmpeg included) and the slowest cells.
@@ -72,6 +73,7 @@ from analysis.evaluation.table1 import (HeldOutRecording, collect_system_draws, 
                                         evaluate_systems, fit_fixed_cca_weights)
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import ProsodyFeatures, extract_prosody_many, to_gesture_rate
+from analysis.hmm.em import EM
 from analysis.models.variants import VARIANTS, train_step3
 from analysis.synthesis.generate import synthesize
 from analysis.workflow.pipeline import run_pipeline
@@ -239,17 +241,38 @@ def stage1_per_iteration(lg, lp, feats_g, feats_p) -> dict:
 def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
     """Issue 11's speed rows: what each step-iii variant adds to the analysis — its training on
     the training split, plus its evaluation (the variant and its shifted control × ``n_draws``,
-    with the bootstrap of V − V_shifted). Target: each < 10 % of the paper-scale total."""
+    with the bootstrap of V − V_shifted). Target: each < 10 % of the paper-scale total.
+    ``joint_hmm_lag`` also gets its training's E-steps (:meth:`analysis.hmm.em.EM.e_step` calls,
+    counted while it trains: one per EM iteration of its warm starts, their first E-steps
+    included) and the training's ms per E-step, the figure that must be linear in the frames
+    (none when the lag is 0: Γ_gp is then reused, no EM runs)."""
     tr = [r.id for r in corpus.train]
     pros_g = [to_gesture_rate(held[k].prosody, n_frames=held[k].angles.shape[0],
                               dst_rate=bundle.fps, kind="features") for k in tr]
     fg = [gesture_features(held[k].angles) for k in tr]
     t, parts = {}, {}
     for v in VARIANTS:
-        parts[v], train_s = _timed(f"{v}: training", lambda: train_step3(
-            [lab[k][0] for k in tr], [lab[k][1] for k in tr], pros_g, fg, n_gesture=5,
-            n_prosody=5, variants=(v,), random_state=seed,
-            gamma_gp=bundle.gamma_gp))  # Γ_gp_lag warm-started (issue 11)
+        e_steps = []  # the E-steps of the last training run (every EM iteration makes one)
+
+        def train(v=v):
+            e_steps.clear()
+            return train_step3(
+                [lab[k][0] for k in tr], [lab[k][1] for k in tr], pros_g, fg, n_gesture=5,
+                n_prosody=5, variants=(v,), random_state=seed,
+                gamma_gp=bundle.gamma_gp)  # Γ_gp_lag warm-started (issue 11)
+
+        plain = EM.e_step
+
+        def counted(self, *a, **k):
+            e_steps.append(1)
+            return plain(self, *a, **k)
+
+        EM.e_step = counted
+        try:
+            parts[v], train_s = _timed(f"{v}: training", train)
+        finally:
+            EM.e_step = plain
+        n_e = len(e_steps)
         bundle.step3 = parts[v]
         _, eval_s = _timed(f"{v}: evaluation", lambda: evaluate_systems(
             bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr],
@@ -257,6 +280,11 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
         t[f"{v}: training"] = train_s
         t[f"{v}: evaluation (+ shifted, × {n_draws} draws)"] = eval_s
         t[f"{v}: **added in all** (target < 10 % of total)"] = train_s + eval_s
+        if v == "joint_hmm_lag" and n_e:
+            # its warm starts' iteration counts vary with the data (as Γ_gp's): the cost per
+            # E-step (one per EM iteration, the runs' first ones included) must be linear
+            t[f"{v}: training, E-steps"] = float(n_e)
+            t[f"{v}: training, ms per E-step"] = 1e3 * train_s / n_e
     bundle.step3 = None
     return t
 
