@@ -280,11 +280,12 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
         t[f"{v}: training"] = train_s
         t[f"{v}: evaluation (+ shifted, × {n_draws} draws)"] = eval_s
         t[f"{v}: **added in all** (target < 10 % of total)"] = train_s + eval_s
-        if v == "joint_hmm_lag" and n_e:
+        if v == "joint_hmm_lag":
             # its warm starts' iteration counts vary with the data (as Γ_gp's): the cost per
-            # E-step (one per EM iteration, the runs' first ones included) must be linear
+            # E-step (one per EM iteration, the runs' first ones included) must be linear;
+            # none at lag 0 (Γ_gp reused), where the row is nan
             t[f"{v}: training, E-steps"] = float(n_e)
-            t[f"{v}: training, ms per E-step"] = 1e3 * train_s / n_e
+            t[f"{v}: training, ms per E-step"] = 1e3 * train_s / n_e if n_e else float("nan")
     bundle.step3 = None
     return t
 
@@ -414,7 +415,8 @@ def _median_round(runs: list[dict]) -> dict:
     """One size's rounds as one result: every step's median, wall and CPU medians, peak RSS the
     largest."""
     out = dict(runs[0])
-    out["steps"] = {k: statistics.median(r["steps"][k] for r in runs) for k in runs[0]["steps"]}
+    keys = dict.fromkeys(k for r in runs for k in r["steps"])  # a row a round lacks is left out
+    out["steps"] = {k: statistics.median(r["steps"][k] for r in runs if k in r["steps"]) for k in keys}
     out["wall"] = statistics.median(r["wall"] for r in runs)
     out["cpu"] = statistics.median(r["cpu"] for r in runs)
     out["peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs)
@@ -453,8 +455,9 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: in
     lines = [f"| step ({clock} s) | {head} | ratio {ratio_head} | overall per doubling |",
              "|---|" + "---|" * (len(results) + max(1, len(results) - 1) + 1)]
     worst = []
-    for step in results[0]["steps"]:
-        vals = [r["steps"][step] for r in results]
+    steps = list(dict.fromkeys(k for r in results for k in r["steps"]))  # a step absent at a size: nan
+    for step in steps:
+        vals = [r["steps"].get(step, float("nan")) for r in results]
         ratios = []
         for (a, b), (ra, rb) in zip(zip(vals, vals[1:]), zip(results, results[1:])):
             k = (b / a) ** (1 / max(1e-9, math.log2(rb["minutes"] / ra["minutes"]))) \
