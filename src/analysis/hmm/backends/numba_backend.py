@@ -59,7 +59,8 @@ import numpy as np
 from numba import njit
 
 from analysis.core.errors import ModelError
-from analysis.hmm.backends.kernels import logaddexp
+from analysis.hmm.backends.kernels import (TINY, close_frame, end_mass, exact_shift_frame, last_posterior,
+                                          logaddexp, mass_ratios)
 from analysis.hmm.backends.parallel_passes import (backward_parallel, forward_parallel, parallel_shape,
                                                    parallel_weights)
 
@@ -70,7 +71,7 @@ class ScratchOverwritten(ModelError):
     """The log-space fallback is needed but ``log_b`` was the scaled pass's scratch (``work=log_b``)
     and is gone: the caller recomputes ``log_b`` and calls again without ``work=``."""
 
-_TINY = 1e-300
+_TINY = TINY  # masses, terms and posteriors at or below it are dropped (kernels.TINY)
 _SAFE = 1e-200  # below this scale sum, the fast per-frame shift is redone exactly
 _EXP_FLOOR = -700.0  # e^-700 ≈ 1e-304 < _TINY: lower shifted logs change nothing (see _shift_rows)
 
@@ -150,33 +151,12 @@ def _forward(log_b, shift, in_ptr, in_src, in_a, start, end, alpha, pred):
         if s < _SAFE:
             # slow path: the mass sits on states that fit the frame badly; shift by
             # max_k [log pred + log b] so the largest term is exactly 1
-            c = -np.inf
-            for k in range(K):
-                if p[k] > 0.0 and lb[k] > -np.inf:
-                    v[k] = np.log(p[k]) + lb[k]
-                    if v[k] > c:
-                        c = v[k]
-                else:
-                    v[k] = -np.inf
+            c, s = exact_shift_frame(p, lb, at, v)
             if not (c > -np.inf):
                 return 1, t, 0.0, 0.0
-            s = 0.0
-            for k in range(K):
-                y = np.exp(v[k] - c) if v[k] > -np.inf else 0.0
-                if y <= _TINY:
-                    y = 0.0
-                at[k] = y
-                s += y
-        inv = 1.0 / s
-        for k in range(K):
-            at[k] *= inv
         log_lik += c + np.log(s)
-        pt = pred[t]  # stored last: pred may be log_b itself, whose row t is now dead
-        for k in range(K):
-            pt[k] = p[k]
-    z = 0.0
-    for k in range(K):
-        z += alpha[T - 1, k] * end[k]
+        close_frame(at, pred[t], p, s)  # pred stored last: it may be log_b itself, row t now dead
+    z = end_mass(alpha[T - 1], end)
     if not (z > 0.0):
         return 1, T, 0.0, 0.0
     log_lik += np.log(z)
@@ -192,13 +172,9 @@ def _backward(out_ptr, out_dst, out_a, end, z, alpha, pred):
     u = np.empty(K)
     # backward: beta_{T-1} = end / z; γ_t overwrites α̂_t once ξ_t is done with it
     gamma = alpha
-    for k in range(K):
-        gamma[T - 1, k] = alpha[T - 1, k] * (end[k] / z)
+    last_posterior(alpha, end, z)
     for t in range(T - 2, -1, -1):
-        pn = pred[t + 1]
-        gn = gamma[t + 1]
-        for k in range(K):
-            u[k] = gn[k] / pn[k] if pn[k] > 0.0 else 0.0
+        mass_ratios(gamma[t + 1], pred[t + 1], u)
         at = alpha[t]
         for i in range(K):
             ai = at[i]

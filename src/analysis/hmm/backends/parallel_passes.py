@@ -32,11 +32,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from analysis.hmm.backends.kernels import (TINY, close_frame, end_mass, exact_shift_frame, last_posterior,
+                                          mass_ratios)
 from analysis.hmm.topology import ParallelTopology
 
 __all__ = ["parallel_shape", "parallel_weights", "forward_parallel", "backward_parallel"]
 
-_TINY = 1e-300  # as numba_backend: masses, terms and posteriors at or below it are dropped
+_TINY = TINY  # as numba_backend: masses, terms and posteriors at or below it are dropped
 _SAFE = 1e-200  # as numba_backend: below this scale sum, the frame is redone with the exact shift
 _EXP_FLOOR = -700.0  # as numba_backend: shifted logs below it change nothing
 
@@ -132,34 +134,13 @@ def forward_parallel(log_b, M, N, a_self, a_in, a_re, start, end, alpha, pred):
                 p[k] = 0.0
             at[k] = y
             s += y
-        if s < _SAFE:
-            c = -np.inf
-            for k in range(K):
-                if p[k] > 0.0 and lb[k] > -np.inf:
-                    v[k] = np.log(p[k]) + lb[k]
-                    if v[k] > c:
-                        c = v[k]
-                else:
-                    v[k] = -np.inf
+        if s < _SAFE:  # the general pass's slow path (numba_backend)
+            c, s = exact_shift_frame(p, lb, at, v)
             if not (c > -np.inf):
                 return 1, t, 0.0, 0.0
-            s = 0.0
-            for k in range(K):
-                y = np.exp(v[k] - c) if v[k] > -np.inf else 0.0
-                if y <= _TINY:
-                    y = 0.0
-                at[k] = y
-                s += y
-        inv = 1.0 / s
-        for k in range(K):
-            at[k] *= inv
         log_lik += c + np.log(s)
-        pt = pred[t]
-        for k in range(K):
-            pt[k] = p[k]
-    z = 0.0
-    for k in range(K):
-        z += alpha[T - 1, k] * end[k]
+        close_frame(at, pred[t], p, s)
+    z = end_mass(alpha[T - 1], end)
     if not (z > 0.0):
         return 1, T, 0.0, 0.0
     log_lik += np.log(z)
@@ -177,13 +158,9 @@ def backward_parallel(M, N, a_self, a_out, a_re, end, z, alpha, pred):
     u = np.zeros(K + 1)  # u[K] = 0: the advance out of the last state, weight 0
     b = np.empty(K)
     gamma = alpha
-    for k in range(K):
-        gamma[T - 1, k] = alpha[T - 1, k] * (end[k] / z)
+    last_posterior(alpha, end, z)
     for t in range(T - 2, -1, -1):
-        pn = pred[t + 1]
-        gn = gamma[t + 1]
-        for k in range(K):
-            u[k] = gn[k] / pn[k] if pn[k] > 0.0 else 0.0
+        mass_ratios(gamma[t + 1], pred[t + 1], u)
         at = alpha[t]
         for i in range(K):
             ai = at[i]
