@@ -372,6 +372,36 @@ def test_sweep_curves_plot_the_mean_and_sd_over_cells():
     assert sweep_curves(rows, "k", "recovery") is None
 
 
+def test_figures_drawn_on_a_cluster_are_the_serial_ones(tmp_path):
+    """write_reports(client=...) draws each curve on the cluster's workers and writes what comes
+    back: the same files, byte for byte, under the same names, as drawing them here one after
+    another (each metric's curve differs, so a bytes-to-name mix-up fails)."""
+    from distributed import Client, LocalCluster
+
+    rng = np.random.default_rng(3)
+    root = tmp_path / "sw"
+    cells = []
+    for states in (4, 6, 8):
+        for s in (0, 1):
+            cid = f"gesture_states-{states}__seed-{s}"
+            c = Cell(cid, {"gesture_states": states}, s, SweepLayout(root).cell(cid).root,
+                     status="done")
+            c.path.mkdir(parents=True)
+            systems = {name: {m: {"mean": float(rng.uniform(1, 6)), "std": 0.1}
+                              for m in ("euclidean", "mahalanobis", "jerk")}
+                       for name in ("joint_hmm", "mean_pose", "joint_hmm_shifted")}
+            c.layout.metrics.write_text(json.dumps({"test": ["t"], "systems": systems}))
+            cells.append(c)
+    serial = {k: p.read_bytes() for k, p in write_reports(root, cells, ["gesture_states"]).items()}
+    assert set(serial) == {f"{m}_vs_gesture_states" for m in ("euclidean", "mahalanobis", "jerk")}
+    assert len(set(serial.values())) == 3
+    shutil.rmtree(SweepLayout(root).figures_dir)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        drawn = write_reports(root, cells, ["gesture_states"], client=client)
+    assert {k: p.read_bytes() for k, p in drawn.items()} == serial
+
+
 def test_cell_kernels_get_glibc_default_malloc_not_the_nanny_tuning(monkeypatch, tmp_path):
     """A Dask nanny sets MALLOC_TRIM_THRESHOLD_ in its worker (its config says so); a cell's
     kernels must not inherit it (it switches glibc's dynamic mmap threshold off: a smoke cell took

@@ -50,7 +50,7 @@ def sweep_curves(rows: Sequence[dict], key: str, metric: str, *, mark: tuple[flo
     xs_raw = sorted({r[key] for r in rows if key in r}, key=lambda v: (isinstance(v, str), v))
     numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in xs_raw)
     pos = {v: (float(v) if numeric else float(i)) for i, v in enumerate(xs_raw)}
-    fig = Figure(figsize=(6, 3.6), layout="constrained")
+    fig = Figure(figsize=(8.0, 3.6), layout="constrained")
     ax = fig.subplots()
     for i, (col, name) in enumerate(zip(cols, names)):
         pts = []
@@ -79,5 +79,7 @@ def sweep_curves(rows: Sequence[dict], key: str, metric: str, *, mark: tuple[flo
              "recovery": "agreement with planted labels"}
     ax.set_ylabel(units.get(metric, metric))
     ax.set_title(title or f"{metric} against {key} (mean ± 1 sd)")
-    ax.legend(fontsize="small")
+    # outside the axes, right: ~15 systems' legend inside covered the curves, and loc="best"
+    # (scoring every position against every band's vertices) was most of a figure's draw time
+    ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return fig

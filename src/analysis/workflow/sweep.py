@@ -90,6 +90,7 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
+import io
 import itertools
 import json
 import math
@@ -517,12 +518,15 @@ def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: 
                 if on_result is not None:
                     on_result(c)
             bar.close()
+            # the figures on the cluster's workers while it is up (write_reports)
+            write_reports(root, cells, list(parse_grid(grid)), figures=figures, client=client)
         finally:
             if own:
                 client.close()
             if cluster is not None:
                 cluster.close()
-    write_reports(root, cells, list(parse_grid(grid)), figures=figures)
+    else:
+        write_reports(root, cells, list(parse_grid(grid)), figures=figures)
     return cells
 
 
@@ -628,11 +632,28 @@ def _fmt(m: float, sd: float, n: int = 0) -> str:
     return f"{m:.3f} ± {sd:.3f} [{m - h:.3f}, {m + h:.3f}]"
 
 
+def _figure_png(rows: list[dict], key: str, metric: str) -> bytes | None:
+    """One sweep curve (:func:`analysis.plots.sweep_curves`) as PNG bytes; None when no row has
+    the metric. Module-level so that a Dask worker can draw it (:func:`write_reports`)."""
+    fig = plots.sweep_curves(rows, key, metric)
+    if fig is None:
+        return None
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=100, format="png")
+    return buf.getvalue()
+
+
 def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str], *,
-                  figures: bool = True) -> dict[str, Path]:
+                  figures: bool = True, client=None) -> dict[str, Path]:
     """``sweep.csv``, ``sweep.md`` and (``figures``) ``figures/sweep_<metric>.png`` from the
     cells' results. ``figures=False`` (a sweep without figures, ``--no-figures``) draws no curves:
-    at about 0.5 s a figure, they were most of a finished smoke sweep's report time."""
+    at about 0.3 s a figure, they were most of a finished smoke sweep's report time.
+
+    ``client`` (a ``distributed.Client``, optional): the figures are drawn on its workers, side by
+    side, and come back as PNG bytes that this process writes (so a cluster on other machines
+    works too) — what :func:`run_sweep` does before it closes the cluster: one after another the
+    15 curves of a smoke sweep took ~5 s, ~4 % of a 6-cell sweep on 2 workers. The bytes are
+    the same either way (the test suite compares them)."""
     files = SweepLayout(root)
     rows, columns = collect(cells)
     keys = list(keys)
@@ -652,20 +673,27 @@ def write_reports(root: Path, cells: Sequence[Cell], keys: Sequence[str], *,
     finished = [r for r in rows if r["status"] in ("done", "skipped")]
     metrics = sorted({c.split(".", 1)[1] for c in columns if c.count(".") == 1
                       and not c.startswith(("coupling", "stage1", "stage2"))})
+    jobs = []  # (name, rows, key, metric)
     for corpus in corpora if len(corpora) > 1 else [None]:
         these = [r for r in finished if corpus is None or r.get("corpus") == corpus]
         tag = "" if corpus is None else f"_{_id_value(corpus)}"
         for key in keys:
             if len({repr(r.get(key)) for r in these}) < 2:
                 continue
-            for metric in metrics + ["recovery"]:
-                fig = plots.sweep_curves(these, key, metric)
-                if fig is None:
-                    continue
-                path = files.figure(f"sweep_{metric}_vs_{key}{tag}.png")
-                path.parent.mkdir(exist_ok=True)
-                fig.savefig(path, dpi=100)
-                drawn[f"{metric}_vs_{key}{tag}"] = path
+            jobs += [(f"{metric}_vs_{key}{tag}", these, key, metric)
+                     for metric in metrics + ["recovery"]]
+    if client is not None and len(jobs) > 1:
+        pngs = client.gather([client.submit(_figure_png, these, key, metric, pure=False)
+                              for _, these, key, metric in jobs])
+    else:
+        pngs = [_figure_png(these, key, metric) for _, these, key, metric in jobs]
+    for (name, *_), png in zip(jobs, pngs):
+        if png is None:
+            continue
+        path = files.figure(f"sweep_{name}.png")
+        path.parent.mkdir(exist_ok=True)
+        path.write_bytes(png)
+        drawn[name] = path
     return drawn
 
 
