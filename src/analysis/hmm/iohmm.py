@@ -269,9 +269,10 @@ class IOHMM:
     def _input_index_for_emission(self, u: np.ndarray) -> np.ndarray:
         return u if self.output_depends_on_input else np.zeros_like(u)
 
-    def _frame_emissions(self, u, y, emis3) -> np.ndarray:
-        """b[t, k] = P(y_t | s_t = k, u_t), shape (T, K)."""
-        return np.ascontiguousarray(emis3[self._input_index_for_emission(u), :, y])
+    def _emis_t(self, emis: np.ndarray) -> np.ndarray:
+        """Emission table as (n_inputs or 1, n_outputs, K), C-contiguous: the passes' layout
+        (``emis_t[ue_t, y_t]`` is frame t's likelihoods, :mod:`analysis.hmm.iohmm_kernels`)."""
+        return np.ascontiguousarray(self._emis3(emis).transpose(0, 2, 1))
 
     def _log_prior(self, start, trans, emis) -> float:
         if self.pseudocount == 0.0:
@@ -309,16 +310,15 @@ class IOHMM:
         return start, trans, emis
 
     def _e_step_all(self, pairs, start, trans, emis):
-        emis3 = self._emis3(emis)
+        emis_t = self._emis_t(emis)
         start_c = np.zeros_like(start)
         trans_ct = np.zeros_like(trans)  # [u, j, i]: the kernel's layout (iohmm_kernels.e_step)
-        emis_c = np.zeros_like(emis3)
+        emis_c = np.zeros_like(self._emis3(emis))
         trans_t = np.ascontiguousarray(trans.transpose(0, 2, 1))
         ll = 0.0
         for u, y in pairs:
-            b = self._frame_emissions(u, y, emis3)
-            ll_i = e_step(u, self._input_index_for_emission(u), y, b, start, trans, trans_t,
-                           start_c, trans_ct, emis_c)
+            ll_i = e_step(u, self._input_index_for_emission(u), y, emis_t, start, trans, trans_t,
+                          start_c, trans_ct, emis_c)
             ll += ll_i
         trans_c = np.ascontiguousarray(trans_ct.transpose(0, 2, 1))
         return ll, start_c, trans_c, emis_c.reshape(emis.shape)
@@ -407,11 +407,11 @@ class IOHMM:
         """
         self._check_params()
         pairs = self._check_pairs(inputs, outputs)
-        emis3 = self._emis3(self.emissionprob_)
+        emis_t = self._emis_t(self.emissionprob_)
         total = 0.0
         for i, (u, y) in enumerate(pairs):
-            _, logc = forward(u, self._frame_emissions(u, y, emis3), self.startprob_,
-                               self.transmat_)
+            _, logc = forward(u, self._input_index_for_emission(u), y, emis_t, self.startprob_,
+                              self.transmat_)
             ll = float(logc.sum())
             if not np.isfinite(ll):
                 raise ModelError(f"IOHMM.score: sequence {i} has probability zero under the "

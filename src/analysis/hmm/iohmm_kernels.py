@@ -2,9 +2,13 @@
 
 numba kernels over **one** sequence of input labels ``u`` (T,) (and output labels ``y`` (T,)),
 with the model's tables ``start`` (U, K) = P(s_1 | u_1), ``trans`` (U, K, K) = P(s_t | s_{t−1}, u_t)
-and the emissions either as per-frame likelihoods ``b`` (T, K) = P(y_t | s_t, u_t) or as the table
-``emis`` (U_e, K, V) indexed by ``ue`` (the input label of each frame, or 0 when outputs do not
-depend on the input). See :mod:`analysis.hmm.iohmm` for the model and the EM algorithm.
+and the emission table ``emis`` (U_e, K, V) = P(y | s, u) indexed by ``ue`` (the input label of
+each frame, or 0 when outputs do not depend on the input) — for the passes as ``emis_t``
+(U_e, V, K), its last two axes swapped (C-contiguous), so that frame t's likelihoods
+P(y_t | s_t = ·, u_t) are the one contiguous row ``emis_t[ue_t, y_t]``: read from a table of a
+few kB rather than from a (T, K) array gathered anew at every EM iteration (that array was ~10 %
+of an E-step and T × K × 8 bytes of memory traffic, 2.4 MB for a 7-minute recording). See
+:mod:`analysis.hmm.iohmm` for the model and the EM algorithm.
 
 * :func:`forward` — scaled forward pass (log-likelihood from the log scales);
 * :func:`e_step` — scaled forward–backward, expected counts accumulated in place;
@@ -29,14 +33,16 @@ __all__ = ["e_step", "forward", "output_marginal", "predictive_filter", "sample_
 
 
 @njit(cache=True, nogil=True)
-def forward(u, b, start, trans):
+def forward(u, ue, y, emis_t, start, trans):
     """Scaled forward pass.  Returns (alpha_hat (T, K), log scales (T,)); -inf scale on failure."""
-    T, K = b.shape
+    T = u.shape[0]
+    K = start.shape[1]
     alpha = np.empty((T, K))
     logc = np.zeros(T)
     s = 0.0
+    b = emis_t[ue[0], y[0]]
     for k in range(K):
-        v = start[u[0], k] * b[0, k]
+        v = start[u[0], k] * b[k]
         alpha[0, k] = v
         s += v
     if not s > 0.0:
@@ -47,6 +53,7 @@ def forward(u, b, start, trans):
     logc[0] = math.log(s)
     for t in range(1, T):
         A = trans[u[t]]
+        b = emis_t[ue[t], y[t]]
         for j in range(K):
             alpha[t, j] = 0.0
         for i in range(K):
@@ -56,7 +63,7 @@ def forward(u, b, start, trans):
                     alpha[t, j] += a * A[i, j]
         s = 0.0
         for j in range(K):
-            v = alpha[t, j] * b[t, j]
+            v = alpha[t, j] * b[j]
             alpha[t, j] = v
             s += v
         if not s > 0.0:
@@ -69,7 +76,7 @@ def forward(u, b, start, trans):
 
 
 @njit(cache=True, nogil=True)
-def e_step(u, ue, y, b, start, trans, trans_t, start_counts, trans_counts_t, emis_counts):
+def e_step(u, ue, y, emis_t, start, trans, trans_t, start_counts, trans_counts_t, emis_counts):
     """Forward–backward on one sequence; adds expected counts in place; returns log P(y | u).
 
     ``ue`` is the input index used by the emission table (``u`` or all zeros). ``trans_t`` is
@@ -80,8 +87,9 @@ def e_step(u, ue, y, b, start, trans, trans_t, start_counts, trans_counts_t, emi
     row-by-row loop, bit for bit, about 4× sooner at 24 states). Returns ``-inf`` (and adds
     nothing) when the sequence has probability zero.
     """
-    T, K = b.shape
-    alpha, logc = forward(u, b, start, trans)
+    T = u.shape[0]
+    K = start.shape[1]
+    alpha, logc = forward(u, ue, y, emis_t, start, trans)
     ll = 0.0
     for t in range(T):
         ll += logc[t]
@@ -98,8 +106,9 @@ def e_step(u, ue, y, b, start, trans, trans_t, start_counts, trans_counts_t, emi
         At = trans_t[u[t]]
         Ct = trans_counts_t[u[t]]
         inv_c = math.exp(-logc[t])
+        b = emis_t[ue[t], y[t]]
         for j in range(K):
-            tmp[j] = b[t, j] * beta[j] * inv_c
+            tmp[j] = b[j] * beta[j] * inv_c
         a = alpha[t - 1]
         for i in range(K):
             prev[i] = 0.0
