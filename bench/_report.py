@@ -21,14 +21,34 @@ def cpu_model() -> str:
 
 
 def write_readme_section(heading: str, section: str, readme: Path = README) -> None:
-    """Replace the ``## <heading>`` section of bench/README.md (or append it) with ``section``."""
+    """Replace the first ``## <heading>`` section of bench/README.md (or append it) with
+    ``section``.
+
+    A section runs from its heading line to the next ``## `` heading line or the end. Lines inside
+    fenced code blocks (a bench's printed output quoted in the README, which may hold its own
+    ``## `` lines) are neither headings nor ends: the old pattern match took such a line for the
+    end of the section and left the rest of the quoted block behind."""
     text = readme.read_text() if readme.exists() else "# Benchmarks\n"
-    pattern = re.compile(rf"^## {re.escape(heading)}\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: section, text)
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    readme.write_text(text)
+    lines = text.splitlines(keepends=True)
+    start = end = None
+    fenced = False
+    for i, line in enumerate(lines):
+        if line.startswith("```"):
+            fenced = not fenced
+            continue
+        if fenced or not line.startswith("## "):
+            continue
+        if start is None:
+            if line.rstrip("\n") == f"## {heading}":
+                start = i
+        else:
+            end = i
+            break
+    if start is None:
+        readme.write_text(text.rstrip("\n") + "\n\n" + section)
+        return
+    end = len(lines) if end is None else end
+    readme.write_text("".join(lines[:start]) + section + "".join(lines[end:]))
 
 
 def cpu_flags(wanted=("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_vnni", "amx_tile")) -> str:

@@ -60,3 +60,18 @@ def test_diagnose_warns_when_a_malloc_variable_fixes_the_mmap_threshold(monkeypa
         warned = [w for w in diagnose([]) if "MALLOC" in w]
         assert len(warned) == 1 and f"{name}=65536" in warned[0]
         monkeypatch.delenv(name)
+
+
+def test_readme_section_ends_at_a_heading_outside_code_fences(tmp_path):
+    """A quoted bench output inside the section may hold its own ``## `` lines: the section runs
+    to the next heading outside fences, and only the first section of that name is replaced."""
+    from _report import write_readme_section
+
+    readme = tmp_path / "README.md"
+    readme.write_text("# Benchmarks\n\n## A\n\nold a\n\n## Split\n\nold text\n\n```text\n"
+                      "## Split\nprinted\n```\n\nmore old\n\n## B\n\nb\n\n## Split\n\nsecond\n")
+    write_readme_section("Split", "## Split\n\nnew\n\n", readme)
+    assert readme.read_text() == ("# Benchmarks\n\n## A\n\nold a\n\n## Split\n\nnew\n\n## B\n\nb\n\n"
+                                  "## Split\n\nsecond\n")
+    write_readme_section("C", "## C\n\nc\n", readme)  # absent: appended
+    assert readme.read_text().endswith("## Split\n\nsecond\n\n## C\n\nc\n")
