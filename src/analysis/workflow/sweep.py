@@ -18,6 +18,8 @@ Scheduling (no home-made pool)
     ``NUMBA_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` = 1,
     set in the worker before its kernels start (they inherit the environment), so ``n`` workers use
     ``n`` cores. ``threads_per_cell`` changes the cap (e.g. 4 workers × 4 threads on a 16-core node).
+    When the cells have ended, the sweep's own figures are drawn on the same workers, side by
+    side, before the cluster closes (:func:`write_reports` ``client=``).
 
     The kernels do not inherit the glibc ``malloc`` tuning a Dask nanny gives its worker
     (``distributed.nanny.pre-spawn-environ``: ``MALLOC_TRIM_THRESHOLD_=65536``), which is meant
