@@ -21,7 +21,11 @@ markdown table (median of the repeats). Scale rows (issue 23):
   same way at every size (a one-time cost, such as sklearn's import in a variant's first
   training, is one run of five, outside the median, at every size). The whole-analysis rows
   leave the reruns out. ``--rounds 3`` runs the sizes in turn three times and reports medians
-  (the box's drift over the run then falls on every size alike). The paper-scale table runs every step once (what a user pays, first
+  (the box's drift over the run then falls on every size alike). ``--vary-seed``: round r
+  analyses the demo speaker of seed r (corpus and analysis seed), so that each size's median is
+  over three speakers' data rather than three runs of one: an EM fit's iteration count and
+  early stopping's epochs are properties of the data (one corpus per size is one draw of them),
+  and a ratio per doubling of one draw each measures the draws as much as the cost's growth. The paper-scale table runs every step once (what a user pays, first
   calls included). ``7,14,28`` gives the issue's 28, 56 and 112 minutes of speech; a
   step that grows faster shows at ``1,2,4`` already. Γ_gp and the IOHMM are fitted side by side
   (``models.train_stage2``, as notebook 03), Λ_g and Λ_p too (``models.train_stage1``, notebook
@@ -423,7 +427,8 @@ def _median_round(runs: list[dict]) -> dict:
     return out
 
 
-def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: int = 1) -> list[str]:
+def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: int = 1,
+               vary_seed: bool = False) -> list[str]:
     """Issue 23: every step at 4 × each size (fresh process each; a step under
     :data:`REPEAT_BELOW_S` as the median of ``step_repeats`` runs), ratio per doubling, peak RSS.
 
@@ -431,20 +436,22 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: in
     reports each step's median over the rounds: this box's speed drifts by ±20 % within minutes
     (the same E-step 7.0 and 12.2 ms in runs a minute apart), and one run per size, the sizes one
     after the other, puts that drift into the ratios per doubling; alternating rounds spread it
-    over every size."""
+    over every size. ``vary_seed``: round r on the demo speaker of seed r (the module's
+    ``--vary-seed``), else every round on seed 0."""
     sizes = sorted(sizes)
     per_size: dict[float, list[dict]] = {m: [] for m in sizes}
     os.environ.pop(_REPEAT_ENV, None)  # the smallest size's first run chooses the rerun steps
     try:
         for rnd in range(rounds):
+            seed = rnd if vary_seed else 0
             for m in sizes:
-                build_demo_corpus(seed=0, duration_s=60.0 * m)  # built outside the timed process
+                build_demo_corpus(seed=seed, duration_s=60.0 * m)  # built outside the timed process
                 proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
                                     [__file__, "--one-size", str(m), "--clock", clock,
-                                     "--step-repeats", str(step_repeats)])
+                                     "--step-repeats", str(step_repeats), "--seed", str(seed)])
                 per_size[m].append(json.loads(proc.stdout.strip().splitlines()[-1]))
                 os.environ[_REPEAT_ENV] = json.dumps(per_size[sizes[0]][0]["rerun"])
-                print(f"round {rnd + 1}/{rounds}, size {4 * m:g} min: wall {per_size[m][-1]['wall']:.1f} s, "
+                print(f"round {rnd + 1}/{rounds}, seed {seed}, size {4 * m:g} min: wall {per_size[m][-1]['wall']:.1f} s, "
                       f"RSS {per_size[m][-1]['peak_rss_mb']:.0f} MB", file=sys.stderr, flush=True)
     finally:
         os.environ.pop(_REPEAT_ENV, None)
@@ -480,8 +487,11 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: in
                  + " | " + " | ".join(f"{b['peak_rss_mb'] / a['peak_rss_mb']:.2f}" for a, b in
                                       zip(results, results[1:]))
                  + f" | {(results[-1]['peak_rss_mb'] / results[0]['peak_rss_mb']) ** (1 / span):.2f} |")
-    lines += ["", (f"Each size run {rounds} times, the sizes in turn; every figure is the median "
-                   "over the rounds (peak RSS: the largest)." if rounds > 1 else
+    lines += ["", (f"Each size run {rounds} times, the sizes in turn"
+                   + (f", round r on the demo speaker of seed r (seeds 0–{rounds - 1}, corpus and "
+                      "analysis)" if vary_seed else ", every round on seed 0")
+                   + "; every figure is the median over the rounds (peak RSS: the largest)."
+                   if rounds > 1 else
                    "Each size run once (`--rounds 1`): the sizes one after the other, so the box's "
                    "drift over the run is in the ratios."),
               "", f"Steps under {REPEAT_BELOW_S:g} s ({clock} clock) at {results[0]['minutes']:g} min, "
@@ -585,6 +595,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=1,
                     help="--scale: run the sizes in turn this many times, medians reported "
                     "(3: what the ratios per doubling are judged on)")
+    ap.add_argument("--vary-seed", action="store_true",
+                    help="--scale: round r on the demo speaker of seed r (medians over speakers)")
+    ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)  # the --scale child's
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
     ap.add_argument("--hour-child", help=argparse.SUPPRESS)  # the --hour child
     args = ap.parse_args(argv)
@@ -592,7 +605,7 @@ def main(argv=None) -> int:
     _CLOCK[0] = args.clock  # the step rows of --scale and of the paper-scale table
     if args.one_size is not None:
         _REPEATS[0] = max(1, args.step_repeats)
-        print(json.dumps(one_size(args.one_size)))
+        print(json.dumps(one_size(args.one_size, seed=args.seed)))
         return 0
     if args.hour_child is not None:  # the parent set the data and runs dirs
         print(json.dumps(hour_child(args.hour_child)))
@@ -608,7 +621,8 @@ def main(argv=None) -> int:
         print("\n## Pipeline at scale (issue 23)\n")
     if args.scale:
         print("\n".join(scale_rows([float(m) for m in args.scale.split(",")], args.clock,
-                                    args.step_repeats, max(1, args.rounds))) + "\n",
+                                    args.step_repeats, max(1, args.rounds),
+                                    vary_seed=args.vary_seed)) + "\n",
               flush=True)
     if args.hour or args.synth_minutes:
         print("| what | wall s | CPU s | peak RSS MB |\n|---|---|---|---|", flush=True)
