@@ -38,14 +38,34 @@ def test_mi_of_identical_streams_is_the_entropy():
     assert mutual_information(a, b) == pytest.approx(0.0, abs=1e-12)
 
 
-def test_shifted_counts_match_brute_force(rng):
-    g, p = rng.integers(0, 3, 37), rng.integers(0, 4, 37)
+@pytest.mark.parametrize("T", [37, 36])  # a prime length (padded FFT) and a smooth one
+def test_shifted_counts_match_brute_force(rng, T):
+    g, p = rng.integers(0, 3, T), rng.integers(0, 4, T)
     c = shifted_counts(g, p, 3, 4)
-    for s in (0, 1, 5, 36):
+    for s in (0, 1, 5, T - 1):
         brute = np.zeros((3, 4))
-        for t in range(37):
-            brute[g[t], p[(t - s) % 37]] += 1
+        for t in range(T):
+            brute[g[t], p[(t - s) % T]] += 1
         np.testing.assert_array_equal(c[s], brute)
+
+
+@pytest.mark.parametrize("T", [1, 2, 12, 37, 97, 100, 143])
+def test_circular_xcorr_matches_the_sums(rng, T):
+    """Circular correlation and convolution by FFT, against the sums written out: at lengths of
+    small factors (one FFT of length T) and with a large prime factor (97, 143 = 11 · 13: the
+    padded linear correlation folded back), leading axes broadcast."""
+    from analysis.evaluation.coupling import circular_xcorr
+
+    x, y = rng.standard_normal((2, 1, T)), rng.standard_normal((3, T))
+    t = np.arange(T)
+    for convolve in (False, True):
+        got = circular_xcorr(x, y, convolve=convolve)
+        assert got.shape == (2, 3, T)
+        for a in range(2):
+            for b in range(3):
+                want = [np.sum(x[a, 0] * y[b, ((s - t) if convolve else (t - s)) % T])
+                        for s in range(T)]
+                np.testing.assert_allclose(got[a, b], want, rtol=0, atol=1e-12 * T)
 
 
 def test_independent_streams_sit_in_their_null():

@@ -52,6 +52,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+from scipy.fft import next_fast_len
 from scipy.special import xlogy
 
 from analysis.core.errors import ParameterError
@@ -60,11 +61,40 @@ from analysis.features.gesture import gesture_features
 from analysis.features.prosody import to_gesture_rate
 from analysis.evaluation.metrics import fit_canonical_weights
 
-__all__ = ["mutual_information", "entropy", "shifted_counts", "shift_test", "label_coupling",
+__all__ = ["mutual_information", "entropy", "circular_xcorr", "shifted_counts", "shift_test", "label_coupling",
            "continuous_coupling", "coupling_diagnostic", "correlation", "shifted_correlations"]
 
 
 # ---------------------------------------------------------------------------- plug-in MI
+
+
+def circular_xcorr(x: np.ndarray, y: np.ndarray, *, convolve: bool = False) -> np.ndarray:
+    """``out[..., s] = Σ_t x[..., t] · y[..., (t − s) mod T]`` over the last axis (length T),
+    for s = 0 … T − 1, the leading axes broadcast: by FFT. ``convolve=True``: the circular
+    convolution ``Σ_t x[..., t] · y[..., (s − t) mod T]`` instead.
+
+    An FFT's cost depends on the factors of its length: at a length with a large prime factor
+    numpy's FFT is 4–6× slower than at a length of small factors (measured on 5 × 5 label
+    streams: 34 ms at T = 50 400 = 2⁵·3²·5²·7, 127 ms at T = 50 401, 700 ms at T = 201 601),
+    and a recording's frame count is whatever it is. So at a length that is a product of 2, 3,
+    5, 7 and 11 (``scipy.fft.next_fast_len(T) == T``) the circular correlation is one FFT of
+    length T, and otherwise the linear correlation at the next such length ≥ 2T − 1, folded
+    back onto T (``out[s] = lin[s] + lin[s − T]``): the same sums, a cost that grows with T
+    alone.
+    """
+    T = x.shape[-1]
+    n = T if next_fast_len(T) == T else next_fast_len(2 * T - 1)
+    Y = np.fft.rfft(y, n=n, axis=-1)
+    full = np.fft.irfft(np.fft.rfft(x, n=n, axis=-1) * (Y if convolve else np.conj(Y)), n=n,
+                        axis=-1)
+    if n == T:
+        return full
+    out = full[..., :T].copy()  # the linear sums at lags 0 … T − 1, plus the wrapped-around ones:
+    if convolve:
+        out[..., :T - 1] += full[..., T:2 * T - 1]  # lag s + T, for s ≤ T − 2
+    else:
+        out[..., 1:] += full[..., n - T + 1:]  # lag s − T (stored at n − T + s), for s ≥ 1
+    return out
 
 
 def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.ndarray:
@@ -80,10 +110,9 @@ def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.n
         raise ParameterError(f"gesture labels have {g.size} frames but prosody labels {p.size}")
     n_g = int(g.max() + 1 if n_g is None else n_g)
     n_p = int(p.max() + 1 if n_p is None else n_p)
-    T = g.size
-    G = np.fft.rfft(np.eye(n_g)[g].T, axis=1)          # (n_g, F)
-    P = np.fft.rfft(np.eye(n_p)[p].T, axis=1)          # (n_p, F)
-    cc = np.fft.irfft(G[:, None, :] * np.conj(P[None, :, :]), n=T, axis=2)  # (n_g, n_p, T)
+    G = np.eye(n_g)[g].T                               # (n_g, T) one-hot
+    P = np.eye(n_p)[p].T                               # (n_p, T)
+    cc = circular_xcorr(G[:, None, :], P[None, :, :])  # (n_g, n_p, T)
     np.rint(cc, out=cc)
     np.maximum(cc, 0.0, out=cc)
     return np.moveaxis(cc, 2, 0)
@@ -266,9 +295,8 @@ def _window_mean(x: np.ndarray, w: np.ndarray, half: int) -> tuple[np.ndarray, n
     k[:half + 1] = 1.0
     if half:
         k[-half:] = 1.0
-    K = np.fft.rfft(k)
-    sw = np.fft.irfft(np.fft.rfft(w) * K, n=T)
-    sx = np.fft.irfft(np.fft.rfft(x * w[:, None], axis=0) * K[:, None], n=T, axis=0)
+    sw = circular_xcorr(w, k, convolve=True)
+    sx = circular_xcorr((x * w[:, None]).T, k, convolve=True).T
     return sx, sw
 
 
@@ -336,9 +364,7 @@ def shifted_correlations(u_parts, valid_parts, v_all, shifts) -> np.ndarray:
     -------
     ndarray, shape (n_shifts,)
     """
-    def cc(x, y):  # out[s] = Σ_t x[t] y[t − s]
-        return np.fft.irfft(np.fft.rfft(x) * np.conj(np.fft.rfft(y)), n=x.size)
-
+    cc = circular_xcorr  # out[s] = Σ_t x[t] y[t − s]
     n = su = suu = 0.0
     sv = svv = suv = 0.0
     off = 0
