@@ -3,8 +3,8 @@ analysis on a paper-scale demo corpus (3 × 7 min train + 1 × 7 min test, like 
 scale rows.
 
     python bench/bench_pipeline.py [--repeats 3] [--skip-demo] [--paper-minutes 7]
-    python bench/bench_pipeline.py --skip-demo --skip-paper --scale 7,14,28 [--rounds 3] [--hour] \
-        [--synth-minutes 10]
+    python bench/bench_pipeline.py --skip-demo --skip-paper --scale 7,14,28 [--rounds 4] \
+        [--vary-seed] [--raw-out F] [--hour] [--synth-minutes 10]
 
 Prints the environment first (CPUs the process may use, cgroup quota, SIMD flags, the BLAS
 libraries and the kernel each chose, thread variables, numba's threads / threading layer / target
@@ -20,8 +20,11 @@ markdown table (median of the repeats). Scale rows (issue 23):
   per doubling was noise. The set of rerun steps is chosen once, so that a step is measured the
   same way at every size (a one-time cost, such as sklearn's import in a variant's first
   training, is one run of five, outside the median, at every size). The whole-analysis rows
-  leave the reruns out. ``--rounds 3`` runs the sizes in turn three times and reports medians
-  (the box's drift over the run then falls on every size alike). ``--vary-seed``: round r
+  leave the reruns out. ``--rounds 4`` runs the sizes four times, ascending, then descending
+  (``--order alternate``, the default; ``ascending``: sessions 8–14's order), and reports each
+  figure's median over the rounds and each ratio per doubling as the median of the rounds' own
+  ratios (:func:`paired_ratios`: what a round shares, the box's speed that quarter of an hour and
+  the speaker, cancels in its ratios); ``--raw-out F`` keeps every round's figures. ``--vary-seed``: round r
   analyses the demo speaker of seed r (corpus and analysis seed), so that each size's median is
   over three speakers' data rather than three runs of one: an EM fit's iteration count and
   early stopping's epochs are properties of the data (one corpus per size is one draw of them),
@@ -427,83 +430,152 @@ def _median_round(runs: list[dict]) -> dict:
     return out
 
 
-def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: int = 1,
-               vary_seed: bool = False) -> list[str]:
-    """Issue 23: every step at 4 × each size (fresh process each; a step under
-    :data:`REPEAT_BELOW_S` as the median of ``step_repeats`` runs), ratio per doubling, peak RSS.
-
-    ``rounds`` > 1 runs the sizes in turn that many times (28, 56, 112, 28, 56, 112, …) and
-    reports each step's median over the rounds: this box's speed drifts by ±20 % within minutes
-    (the same E-step 7.0 and 12.2 ms in runs a minute apart), and one run per size, the sizes one
-    after the other, puts that drift into the ratios per doubling; alternating rounds spread it
-    over every size. ``vary_seed``: round r on the demo speaker of seed r (the module's
-    ``--vary-seed``), else every round on seed 0."""
+def size_order(sizes: list[float], rnd: int, order: str) -> list[float]:
+    """The sizes of round ``rnd`` (0-based) in the order they run: ``ascending`` every round, or
+    ``alternate`` (ascending in even rounds, descending in odd ones). Over an even number of
+    alternating rounds every size sits at the same mean position in the run, so a drift of the
+    box's speed that is linear in time falls on every size alike instead of on the largest."""
     sizes = sorted(sizes)
-    per_size: dict[float, list[dict]] = {m: [] for m in sizes}
-    os.environ.pop(_REPEAT_ENV, None)  # the smallest size's first run chooses the rerun steps
-    try:
-        for rnd in range(rounds):
-            seed = rnd if vary_seed else 0
-            for m in sizes:
-                build_demo_corpus(seed=seed, duration_s=60.0 * m)  # built outside the timed process
-                proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
-                                    [__file__, "--one-size", str(m), "--clock", clock,
-                                     "--step-repeats", str(step_repeats), "--seed", str(seed)])
-                per_size[m].append(json.loads(proc.stdout.strip().splitlines()[-1]))
-                os.environ[_REPEAT_ENV] = json.dumps(per_size[sizes[0]][0]["rerun"])
-                print(f"round {rnd + 1}/{rounds}, seed {seed}, size {4 * m:g} min: wall {per_size[m][-1]['wall']:.1f} s, "
-                      f"RSS {per_size[m][-1]['peak_rss_mb']:.0f} MB", file=sys.stderr, flush=True)
-    finally:
-        os.environ.pop(_REPEAT_ENV, None)
-    results = [_median_round(per_size[m]) for m in sizes if per_size[m]]
-    head = " | ".join(f"{r['minutes']:g} min" for r in results)
-    ratio_head = " | ".join(f"{a['minutes']:g}→{b['minutes']:g}" for a, b in zip(results, results[1:]))
-    span = math.log2(results[-1]["minutes"] / results[0]["minutes"]) if len(results) > 1 else 1.0
+    if order not in ("ascending", "alternate"):
+        raise ValueError(f"order={order!r}: ascending or alternate")
+    return sizes[::-1] if order == "alternate" and rnd % 2 else sizes
+
+
+def _per_doubling(a: float, b: float, ma: float, mb: float) -> float:
+    """Ratio per doubling of the speech from ``a`` at ``ma`` minutes to ``b`` at ``mb``."""
+    if not (a > 0 and math.isfinite(a) and math.isfinite(b)):
+        return float("nan")
+    return (b / a) ** (1 / max(1e-9, math.log2(mb / ma)))
+
+
+def _median_finite(vals) -> float:
+    vals = [v for v in vals if math.isfinite(v)]
+    return statistics.median(vals) if vals else float("nan")
+
+
+def paired_ratios(per_size: dict[float, list[dict]], get) -> tuple[list[float], float]:
+    """Ratios per doubling of ``get(run)`` between neighbouring sizes, and over the whole span,
+    each the median over the rounds of that round's own ratio.
+
+    A round's sizes ran minutes apart on the same speaker (``--vary-seed``) and in the same state
+    of the box; rounds ran a quarter of an hour apart and this box's speed differs between them
+    by up to 40 % (session 14: the 28-minute analysis 55.1, 57.3 and 79.6 s). The ratio of the
+    sizes' medians (what sessions 8–14 reported) can take its two medians from different rounds
+    and put that difference into the ratio; the paired ratio cancels whatever is common to a
+    round. ``per_size[m][r]`` is round r's result at m minutes; ``get`` returns a figure or nan
+    (a step a round lacks)."""
+    sizes = sorted(per_size)
+    n = min(len(per_size[m]) for m in sizes)
+    val = {m: [get(per_size[m][r]) for r in range(n)] for m in sizes}
+    steps = [_median_finite(_per_doubling(val[a][r], val[b][r], a, b) for r in range(n))
+             for a, b in zip(sizes, sizes[1:])]
+    overall = _median_finite(_per_doubling(val[sizes[0]][r], val[sizes[-1]][r], sizes[0],
+                                           sizes[-1]) for r in range(n)) if len(sizes) > 1 \
+        else float("nan")
+    return steps, overall
+
+
+def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int,
+                description: str) -> list[str]:
+    """Issue 23's scale table from every round's result at every size (``per_size[m][r]``, as
+    :func:`one_size` returns them, keyed by 4 × the per-recording minutes): each figure the median
+    over the rounds, each ratio per doubling the median over the rounds of that round's own ratio
+    (:func:`paired_ratios`), then the verdict (target ≤ 2.2 for every step over 50 ms and every
+    doubling) and, for comparison with sessions 8–14, the steps whose ratio of the sizes' medians
+    is over 2.2."""
+    per_size = {m: runs for m, runs in sorted(per_size.items()) if runs}
+    sizes = list(per_size)
+    results = [_median_round(per_size[m]) for m in sizes]
+    head = " | ".join(f"{m:g} min" for m in sizes)
+    ratio_head = " | ".join(f"{a:g}→{b:g}" for a, b in zip(sizes, sizes[1:]))
     lines = [f"| step ({clock} s) | {head} | ratio {ratio_head} | overall per doubling |",
-             "|---|" + "---|" * (len(results) + max(1, len(results) - 1) + 1)]
-    worst = []
+             "|---|" + "---|" * (len(sizes) + max(1, len(sizes) - 1) + 1)]
+    worst, unpaired = [], []
     steps = list(dict.fromkeys(k for r in results for k in r["steps"]))  # a step absent at a size: nan
-    for step in steps:
-        vals = [r["steps"].get(step, float("nan")) for r in results]
-        ratios = []
-        for (a, b), (ra, rb) in zip(zip(vals, vals[1:]), zip(results, results[1:])):
-            k = (b / a) ** (1 / max(1e-9, math.log2(rb["minutes"] / ra["minutes"]))) \
-                if a > 0 else float("nan")
-            ratios.append(k)
-            if a >= 0.05 and k > 2.2:  # below 50 ms a ratio is timer noise
-                worst.append((step, ra["minutes"], rb["minutes"], k))
-        overall = (vals[-1] / vals[0]) ** (1 / span) if vals[0] > 0 else float("nan")
-        lines.append(f"| {step} | " + " | ".join(f"{v:.2f}" for v in vals) + " | "
+
+    def row(name, get, fmt, check=None):
+        vals = [get(r) for r in results]
+        ratios, overall = paired_ratios(per_size, get)
+        if check is not None:
+            for (ma, mb), (a, b), k in zip(zip(sizes, sizes[1:]), zip(vals, vals[1:]), ratios):
+                if a >= 0.05 and k > 2.2:  # below 50 ms a ratio is timer noise
+                    worst.append((name, ma, mb, k))
+                k_med = _per_doubling(a, b, ma, mb)
+                if a >= 0.05 and k_med > 2.2:
+                    unpaired.append((name, ma, mb, k_med))
+        lines.append(f"| {name} | " + " | ".join(fmt.format(v) for v in vals) + " | "
                      + " | ".join(f"{k:.2f}" for k in ratios) + f" | {overall:.2f} |")
-    lines.append("| whole analysis, wall s | " + " | ".join(f"{r['wall']:.1f}" for r in results)
-                 + " | " + " | ".join(f"{b['wall'] / a['wall']:.2f}" for a, b in
-                                      zip(results, results[1:]))
-                 + f" | {(results[-1]['wall'] / results[0]['wall']) ** (1 / span):.2f} |")
-    lines.append("| whole analysis, CPU s | " + " | ".join(f"{r['cpu']:.1f}" for r in results)
-                 + " | " + " | ".join(f"{b['cpu'] / a['cpu']:.2f}" for a, b in
-                                      zip(results, results[1:]))
-                 + f" | {(results[-1]['cpu'] / results[0]['cpu']) ** (1 / span):.2f} |")
-    lines.append("| peak RSS, MB | " + " | ".join(f"{r['peak_rss_mb']:.0f}" for r in results)
-                 + " | " + " | ".join(f"{b['peak_rss_mb'] / a['peak_rss_mb']:.2f}" for a, b in
-                                      zip(results, results[1:]))
-                 + f" | {(results[-1]['peak_rss_mb'] / results[0]['peak_rss_mb']) ** (1 / span):.2f} |")
-    lines += ["", (f"Each size run {rounds} times, the sizes in turn"
-                   + (f", round r on the demo speaker of seed r (seeds 0–{rounds - 1}, corpus and "
-                      "analysis)" if vary_seed else ", every round on seed 0")
-                   + "; every figure is the median over the rounds (peak RSS: the largest)."
-                   if rounds > 1 else
-                   "Each size run once (`--rounds 1`): the sizes one after the other, so the box's "
-                   "drift over the run is in the ratios."),
-              "", f"Steps under {REPEAT_BELOW_S:g} s ({clock} clock) at {results[0]['minutes']:g} min, "
+
+    for step in steps:
+        row(step, lambda r, step=step: r["steps"].get(step, float("nan")), "{:.2f}", check=True)
+    row("whole analysis, wall s", lambda r: r["wall"], "{:.1f}")
+    row("whole analysis, CPU s", lambda r: r["cpu"], "{:.1f}")
+    row("peak RSS, MB", lambda r: r["peak_rss_mb"], "{:.0f}")
+    fmt = lambda w: "; ".join(f"{s} ({a:g}→{b:g} min: {k:.2f})" for s, a, b, k in w)  # noqa: E731
+    lines += ["", description + "; every figure is the median over the rounds (peak RSS: the "
+              "largest), every ratio the median over the rounds of that round's own ratio "
+              "(`paired_ratios`).",
+              "", f"Steps under {REPEAT_BELOW_S:g} s ({clock} clock) at {sizes[0]:g} min, "
               f"at every size: the median of {step_repeats} runs in the same process "
               f"({', '.join(results[0]['rerun']) or 'none'}); the whole-analysis rows leave the "
               "reruns out.",
               "", "Ratio per doubling of the speech (target ≤ 2.2 for every step and doubling, steps "
               "over 50 ms; an EM fit's iteration count varies with the data, so one doubling can "
               "exceed it where the overall growth is linear: read both columns): "
-              + ("**met**" if not worst else "**not met** by " + "; ".join(
-                  f"{s} ({a:g}→{b:g} min: {k:.2f})" for s, a, b, k in worst))]
+              + ("**met**" if not worst else "**not met** by " + fmt(worst)),
+              "", "For comparison, the ratio of the sizes' medians (sessions 8–14's figure): "
+              + ("≤ 2.2 for every step" if not unpaired else "over 2.2 for " + fmt(unpaired))]
     return lines
+
+
+def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: int = 1,
+               vary_seed: bool = False, order: str = "alternate",
+               raw_out: str | None = None) -> list[str]:
+    """Issue 23: every step at 4 × each size (fresh process each; a step under
+    :data:`REPEAT_BELOW_S` as the median of ``step_repeats`` runs), ratio per doubling, peak RSS
+    (:func:`scale_table`).
+
+    ``rounds`` > 1 runs the sizes that many times, in the order of :func:`size_order`
+    (``alternate``: 28, 56, 112, then 112, 56, 28, …; ``ascending``: sessions 8–14's 28, 56, 112
+    every round): this box's speed drifts by ±20 % within minutes (the same E-step 7.0 and
+    12.2 ms in runs a minute apart), and one run per size, the sizes one after the other, puts
+    that drift into the ratios per doubling. ``vary_seed``: round r on the demo speaker of seed r
+    (the module's ``--vary-seed``), else every round on seed 0. ``raw_out``: every round's
+    result as JSON, so that any figure of the table can be recomputed."""
+    sizes = sorted(sizes)
+    per_size: dict[float, list[dict]] = {m: [] for m in sizes}
+    os.environ.pop(_REPEAT_ENV, None)  # the smallest size's first run chooses the rerun steps
+    try:
+        for rnd in range(rounds):
+            seed = rnd if vary_seed else 0
+            for m in size_order(sizes, rnd, order):
+                build_demo_corpus(seed=seed, duration_s=60.0 * m)  # built outside the timed process
+                proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
+                                    [__file__, "--one-size", str(m), "--clock", clock,
+                                     "--step-repeats", str(step_repeats), "--seed", str(seed)])
+                res = json.loads(proc.stdout.strip().splitlines()[-1])
+                res.update(round=rnd, seed=seed)
+                per_size[m].append(res)
+                if _REPEAT_ENV not in os.environ:
+                    os.environ[_REPEAT_ENV] = json.dumps(res["rerun"])
+                print(f"round {rnd + 1}/{rounds}, seed {seed}, size {4 * m:g} min: wall {res['wall']:.1f} s, "
+                      f"RSS {res['peak_rss_mb']:.0f} MB", file=sys.stderr, flush=True)
+                if raw_out:
+                    Path(raw_out).write_text(json.dumps({f"{4 * k:g}": v for k, v in per_size.items()},
+                                                        indent=1))
+    finally:
+        os.environ.pop(_REPEAT_ENV, None)
+    if rounds > 1:
+        description = (f"Each size run {rounds} times, "
+                       + ("the sizes ascending in even rounds and descending in odd ones"
+                          if order == "alternate" else "the sizes ascending every round")
+                       + (f", round r on the demo speaker of seed r (seeds 0–{rounds - 1}, corpus "
+                          "and analysis)" if vary_seed else ", every round on seed 0"))
+    else:
+        description = ("Each size run once (`--rounds 1`): the sizes one after the other, so the "
+                       "box's drift over the run is in the ratios")
+    return scale_table({4 * m: runs for m, runs in per_size.items()}, clock, step_repeats,
+                       description)
 
 
 def _kernel_cpu(kernel) -> float:
@@ -597,6 +669,10 @@ def main(argv=None) -> int:
                     "(3: what the ratios per doubling are judged on)")
     ap.add_argument("--vary-seed", action="store_true",
                     help="--scale: round r on the demo speaker of seed r (medians over speakers)")
+    ap.add_argument("--order", choices=("alternate", "ascending"), default="alternate",
+                    help="--scale: the sizes' order in each round (alternate: ascending, then "
+                    "descending, ...; ascending: sessions 8-14's)")
+    ap.add_argument("--raw-out", help="--scale: write every round's result to this JSON file")
     ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)  # the --scale child's
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
     ap.add_argument("--hour-child", help=argparse.SUPPRESS)  # the --hour child
@@ -622,7 +698,8 @@ def main(argv=None) -> int:
     if args.scale:
         print("\n".join(scale_rows([float(m) for m in args.scale.split(",")], args.clock,
                                     args.step_repeats, max(1, args.rounds),
-                                    vary_seed=args.vary_seed)) + "\n",
+                                    vary_seed=args.vary_seed, order=args.order,
+                                    raw_out=args.raw_out)) + "\n",
               flush=True)
     if args.hour or args.synth_minutes:
         print("| what | wall s | CPU s | peak RSS MB |\n|---|---|---|---|", flush=True)

@@ -1,0 +1,95 @@
+"""bench/bench_pipeline.py's scale table (issue 23): paired ratios per doubling and the sizes'
+order, on planted costs whose growth is known in closed form."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+import bench_pipeline as bp  # noqa: E402
+
+SIZES = (28.0, 56.0, 112.0)
+#: each round's speed factor: the box 40 % slower in one round, 20 % faster in another
+DRIFT = (1.0, 1.4, 0.8)
+
+
+def _runs(cost, drift=DRIFT, missing=()):
+    """``per_size[m][r]``: round r's result at m minutes, every figure ``cost(step, m) × drift[r]``."""
+    out = {}
+    for m in SIZES:
+        out[m] = []
+        for r, d in enumerate(drift):
+            steps = {s: cost(s, m) * d for s in ("linear", "n log n", "quadratic")
+                     if (s, m, r) not in missing}
+            out[m].append({"minutes": m, "steps": steps, "wall": 10 * m * d, "cpu": 15 * m * d,
+                           "peak_rss_mb": 500 + m, "rerun": []})
+    return out
+
+
+def _cost(step, m):
+    return {"linear": 0.1 * m, "n log n": 0.1 * m * math.log(m * 1800), "quadratic": 1e-3 * m * m}[step]
+
+
+def test_paired_ratios_cancel_each_rounds_speed():
+    per_size = _runs(_cost)
+    steps, overall = bp.paired_ratios(per_size, lambda r: r["steps"]["linear"])
+    assert steps == pytest.approx([2.0, 2.0], rel=1e-12) and overall == pytest.approx(2.0, rel=1e-12)
+    steps, overall = bp.paired_ratios(per_size, lambda r: r["steps"]["quadratic"])
+    assert steps == pytest.approx([4.0, 4.0], rel=1e-12) and overall == pytest.approx(4.0, rel=1e-12)
+    steps, _ = bp.paired_ratios(per_size, lambda r: r["steps"]["n log n"])
+    assert steps == pytest.approx([2 * math.log(56 * 1800) / math.log(28 * 1800),
+                                   2 * math.log(112 * 1800) / math.log(56 * 1800)], rel=1e-12)
+
+
+def test_one_slow_run_moves_the_ratio_of_medians_but_not_the_paired_ratio():
+    # linear cost; round 0's 56-minute run 1.5x slow (the box's speed changed within the round).
+    # 28 min: 2.8 x (1.0, 1.4, 0.8), median 2.8 (round 0); 56 min: 5.6 x (1.5, 1.4, 0.8), median
+    # 7.84 (round 1): ratio of medians 2.8. Paired: 3.0, 2.0, 2.0, median 2.0.
+    per_size = _runs(_cost)
+    per_size[56.0][0]["steps"]["linear"] *= 1.5
+    lines = bp.scale_table(per_size, "wall", 5, "planted")
+    row = next(ln for ln in lines if ln.startswith("| linear |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1:] == ["2.80", "7.84", "11.20", "2.00", "2.00", "2.00"]
+    verdict = next(ln for ln in lines if ln.startswith("Ratio per doubling"))
+    assert "linear (" not in verdict and "quadratic (28→56 min: 4.00)" in verdict
+    unpaired = next(ln for ln in lines if ln.startswith("For comparison"))
+    assert "linear (28→56 min: 2.80)" in unpaired and "quadratic (28→56 min: 4.00)" in unpaired
+
+
+def test_verdict_flags_the_superlinear_step_only():
+    lines = bp.scale_table(_runs(_cost), "cpu", 5, "planted")
+    verdict = next(ln for ln in lines if ln.startswith("Ratio per doubling"))
+    assert "**not met** by quadratic (28→56 min: 4.00); quadratic (56→112 min: 4.00)" in verdict
+    assert "linear (" not in verdict and "n log n (" not in verdict  # 2.0 and ~2.13: linear enough
+    # whole-analysis rows: the planted 10 s per minute of speech, paired ratio 2
+    wall = next(ln for ln in lines if ln.startswith("| whole analysis, wall s |"))
+    assert [c.strip() for c in wall.strip("|").split("|")][1:] == ["280.0", "560.0", "1120.0",
+                                                                  "2.00", "2.00", "2.00"]
+
+
+def test_a_step_one_round_lacks_is_left_out_of_that_rounds_ratio():
+    per_size = _runs(_cost, missing={("linear", 56.0, 1)})
+    steps, overall = bp.paired_ratios(per_size, lambda r: r["steps"].get("linear", float("nan")))
+    assert steps == pytest.approx([2.0, 2.0]) and overall == pytest.approx(2.0)
+    per_size = _runs(_cost, missing={("linear", 56.0, r) for r in range(3)})
+    steps, overall = bp.paired_ratios(per_size, lambda r: r["steps"].get("linear", float("nan")))
+    assert all(math.isnan(k) for k in steps) and overall == pytest.approx(2.0)
+
+
+def test_alternating_order_puts_every_size_at_the_same_mean_position():
+    sizes = [112.0, 7.0, 28.0, 14.0]
+    pos = {m: 0 for m in sizes}
+    for rnd in range(4):
+        order = bp.size_order(sizes, rnd, "alternate")
+        assert sorted(order) == sorted(sizes)
+        for i, m in enumerate(order):
+            pos[m] += i
+    assert len(set(pos.values())) == 1  # a drift linear in time falls on every size alike
+    assert bp.size_order(sizes, 1, "ascending") == [7.0, 14.0, 28.0, 112.0]
+    with pytest.raises(ValueError, match="ascending or alternate"):
+        bp.size_order(sizes, 0, "random")
