@@ -372,6 +372,31 @@ def test_sweep_curves_plot_the_mean_and_sd_over_cells():
     assert sweep_curves(rows, "k", "recovery") is None
 
 
+def test_sweep_curves_give_every_system_its_own_line_style():
+    """15 systems (a sweep table's count) against a palette of 10: no two drawn lines share
+    colour and marker, and the fixed systems keep their palette place in every figure."""
+    from matplotlib.colors import to_hex
+
+    from analysis.plots import sweep_curves
+    from analysis.plots.common import LABEL_COLORS
+
+    systems = ["joint_hmm", "iohmm", "random_labels", "mean_pose", "oracle_labels"] + [
+        f"control_{c}" for c in "abcdefghij"]
+    rows = [{"k": k, **{f"{s}.euclidean": float(i + k) for i, s in enumerate(systems)}}
+            for k in (1, 2)]
+    for subset in (systems, systems[5:] + ["mean_pose"]):
+        ax = sweep_curves([{"k": r["k"], **{c: v for c, v in r.items() if c.split(".")[0] in subset}}
+                           for r in rows], "k", "euclidean").axes[0]
+        lines = {ln.get_label(): ln for ln in ax.get_lines() if not ln.get_label().startswith("_")}
+        assert set(lines) == set(subset)
+        styles = {(to_hex(ln.get_color()), ln.get_marker()) for ln in lines.values()}
+        assert len(styles) == len(subset)  # every line told apart from every other
+        assert to_hex(lines["mean_pose"].get_color()) == LABEL_COLORS[3]
+    ax = sweep_curves(rows, "k", "euclidean").axes[0]
+    assert to_hex(next(ln for ln in ax.get_lines() if ln.get_label() == "joint_hmm").get_color()) \
+        == LABEL_COLORS[0]
+
+
 def test_figures_drawn_on_a_cluster_are_the_serial_ones(tmp_path):
     """write_reports(client=...) draws each curve on the cluster's workers and writes what comes
     back: the same files, byte for byte, under the same names, as drawing them here one after

@@ -8,13 +8,31 @@ import numpy as np
 from matplotlib.figure import Figure
 
 
-from analysis.plots.common import label_colour
+from analysis.plots.common import LABEL_COLORS, label_colour
 
 
 # ------------------------------------------------------------------------- sweeps (notebook 07)
 
 #: Line colours of the systems in sweep plots (the model first, then baseline and controls).
 _SWEEP_ORDER = ("joint_hmm", "iohmm", "random_labels", "mean_pose", "oracle_labels")
+#: Markers that tell apart lines of one colour: a sweep table has ~15 systems, the palette 10.
+_SWEEP_MARKERS = ("o", "s", "^", "D", "v", "P")
+
+
+def _line_styles(names: Sequence[str]) -> list[tuple[str, str]]:
+    """``(colour, marker)`` of each line, no two lines alike.
+
+    The systems of :data:`_SWEEP_ORDER` keep their palette place in every figure (the model's
+    colour is the same across metrics and sweeps); the others take the free places in turn. Past
+    the palette's 10 colours the colours repeat with the next marker, so a 15-system figure has
+    15 distinct lines (before, a system at column i took colour i, the same as the fixed system
+    of place i, and the 11th took the first's).
+    """
+    n_col = len(LABEL_COLORS)
+    fixed = {name: _SWEEP_ORDER.index(name) for name in names if name in _SWEEP_ORDER}
+    free = (k for k in range(10 ** 6) if k not in fixed.values())
+    places = [fixed[name] if name in fixed else next(free) for name in names]
+    return [(label_colour(k), _SWEEP_MARKERS[(k // n_col) % len(_SWEEP_MARKERS)]) for k in places]
 
 
 def sweep_curves(rows: Sequence[dict], key: str, metric: str, *, mark: tuple[float, str] | None = None,
@@ -52,7 +70,7 @@ def sweep_curves(rows: Sequence[dict], key: str, metric: str, *, mark: tuple[flo
     pos = {v: (float(v) if numeric else float(i)) for i, v in enumerate(xs_raw)}
     fig = Figure(figsize=(8.0, 3.6), layout="constrained")
     ax = fig.subplots()
-    for i, (col, name) in enumerate(zip(cols, names)):
+    for (col, name), (colour, marker) in zip(zip(cols, names), _line_styles(names)):
         pts = []
         for v in xs_raw:
             vals = np.array([float(r[col]) for r in rows if r.get(key) == v
@@ -62,9 +80,8 @@ def sweep_curves(rows: Sequence[dict], key: str, metric: str, *, mark: tuple[flo
         if not pts:
             continue
         x, m, sd = (np.array(a) for a in zip(*pts))
-        colour = label_colour(_SWEEP_ORDER.index(name) if name in _SWEEP_ORDER else i)
         style = "-" if name in ("joint_hmm", "iohmm") or metric == "recovery" else "--"
-        ax.plot(x, m, style, marker="o", color=colour, label=name)
+        ax.plot(x, m, style, marker=marker, color=colour, label=name)
         ax.fill_between(x, m - sd, m + sd, color=colour, alpha=0.15, linewidth=0)
     if mark is not None:
         ax.axvline(mark[0], color="k", linestyle=":", linewidth=1)
