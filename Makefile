@@ -41,10 +41,15 @@ lab: $(STAMP)
 	$(PY) -c "from analysis.workflow.notebook_runner import ensure_kernel; ensure_kernel()"
 	$(VENV)/bin/jupyter lab --ServerApp.root_dir="$(CURDIR)" --LabApp.default_url=/lab/tree/notebooks $(LAB_ARGS)
 
+# Every timed bench, each at its defaults (bench/README.md has each one's figures and the flags of
+# its issue's runs, e.g. bench_pipeline.py --scale). bench/bench_real_speech.py is not timed: it
+# evaluates on ../shared/data's clips, run it by hand.
 bench: $(STAMP)
 	$(PY) bench/bench_prosody.py
 	$(PY) bench/bench_hmm.py
 	$(PY) bench/bench_estep.py
+	$(PY) bench/bench_stage1.py
+	$(PY) bench/bench_neural.py
 	$(PY) bench/bench_pipeline.py
 	$(PY) bench/bench_mlpg.py
 	$(PY) bench/bench_render.py
