@@ -27,7 +27,8 @@ def write_readme_section(heading: str, section: str, readme: Path = README) -> N
     A section runs from its heading line to the next ``## `` heading line or the end. Lines inside
     fenced code blocks (a bench's printed output quoted in the README, which may hold its own
     ``## `` lines) are neither headings nor ends: the old pattern match took such a line for the
-    end of the section and left the rest of the quoted block behind."""
+    end of the section and left the rest of the quoted block behind. A blank line separates the
+    section from the heading after it (a bench's text that ended in one newline ran into it)."""
     text = readme.read_text() if readme.exists() else "# Benchmarks\n"
     lines = text.splitlines(keepends=True)
     start = end = None
@@ -48,6 +49,8 @@ def write_readme_section(heading: str, section: str, readme: Path = README) -> N
         readme.write_text(text.rstrip("\n") + "\n\n" + section)
         return
     end = len(lines) if end is None else end
+    if end < len(lines):  # a blank line before the next heading, whatever the bench's text ends with
+        section = section.rstrip("\n") + "\n\n"
     readme.write_text("".join(lines[:start]) + section + "".join(lines[end:]))
 
 

@@ -75,3 +75,5 @@ def test_readme_section_ends_at_a_heading_outside_code_fences(tmp_path):
                                   "## Split\n\nsecond\n")
     write_readme_section("C", "## C\n\nc\n", readme)  # absent: appended
     assert readme.read_text().endswith("## Split\n\nsecond\n\n## C\n\nc\n")
+    write_readme_section("A", "## A\n\n| t |\n|---|\n| 1 |\n", readme)  # a table, one newline
+    assert "## A\n\n| t |\n|---|\n| 1 |\n\n## Split\n\nnew\n\n## B" in readme.read_text()
