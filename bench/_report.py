@@ -1,12 +1,27 @@
-"""Shared bits of the benchmark scripts: the CPU's name and writing one section of bench/README.md."""
+"""Shared bits of the benchmark scripts: the CPU's name, a scratch folder removed at exit and
+writing one section of bench/README.md."""
 
 from __future__ import annotations
 
+import atexit
 import re
+import shutil
+import tempfile
 import time
 from pathlib import Path
 
 README = Path(__file__).with_name("README.md")
+
+
+def scratch_dir(prefix: str) -> Path:
+    """A fresh temporary folder for a bench's demo corpora and runs, removed when the process
+    exits (normally or by an exception; not when it is killed).
+
+    Why: a scale run of bench_pipeline.py builds 12 demo corpora, 1.9 GB of audio and pose; the
+    benches left theirs behind and 16 GB of them had filled this box's disk to 99 % by session 15."""
+    path = Path(tempfile.mkdtemp(prefix=prefix))
+    atexit.register(shutil.rmtree, path, True)
+    return path
 
 
 def cpu_model() -> str:

@@ -34,14 +34,13 @@ import platform
 import pstats
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import cpu_model  # noqa: E402
+from _report import cpu_model, scratch_dir  # noqa: E402
 
 import analysis  # noqa: E402
 from analysis.hmm.parallel import ParallelHMM  # noqa: E402
@@ -110,7 +109,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     sizes = sorted(float(m) for m in args.minutes.split(","))
     names = args.models.split(",")
-    tmp = Path(tempfile.mkdtemp(prefix="bench_estep_"))
+    tmp = scratch_dir("bench_estep_")
     data = {(nm, m): sequences(nm, m) for nm in names for m in sizes}
     for nm in names:  # the start models (and numba's kernels) before any timing
         start_model(nm, data[nm, sizes[0]], args.threads).save(tmp / nm)

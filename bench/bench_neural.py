@@ -16,7 +16,6 @@ import argparse
 import os
 import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -29,7 +28,7 @@ from analysis.features.prosody import extract_prosody, to_gesture_rate
 from analysis.models.neural import train_neural
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import cpu_model  # noqa: E402
+from _report import cpu_model, scratch_dir  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -38,7 +37,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
-    tmp = Path(tempfile.mkdtemp(prefix="bench_neural_"))
+    tmp = scratch_dir("bench_neural_")
     os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
     corpus = load_manifest(build_demo_corpus(seed=0, duration_s=60.0 * args.minutes))
     recs = corpus.train + corpus.test

@@ -50,7 +50,7 @@ Times are wall seconds with the CPU seconds of the process beside them (on a sha
 time is the steadier figure). The prosody row runs as notebook 01 does, one recording per CPU in
 worker processes from 10 min of audio on (:func:`~analysis.features.prosody.extract_prosody_many`);
 ``--clock cpu`` counts their CPU seconds too. The demo corpora are built in a temporary data
-directory, so the project's cache is not touched.
+directory (removed at exit), so the project's cache is not touched.
 """
 
 from __future__ import annotations
@@ -86,7 +86,8 @@ from analysis.synthesis.generate import synthesize
 from analysis.workflow.pipeline import run_pipeline
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import CompileTimer, cpu_model, cpu_share, cpu_times, environment  # noqa: E402
+from _report import (CompileTimer, cpu_model, cpu_share, cpu_times, environment,  # noqa: E402
+                     scratch_dir)
 
 #: numba's compilations in this process (started by :func:`main`): a cold cache's cost shows as
 #: its own row of :func:`analyse`, instead of hiding in the first steps that call a kernel
@@ -686,7 +687,7 @@ def main(argv=None) -> int:
     if args.hour_child is not None:  # the parent set the data and runs dirs
         print(json.dumps(hour_child(args.hour_child)))
         return 0
-    tmp = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
+    tmp = scratch_dir("bench_pipeline_")  # removed at exit: a scale run builds 1.9 GB
     os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
     os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")  # read by core.config at each call
 

@@ -21,16 +21,16 @@ import os
 import platform
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-os.environ.setdefault("ANALYSIS_DATA_DIR", tempfile.mkdtemp(prefix="bench_stage1_"))
+from _report import cpu_model, scratch_dir, write_readme_section  # noqa: E402
 
-from _report import cpu_model, write_readme_section  # noqa: E402
+if "ANALYSIS_DATA_DIR" not in os.environ:  # the demo corpus in a folder removed at exit
+    os.environ["ANALYSIS_DATA_DIR"] = str(scratch_dir("bench_stage1_"))
 
 import analysis  # noqa: E402
 import analysis.hmm.moves as moves_mod  # noqa: E402

@@ -77,3 +77,21 @@ def test_readme_section_ends_at_a_heading_outside_code_fences(tmp_path):
     assert readme.read_text().endswith("## Split\n\nsecond\n\n## C\n\nc\n")
     write_readme_section("A", "## A\n\n| t |\n|---|\n| 1 |\n", readme)  # a table, one newline
     assert "## A\n\n| t |\n|---|\n| 1 |\n\n## Split\n\nnew\n\n## B" in readme.read_text()
+
+
+def test_scratch_dir_is_removed_when_the_process_exits(tmp_path):
+    """A bench's demo corpora (1.9 GB for a scale run) go when it ends, by an exception too."""
+    import subprocess
+
+    bench = Path(__file__).resolve().parents[1] / "bench"
+    for body, rc in (("pass", 0), ("raise RuntimeError('bench failed')", 1)):
+        code = (f"import sys; sys.path.insert(0, {str(bench)!r}); from _report import scratch_dir\n"
+                f"d = scratch_dir('bench_test_'); (d / 'corpus.wav').write_bytes(b'x' * 1000)\n"
+                f"print(d, flush=True)\n{body}\n")
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              env={"TMPDIR": str(tmp_path), "PATH": "/usr/bin:/bin"})
+        assert proc.returncode == rc, proc.stderr
+        made = Path(proc.stdout.strip())
+        assert made.parent == tmp_path and made.name.startswith("bench_test_")
+        assert not made.exists()
+    assert list(tmp_path.iterdir()) == []
