@@ -667,7 +667,7 @@ def main(argv=None) -> int:
                     help=f"--scale: runs of each step under {REPEAT_BELOW_S:g} s (median reported)")
     ap.add_argument("--rounds", type=int, default=1,
                     help="--scale: run the sizes in turn this many times, medians reported "
-                    "(3: what the ratios per doubling are judged on)")
+                    "(4, the order alternating: what session 15 judged the ratios per doubling on)")
     ap.add_argument("--vary-seed", action="store_true",
                     help="--scale: round r on the demo speaker of seed r (medians over speakers)")
     ap.add_argument("--order", choices=("alternate", "ascending"), default="alternate",
