@@ -529,6 +529,21 @@ def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int
     return lines
 
 
+def table_from_raw(path: str, clock: str, step_repeats: int) -> list[str]:
+    """:func:`scale_table` of a ``--raw-out`` file: every round's figures as the run wrote them
+    (keyed by the minutes of speech), so that a kept run's table can be read again or recomputed
+    another way without rerunning it. ``clock`` and ``step_repeats`` only label the table: give
+    the run's own."""
+    try:
+        raw = json.loads(Path(path).read_text())
+        per_size = {float(m): list(runs) for m, runs in raw.items()}
+    except (OSError, ValueError, AttributeError) as exc:
+        raise SystemExit(f"{path}: not a --raw-out file of bench_pipeline.py --scale ({exc})")
+    rounds = {r.get("round") for runs in per_size.values() for r in runs}
+    return scale_table(per_size, clock, step_repeats,
+                       f"From {path}: {len(rounds)} rounds at each size, as the run kept them")
+
+
 def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: int = 1,
                vary_seed: bool = False, order: str = "alternate",
                raw_out: str | None = None) -> list[str]:
@@ -674,10 +689,14 @@ def main(argv=None) -> int:
                     help="--scale: the sizes' order in each round (alternate: ascending, then "
                     "descending, ...; ascending: sessions 8-14's)")
     ap.add_argument("--raw-out", help="--scale: write every round's result to this JSON file")
+    ap.add_argument("--from-raw", help="print the scale table of a --raw-out file (no timing)")
     ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)  # the --scale child's
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
     ap.add_argument("--hour-child", help=argparse.SUPPRESS)  # the --hour child
     args = ap.parse_args(argv)
+    if args.from_raw:  # the table of a kept run, recomputed (bench/raw/ keeps session 15's)
+        print("\n".join(table_from_raw(args.from_raw, args.clock, args.step_repeats)))
+        return 0
     COMPILES.start()
     _CLOCK[0] = args.clock  # the step rows of --scale and of the paper-scale table
     if args.one_size is not None:

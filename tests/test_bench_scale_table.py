@@ -93,3 +93,24 @@ def test_alternating_order_puts_every_size_at_the_same_mean_position():
     assert bp.size_order(sizes, 1, "ascending") == [7.0, 14.0, 28.0, 112.0]
     with pytest.raises(ValueError, match="ascending or alternate"):
         bp.size_order(sizes, 0, "random")
+
+
+def test_a_kept_raw_file_prints_the_same_table(tmp_path, capsys):
+    """--raw-out's file (sizes as keys, every round's result) read back with --from-raw: the
+    planted runs' table, and a clear message for a file that is not one."""
+    import json
+
+    per_size = _runs(_cost)
+    raw = tmp_path / "raw.json"
+    raw.write_text(json.dumps({f"{m:g}": [dict(r, round=i) for i, r in enumerate(runs)]
+                               for m, runs in per_size.items()}))
+    assert bp.main(["--from-raw", str(raw), "--clock", "cpu"]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    direct = bp.scale_table(per_size, "cpu", 5, "x")
+    table = [ln for ln in direct if ln.startswith("|")]
+    assert [ln for ln in printed if ln.startswith("|")] == table
+    assert any("**not met** by quadratic (28→56 min: 4.00)" in ln for ln in printed)
+    assert any(ln.startswith(f"From {raw}: 3 rounds at each size") for ln in printed)
+    (tmp_path / "bad.json").write_text("[1, 2]")
+    with pytest.raises(SystemExit, match="bad.json: not a --raw-out file"):
+        bp.main(["--from-raw", str(tmp_path / "bad.json")])
