@@ -5,6 +5,7 @@ scale rows.
     python bench/bench_pipeline.py [--repeats 3] [--skip-demo] [--paper-minutes 7]
     python bench/bench_pipeline.py --skip-demo --skip-paper --scale 7,14,28 [--rounds 4] \
         [--vary-seed] [--raw-out F] [--hour] [--synth-minutes 10]
+    python bench/bench_pipeline.py --from-raw bench/raw/session15_scale_wall.json --clock wall
 
 Prints the environment first (CPUs the process may use, cgroup quota, SIMD flags, the BLAS
 libraries and the kernel each chose, thread variables, numba's threads / threading layer / target
