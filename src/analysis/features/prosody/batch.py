@@ -1,8 +1,14 @@
 """§2.2 on many recordings at once: :func:`extract_prosody` over a corpus, on every CPU.
 
-Praat's ``To Pitch (ac)`` holds Python's GIL while it runs (it is ~85 % of the CPU time of
-:func:`extract_prosody`), so threads do not help; :func:`extract_prosody_many` runs one
+Praat's ``To Pitch (ac)`` holds Python's GIL while it runs (it is ~70–85 % of the CPU time of
+:func:`extract_prosody`), so Python threads do not help; :func:`extract_prosody_many` runs one
 recording per worker *process* instead (:class:`concurrent.futures.ProcessPoolExecutor`).
+Praat itself spreads ``To Pitch (ac)`` over the CPUs it sees (Praat 6.1.38: 0.47 CPU s in 0.26 s
+of wall on 10 min of noise, 2 CPUs), and this Praat offers no command to turn that off, so each
+worker's pitch runs on two threads beside the other worker's. Measured (session 15, 2 CPUs, the
+demo at 4 × 7, 14 and 28 min, two rounds): the workers take the same CPU seconds as one process
+(38.3–38.6 s at 4 × 28 min both ways) and 5–12 % less wall time (20.1–20.4 s against 22.7–22.8 s),
+so the workers stay.
 
 Choices, written here once:
 
@@ -18,7 +24,7 @@ Choices, written here once:
   half-way): a spawned worker imports this package (~0.3 s of CPU) and the caller's main
   *script*, if it is one (the bench's main script costs 2.9 s per worker to import, which made
   the prosody step slower with workers than without). The native pools (OpenBLAS, torch) carry
-  fork handlers, and parselmouth starts no threads.
+  fork handlers, and Praat's pitch threads live only while ``To Pitch (ac)`` runs.
 * **When to use processes** (``n_jobs=None``): with at least two recordings and at least
   :data:`PARALLEL_MIN_AUDIO_S` seconds of audio in all. Below that the workers' start costs more
   than it saves (pitch runs at ~0.15 CPU s per minute of speech on the bench's box, a worker's
