@@ -4,7 +4,9 @@ code and gives identical labels and motion.
 ``tests/data/model_bundle_90f618a/models`` is the bundle of a smoke demo run at that commit and
 ``expected.npz`` what that commit computed from it (``make_expected.py`` there, run with the old
 package): the oracle is the old implementation itself, so any change of numerics, of the random
-draw order or of how a bundle is read fails here.
+draw order or of how a bundle is read fails here. Labels and motion are compared to the bit; the
+prosody features and the regression's angles to 1e-12 relative, the last bit that numpy's float64
+exp and log leave to the CPU (their own SIMD code where it has AVX-512, the C library's elsewhere).
 """
 
 from __future__ import annotations
@@ -58,9 +60,13 @@ def test_old_bundle_step_iii_variants_give_the_same_labels_and_motion(case):
     pf = extract_prosody(audio, sr=16000, rng=np.random.default_rng(5), **bundle.prosody_params)
     p_at_fps = to_gesture_rate(pf.features, n_frames=m.angles.shape[0], src_rate=100.0,
                                dst_rate=bundle.fps)
-    np.testing.assert_array_equal(p_at_fps, expected["prosody_at_gesture_rate"])
+    # the features to 1e-12, not to the bit: numpy's float64 exp and log run their own SIMD code
+    # where the CPU has AVX-512 and the C library's elsewhere, and the two differ in the last bit
+    # (expected.npz was written on a box without AVX-512; on a Zen 5 box 217 of the 1080 values
+    # differ, by at most 3e-14 relative); what they decide, the labels, is compared exactly
+    np.testing.assert_allclose(p_at_fps, expected["prosody_at_gesture_rate"], rtol=1e-12, atol=1e-12)
     for system in ("joint_hmm_lag", "prosody_classifier"):
         np.testing.assert_array_equal(variant_labels(bundle, system, m.prosody_labels, p_at_fps),
                                       expected[f"{system}_labels"])
-    np.testing.assert_array_equal(regression_angles(bundle, p_at_fps, np.random.default_rng(7)),
-                                  expected["prosody_regression_angles"])
+    np.testing.assert_allclose(regression_angles(bundle, p_at_fps, np.random.default_rng(7)),
+                               expected["prosody_regression_angles"], rtol=1e-12, atol=1e-12)

@@ -152,6 +152,27 @@ def test_row_shift_is_the_finite_row_max():
     assert not bad
 
 
+def test_shifted_exponentials_are_the_c_librarys_on_any_cpu():
+    """The general pass's b̂ = exp(max(log_b − row max, −700)), against Python's ``math.exp`` (the C
+    library's) element by element, to the bit: the exponential of the parallel topology's forward
+    loop. numpy's float64 exp (which this pass used before) is that function only on CPUs without
+    AVX-512; on a Zen 5 box its own SIMD code differed in the last bit and the general and parallel
+    passes parted there."""
+    import math
+
+    rng = np.random.default_rng(16)
+    log_b = rng.normal(0.0, 40.0, (300, 17))
+    log_b[5] = -np.inf  # a frame no state emits: shift 0, every b̂ e^-700
+    b_hat = np.empty_like(log_b)
+    shift, bad = nb._shift_rows(log_b, b_hat)
+    assert not bad
+    for t in range(log_b.shape[0]):
+        c = max(log_b[t].max(), -np.inf) if np.isfinite(log_b[t]).any() else 0.0
+        assert shift[t] == c
+        want = [math.exp(max(x - c, -700.0)) for x in log_b[t].tolist()]
+        assert b_hat[t].tolist() == want, t
+
+
 def test_mass_on_badly_fitting_states_uses_exact_shift():
     """Frame 0: the best-fitting state has prior 1e-250, the likely one fits 1000 nats worse."""
     topo = ParallelTopology(2, 2)

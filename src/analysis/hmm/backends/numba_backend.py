@@ -9,10 +9,11 @@ Numerical scheme (forward–backward)
 The forward pass keeps, per frame t, the *predicted* mass ``pred_t(k) = Σ_e α̂_{t−1}(src_e) a_e``
 (``pred_1 = start``) and the normalised filtered state ``α̂_t(k) ∝ pred_t(k) · b_t(k)``. Emissions
 enter after the per-frame max-subtraction ``b̂_t = exp(log_b_t − max_k log_b_t)``: one numba pass
-finds the row maxima, rejects NaN / +inf and writes the shifted logs into the buffer that will hold
-α̂ (and then γ); numpy's vectorised exp turns them into b̂ in place, and the forward loop overwrites
-row t of b̂ with α̂_t once it has read it. (numba has no vectorised exp without Intel's SVML; the
-scalar exp inside the loop was about 40 % of a forward pass.) When that leaves the frame's scale ``s_t = Σ_k pred_t(k) b̂_t(k)`` below 1e-200 (the
+finds the row maxima, rejects NaN / +inf and writes b̂ into the buffer that will hold α̂ (and then
+γ), and the forward loop overwrites row t of b̂ with α̂_t once it has read it. The exponential is
+the C library's (numba's ``np.exp``) in both forward passes, general and parallel, so that they
+agree to the bit on every CPU (numpy's own float64 exp differs from it where AVX-512 is present).
+When that leaves the frame's scale ``s_t = Σ_k pred_t(k) b̂_t(k)`` below 1e-200 (the
 predicted mass sits on states that fit the frame thousands of nats worse than an unreachable one),
 the frame is redone exactly with the shift ``c_t = max_k [log pred_t(k) + log b_t(k)]``, so the
 largest term is 1 and nothing underflows. ``log P(X) = Σ_t (c_t + log s_t) + log Σ_k α̂_T(k) end(k)``.
@@ -77,16 +78,21 @@ _EXP_FLOOR = -700.0  # e^-700 ≈ 1e-304 < _TINY: lower shifted logs change noth
 
 
 @njit(cache=True, nogil=True)
-def _shift_rows(log_b, shifted):
-    """Row shifts and the NaN / +inf check in one pass: returns (shift (T,), bad); shift_t =
-    max_k log_b[t, k] (0 where that is −inf) and ``shifted[t, k] = log_b[t, k] − shift_t``, the
-    argument of the vectorised exponential that :func:`forward_pass` takes next (numpy's SIMD exp:
-    numba has no vectorised exp without SVML, and the scalar one was ~40 % of a forward pass).
+def _shift_rows(log_b, b_hat):
+    """Row shifts, the NaN / +inf check and the shifted exponentials in one pass: returns
+    (shift (T,), bad); shift_t = max_k log_b[t, k] (0 where that is −inf) and
+    ``b_hat[t, k] = exp(max(log_b[t, k] − shift_t, _EXP_FLOOR))``, what :func:`_forward` reads.
 
-    The shifted logs are floored at ``_EXP_FLOOR`` = −700: numpy's exp leaves its SIMD path for
-    arguments that underflow (measured: 5× slower on a Λ_g sequence with 8 % of them below −745),
-    and any b̂ ≤ e^−700 ≈ 1e-304 makes a term pred·b̂ ≤ 1e-304, which the forward pass drops
-    (≤ _TINY) anyway: the floor changes no result."""
+    The exponential is numba's, i.e. the C library's, as in the parallel topology's forward loop
+    (:func:`~analysis.hmm.backends.parallel_passes.forward_parallel`), so both passes give the
+    same bits on every CPU. numpy's float64 ``exp`` is that same function on CPUs without AVX-512
+    only: where AVX-512 is present it runs its own SIMD exponential, whose last bits differ, and
+    the two passes parted by an ulp there (found on a Zen 5 box, session 16). Without AVX-512
+    the numbers are those of the numpy exponential this pass used before.
+
+    The shifted logs are floored at ``_EXP_FLOOR`` = −700: any b̂ ≤ e^−700 ≈ 1e-304 makes a term
+    pred·b̂ ≤ 1e-304, which the forward pass drops (≤ _TINY) anyway: the floor changes no result
+    (and numpy's exponential left its SIMD path for arguments that underflow)."""
     T, K = log_b.shape
     shift = np.empty(T)
     for t in range(T):
@@ -99,9 +105,9 @@ def _shift_rows(log_b, shifted):
             mx = max(mx, x)
         c = mx if mx > -np.inf else 0.0
         shift[t] = c
-        st = shifted[t]
+        bt = b_hat[t]
         for k in range(K):
-            st[k] = max(lb[k] - c, _EXP_FLOOR)
+            bt[k] = np.exp(max(lb[k] - c, _EXP_FLOOR))
     return shift, False
 
 
@@ -109,8 +115,8 @@ def _shift_rows(log_b, shifted):
 def _forward(log_b, shift, in_ptr, in_src, in_a, start, end, alpha, pred):
     """Forward pass: return (status, frame, log_lik, z); status 0 = ok, 1 = zero probability.
 
-    ``alpha`` (T, K) holds b̂_t(k) = exp(log_b_t(k) − shift_t) on entry (:func:`_shift_rows`, then
-    numpy's exp) and receives α̂ (row t is overwritten once it has been read; γ replaces α̂ in the
+    ``alpha`` (T, K) holds b̂_t(k) = exp(log_b_t(k) − shift_t) on entry (:func:`_shift_rows`)
+    and receives α̂ (row t is overwritten once it has been read; γ replaces α̂ in the
     backward pass); ``pred`` (T, K) is scratch and may be ``log_b`` itself (row t is written once
     frame t is done).
 
@@ -382,11 +388,9 @@ def forward_pass(log_b, src, dst, log_a, log_start, log_end, *, out=None, work=N
             raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
         after = ("parallel", M, N, a_self, a_out, a_re, end)
     else:
-        shift, bad = _shift_rows(log_b, gamma)
+        shift, bad = _shift_rows(log_b, gamma)  # b̂, in the buffer that receives α̂ then γ
         if bad:
             raise ModelError("log_b contains NaN or +inf: check the emission model's parameters")
-        with np.errstate(under="ignore"):
-            np.exp(gamma, out=gamma)  # b̂, in the buffer that receives α̂ then γ
         by_dst = np.argsort(dst, kind="stable")
         by_src = np.argsort(src, kind="stable")
         in_ptr = np.searchsorted(dst[by_dst], np.arange(K + 1))

@@ -91,9 +91,9 @@ def forward_parallel(log_b, M, N, a_self, a_in, a_re, start, end, alpha, pred):
     Per frame: the row maximum ``c_t`` of ``log_b`` (as :func:`numba_backend._shift_rows`), the
     predicted masses, then ``b̂_t(k) = exp(max(log_b_t(k) − c_t, −700))`` only where the
     predicted mass is kept (> 1e-300): elsewhere the term ``pred · b̂`` is 0 whatever b̂ is. numba's
-    ``np.exp`` is the C library's, as numpy's float64 exp is on CPUs without AVX-512, so the terms
-    are the general pass's, bit for bit; on Λ_g about 40 % of the exponentials are skipped, and
-    the two passes over (T, K) memory that wrote the shifted logs and their exponentials are gone."""
+    ``np.exp`` is the C library's, as in the general pass (:func:`numba_backend._shift_rows`), so
+    the terms are the general pass's, bit for bit, on any CPU; on Λ_g about 40 % of the
+    exponentials are skipped, and the pass over (T, K) memory that wrote the exponentials is gone."""
     T, K = log_b.shape
     log_lik = 0.0
     v = np.empty(K)
