@@ -37,8 +37,8 @@ from analysis.__main__ import main
 from analysis.core.errors import ParameterError, RunError
 from analysis.core.layout import RunLayout, SweepLayout
 from analysis.evaluation.registry import SYSTEMS
-from analysis.workflow.sweep import (Cell, SharedCluster, cell_row, collect, parse_grid,
-                                     parse_seeds, plan_sweep, run_sweep, write_reports)
+from analysis.workflow.sweep import (DASHBOARD_ADDRESS, Cell, SharedCluster, cell_row, collect,
+                                     parse_grid, parse_seeds, plan_sweep, run_sweep, write_reports)
 
 NOTEBOOKS = ("01_prosody_features", "02_stage1_patterns", "03_stage2_joint", "05_evaluation",
              "05b_beyond")
@@ -422,7 +422,7 @@ def test_figures_drawn_on_a_cluster_are_the_serial_ones(tmp_path):
     assert len(set(serial.values())) == 3
     shutil.rmtree(SweepLayout(root).figures_dir)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address=DASHBOARD_ADDRESS) as cluster, Client(cluster) as client:
         drawn = write_reports(root, cells, ["gesture_states"], client=client)
     assert {k: p.read_bytes() for k, p in drawn.items()} == serial
 
@@ -462,3 +462,35 @@ def test_cell_kernels_get_glibc_default_malloc_not_the_nanny_tuning(monkeypatch,
     res = sweep_mod.run_cell("demo", str(tmp_path / "cell"), 0, True, {}, ["05_evaluation"], threads=1)
     assert res["status"] == "done", res
     assert "MALLOC_TRIM_THRESHOLD_" not in seen and all(seen[n] == "1" for n in THREAD_ENV)
+
+
+def test_a_local_cluster_leaves_port_8787_alone():
+    """The sweep's LocalCluster serves its HTTP routes on a port of the system's choosing on
+    loopback: with port 8787 taken (another cluster, another program), distributed warns
+    "Port 8787 is already in use" when it falls back from its default (as it did with
+    ``dashboard_address=None``), and an address without a host listens on every interface."""
+    import socket
+    import warnings
+
+    from analysis.workflow.sweep import _local_cluster
+
+    blocker = socket.socket()
+    try:
+        blocker.bind(("127.0.0.1", 8787))
+        blocker.listen()
+    except OSError:  # taken already: the case under test either way
+        blocker.close()
+        blocker = None
+    try:
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            cluster = _local_cluster(1, 1)
+            try:
+                host, port = cluster.scheduler.http_server.address, cluster.scheduler.http_server.port
+            finally:
+                cluster.close()
+    finally:
+        if blocker is not None:
+            blocker.close()
+    assert not [w for w in seen if "already in use" in str(w.message)], [str(w.message) for w in seen]
+    assert port != 8787 and host == "127.0.0.1", (host, port)

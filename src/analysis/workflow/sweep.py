@@ -125,6 +125,13 @@ __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "coll
 THREAD_ENV = ("ANALYSIS_HMM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
               "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 SWEEP_VERSION = 1
+#: Where a LocalCluster's scheduler serves HTTP (its health and metrics routes; the dashboard
+#: itself needs bokeh, which is not installed): loopback, a port the system picks. distributed
+#: serves those routes even with ``dashboard_address=None``, then on its default port 8787, so a
+#: second cluster on the box (two sweeps at once, a test beside notebook 07's) moved to another
+#: port with a ``Port 8787 is already in use`` warning; ``":0"`` alone would listen on every
+#: interface.
+DASHBOARD_ADDRESS = "127.0.0.1:0"
 
 
 @dataclass
@@ -440,7 +447,7 @@ def _local_cluster(workers: int | None, threads: int):
         raise ParameterError(f"--workers {workers}: give at least 1")
     env = {name: str(threads) for name in THREAD_ENV}
     return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env,
-                        dashboard_address=None, silence_logs=40)
+                        dashboard_address=DASHBOARD_ADDRESS, silence_logs=40)
 
 
 def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: bool = False,
