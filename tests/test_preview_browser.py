@@ -45,7 +45,12 @@ _RUN = """
 const [code, done] = [arguments[0], arguments[arguments.length - 1]];
 (async () => {
   for (let i = 0; i < 300; i++) {
-    const w = window.jupyterapp && window.jupyterapp.shell.currentWidget;
+    // the notebook: the shell's current widget follows the window's focus, which a headless
+    // Chromium may not have (Debian's 150 did not: currentWidget stayed null, while the notebook
+    // tracker that notebook:run-all-cells reads had the notebook), so the main area's notebook
+    const app = window.jupyterapp;
+    const w = app && (app.shell.currentWidget
+                      || Array.from(app.shell.widgets('main')).find((x) => x.sessionContext));
     const k = w && w.sessionContext && w.sessionContext.session && w.sessionContext.session.kernel;
     if (k && k.connectionStatus === 'connected') {
       await w.sessionContext.ready;
