@@ -121,6 +121,29 @@ def cpu_share(before: list[int] | None, after: list[int] | None) -> str:
             f"steal {100 * d[7] / total:.1f} %")
 
 
+def others_cpu(before: list[int] | None, after: list[int] | None, own_s: float,
+               tick: float | None = None) -> str:
+    """Whether other processes ran beside a bench: the box's busy CPU seconds between two
+    :func:`cpu_times` samples (user, nice, system, irq, softirq) against ``own_s``, the CPU
+    seconds of the bench's own processes (itself and its waited-for descendants) over the same
+    span. ``tick``: seconds per /proc/stat unit (``1 / SC_CLK_TCK``, default from ``os``).
+
+    The difference is the others' CPU time (the kernel's own threads included, so a quiet box
+    shows a few per cent). A load average cannot tell this: a bench's own workers raise it."""
+    import os
+
+    if not before or not after:
+        return "unknown (no /proc/stat)"
+    if tick is None:
+        tick = 1.0 / os.sysconf("SC_CLK_TCK")
+    d = [b - a for a, b in zip(before, after)]
+    busy = (d[0] + d[1] + d[2] + d[5] + d[6]) * tick
+    others = max(0.0, busy - own_s)
+    share = 100 * others / busy if busy > 0 else 0.0
+    return (f"the box's busy CPU time {busy:.1f} s, this bench's processes {own_s:.1f} s, others "
+            f"{others:.1f} s ({share:.0f} %)")
+
+
 def smt_siblings() -> str:
     """cpu0's hardware-thread siblings: "0" = a core of its own, "0-1" / "0,1" = two vCPUs that
     are one core's two hyperthreads (two busy threads then get ~1.2× one core, not 2×)."""

@@ -40,7 +40,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import cpu_model, environment, write_readme_section  # noqa: E402
+from _report import cpu_model, cpu_times, environment, others_cpu, write_readme_section  # noqa: E402
 
 from analysis.core.layout import SweepLayout  # noqa: E402
 from analysis.workflow.notebook_runner import CHAIN_ENGINE, ChainKernel, ensure_kernel  # noqa: E402
@@ -155,6 +155,7 @@ def main() -> None:
         os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
         os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")
         load0 = os.getloadavg()[0]
+        stat0, own0 = cpu_times(), _cpu_s()
         env_lines = environment()
         pm_s, chain_s = papermill_overhead(tmp)
         n_nb = len(NOTEBOOKS)
@@ -167,6 +168,7 @@ def main() -> None:
             reps.append(one_repeat(rt, args.workers, sweep_first=bool(r % 2)))
             print(reps[-1], file=sys.stderr, flush=True)
         load1 = os.getloadavg()[0]
+        others = others_cpu(stat0, cpu_times(), _cpu_s() - own0)
     seq = statistics.median(r["sequential"] for r in reps)
     par = statistics.median(r["sweep"] for r in reps)
     n = reps[0]["n"]
@@ -180,8 +182,8 @@ def main() -> None:
         "## Sweep", "",
         f"`bench/bench_sweep.py` (issues 14, 23): {n} smoke cells (`--grid {GRID[0]} --seeds {SEEDS}`, "
         f"notebooks 00 → 05, defaults otherwise), median of {len(reps)} repeat(s). Machine: "
-        f"{machine}; 1-min load average {load0:.1f} at the start, {load1:.1f} at the end "
-        "(a shared box: other jobs ran beside the bench).",
+        f"{machine}; 1-min load average {load0:.1f} at the start, {load1:.1f} at the end (the "
+        f"bench's own workers count in it); over the bench, {others}.",
         f"Command: `.venv/bin/python bench/bench_sweep.py --repeats {len(reps)} --workers {args.workers} --write-readme`",
         "", *[f"- {ln}" for ln in env_lines], "",
         "| what | seconds |", "|---|---|",

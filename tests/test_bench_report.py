@@ -95,3 +95,34 @@ def test_scratch_dir_is_removed_when_the_process_exits(tmp_path):
         assert made.parent == tmp_path and made.name.startswith("bench_test_")
         assert not made.exists()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_others_cpu_is_the_boxs_busy_time_less_the_benchs_own():
+    """Planted /proc/stat deltas (closed form), a bench that used more than the box counted (no
+    negative others), and the kernel's own accounting: a process the bench does not count, which
+    burns ~0.6 CPU s, shows up among the others."""
+    import resource
+    import subprocess
+    import sys
+
+    from _report import cpu_times, others_cpu
+
+    before = [0] * 10
+    after = [300, 0, 100, 500, 0, 0, 0, 0, 0, 0]  # user, nice, system, idle, ... (in ticks)
+    assert others_cpu(before, after, 3.0, tick=0.01) == (
+        "the box's busy CPU time 4.0 s, this bench's processes 3.0 s, others 1.0 s (25 %)")
+    assert others_cpu(before, after, 9.0, tick=0.01).endswith("others 0.0 s (0 %)")
+    assert others_cpu(None, after, 1.0) == "unknown (no /proc/stat)"
+
+    def own():
+        me = resource.getrusage(resource.RUSAGE_SELF)
+        return me.ru_utime + me.ru_stime
+
+    stat0, own0 = cpu_times(), own()
+    burn = subprocess.run([sys.executable, "-c", "import time\nt = time.process_time()\n"
+                           "while time.process_time() - t < 0.6: pass\n"
+                           "print(time.process_time())"], capture_output=True, text=True, check=True)
+    child_cpu = float(burn.stdout)
+    line = others_cpu(stat0, cpu_times(), own() - own0)
+    others_s = float(line.split("others ")[1].split(" s")[0])
+    assert others_s >= 0.8 * child_cpu, (line, child_cpu)
