@@ -21,8 +21,9 @@ Overheads, measured apart:
   start included) and in a chain's kernel after its reset; a cell pays one kernel start and a
   reset per further notebook (its notebooks share a kernel:
   :class:`~analysis.workflow.notebook_runner.ChainKernel`);
-* Dask: cluster start-up, and the round trip of a no-op task through the 2-worker cluster
-  (submit → result), median of 20.
+* Dask: the sweep's own cluster (its settings, ``LOCAL_CLUSTER_CONFIG``): start-up, the round
+  trip of a no-op task through the 2-worker cluster (submit → result), median of 20, and the
+  CPU its servers burn per second while no task runs (10 s).
 
 Demo corpora and runs go to a temporary folder; the project's cache is not touched.
 """
@@ -88,12 +89,23 @@ def papermill_overhead(tmp: Path, repeats: int = 5) -> tuple[float, float]:
     return statistics.median(alone), statistics.median(chained)
 
 
-def dask_overhead(workers: int, repeats: int = 20) -> tuple[float, float]:
-    from distributed import Client, LocalCluster
+def _own_cpu_s() -> float:
+    """CPU seconds of the calling process alone (run on a Dask worker by ``client.run``)."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    return me.ru_utime + me.ru_stime
+
+
+def dask_overhead(workers: int, repeats: int = 20, idle_s: float = 10.0) -> tuple[float, float, float]:
+    """The sweep's own LocalCluster (:func:`analysis.workflow.sweep._local_cluster`, its Dask
+    settings included): seconds to start it, the median round trip of a no-op task, and the CPU
+    seconds per second its servers burn while no task runs (scheduler, nannies and client in
+    this process, plus the workers), over ``idle_s`` — CPU the cells' kernels lose in a sweep."""
+    from distributed import Client
+
+    from analysis.workflow.sweep import _local_cluster
 
     t0 = time.perf_counter()
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
+    cluster = _local_cluster(workers, 1)
     client = Client(cluster)
     client.submit(_noop, -1, pure=False).result()
     start = time.perf_counter() - t0
@@ -102,9 +114,13 @@ def dask_overhead(workers: int, repeats: int = 20) -> tuple[float, float]:
         t0 = time.perf_counter()
         client.submit(_noop, i, pure=False).result()
         trips.append(time.perf_counter() - t0)
+    w0, m0, t0 = client.run(_own_cpu_s), _own_cpu_s(), time.perf_counter()
+    time.sleep(idle_s)
+    w1, m1, t1 = client.run(_own_cpu_s), _own_cpu_s(), time.perf_counter()
+    idle = (sum(w1[k] - w0[k] for k in w0) + m1 - m0) / (t1 - t0)
     client.close()
     cluster.close()
-    return start, statistics.median(trips)
+    return start, statistics.median(trips), idle
 
 
 def _cpu_s() -> float:
@@ -160,7 +176,7 @@ def main() -> None:
         pm_s, chain_s = papermill_overhead(tmp)
         n_nb = len(NOTEBOOKS)
         per_cell = pm_s + (n_nb - 1) * chain_s  # one kernel per cell, reset before each notebook
-        start_s, trip_s = dask_overhead(args.workers)
+        start_s, trip_s, idle_cpu = dask_overhead(args.workers)
         reps = []
         for r in range(args.repeats):
             rt = tmp / f"r{r}"
@@ -198,6 +214,8 @@ def main() -> None:
         f"| papermill, per cell ({n_nb} notebooks: one kernel start, {n_nb - 1} resets) | {per_cell:.1f} |",
         f"| Dask LocalCluster start ({args.workers} workers) | {start_s:.2f} |",
         f"| Dask round trip of a no-op task (median of 20) | {trip_s * 1000:.1f} ms |",
+        f"| Dask's own CPU with no task running (scheduler, nannies, workers; the sweep's settings) | "
+        f"{idle_cpu * 100:.1f} % of one core |",
         "",
         "| repeat | order | sequential s (CPU s) | sweep s (CPU s) | speed-up | 1-min load seq / sweep |",
         "|---|---|---|---|---|---|",

@@ -494,3 +494,33 @@ def test_a_local_cluster_leaves_port_8787_alone():
             blocker.close()
     assert not [w for w in seen if "already in use" in str(w.message)], [str(w.message) for w in seen]
     assert port != 8787 and host == "127.0.0.1", (host, port)
+
+
+def test_a_local_cluster_wakes_its_servers_seldom():
+    """The sweep's LocalCluster runs its scheduler, nannies and workers with
+    LOCAL_CLUSTER_CONFIG: the event-loop tick every second (distributed's default: 20 ms), the
+    memory and host monitors every 1 s and 2 s (100 ms, 500 ms), no task profiler (every 10 ms)
+    — read off the periodic callbacks the servers actually run, in this process (scheduler,
+    nannies) and in the worker's own process (which gets the settings from its nanny)."""
+    from distributed import Client
+
+    from analysis.workflow.sweep import _local_cluster
+
+    cluster = _local_cluster(1, 1)
+    try:
+        with Client(cluster) as client:
+            workers = client.run(lambda dask_worker: {k: pc.callback_time for k, pc
+                                                      in dask_worker.periodic_callbacks.items()})
+        servers = {"scheduler": {k: pc.callback_time for k, pc in cluster.scheduler.periodic_callbacks.items()}}
+        servers.update({f"nanny {name}": {k: pc.callback_time for k, pc in nanny.periodic_callbacks.items()}
+                        for name, nanny in cluster.workers.items()})
+        servers.update({f"worker {addr}": cbs for addr, cbs in workers.items()})
+    finally:
+        cluster.close()
+    assert len(servers) == 3, servers
+    for name, cbs in servers.items():
+        assert cbs["tick"] == 1000 and cbs["monitor"] == 2000, (name, cbs)
+        if name != "scheduler":
+            assert cbs["memory_monitor"] == 1000, (name, cbs)
+        if name.startswith("worker"):
+            assert "profile" not in cbs and "profile-cycle" not in cbs, (name, cbs)

@@ -28,6 +28,11 @@ Scheduling (no home-made pool)
     and a smoke cell took 44–49 s instead of 37–39 s (session 12, the 2-core box). A value the
     user set themselves (any other value) is kept: :func:`cell_environment`.
 
+    The LocalCluster's own servers wake up less often than distributed's defaults
+    (:data:`LOCAL_CLUSTER_CONFIG`: the event-loop tick, the task profiler, the memory and host
+    monitors): at their defaults an idle 2-worker cluster used 8 % of one core, taken from the
+    cells' kernels.
+
     ``--scheduler tcp://host:8786`` (``scheduler=``) sends the cells to an existing Dask cluster
     instead. Its workers must import this package and see the same files: the same checkout
     (``ANALYSIS_ROOT``), corpus and ``runs/`` on a shared file system. On Slurm/PBS/SGE
@@ -132,6 +137,23 @@ SWEEP_VERSION = 1
 #: port with a ``Port 8787 is already in use`` warning; ``":0"`` alone would listen on every
 #: interface.
 DASHBOARD_ADDRESS = "127.0.0.1:0"
+#: Dask settings of the sweep's own LocalCluster (:func:`_local_cluster`), for a few long tasks on
+#: a small box rather than distributed's many short ones. Its defaults wake every server 50 times
+#: a second to time its event loop (``admin.tick``), sample the worker's task thread 100 times a
+#: second for the dashboard's profile, poll each worker's memory 10 times a second from its
+#: nanny and the host's counters twice a second in every server: 1.7 CPU s per 20 s of an idle
+#: 2-worker cluster on the 2-core box, 0.25 with these (session 17, ``bench/README.md`` ``##
+#: Sweep``), CPU the cells' kernels lose while they run. A cell's task thread only waits on its
+#: notebook kernel (a process of its own, which the nanny does not watch), so its profile is
+#: empty anyway; the nanny still ends a worker over its memory limit, within a second instead of
+#: 0.1 s; an event loop blocked for over ``admin.tick.limit`` (3 s) is still reported. A cluster
+#: given with ``--scheduler``/``scheduler=`` keeps its own configuration.
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.worker.profile.enabled": False,
+}
 
 
 @dataclass
@@ -446,8 +468,12 @@ def _local_cluster(workers: int | None, threads: int):
     if n < 1:
         raise ParameterError(f"--workers {workers}: give at least 1")
     env = {name: str(threads) for name in THREAD_ENV}
-    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env,
-                        dashboard_address=DASHBOARD_ADDRESS, silence_logs=40)
+    import dask
+
+    # read by the scheduler, the nannies and (passed on by them) the workers as they start
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env,
+                            dashboard_address=DASHBOARD_ADDRESS, silence_logs=40)
 
 
 def run_sweep(manifest: str | Path, out: str | Path, grid, seeds="0", *, smoke: bool = False,
