@@ -215,6 +215,10 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
 
 #: EM iterations of each warm-started fit in :func:`stage1_per_iteration`
 PER_ITER_N = 6
+#: warm starts per model in :func:`stage1_per_iteration`, of which the median is the row: one
+#: warm start of Λ_p on 112 minutes (~2 s) took 267–516 ms per iteration in runs a minute apart,
+#: and two back to back at 56 minutes 123 and 235 ms (session 17, the Zen 5 box)
+PER_ITER_REPEATS = 5
 
 
 def stage1_per_iteration(lg, lp, feats_g, feats_p) -> dict:
@@ -222,7 +226,8 @@ def stage1_per_iteration(lg, lp, feats_g, feats_p) -> dict:
     pipeline gives it (:func:`analysis.models.stage1.train_stage1` fits the two side by side,
     Λ_g on ``threads − threads // 2`` and Λ_p on ``threads // 2`` of the E-step's threads; all of
     them when there is one): a copy of the fitted model warm-started (``fit(init="given")``) for
-    :data:`PER_ITER_N` iterations, never converging, without moves. The fits' iteration counts
+    :data:`PER_ITER_N` iterations, never converging, without moves, :data:`PER_ITER_REPEATS`
+    times (a fresh copy each), the median of their ms per iteration. The fits' iteration counts
     vary with the data (restarts, move candidates, convergence); the cost per iteration is what
     must be linear in the frames. (On both threads Λ_p's iteration grows faster between 28 and
     56 min on this 2-core box, 2.43 at session 11: two sequences' passes then leave the L3 cache;
@@ -235,15 +240,18 @@ def stage1_per_iteration(lg, lp, feats_g, feats_p) -> dict:
              else {"Λ_g": threads, "Λ_p": threads})
     t = {}
     for name, model, feats in (("Λ_g", lg, feats_g), ("Λ_p", lp, feats_p)):
-        with tempfile.TemporaryDirectory() as d:  # a copy (the model holds its backend module)
+        per_iter = []
+        with tempfile.TemporaryDirectory() as d:  # copies (the model holds its backend module)
             model.save(Path(d) / "m")
-            m = ParallelHMM.load(Path(d) / "m")
-        m.max_iter, m.tol, m.moves, m.n_jobs = PER_ITER_N, -np.inf, (), share[name]
-        t0 = _now()
-        m.fit(feats, init="given")
+            for _ in range(PER_ITER_REPEATS):
+                m = ParallelHMM.load(Path(d) / "m")
+                m.max_iter, m.tol, m.moves, m.n_jobs = PER_ITER_N, -np.inf, (), share[name]
+                t0 = _now()
+                m.fit(feats, init="given")
+                per_iter.append(1e3 * (_now() - t0) / max(1, m.n_iter_))
         n = share[name]
         t[f"{name} alone: ms per EM iteration ({n} E-step thread{'s' if n > 1 else ''}, as in the "
-          "pipeline)"] = 1e3 * (_now() - t0) / max(1, m.n_iter_)
+          f"pipeline; median of {PER_ITER_REPEATS} warm starts)"] = statistics.median(per_iter)
     return t
 
 
