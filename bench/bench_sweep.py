@@ -23,7 +23,8 @@ Overheads, measured apart:
   :class:`~analysis.workflow.notebook_runner.ChainKernel`);
 * Dask: the sweep's own cluster (its settings, ``LOCAL_CLUSTER_CONFIG``): start-up, the round
   trip of a no-op task through the 2-worker cluster (submit → result), median of 20, and the
-  CPU its servers burn per second while no task runs (10 s).
+  CPU its servers burn per second while no task runs (10 s), and the same with distributed's
+  default settings.
 
 Demo corpora and runs go to a temporary folder; the project's cache is not touched.
 """
@@ -95,17 +96,19 @@ def _own_cpu_s() -> float:
     return me.ru_utime + me.ru_stime
 
 
-def dask_overhead(workers: int, repeats: int = 20, idle_s: float = 10.0) -> tuple[float, float, float]:
+def dask_overhead(workers: int, repeats: int = 20, idle_s: float = 10.0,
+                  config=None) -> tuple[float, float, float]:
     """The sweep's own LocalCluster (:func:`analysis.workflow.sweep._local_cluster`, its Dask
-    settings included): seconds to start it, the median round trip of a no-op task, and the CPU
-    seconds per second its servers burn while no task runs (scheduler, nannies and client in
-    this process, plus the workers), over ``idle_s`` — CPU the cells' kernels lose in a sweep."""
+    settings included; ``config={}``: distributed's defaults instead): seconds to start it, the
+    median round trip of a no-op task, and the CPU seconds per second its servers burn while no
+    task runs (scheduler, nannies and client in this process, plus the workers), over
+    ``idle_s`` — CPU the cells' kernels lose in a sweep."""
     from distributed import Client
 
     from analysis.workflow.sweep import _local_cluster
 
     t0 = time.perf_counter()
-    cluster = _local_cluster(workers, 1)
+    cluster = _local_cluster(workers, 1, config=config)
     client = Client(cluster)
     client.submit(_noop, -1, pure=False).result()
     start = time.perf_counter() - t0
@@ -177,6 +180,7 @@ def main() -> None:
         n_nb = len(NOTEBOOKS)
         per_cell = pm_s + (n_nb - 1) * chain_s  # one kernel per cell, reset before each notebook
         start_s, trip_s, idle_cpu = dask_overhead(args.workers)
+        idle_default = dask_overhead(args.workers, repeats=1, config={})[2]
         reps = []
         for r in range(args.repeats):
             rt = tmp / f"r{r}"
@@ -216,6 +220,8 @@ def main() -> None:
         f"| Dask round trip of a no-op task (median of 20) | {trip_s * 1000:.1f} ms |",
         f"| Dask's own CPU with no task running (scheduler, nannies, workers; the sweep's settings) | "
         f"{idle_cpu * 100:.1f} % of one core |",
+        f"| the same with distributed's default settings (`LOCAL_CLUSTER_CONFIG` left out) | "
+        f"{idle_default * 100:.1f} % of one core |",
         "",
         "| repeat | order | sequential s (CPU s) | sweep s (CPU s) | speed-up | 1-min load seq / sweep |",
         "|---|---|---|---|---|---|",

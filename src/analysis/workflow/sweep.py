@@ -461,7 +461,11 @@ class SharedCluster:
             self.cluster = None
 
 
-def _local_cluster(workers: int | None, threads: int):
+def _local_cluster(workers: int | None, threads: int, config: Mapping[str, Any] | None = None):
+    """The sweep's LocalCluster: ``workers`` processes (default ``available_cpus() // threads``),
+    one task thread each, ``threads`` in every :data:`THREAD_ENV` variable, with ``config``
+    (default :data:`LOCAL_CLUSTER_CONFIG`; ``{}``: distributed's own settings, which
+    ``bench/bench_sweep.py`` measures beside the sweep's)."""
     from distributed import LocalCluster  # ~1 s to import: only where cells run
 
     n = workers or max(1, available_cpus() // max(1, threads))
@@ -471,7 +475,7 @@ def _local_cluster(workers: int | None, threads: int):
     import dask
 
     # read by the scheduler, the nannies and (passed on by them) the workers as they start
-    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+    with dask.config.set(LOCAL_CLUSTER_CONFIG if config is None else dict(config)):
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env,
                             dashboard_address=DASHBOARD_ADDRESS, silence_logs=40)
 
