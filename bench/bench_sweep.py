@@ -98,17 +98,17 @@ def _own_cpu_s() -> float:
 
 def dask_overhead(workers: int, repeats: int = 20, idle_s: float = 10.0,
                   config=None) -> tuple[float, float, float]:
-    """The sweep's own LocalCluster (:func:`analysis.workflow.sweep._local_cluster`, its Dask
+    """The sweep's own LocalCluster (:func:`analysis.workflow.sweep.local_cluster`, its Dask
     settings included; ``config={}``: distributed's defaults instead): seconds to start it, the
     median round trip of a no-op task, and the CPU seconds per second its servers burn while no
     task runs (scheduler, nannies and client in this process, plus the workers), over
     ``idle_s`` — CPU the cells' kernels lose in a sweep."""
     from distributed import Client
 
-    from analysis.workflow.sweep import _local_cluster
+    from analysis.workflow.sweep import local_cluster
 
     t0 = time.perf_counter()
-    cluster = _local_cluster(workers, 1, config=config)
+    cluster = local_cluster(workers, 1, config=config)
     client = Client(cluster)
     client.submit(_noop, -1, pure=False).result()
     start = time.perf_counter() - t0

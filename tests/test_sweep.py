@@ -472,7 +472,7 @@ def test_a_local_cluster_leaves_port_8787_alone():
     import socket
     import warnings
 
-    from analysis.workflow.sweep import _local_cluster
+    from analysis.workflow.sweep import local_cluster
 
     blocker = socket.socket()
     try:
@@ -484,7 +484,7 @@ def test_a_local_cluster_leaves_port_8787_alone():
     try:
         with warnings.catch_warnings(record=True) as seen:
             warnings.simplefilter("always")
-            cluster = _local_cluster(1, 1)
+            cluster = local_cluster(1, 1)
             try:
                 host, port = cluster.scheduler.http_server.address, cluster.scheduler.http_server.port
             finally:
@@ -504,9 +504,9 @@ def test_a_local_cluster_wakes_its_servers_seldom():
     nannies) and in the worker's own process (which gets the settings from its nanny)."""
     from distributed import Client
 
-    from analysis.workflow.sweep import _local_cluster
+    from analysis.workflow.sweep import local_cluster
 
-    cluster = _local_cluster(1, 1)
+    cluster = local_cluster(1, 1)
     try:
         with Client(cluster) as client:
             workers = client.run(lambda dask_worker: {k: pc.callback_time for k, pc

@@ -124,7 +124,8 @@ from analysis.workflow.runs import completion, run_path
 from analysis.workflow.speakers import speaker_summary
 
 __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "collect",
-           "write_reports", "SharedCluster", "THREAD_ENV", "cell_environment"]
+           "write_reports", "SharedCluster", "THREAD_ENV", "cell_environment", "local_cluster",
+           "LOCAL_CLUSTER_CONFIG"]
 
 #: Environment every cell runs under (``{n}``: threads per cell).
 THREAD_ENV = ("ANALYSIS_HMM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
@@ -137,7 +138,7 @@ SWEEP_VERSION = 1
 #: port with a ``Port 8787 is already in use`` warning; ``":0"`` alone would listen on every
 #: interface.
 DASHBOARD_ADDRESS = "127.0.0.1:0"
-#: Dask settings of the sweep's own LocalCluster (:func:`_local_cluster`), for a few long tasks on
+#: Dask settings of the sweep's own LocalCluster (:func:`local_cluster`), for a few long tasks on
 #: a small box rather than distributed's many short ones. Its defaults wake every server 50 times
 #: a second to time its event loop (``admin.tick``), sample the worker's task thread 100 times a
 #: second for the dashboard's profile, poll each worker's memory 10 times a second from its
@@ -428,7 +429,7 @@ def _client(scheduler, workers: int | None, threads: int):
         except (OSError, TimeoutError) as exc:
             raise RunError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc}); "
                            "check the address, or leave --scheduler out for a LocalCluster") from None
-    cluster = _local_cluster(workers, threads)
+    cluster = local_cluster(workers, threads)
     return Client(cluster), cluster, True
 
 
@@ -452,7 +453,7 @@ class SharedCluster:
     def start(self):
         """The cluster, started on the first call."""
         if self.cluster is None:
-            self.cluster = _local_cluster(self.workers, self.threads_per_cell)
+            self.cluster = local_cluster(self.workers, self.threads_per_cell)
         return self.cluster
 
     def close(self) -> None:
@@ -461,7 +462,7 @@ class SharedCluster:
             self.cluster = None
 
 
-def _local_cluster(workers: int | None, threads: int, config: Mapping[str, Any] | None = None):
+def local_cluster(workers: int | None, threads: int, config: Mapping[str, Any] | None = None):
     """The sweep's LocalCluster: ``workers`` processes (default ``available_cpus() // threads``),
     one task thread each, ``threads`` in every :data:`THREAD_ENV` variable, with ``config``
     (default :data:`LOCAL_CLUSTER_CONFIG`; ``{}``: distributed's own settings, which
