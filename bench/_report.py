@@ -1,5 +1,6 @@
-"""Shared bits of the benchmark scripts: the CPU's name, a scratch folder removed at exit and
-writing one section of bench/README.md."""
+"""Shared bits of the benchmark scripts: the CPU's name, the environment and the box's speed
+(:func:`box_speed_ms`), a scratch folder removed at exit and writing one section of
+bench/README.md."""
 
 from __future__ import annotations
 
@@ -214,6 +215,53 @@ def memory_line() -> str:
             f"38.7 MB {fresh_array_ms(38.7):.2f} ms")
 
 
+#: Frames of the box-speed probe's fixed fit: one 7-minute recording of Λ_p's 100 Hz features.
+PROBE_FRAMES = 42000
+
+
+def box_speed_ms(repeats: int = 5, iters: int = 3, clock=time.perf_counter) -> float:
+    """The box's speed now: milliseconds per EM iteration of one fixed fit, the median of
+    ``repeats`` warm starts of ``iters`` iterations (after one untimed warm start, which loads
+    numba's kernels).
+
+    The fit: Λ_p's model (the planted 5 × 5-state prosody phase,
+    :func:`analysis.hmm.planted.prosody_phase`) warm-started on :data:`PROBE_FRAMES` frames drawn
+    from it with seed 0, no moves, never converging, on 1 E-step thread — the hot code of the
+    analysis, on arrays that fit this box's L3 (8 MB), in about 0.4 s.
+
+    Why: this guest's speed drifts while its code and work stay the same — the paper-scale
+    analysis took 24.4 s at 13:36 and 12.8 s at 14:41 (session 16), the sweep's six sequential
+    cells 149, 179 and 228 s within 15 minutes (session 18) — and a guest does not see the host's
+    other load (no steal shows). This figure, taken beside a bench's own, says whether a slower
+    figure came with a slower box. Its work and data never change; it runs the package's current
+    kernels, so across commits it compares the boxes only where those kernels did not change.
+    ``clock`` is for the tests."""
+    import statistics
+
+    import numpy as np
+
+    from analysis.hmm.planted import prosody_phase
+
+    x = prosody_phase(0).sample(PROBE_FRAMES, np.random.default_rng(0))[0]
+
+    def warm_start(n_iter: int) -> float:
+        m = prosody_phase(0)
+        m.max_iter, m.tol, m.moves, m.n_jobs = n_iter, -np.inf, (), 1
+        t0 = clock()
+        m.fit([x], init="given")
+        return 1e3 * (clock() - t0) / max(1, m.n_iter_)
+
+    warm_start(1)
+    return statistics.median(warm_start(iters) for _ in range(repeats))
+
+
+def probe_line(when: str) -> str:
+    """The probe's line in a bench's output (:func:`box_speed_ms`)."""
+    return (f"box speed probe ({when}): {box_speed_ms():.1f} ms per EM iteration of a fixed fit "
+            "(Λ_p's planted model on 7 min of its features, 1 E-step thread, median of 5 warm "
+            "starts; `_report.box_speed_ms`)")
+
+
 def environment() -> list[str]:
     """What tells two boxes apart for the numerical code: CPUs the process may use, SIMD flags,
     the BLAS libraries loaded and the kernel each chose (threadpoolctl), the thread variables,
@@ -265,6 +313,7 @@ def environment() -> list[str]:
     lines.append(f"HMM E-step threads (default): {thread_count('numba', None)}; available_cpus() "
                  f"{available_cpus()}")
     lines += diagnose(lines)
+    lines.append(probe_line("at the start"))
     return lines
 
 

@@ -16,30 +16,32 @@ markdown table (median of the repeats). Scale rows (issue 23):
   and the bootstrap included) on the demo at 4 × Mi minutes, each size in a fresh process (peak
   RSS per size, ``ru_maxrss``), one run per size; then the time ratio per doubling of every step
   (target ≤ 2.2: linear cost). A step shorter than 2 s (:data:`REPEAT_BELOW_S`) at the smallest
-  size is rerun within the run at every size, ``--step-repeats`` (5) runs in all, and its row
-  is the median: one sample of a sub-second step on a shared box moves by ±25 %, so its ratio
-  per doubling was noise. The set of rerun steps is chosen once, so that a step is measured the
-  same way at every size (a one-time cost, such as sklearn's import in a variant's first
-  training, is one run of five, outside the median, at every size). The whole-analysis rows
-  leave the reruns out. ``--rounds 4`` runs the sizes four times, ascending, then descending
-  (``--order alternate``, the default; ``ascending``: sessions 8–14's order), and reports each
-  figure's median over the rounds and each ratio per doubling as the median of the rounds' own
-  ratios (:func:`paired_ratios`: what a round shares, the box's speed that quarter of an hour and
-  the speaker, cancels in its ratios); ``--raw-out F`` keeps every round's figures. ``--vary-seed``: round r
-  analyses the demo speaker of seed r (corpus and analysis seed), so that each size's median is
-  over three speakers' data rather than three runs of one: an EM fit's iteration count and
-  early stopping's epochs are properties of the data (one corpus per size is one draw of them),
-  and a ratio per doubling of one draw each measures the draws as much as the cost's growth. The paper-scale table runs every step once (what a user pays, first
-  calls included). ``7,14,28`` gives the issue's 28, 56 and 112 minutes of speech; a
-  step that grows faster shows at ``1,2,4`` already. Γ_gp and the IOHMM are fitted side by side
-  (``models.train_stage2``, as notebook 03), Λ_g and Λ_p too (``models.train_stage1``, notebook
-  02); Γ_gp's EM iterations (restarts and move candidates) are counted, and Γ_gp is fitted once
-  more on its own, outside the total, for its time per iteration: the count varies with the
-  data, the cost per iteration is what must be linear. Λ_g and Λ_p get the same row (a warm
-  start of the fitted model, :data:`PER_ITER_N` iterations, outside the total, on the E-step
-  threads the pipeline gives each: :func:`stage1_per_iteration`), ``joint_hmm_lag``'s training
-  its E-steps and ms per E-step (:func:`step3_variants`), and ``neural`` its ms per epoch (early
-  stopping decides the epochs).
+  size is rerun within the run at every size, ``--step-repeats`` (5) runs in all, and its row is
+  the median: one sample of a sub-second step on a shared box moves by ±25 %, so its ratio per
+  doubling was noise. The set of rerun steps is chosen once, so that a step is measured the same
+  way at every size (a one-time cost, such as sklearn's import in a variant's first training, is
+  one run of five, outside the median, at every size). The whole-analysis rows leave the reruns
+  out. ``--rounds 4`` runs the sizes four times, ascending, then descending (``--order
+  alternate``, the default; ``ascending``: sessions 8–14's order), and reports each figure's
+  median over the rounds and each ratio per doubling as the median of the rounds' own ratios
+  (:func:`paired_ratios`: what a round shares, the box's speed that quarter of an hour and the
+  speaker, cancels in its ratios); ``--raw-out F`` keeps every round's figures. ``--vary-seed``:
+  round r analyses the demo speaker of seed r (corpus and analysis seed), so that each size's
+  median is over three speakers' data rather than three runs of one: an EM fit's iteration count
+  and early stopping's epochs are properties of the data (one corpus per size is one draw of
+  them), and a ratio per doubling of one draw each measures the draws as much as the cost's
+  growth. Before every run the box speed probe (``_report.box_speed_ms``: one fixed fit) is taken;
+  its row's ratios are the box's drift between the runs a step's ratio compares. The paper-scale
+  table runs every step once (what a user pays, first calls included). ``7,14,28`` gives the
+  issue's 28, 56 and 112 minutes of speech; a step that grows faster shows at ``1,2,4`` already.
+  Γ_gp and the IOHMM are fitted side by side (``models.train_stage2``, as notebook 03), Λ_g and
+  Λ_p too (``models.train_stage1``, notebook 02); Γ_gp's EM iterations (restarts and move
+  candidates) are counted, and Γ_gp is fitted once more on its own, outside the total, for its
+  time per iteration: the count varies with the data, the cost per iteration is what must be
+  linear. Λ_g and Λ_p get the same row (a warm start of the fitted model, :data:`PER_ITER_N`
+  iterations, outside the total, on the E-step threads the pipeline gives each:
+  :func:`stage1_per_iteration`), ``joint_hmm_lag``'s training its E-steps and ms per E-step
+  (:func:`step3_variants`), and ``neural`` its ms per epoch (early stopping decides the epochs).
 * ``--hour``: ``run_pipeline`` (notebooks 00 → 05, what ``analysis run`` does) on the demo at
   4 × 15 min, wall time and the kernels' peak RSS (target < 5 min on 2 cores), then each
   notebook's wall and CPU seconds (its kernel's, ffmpeg included) and the slowest cells.
@@ -87,8 +89,8 @@ from analysis.synthesis.generate import synthesize
 from analysis.workflow.pipeline import run_pipeline
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import (CompileTimer, cpu_model, cpu_share, cpu_times, environment,  # noqa: E402
-                     scratch_dir)
+from _report import (CompileTimer, box_speed_ms, cpu_model, cpu_share, cpu_times,  # noqa: E402
+                     environment, probe_line, scratch_dir)
 
 #: numba's compilations in this process (started by :func:`main`): a cold cache's cost shows as
 #: its own row of :func:`analyse`, instead of hiding in the first steps that call a kernel
@@ -437,6 +439,7 @@ def _median_round(runs: list[dict]) -> dict:
     out["wall"] = statistics.median(r["wall"] for r in runs)
     out["cpu"] = statistics.median(r["cpu"] for r in runs)
     out["peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs)
+    out["probe_ms"] = _median_finite(r.get("probe_ms", float("nan")) for r in runs)
     return out
 
 
@@ -521,6 +524,10 @@ def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int
     row("whole analysis, wall s", lambda r: r["wall"], "{:.1f}")
     row("whole analysis, CPU s", lambda r: r["cpu"], "{:.1f}")
     row("peak RSS, MB", lambda r: r["peak_rss_mb"], "{:.0f}")
+    probed = any(math.isfinite(r.get("probe_ms", float("nan"))) for r in results)
+    if probed:  # runs of session 18 on; older raw files have no probe
+        row("box speed probe just before the run, ms (fixed work: a ratio ≠ 1 is the box)",
+            lambda r: r.get("probe_ms", float("nan")), "{:.1f}")
     fmt = lambda w: "; ".join(f"{s} ({a:g}→{b:g} min: {k:.2f})" for s, a, b, k in w)  # noqa: E731
     lines += ["", description + "; every figure is the median over the rounds (peak RSS: the "
               "largest), every ratio the median over the rounds of that round's own ratio "
@@ -535,6 +542,10 @@ def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int
               + ("**met**" if not worst else "**not met** by " + fmt(worst)),
               "", "For comparison, the ratio of the sizes' medians (sessions 8–14's figure): "
               + ("≤ 2.2 for every step" if not unpaired else "over 2.2 for " + fmt(unpaired))]
+    if probed:
+        lines += ["", "The box speed probe (`_report.box_speed_ms`) does the same work before every "
+                  "run: its ratio between two sizes of a round is the box's drift between those "
+                  "runs, which the steps' ratios of that round carry too."]
     return lines
 
 
@@ -575,16 +586,18 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: in
             seed = rnd if vary_seed else 0
             for m in size_order(sizes, rnd, order):
                 build_demo_corpus(seed=seed, duration_s=60.0 * m)  # built outside the timed process
+                probe = box_speed_ms()  # the box's speed just before this run
                 proc, _, _ = _child("sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
                                     [__file__, "--one-size", str(m), "--clock", clock,
                                      "--step-repeats", str(step_repeats), "--seed", str(seed)])
                 res = json.loads(proc.stdout.strip().splitlines()[-1])
-                res.update(round=rnd, seed=seed)
+                res.update(round=rnd, seed=seed, probe_ms=probe)
                 per_size[m].append(res)
                 if _REPEAT_ENV not in os.environ:
                     os.environ[_REPEAT_ENV] = json.dumps(res["rerun"])
                 print(f"round {rnd + 1}/{rounds}, seed {seed}, size {4 * m:g} min: wall {res['wall']:.1f} s, "
-                      f"RSS {res['peak_rss_mb']:.0f} MB", file=sys.stderr, flush=True)
+                      f"RSS {res['peak_rss_mb']:.0f} MB, box speed probe before it {probe:.1f} ms",
+                      file=sys.stderr, flush=True)
                 if raw_out:
                     Path(raw_out).write_text(json.dumps({f"{4 * k:g}": v for k, v in per_size.items()},
                                                         indent=1))
@@ -751,6 +764,7 @@ def main(argv=None) -> int:
               f"{rss:.0f} |", flush=True)
     if args.skip_paper:
         print(f"\nthe box's CPU time during the bench: {cpu_share(stat0, cpu_times())}")
+        print(probe_line("at the end"))
         return 0
     if not args.skip_demo:
         build_demo_corpus(seed=0)  # built once, outside the timing
@@ -786,6 +800,7 @@ def main(argv=None) -> int:
         times.append(time.perf_counter() - t0)
     rows.append(("synthesis from 60 s of speech (features given)", times))
     print(f"\nthe box's CPU time during the bench: {cpu_share(stat0, cpu_times())}")
+    print(probe_line("at the end"))
     print(f"\nper-step rows: {args.clock} seconds")
     print("\n| what | median (s) | runs (s) |\n|---|---|---|")
     for name, v in rows:

@@ -9,8 +9,11 @@ The cells: ``gesture_states=6,10`` × seeds 0–2 on the smoke demo corpus, ever
 ``--repeats`` (default 3; one repeat is not a measurement) of each repeat's sequential / sweep
 time, the order of the two phases alternating between repeats (the load drifts); every repeat is
 listed with its 1-min load averages and the CPU seconds of each phase (this process and its
-children: the kernels, and the Dask workers once the cluster is closed), as measured — the
-section is written by the bench, unedited. "One after another" is what a user does by hand:
+children: the kernels, and the Dask workers once the cluster is closed) and the box speed
+probe taken just before each phase (``_report.box_speed_ms``: the same fixed fit every time, so
+that a repeat whose phases began on a slower or faster box shows as such; this guest's sequential
+phase took 149, 179 and 228 s within 15 minutes in session 18), as measured — the section is
+written by the bench, unedited. "One after another" is what a user does by hand:
 ``run_pipeline`` per cell in this process, with the HMM's default threads (all cores). The sweep
 caps each cell to one thread, one cell per worker (:mod:`analysis.workflow.sweep`).
 
@@ -42,7 +45,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import cpu_model, cpu_times, environment, others_cpu, write_readme_section  # noqa: E402
+from _report import (box_speed_ms, cpu_model, cpu_times, environment, others_cpu,  # noqa: E402
+                     write_readme_section)
 
 from analysis.core.layout import SweepLayout  # noqa: E402
 from analysis.workflow.notebook_runner import CHAIN_ENGINE, ChainKernel, ensure_kernel  # noqa: E402
@@ -138,6 +142,7 @@ def one_repeat(tmp: Path, workers: int, sweep_first: bool) -> dict[str, float]:
     out: dict[str, float] = {"n": len(cells)}
 
     def sequential():
+        out["probe_seq"] = box_speed_ms()  # the box's speed just before the phase
         t0, l0, c0 = time.perf_counter(), os.getloadavg()[0], _cpu_s()
         for c in cells:
             run_pipeline(c.params["manifest"], SweepLayout(tmp / "seq").cell(c.id).root, seed=c.seed, smoke=True,
@@ -146,6 +151,7 @@ def one_repeat(tmp: Path, workers: int, sweep_first: bool) -> dict[str, float]:
                    cpu_seq=_cpu_s() - c0)
 
     def swept():
+        out["probe_sweep"] = box_speed_ms()
         t0, l0, c0 = time.perf_counter(), os.getloadavg()[0], _cpu_s()
         done = run_sweep("demo", tmp / "sweep", GRID, SEEDS, smoke=True, workers=workers,
                          progress_bar=False)
@@ -223,17 +229,22 @@ def main() -> None:
         f"| the same with distributed's default settings (`LOCAL_CLUSTER_CONFIG` left out) | "
         f"{idle_default * 100:.1f} % of one core |",
         "",
-        "| repeat | order | sequential s (CPU s) | sweep s (CPU s) | speed-up | 1-min load seq / sweep |",
-        "|---|---|---|---|---|---|",
+        "| repeat | order | sequential s (CPU s) | sweep s (CPU s) | speed-up | 1-min load seq / sweep "
+        "| box speed probe before seq / sweep, ms |",
+        "|---|---|---|---|---|---|---|",
         *[f"| {i + 1} | {r['order']} | {r['sequential']:.1f} ({r['cpu_seq']:.0f}) | {r['sweep']:.1f} "
-          f"({r['cpu_sweep']:.0f}) | {r['speedup']:.2f}× | {r['load_seq']:.1f} / {r['load_sweep']:.1f} |"
+          f"({r['cpu_sweep']:.0f}) | {r['speedup']:.2f}× | {r['load_seq']:.1f} / {r['load_sweep']:.1f} "
+          f"| {r['probe_seq']:.1f} / {r['probe_sweep']:.1f} |"
           for i, r in enumerate(reps)],
         "",
         f"Speed-up (median of the {len(reps)} repeats' ratios) {speedup:.2f}× on {args.workers} "
         "workers (target ≥ 1.7×: "
         f"{'met' if speedup >= 1.7 else 'not met'}). Per-cell overhead: papermill "
         f"{per_cell:.1f} s of the cell's {cell:.1f} s ({100 * per_cell / cell:.0f} %), Dask "
-        f"{trip_s * 1000:.0f} ms per cell plus {start_s / n:.2f} s of cluster start per cell.", "",
+        f"{trip_s * 1000:.0f} ms per cell plus {start_s / n:.2f} s of cluster start per cell. "
+        "The box speed probe (`_report.box_speed_ms`, the same fixed fit before every phase) "
+        "says how fast the box was as each phase began: a phase that started on a slower box "
+        "ran slower for it.", "",
     ]
     text = "\n".join(lines)
     print(text)

@@ -5,10 +5,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import pytest
 from numba import njit
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from _report import CompileTimer, numba_cache_state  # noqa: E402
+from _report import CompileTimer, box_speed_ms, numba_cache_state  # noqa: E402
 
 
 def test_compile_timer_counts_compilations_not_calls(tmp_path):
@@ -126,3 +127,13 @@ def test_others_cpu_is_the_boxs_busy_time_less_the_benchs_own():
     line = others_cpu(stat0, cpu_times(), own() - own0)
     others_s = float(line.split("others ")[1].split(" s")[0])
     assert others_s >= 0.8 * child_cpu, (line, child_cpu)
+
+
+def test_box_speed_probe_is_the_median_ms_per_iteration_of_its_fixed_fit():
+    """A planted clock: the untimed first warm start, then five of 3 EM iterations taking 0.03,
+    0.09, 0.06, 0.12 and 0.045 s, i.e. 10, 30, 20, 40 and 15 ms per iteration: median 20 ms.
+    The fit must run exactly its 3 iterations (a converging or shorter fit gives another figure)."""
+    ticks = iter([0.0, 0.5] + [t for i, d in enumerate([0.03, 0.09, 0.06, 0.12, 0.045])
+                               for t in (10.0 * (i + 1), 10.0 * (i + 1) + d)])
+    assert box_speed_ms(repeats=5, iters=3, clock=lambda: next(ticks)) == pytest.approx(20.0)
+    assert next(ticks, None) is None  # every timed warm start read the clock twice, no more

@@ -114,3 +114,20 @@ def test_a_kept_raw_file_prints_the_same_table(tmp_path, capsys):
     (tmp_path / "bad.json").write_text("[1, 2]")
     with pytest.raises(SystemExit, match="bad.json: not a --raw-out file"):
         bp.main(["--from-raw", str(tmp_path / "bad.json")])
+
+
+def test_the_probe_row_shows_the_boxs_drift_between_a_rounds_runs():
+    """Fixed work before every run: 30 ms on a steady box, × the round's speed (DRIFT), and round
+    0's 56-minute run began on a box 1.5× slower. Medians over the rounds: 30·(1.0, 1.4, 0.8) → 30
+    at 28 and 112 min, 30·(1.5, 1.4, 0.8) → 42 at 56; paired ratios per doubling 28→56: 1.5, 1.0,
+    1.0 → 1.0 (the slow run is one round's), 56→112: 1/1.5, 1, 1 → 1.0. A raw file without the
+    probe (sessions 15–17) has no such row."""
+    per_size = _runs(_cost)
+    for m, runs in per_size.items():
+        for r, run in enumerate(runs):
+            run["probe_ms"] = 30.0 * DRIFT[r] * (1.5 if (m, r) == (56.0, 0) else 1.0)
+    lines = bp.scale_table(per_size, "wall", 5, "planted")
+    row = next(ln for ln in lines if ln.startswith("| box speed probe"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1:] == ["30.0", "42.0", "30.0", "1.00", "1.00", "1.00"]
+    assert not any("box speed probe" in ln for ln in bp.scale_table(_runs(_cost), "wall", 5, "x"))
