@@ -243,8 +243,8 @@ def main() -> None:
         f"{per_cell:.1f} s of the cell's {cell:.1f} s ({100 * per_cell / cell:.0f} %), Dask "
         f"{trip_s * 1000:.0f} ms per cell plus {start_s / n:.2f} s of cluster start per cell. "
         "The box speed probe (`_report.box_speed_ms`, the same fixed fit before every phase) "
-        "says how fast the box was as each phase began: a phase that started on a slower box "
-        "ran slower for it.", "",
+        "says how fast the box ran one fixed piece of the analysis's hot code as each phase "
+        "began; it does not see a change of speed during the phase.", "",
     ]
     text = "\n".join(lines)
     print(text)
