@@ -221,38 +221,50 @@ def test_stage1_trainers_pass_n_screen_through():
 
 
 @pytest.mark.parametrize("emission", ["gaussian", "categorical"])
-def test_em_writes_gamma_over_its_own_dead_gamma_only(small, monkeypatch, emission):
-    """EM.run writes each E-step's γ over the γ its M-step has just read (issue 23: no fresh
-    (T, K) array per iteration), never over the γ of the statistics a run() call started from
-    (restarts and move candidates hold those); the fit is the same, bit for bit, as with a fresh
-    array at every E-step (the oracle: the plain E-step, its buffer argument dropped)."""
+def test_em_reuses_dead_gammas_only(small, monkeypatch, emission):
+    """Issue 23: each E-step writes its γ over a γ nothing reads any more — the run's own last γ
+    (EM.run), or that of a restart screened out or a move candidate that lost (EM.release) — so
+    a fit with 4 restarts and its move candidates touches at most n_keep + 2 (T, K) arrays,
+    where one per run and per iteration were made before. Oracles: the γ the move candidates
+    are drawn from is unchanged while they run (the one γ another object reads), and the fit is
+    the same, bit for bit, as with a fresh array at every E-step (the plain E-step, its buffer
+    argument dropped and no spares)."""
+    from analysis.hmm import moves as moves_mod
     from analysis.hmm.em import EM
 
     _, X, *_ = small
     if emission == "categorical":
         X = [np.stack([np.digitize(x[:, 0], [-0.5, 0.5]), np.digitize(x[:, 1], [0.0])], 1) for x in X]
-    kw = dict(n_init=2, n_screen=3, max_iter=12, random_state=3,
+    kw = dict(n_init=4, n_screen=3, max_iter=12, random_state=3,
               **({"emission": "categorical"} if emission == "categorical" else {}))
-    plain_e_step, plain_run = EM.e_step, EM.run
-    entries, reused = [], []
-
-    def watched_run(self, run, data, bounds, rng, until):
-        entries.append((run["stats"]["gamma"], run["stats"]["gamma"].copy()))
-        return plain_run(self, run, data, bounds, rng, until)
+    plain_e_step, plain_candidates = EM.e_step, moves_mod.move_candidates
+    written, held_checks = [], []
 
     def watched_e_step(self, params, data, bounds, gamma=None):
-        reused.append(gamma is not None)
-        return plain_e_step(self, params, data, bounds, gamma=gamma)
+        ll, stats = plain_e_step(self, params, data, bounds, gamma=gamma)
+        if not any(g is stats["gamma"] for g in written):
+            written.append(stats["gamma"])
+        return ll, stats
 
-    monkeypatch.setattr(EM, "run", watched_run)
+    def watched_candidates(em, gamma, *args, **kw):
+        snap = gamma.copy()
+        for cand in plain_candidates(em, gamma, *args, **kw):
+            yield cand
+            held_checks.append(np.array_equal(gamma, snap))  # after that candidate's EM
+
     monkeypatch.setattr(EM, "e_step", watched_e_step)
+    monkeypatch.setattr(moves_mod, "move_candidates", watched_candidates)
     got = ParallelHMM(3, 4, **kw).fit(X)
-    assert sum(reused) > len(reused) // 2  # most E-steps wrote over a dead γ
-    assert all(np.array_equal(g, snap) for g, snap in entries)  # no run's starting γ was touched
+    n_runs = len(got.restarts_) + len(got.moves_)
+    assert len(got.moves_) >= 2 and held_checks and all(held_checks)
+    assert len(written) <= got.n_keep + 2 < n_runs
     monkeypatch.setattr(EM, "e_step", lambda self, params, data, bounds, gamma=None:
-                        plain_e_step(self, params, data, bounds))
+                        plain_e_step(self, params, data, bounds,
+                                     gamma=np.empty((int(bounds[-1]), self.n_total))))
+    monkeypatch.setattr(EM, "release", lambda self, run: run.pop("stats", None))
     want = ParallelHMM(3, 4, **kw).fit(X)
     assert np.asarray(got.monitor_).tobytes() == np.asarray(want.monitor_).tobytes()
+    assert got.restarts_ == want.restarts_ and got.moves_ == want.moves_
     for a, b in zip(got._emission.to_arrays().values(), want._emission.to_arrays().values()):
         assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
     assert got.selfloop_.tobytes() == want.selfloop_.tobytes()

@@ -37,6 +37,8 @@ __all__ = ["EM", "DEAD", "log_edges", "map_in_order", "row_mapper", "thread_coun
 
 #: a state whose expected occupancy falls below this many frames is re-initialised
 DEAD = 1e-3
+#: released γ arrays an :class:`EM` keeps for its later E-steps (:meth:`EM.release`)
+SPARE_GAMMAS = 2
 
 
 def thread_count(backend: str, n_jobs: int | None) -> int:
@@ -103,6 +105,15 @@ class EM:
         Threads (:func:`thread_count`); results are identical for every value.
     pool : ThreadPoolExecutor, optional
         The fit's thread pool (one for the whole fit).
+
+    Memory (issue 23): a run owns its statistics, and each E-step of :meth:`run` writes its γ
+    over the γ its M-step has just read. The γ of a run that is done with (a restart screened
+    out, a move candidate that lost: :meth:`release`) is kept, up to :data:`SPARE_GAMMAS` of
+    them, and the next E-step that needs a new (T, K) array takes it. So a fit touches a few
+    (T, K) arrays, not one per run: on a VM whose host takes back the memory a guest frees
+    (virtio-balloon free page reporting, as on the Firecracker boxes of ``bench/README.md``), the
+    first write to a fresh array costs ~4 ms per MB, and at 112 minutes of speech one fresh γ of
+    Λ_p (100 MB) made its E-step 1.7–2.3× slower.
     """
 
     def __init__(self, topology, emission, backend, *, backend_name: str, end: str, tol: float,
@@ -115,6 +126,7 @@ class EM:
         self.tol = tol
         self.jobs = jobs
         self.pool = pool
+        self._spare = []  # (T, K) γ arrays of released runs, for the next E-step (release)
 
     # ---- shapes and helpers
     @property
@@ -145,6 +157,26 @@ class EM:
     def log_b_rows(self, data, a, b) -> np.ndarray:
         """log P(x_t | k) of the fit's frames a..b−1 under the current parameters, a fresh array."""
         return self.emission.rows(data, a, b)
+
+    def release(self, run) -> None:
+        """``run`` is done with: its statistics are dropped and their γ kept (up to
+        :data:`SPARE_GAMMAS`) for a later E-step to write into. Nothing may read that γ again."""
+        stats = run.pop("stats", None)
+        gamma = None if stats is None else stats.get("gamma")
+        if isinstance(gamma, np.ndarray) and len(self._spare) < SPARE_GAMMAS \
+                and not any(g is gamma for g in self._spare):
+            self._spare.append(gamma)
+
+    def _gamma_out(self, shape, gamma):
+        """The (T, K) float64 array an E-step writes its γ into: ``gamma`` when it fits, else a
+        released one of that shape, else a new one."""
+        ok = lambda g: g.shape == shape and g.dtype == np.float64 and g.flags.c_contiguous  # noqa: E731
+        if gamma is not None and ok(gamma):
+            return gamma
+        for i, g in enumerate(self._spare):
+            if ok(g):
+                return self._spare.pop(i)
+        return np.empty(shape)
 
     # ---- E-step
     def _forward_then_backward(self, fw, spans, data):
@@ -185,15 +217,13 @@ class EM:
 
         ``gamma``: a (T, K) float64 array to write the posteriors into (every entry is
         overwritten), e.g. the γ of an earlier E-step that nothing reads any more (:meth:`run`);
-        None: a new array."""
+        None: a released run's γ (:meth:`release`), else a new array."""
         self.emission.set_params(params)
         src, dst = self.topology.edges
         log_a, log_start, log_end = self.log_edges(params["selfloop"], params["entry"])
         log_b = self.log_b(data["X"], data=data)
-        T, K = log_b.shape
-        if gamma is None or gamma.shape != (T, K) or gamma.dtype != np.float64 \
-                or not gamma.flags.c_contiguous:
-            gamma = np.empty((T, K))
+        gamma = self._gamma_out(log_b.shape, gamma)
+        K = log_b.shape[1]
         xi = np.zeros(len(src))
         start = np.zeros(K)
         end = np.zeros(K)
@@ -283,16 +313,17 @@ class EM:
     def run(self, run, data, bounds, rng, until) -> dict:
         """Continue EM on ``run`` (in place) until ``until`` M-steps in all or convergence.
 
-        Choice (issue 23): from this call's second E-step on, each E-step writes its γ over the
-        γ of the E-step before it, which the M-step has read and nothing else holds (the
-        statistics this call started from may be held elsewhere, so their γ is never reused).
-        A fresh (T, K) array per iteration was 100 MB for Λ_p at 112 minutes of speech, faulted
-        in and zeroed by the kernel at every iteration (the pass that first writes it,
+        The run owns its statistics (:meth:`start`, an earlier call): each E-step writes its γ over
+        the γ of the statistics before it, which the M-step has just read, from this call's first
+        E-step on. A caller that needs a run's γ after continuing it copies it first. Choice
+        (issue 23): a fresh (T, K) array per iteration was 100 MB for Λ_p at 112 minutes of
+        speech, faulted in and zeroed at every iteration (the pass that first writes it,
         ``_shift_rows``, grew 4.4× from 14 to 28 minutes per recording: bench/README.md, "E-step
-        at scale"); the values are the same bits."""
+        at scale"); until session 19 the first E-step of each call still took a fresh one (the
+        second E-step of every fit and continuation: 1.7–2.3× slower than the others at 112
+        minutes on the Firecracker box). The values are the same bits."""
         n_frames = bounds[-1]
         params, stats, monitor = run["params"], run["stats"], run["monitor"]
-        made_here = False  # whether ``stats`` came from this call's own E-step
         for it in range(len(monitor), until + 1):
             if run["converged"]:
                 break
@@ -302,9 +333,7 @@ class EM:
             revived = self.reinit_dead(params, stats, data, rng)
             if revived:
                 run["reinit"].append(it)
-            ll, stats = self.e_step(params, data, bounds,
-                                    gamma=stats["gamma"] if made_here else None)
-            made_here = True
+            ll, stats = self.e_step(params, data, bounds, gamma=stats["gamma"])
             monitor.append(ll)
             if not revived and (monitor[-1] - monitor[-2]) < self.tol * n_frames:
                 run["converged"] = True

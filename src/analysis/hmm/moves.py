@@ -494,9 +494,11 @@ def refine(em, run, data, bounds, rng, log, *, moves, n_moves, n_screen, max_ite
             log.append(entry)
             entry["n_iter"] = len(cand["monitor"]) - 1
             if cand["monitor"][-1] > current + em.tol * n_frames:
+                em.release(run)  # its γ was the candidates' source: nothing reads it any more
                 run, won = cand, True
                 entry["accepted"] = True
                 break
+            em.release(cand)
         if not won:
             break
         if skip_branch_moves_after_states and state_level and branch_level and name in _STATE_LEVEL:

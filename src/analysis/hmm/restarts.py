@@ -94,12 +94,19 @@ def fit_restarts(em, data, bounds, seeds, init_method, *, max_iter, n_screen, n_
         run = em.run(em.start(params, data, bounds), data, bounds, rng, screen)
         run.update(seed=seed, rng=rng, ll_after_screen=float(run["monitor"][-1]), init=method)
         runs.append(run)
-    order = sorted(range(len(runs)), key=lambda i: -runs[i]["ll_after_screen"])
+        if screen < max_iter:  # a restart already out of the best n_keep can never go on
+            ranked = _ranked(runs)
+            for i in ranked[max(1, n_keep):]:
+                em.release(runs[i])
+    order = _ranked(runs)
     # without screening (screen = max_iter) every restart has run to the end: all compete
     keep = order if screen >= max_iter else order[:max(1, min(n_keep, len(runs)))]
     for i in keep:  # only the best n_keep go on
         runs[i] = em.run(runs[i], data, bounds, runs[i]["rng"], max_iter)
     best = max(keep, key=lambda i: (runs[i]["monitor"][-1], -i))
+    for i in keep:
+        if i != best:
+            em.release(runs[i])
     record = []
     for i, run in enumerate(runs):
         record.append({"seed": run["seed"], "init": run["init"], "ll_after_screen": run["ll_after_screen"],
@@ -115,6 +122,14 @@ def fit_restarts(em, data, bounds, seeds, init_method, *, max_iter, n_screen, n_
     out.pop("stats")
     out["restarts"] = record
     return out
+
+
+def _ranked(runs) -> list[int]:
+    """The runs' indices from the best log-likelihood after screening down, ties in run order: a
+    run outside the first n_keep of them stays outside as more runs come (they rank after it on
+    ties), so its statistics can go (:meth:`analysis.hmm.em.EM.release`, issue 23: a fit then
+    holds n_keep + 1 (T, K) γ arrays at once instead of one per restart)."""
+    return sorted(range(len(runs)), key=lambda i: -runs[i]["ll_after_screen"])
 
 
 def fit_given(em, params, data, bounds, random_state, *, max_iter):
