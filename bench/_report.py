@@ -202,6 +202,36 @@ def fresh_array_ms(mb: float, reps: int = 7) -> float:
     return 1e3 * float(np.median(times))
 
 
+def new_memory_ms_per_mb(mb: float = 64.0, n: int = 3, clock=time.perf_counter) -> tuple[float, float]:
+    """Milliseconds per MB to write memory new to this process, and to write it again: ``n``
+    float64 arrays of ``mb`` MB made and written once each, all held (so each one is memory the
+    process has not had), then each written again; the medians per MB. The process's footprint
+    grows by ``n × mb`` MB for the probe, so it reads the first time it runs in a process only.
+
+    Why (session 19): on the Firecracker guests of these benches the first write into memory new
+    to a process cost ~3.5 ms per MB (a 100 MB array 340–390 ms, the same array written again
+    6 ms, a freed one reused 10 ms): the host backs the guest's memory as it is first touched.
+    A step whose arrays outgrow what the process has held before pays that; on a box where
+    this reads ~0.1 ms per MB it does not. ``clock`` is for the tests."""
+    import statistics
+
+    import numpy as np
+
+    size = int(mb * 1e6 / 8)
+    held, first, again = [], [], []
+    for _ in range(n):
+        t = clock()
+        a = np.empty(size)
+        a.fill(1.0)
+        first.append((clock() - t) * 1e3 / mb)
+        held.append(a)
+    for a in held:
+        t = clock()
+        a.fill(2.0)
+        again.append((clock() - t) * 1e3 / mb)
+    return statistics.median(first), statistics.median(again)
+
+
 def memory_line() -> str:
     """Transparent huge pages, glibc, the malloc variables and the fresh-array probe."""
     import os
@@ -212,7 +242,9 @@ def memory_line() -> str:
     return (f"memory: transparent huge pages {transparent_hugepages()}; {libc}; "
             f"{', '.join(mall) or 'no MALLOC_* variables'}; a fresh float64 array written once: "
             f"7.3 MB {fresh_array_ms(7.3):.2f} ms, 29 MB {fresh_array_ms(29.0):.2f} ms, "
-            f"38.7 MB {fresh_array_ms(38.7):.2f} ms")
+            f"38.7 MB {fresh_array_ms(38.7):.2f} ms; memory new to the process "
+            "{:.2f} ms per MB, written again {:.2f} ms per MB (3 × 64 MB held, "
+            "`_report.new_memory_ms_per_mb`)".format(*new_memory_ms_per_mb()))
 
 
 #: Frames of the box-speed probe's fixed fit: one 7-minute recording of Λ_p's 100 Hz features.

@@ -137,3 +137,15 @@ def test_box_speed_probe_is_the_median_ms_per_iteration_of_its_fixed_fit():
                                for t in (10.0 * (i + 1), 10.0 * (i + 1) + d)])
     assert box_speed_ms(repeats=5, iters=3, clock=lambda: next(ticks)) == pytest.approx(20.0)
     assert next(ticks, None) is None  # every timed warm start read the clock twice, no more
+
+
+def test_new_memory_probe_times_first_writes_then_second_writes_per_mb():
+    """A planted clock: three first writes of 2 MB taking 8, 2 and 6 ms (4, 1, 3 ms per MB:
+    median 3), then three second writes taking 0.2, 0.6 and 0.4 ms (median 0.2 ms per MB); the
+    arrays are all held until the second writes (each first write is into new memory)."""
+    from _report import new_memory_ms_per_mb
+
+    ticks = iter([0.0, 0.008, 1.0, 1.002, 2.0, 2.006, 3.0, 3.0002, 4.0, 4.0006, 5.0, 5.0004])
+    first, again = new_memory_ms_per_mb(mb=2.0, n=3, clock=lambda: next(ticks))
+    assert first == pytest.approx(3.0) and again == pytest.approx(0.2)
+    assert next(ticks, None) is None
