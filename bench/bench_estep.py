@@ -1,6 +1,7 @@
 """Cost per EM iteration of the parallel HMMs as the recordings grow, split by function (issue 23).
 
     python bench/bench_estep.py [--minutes 7,14,28] [--rounds 3] [--threads 1] [--iters 6]
+    python bench/bench_estep.py --per-estep [--models Λ_p] ...
 
 Three recordings of each length (minutes per recording; ``7,14,28`` are the training recordings
 of ``bench/bench_pipeline.py --scale 7,14,28``, i.e. 28, 56 and 112 minutes of speech), for the
@@ -21,7 +22,14 @@ over every size. Printed per model: ms per EM iteration and the functions' own t
 thread only: with ``--threads`` > 1 the passes run on the pool's threads and show as lock waits,
 so the split is meaningful on one thread (the default); the per-iteration total on any.
 
-The script uses only the package's public fitting API, so it runs unchanged on an older
+``--per-estep`` times each E-step of the warm starts instead (no cProfile): row i is the i-th
+E-step of a fit (0: the initial model's, in ``EM.start``; 1: the first of ``EM.run``), the median
+over the rounds. It shows what the whole iteration averages away: an E-step that writes into an
+array new to the fit costs more than one that writes over an earlier one where first writes to
+new memory are dear (``_report.new_memory_ms_per_mb``; session 19).
+
+The script uses only the package's public fitting API (and, with ``--per-estep``, the
+``analysis.hmm.em.EM.e_step`` method it wraps), so it runs unchanged on an older
 checkout (``PYTHONPATH=<checkout>/src``) for a before/after comparison.
 """
 
@@ -98,6 +106,49 @@ def one_fit(path: Path, seqs, iters: int, threads: int):
     return 1e3 * wall / n, own
 
 
+def one_fit_per_estep(path: Path, seqs, iters: int, threads: int) -> list[float]:
+    """ms of each E-step of one warm start, in order (``EM.e_step`` wrapped for the fit)."""
+    from analysis.hmm import em as em_module
+
+    plain, times = em_module.EM.e_step, []
+
+    def timed(self, *a, **kw):
+        t0 = time.perf_counter()
+        try:
+            return plain(self, *a, **kw)
+        finally:
+            times.append(1e3 * (time.perf_counter() - t0))
+
+    m = ParallelHMM.load(path)
+    m.max_iter, m.tol, m.moves, m.n_jobs = iters, -np.inf, (), threads
+    em_module.EM.e_step = timed
+    try:
+        m.fit(seqs, init="given")
+    finally:
+        em_module.EM.e_step = plain
+    return times
+
+
+def per_estep_tables(names, sizes, steps) -> list[str]:
+    """One table per model: the median ms of E-step i over the rounds, per size, and the ratios."""
+    heads = " | ".join(f"{m:g} min" for m in sizes)
+    ratio_heads = " | ".join(f"{a:g}→{b:g}" for a, b in zip(sizes, sizes[1:]))
+    out = []
+    for nm in names:
+        frames = [3 * int(round(RATE[nm] * m)) for m in sizes]
+        out += [f"### {nm}, ms per E-step ({', '.join(f'{f} frames' for f in frames)})", "",
+                f"| E-step of the warm start | {heads} | ratio {ratio_heads} |",
+                "|---|" + "---|" * (2 * len(sizes) - 1)]
+        n = min(len(r) for m in sizes for r in steps[nm, m])
+        for i in range(n):
+            vals = [statistics.median(r[i] for r in steps[nm, m]) for m in sizes]
+            ratios = " | ".join(f"{b / a:.2f}" if a > 0 else "–" for a, b in zip(vals, vals[1:]))
+            label = {0: "0 (the initial model's, `EM.start`)", 1: "1 (the first of `EM.run`)"}.get(i, str(i))
+            out.append(f"| {label} | " + " | ".join(f"{v:.1f}" for v in vals) + f" | {ratios} |")
+        out.append("")
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", default="7,14,28", help="minutes per recording, e.g. 7,14,28")
@@ -106,6 +157,8 @@ def main(argv=None) -> int:
     ap.add_argument("--iters", type=int, default=6, help="EM iterations per warm start")
     ap.add_argument("--models", default="Γ_gp,Λ_g,Λ_p")
     ap.add_argument("--top", type=int, default=8, help="functions shown per model")
+    ap.add_argument("--per-estep", action="store_true",
+                    help="time each E-step of the warm starts (no cProfile)")
     args = ap.parse_args(argv)
     sizes = sorted(float(m) for m in args.minutes.split(","))
     names = args.models.split(",")
@@ -121,6 +174,9 @@ def main(argv=None) -> int:
         for m in sizes:
             for nm in names:
                 loads.append(os.getloadavg()[0])
+                if args.per_estep:
+                    owns[nm, m].append(one_fit_per_estep(tmp / nm, data[nm, m], args.iters, args.threads))
+                    continue
                 total, own = one_fit(tmp / nm, data[nm, m], args.iters, args.threads)
                 totals[nm, m].append(total)
                 owns[nm, m].append(own)
@@ -130,6 +186,9 @@ def main(argv=None) -> int:
     print(f"Command: `python bench/bench_estep.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
           f"; {args.iters} EM iterations per warm start, {args.threads} E-step thread(s), median of "
           f"{args.rounds} rounds.\n")
+    if args.per_estep:
+        print("\n".join(per_estep_tables(names, sizes, owns)))
+        return 0
     heads = " | ".join(f"{m:g} min" for m in sizes)
     ratio_heads = " | ".join(f"{a:g}→{b:g}" for a, b in zip(sizes, sizes[1:]))
     for nm in names:

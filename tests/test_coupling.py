@@ -282,9 +282,24 @@ def test_all_shift_correlation_matches_rolling(rng):
     m = [rng.random(50) < 0.7, rng.random(40) < 0.6]
     v = rng.standard_normal(90)
     v[:50] += np.roll(u[0], 3)
-    shifts = np.array([0, 3, 7, 20, 39])
+    shifts = np.array([0, 3, 7, 20, 39, -3, 95])  # taken modulo each recording's length
     got = shifted_correlations(u, m, v, shifts)
     for k, s in enumerate(shifts):
         uu = np.concatenate([np.roll(x, s) for x in u])
         mm = np.concatenate([np.roll(x, s) for x in m])
         assert got[k] == pytest.approx(correlation(uu[mm], v[mm]), abs=1e-9)
+
+
+@pytest.mark.parametrize("T, half", [(1, 0), (7, 0), (7, 2), (7, 3), (7, 4), (50, 7), (301, 8)])
+def test_circular_window_sums_match_the_sums(rng, T, half):
+    """Brute force: the sum over j = −half..half of a[(t + j) mod T] per frame, each frame once
+    when the window covers the recording; 1-D and 2-D input."""
+    from analysis.evaluation.coupling import circular_window_sums
+
+    a = rng.standard_normal((T, 3)) * 10.0 + 5.0
+    if 2 * half + 1 >= T:
+        want = np.broadcast_to(a.sum(0), a.shape)
+    else:
+        want = np.stack([sum(a[(t + j) % T] for j in range(-half, half + 1)) for t in range(T)])
+    np.testing.assert_allclose(circular_window_sums(a, half), want, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(circular_window_sums(a[:, 0], half), want[:, 0], rtol=1e-12, atol=1e-9)

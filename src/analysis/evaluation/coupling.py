@@ -52,6 +52,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+from numba import njit
 from scipy.fft import next_fast_len
 from scipy.special import xlogy
 
@@ -61,8 +62,9 @@ from analysis.features.gesture import gesture_features
 from analysis.features.prosody import to_gesture_rate
 from analysis.evaluation.metrics import fit_canonical_weights
 
-__all__ = ["mutual_information", "entropy", "circular_xcorr", "shifted_counts", "shift_test", "label_coupling",
-           "continuous_coupling", "coupling_diagnostic", "correlation", "shifted_correlations"]
+__all__ = ["mutual_information", "entropy", "circular_xcorr", "circular_window_sums", "shifted_counts",
+           "shift_test", "label_coupling", "continuous_coupling", "coupling_diagnostic", "correlation",
+           "shifted_correlations"]
 
 
 # ---------------------------------------------------------------------------- plug-in MI
@@ -288,16 +290,28 @@ def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=No
 # ---------------------------------------------------------------------------- continuous CCA
 
 
+def circular_window_sums(a: np.ndarray, half: int) -> np.ndarray:
+    """``out[t] = Σ_{j=−half..half} a[(t + j) mod T]`` along axis 0 (T = ``a.shape[0]``), every
+    frame once when the window is as long as the recording (2·half + 1 ≥ T).
+
+    By cumulative sums over ``a`` padded circularly with ``half`` frames at each end: O(T) for
+    any T. Choice (issue 23): it replaces the circular convolution by FFT with a box kernel,
+    whose cost grew 2.3–2.7× per doubling between 14- and 28-minute recordings on the 2-core
+    Zen 5 box (the FFT's arrays leave the cache). The two agree to about 1e-12 relative: the
+    cumulative sums' rounding grows with T · max|a| as the FFT's does with log T."""
+    a = np.asarray(a, dtype=np.float64)
+    T = a.shape[0]
+    if 2 * half + 1 >= T:
+        return np.broadcast_to(a.sum(axis=0), a.shape).copy()
+    padded = np.concatenate([a[T - half:], a, a[:half]]) if half else a
+    c = np.zeros((T + 2 * half + 1,) + a.shape[1:])
+    np.cumsum(padded, axis=0, out=c[1:])
+    return c[2 * half + 1:] - c[:T]
+
+
 def _window_mean(x: np.ndarray, w: np.ndarray, half: int) -> tuple[np.ndarray, np.ndarray]:
     """Circular centred window sums of w·x and of w (w: weights (T,), x: (T, d))."""
-    T = x.shape[0]
-    k = np.zeros(T)
-    k[:half + 1] = 1.0
-    if half:
-        k[-half:] = 1.0
-    sw = circular_xcorr(w, k, convolve=True)
-    sx = circular_xcorr((x * w[:, None]).T, k, convolve=True).T
-    return sx, sw
+    return circular_window_sums(x * w[:, None], half), circular_window_sums(w, half)
 
 
 def _prosody_windows(pros30: np.ndarray, active30: np.ndarray, half: int
@@ -340,14 +354,43 @@ def correlation(u, v) -> float:
     return float(u @ v / d) if d > 0 else 0.0
 
 
+@njit(cache=True, nogil=True)
+def _moments_at_shifts(a, au, v, shifts):
+    """Per shift s (0 ≤ s < T): ``Σ_t a[t−s] v[t]``, ``Σ_t a[t−s] v[t]²``, ``Σ_t au[t−s] v[t]``
+    (indices mod T), in two contiguous runs of t each."""
+    T = v.size
+    out = np.zeros((shifts.size, 3))
+    for k in range(shifts.size):
+        s = shifts[k]
+        m1 = m2 = m3 = 0.0
+        for t in range(s):
+            j = t - s + T
+            x = a[j] * v[t]
+            m1 += x
+            m2 += x * v[t]
+            m3 += au[j] * v[t]
+        for t in range(s, T):
+            j = t - s
+            x = a[j] * v[t]
+            m1 += x
+            m2 += x * v[t]
+            m3 += au[j] * v[t]
+        out[k, 0], out[k, 1], out[k, 2] = m1, m2, m3
+    return out
+
+
 def shifted_correlations(u_parts, valid_parts, v_all, shifts) -> np.ndarray:
     """:func:`correlation` of u and v over the valid frames, with u and its mask rolled by
     every shift at once: the shift null of :func:`continuous_coupling`.
 
-    Per recording the moments at all circular shifts are cross-correlations (FFT):
-    ``Σ_t m[t−s] v[t]``, ``Σ_t m[t−s] v[t]²``, ``Σ_t (m·u)[t−s] v[t]``; the moments of u alone
-    do not depend on s. Identical to ``correlation(roll(u, s)[mask], v[mask])`` per shift,
-    with u and the mask rolled within each recording and concatenated.
+    Per recording the moments that depend on the shift are summed directly at each of the
+    ``shifts`` (:func:`_moments_at_shifts`): ``Σ_t m[t−s] v[t]``, ``Σ_t m[t−s] v[t]²``,
+    ``Σ_t (m·u)[t−s] v[t]``; the moments of u alone do not depend on s. Identical (to rounding)
+    to ``correlation(roll(u, s)[mask], v[mask])`` per shift, with u and the mask rolled within
+    each recording and concatenated. Choice (issue 23): O(n_shifts · T), exactly linear in the
+    frames, where the cross-correlations at all T shifts by FFT (three per recording) grew
+    2.3–2.7× per doubling between 14- and 28-minute recordings on the 2-core Zen 5 box; at
+    the null's 500 shifts the two cost about the same.
 
     Parameters
     ----------
@@ -364,19 +407,18 @@ def shifted_correlations(u_parts, valid_parts, v_all, shifts) -> np.ndarray:
     -------
     ndarray, shape (n_shifts,)
     """
-    cc = circular_xcorr  # out[s] = Σ_t x[t] y[t − s]
+    shifts = np.asarray(shifts, dtype=np.int64)
     n = su = suu = 0.0
     sv = svv = suv = 0.0
     off = 0
     for u, m in zip(u_parts, valid_parts):
-        a = m.astype(np.float64)
-        v = v_all[off:off + u.size]
+        u = np.asarray(u, dtype=np.float64)
+        a = np.asarray(m).astype(np.float64)
+        v = np.ascontiguousarray(v_all[off:off + u.size], dtype=np.float64)
         off += u.size
-        idx = np.mod(shifts, u.size)
         n, su, suu = n + a.sum(), su + (a * u).sum(), suu + (a * u * u).sum()
-        sv = sv + cc(v, a)[idx]
-        svv = svv + cc(v * v, a)[idx]
-        suv = suv + cc(v, a * u)[idx]
+        mom = _moments_at_shifts(a, a * u, v, np.mod(shifts, u.size))
+        sv, svv, suv = sv + mom[:, 0], svv + mom[:, 1], suv + mom[:, 2]
     cov = suv - su * sv / n
     den = np.sqrt(np.maximum(suu - su * su / n, 0.0) * np.maximum(svv - sv * sv / n, 0.0))
     with np.errstate(divide="ignore", invalid="ignore"):
