@@ -232,6 +232,36 @@ def new_memory_ms_per_mb(mb: float = 64.0, n: int = 3, clock=time.perf_counter) 
     return statistics.median(first), statistics.median(again)
 
 
+class EStepTimer:
+    """``with EStepTimer() as t:`` — every :meth:`analysis.hmm.em.EM.e_step` call inside is
+    timed (``t.ms``: milliseconds of each, in order; any thread), the plain method restored on
+    exit, a failing fit included. What a fit spends in its E-steps, apart from the rest of its
+    training (setup, M-steps, anything else the step does)."""
+
+    def __init__(self, clock=time.perf_counter):
+        self.clock, self.ms = clock, []
+
+    def __enter__(self):
+        from analysis.hmm import em as em_module
+
+        self._cls, self._plain = em_module.EM, em_module.EM.e_step
+        plain, clock, ms = self._plain, self.clock, self.ms
+
+        def timed(em_self, *a, **kw):
+            t0 = clock()
+            try:
+                return plain(em_self, *a, **kw)
+            finally:
+                ms.append(1e3 * (clock() - t0))
+
+        self._cls.e_step = timed
+        return self
+
+    def __exit__(self, *exc):
+        self._cls.e_step = self._plain
+        return False
+
+
 def memory_line() -> str:
     """Transparent huge pages, glibc, the malloc variables and the fresh-array probe."""
     import os

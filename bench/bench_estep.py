@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import cpu_model, scratch_dir  # noqa: E402
+from _report import EStepTimer, cpu_model, scratch_dir  # noqa: E402
 
 import analysis  # noqa: E402
 from analysis.hmm.parallel import ParallelHMM  # noqa: E402
@@ -107,26 +107,12 @@ def one_fit(path: Path, seqs, iters: int, threads: int):
 
 
 def one_fit_per_estep(path: Path, seqs, iters: int, threads: int) -> list[float]:
-    """ms of each E-step of one warm start, in order (``EM.e_step`` wrapped for the fit)."""
-    from analysis.hmm import em as em_module
-
-    plain, times = em_module.EM.e_step, []
-
-    def timed(self, *a, **kw):
-        t0 = time.perf_counter()
-        try:
-            return plain(self, *a, **kw)
-        finally:
-            times.append(1e3 * (time.perf_counter() - t0))
-
+    """ms of each E-step of one warm start, in order (``_report.EStepTimer``)."""
     m = ParallelHMM.load(path)
     m.max_iter, m.tol, m.moves, m.n_jobs = iters, -np.inf, (), threads
-    em_module.EM.e_step = timed
-    try:
+    with EStepTimer() as timer:
         m.fit(seqs, init="given")
-    finally:
-        em_module.EM.e_step = plain
-    return times
+    return timer.ms
 
 
 def per_estep_tables(names, sizes, steps) -> list[str]:

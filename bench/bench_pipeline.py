@@ -83,13 +83,12 @@ from analysis.evaluation.table1 import (HeldOutRecording, collect_system_draws, 
                                         evaluate_systems, fit_fixed_cca_weights)
 from analysis.features.gesture import gesture_features
 from analysis.features.prosody import ProsodyFeatures, extract_prosody_many, to_gesture_rate
-from analysis.hmm.em import EM
 from analysis.models.variants import VARIANTS, train_step3
 from analysis.synthesis.generate import synthesize
 from analysis.workflow.pipeline import run_pipeline
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import (CompileTimer, box_speed_ms, cpu_model, cpu_share, cpu_times,  # noqa: E402
+from _report import (CompileTimer, EStepTimer, box_speed_ms, cpu_model, cpu_share, cpu_times,  # noqa: E402
                      environment, probe_line, scratch_dir)
 
 #: numba's compilations in this process (started by :func:`main`): a cold cache's cost shows as
@@ -263,35 +262,28 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
     with the bootstrap of V − V_shifted). Target: each < 10 % of the paper-scale total.
     ``joint_hmm_lag`` also gets its training's E-steps (:meth:`analysis.hmm.em.EM.e_step` calls,
     counted while it trains: one per EM iteration of its warm starts, their first E-steps
-    included) and the training's ms per E-step, the figure that must be linear in the frames
-    (none when the lag is 0: Γ_gp is then reused, no EM runs)."""
+    included) and the ms per E-step (the E-steps' own time, ``_report.EStepTimer``), the figure
+    that must be linear in the frames (none when the lag is 0: Γ_gp is then reused, no EM runs).
+    Until session 19 the row divided the whole training by the E-steps, so its setup, spread
+    over 8 E-steps at 112 minutes and 20 at 56, grew the row 2.4× per doubling.)"""
     tr = [r.id for r in corpus.train]
     pros_g = [to_gesture_rate(held[k].prosody, n_frames=held[k].angles.shape[0],
                               dst_rate=bundle.fps, kind="features") for k in tr]
     fg = [gesture_features(held[k].angles) for k in tr]
     t, parts = {}, {}
     for v in VARIANTS:
-        e_steps = []  # the E-steps of the last training run (every EM iteration makes one)
+        timers = []  # one per training run; the last one's E-steps are the row's
 
         def train(v=v):
-            e_steps.clear()
-            return train_step3(
-                [lab[k][0] for k in tr], [lab[k][1] for k in tr], pros_g, fg, n_gesture=5,
-                n_prosody=5, variants=(v,), random_state=seed,
-                gamma_gp=bundle.gamma_gp)  # Γ_gp_lag warm-started (issue 11)
+            timers.append(EStepTimer())
+            with timers[-1]:
+                return train_step3(
+                    [lab[k][0] for k in tr], [lab[k][1] for k in tr], pros_g, fg, n_gesture=5,
+                    n_prosody=5, variants=(v,), random_state=seed,
+                    gamma_gp=bundle.gamma_gp)  # Γ_gp_lag warm-started (issue 11)
 
-        plain = EM.e_step
-
-        def counted(self, *a, **k):
-            e_steps.append(1)
-            return plain(self, *a, **k)
-
-        EM.e_step = counted
-        try:
-            parts[v], train_s = _timed(f"{v}: training", train)
-        finally:
-            EM.e_step = plain
-        n_e = len(e_steps)
+        parts[v], train_s = _timed(f"{v}: training", train)
+        n_e, e_ms = len(timers[-1].ms), sum(timers[-1].ms)
         bundle.step3 = parts[v]
         _, eval_s = _timed(f"{v}: evaluation", lambda: evaluate_systems(
             bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr],
@@ -304,7 +296,7 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
             # E-step (one per EM iteration, the runs' first ones included) must be linear;
             # none at lag 0 (Γ_gp reused), where the row is nan
             t[f"{v}: training, E-steps"] = float(n_e)
-            t[f"{v}: training, ms per E-step"] = 1e3 * train_s / n_e if n_e else float("nan")
+            t[f"{v}: training, ms per E-step"] = e_ms / n_e if n_e else float("nan")
     bundle.step3 = None
     return t
 

@@ -149,3 +149,31 @@ def test_new_memory_probe_times_first_writes_then_second_writes_per_mb():
     first, again = new_memory_ms_per_mb(mb=2.0, n=3, clock=lambda: next(ticks))
     assert first == pytest.approx(3.0) and again == pytest.approx(0.2)
     assert next(ticks, None) is None
+
+
+def test_estep_timer_times_each_estep_of_a_fit_and_restores_the_method():
+    """A warm start of 3 EM iterations makes 4 E-steps (the initial model's, one per
+    iteration), each inside the fit's wall time; EM.e_step is the plain method again after the
+    block, and after a fit that fails in it."""
+    import time
+
+    import numpy as np
+
+    from analysis.core.errors import ModelError
+    from analysis.hmm.em import EM
+    from analysis.hmm.planted import prosody_phase
+    from _report import EStepTimer
+
+    plain = EM.e_step
+    x = [prosody_phase(0).sample(500, np.random.default_rng(s))[0] for s in range(2)]
+    m = prosody_phase(0)
+    m.max_iter, m.tol, m.moves, m.n_jobs = 3, -np.inf, (), 1
+    t0 = time.perf_counter()
+    with EStepTimer() as timer:
+        m.fit(x, init="given")
+    wall_ms = 1e3 * (time.perf_counter() - t0)
+    assert len(timer.ms) == m.n_iter_ + 1 == 4 and 0 < sum(timer.ms) < wall_ms
+    assert EM.e_step is plain
+    with pytest.raises(ModelError), EStepTimer():
+        prosody_phase(0).fit(None, init="given")
+    assert EM.e_step is plain
