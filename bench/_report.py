@@ -324,6 +324,26 @@ def probe_line(when: str) -> str:
             "starts; `_report.box_speed_ms`)")
 
 
+def malloc_setup(glibc_defaults: bool = False) -> str:
+    """Set this bench's malloc as ``python -m analysis`` sets its own
+    (:func:`analysis.core.memory.keep_freed_memory`: glibc keeps freed arrays for reuse, in this
+    process and in those it starts), or, with ``glibc_defaults`` (the benches'
+    ``--glibc-malloc``), leave glibc's defaults everywhere (``ANALYSIS_KEEP_FREED_MEMORY=0``,
+    inherited by the children) to time the difference. Returns the header line that says which."""
+    import os
+
+    from analysis.core import memory
+
+    if glibc_defaults:
+        os.environ[memory.OPT_OUT] = "0"
+        return ("malloc: glibc's defaults (--glibc-malloc): an array of 32 MB or more goes back to "
+                "the kernel when freed")
+    took = memory.keep_freed_memory()
+    return (f"malloc: freed arrays up to {memory.KEEP_BYTES >> 20} MB kept for reuse, as "
+            "python -m analysis does (analysis.core.memory)" if took else
+            "malloc: not glibc, or its thresholds not taken: the C library's defaults")
+
+
 def environment() -> list[str]:
     """What tells two boxes apart for the numerical code: CPUs the process may use, SIMD flags,
     the BLAS libraries loaded and the kernel each chose (threadpoolctl), the thread variables,
@@ -343,7 +363,8 @@ def environment() -> list[str]:
              memory_line()]
     env = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
            "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES",
-           "NUMBA_CACHE_DIR", "NUMBA_THREADING_LAYER", "ANALYSIS_HMM_THREADS")
+           "NUMBA_CACHE_DIR", "NUMBA_THREADING_LAYER", "ANALYSIS_HMM_THREADS",
+           "MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "ANALYSIS_KEEP_FREED_MEMORY")
     lines.append("env: " + ", ".join(f"{k}={os.environ[k]}" for k in env if k in os.environ)
                  if any(k in os.environ for k in env) else "env: none of " + ", ".join(env))
     try:

@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import EStepTimer, cpu_model, scratch_dir  # noqa: E402
+from _report import EStepTimer, cpu_model, malloc_setup, scratch_dir  # noqa: E402
 
 import analysis  # noqa: E402
 from analysis.hmm.parallel import ParallelHMM  # noqa: E402
@@ -145,7 +145,10 @@ def main(argv=None) -> int:
     ap.add_argument("--top", type=int, default=8, help="functions shown per model")
     ap.add_argument("--per-estep", action="store_true",
                     help="time each E-step of the warm starts (no cProfile)")
+    ap.add_argument("--glibc-malloc", action="store_true",
+                    help="glibc's malloc defaults, not python -m analysis's (analysis.core.memory)")
     args = ap.parse_args(argv)
+    malloc = malloc_setup(args.glibc_malloc)
     sizes = sorted(float(m) for m in args.minutes.split(","))
     names = args.models.split(",")
     tmp = scratch_dir("bench_estep_")
@@ -171,7 +174,7 @@ def main(argv=None) -> int:
           f"starts {min(loads):.1f}–{max(loads):.1f}; package `{Path(analysis.__file__).parent}`.")
     print(f"Command: `python bench/bench_estep.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
           f"; {args.iters} EM iterations per warm start, {args.threads} E-step thread(s), median of "
-          f"{args.rounds} rounds.\n")
+          f"{args.rounds} rounds; {malloc}.\n")
     if args.per_estep:
         print("\n".join(per_estep_tables(names, sizes, owns)))
         return 0

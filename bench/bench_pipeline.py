@@ -89,7 +89,7 @@ from analysis.workflow.pipeline import run_pipeline
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _report import (CompileTimer, EStepTimer, box_speed_ms, cpu_model, cpu_share, cpu_times,  # noqa: E402
-                     environment, probe_line, scratch_dir)
+                     environment, malloc_setup, probe_line, scratch_dir)
 
 #: numba's compilations in this process (started by :func:`main`): a cold cache's cost shows as
 #: its own row of :func:`analyse`, instead of hiding in the first steps that call a kernel
@@ -703,11 +703,14 @@ def main(argv=None) -> int:
                     help="--scale: the sizes' order in each round (alternate: ascending, then "
                     "descending, ...; ascending: sessions 8-14's)")
     ap.add_argument("--raw-out", help="--scale: write every round's result to this JSON file")
+    ap.add_argument("--glibc-malloc", action="store_true",
+                    help="glibc's malloc defaults, not python -m analysis's (analysis.core.memory)")
     ap.add_argument("--from-raw", help="print the scale table of a --raw-out file (no timing)")
     ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)  # the --scale child's
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
     ap.add_argument("--hour-child", help=argparse.SUPPRESS)  # the --hour child
     args = ap.parse_args(argv)
+    malloc = malloc_setup(args.glibc_malloc)  # children inherit it through the environment
     if args.from_raw:  # the table of a kept run, recomputed (bench/raw/ keeps session 15's)
         print("\n".join(table_from_raw(args.from_raw, args.clock, args.step_repeats)))
         return 0
@@ -725,7 +728,7 @@ def main(argv=None) -> int:
     os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")  # read by core.config at each call
 
     rows = []
-    print("\n".join(environment()), flush=True)
+    print("\n".join(environment() + [malloc]), flush=True)
     stat0 = cpu_times()
     if args.scale or args.hour or args.synth_minutes:
         print("\n## Pipeline at scale (issue 23)\n")

@@ -45,8 +45,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _report import (box_speed_ms, cpu_model, cpu_times, environment, others_cpu,  # noqa: E402
-                     write_readme_section)
+from _report import (box_speed_ms, cpu_model, cpu_times, environment, malloc_setup,  # noqa: E402
+                     others_cpu, write_readme_section)
 
 from analysis.core.layout import SweepLayout  # noqa: E402
 from analysis.workflow.notebook_runner import CHAIN_ENGINE, ChainKernel, ensure_kernel  # noqa: E402
@@ -174,14 +174,17 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--write-readme", action="store_true")
+    ap.add_argument("--glibc-malloc", action="store_true",
+                    help="glibc's malloc defaults, not python -m analysis's (analysis.core.memory)")
     args = ap.parse_args()
+    malloc = malloc_setup(args.glibc_malloc)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
         os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")
         load0 = os.getloadavg()[0]
         stat0, own0 = cpu_times(), _cpu_s()
-        env_lines = environment()
+        env_lines = environment() + [malloc]
         pm_s, chain_s = papermill_overhead(tmp)
         n_nb = len(NOTEBOOKS)
         per_cell = pm_s + (n_nb - 1) * chain_s  # one kernel per cell, reset before each notebook

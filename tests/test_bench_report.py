@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -9,6 +10,7 @@ import pytest
 from numba import njit
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+import _report  # noqa: E402
 from _report import CompileTimer, box_speed_ms, numba_cache_state  # noqa: E402
 
 
@@ -177,3 +179,17 @@ def test_estep_timer_times_each_estep_of_a_fit_and_restores_the_method():
     with pytest.raises(ModelError), EStepTimer():
         prosody_phase(0).fit(None, init="given")
     assert EM.e_step is plain
+
+
+def test_malloc_setup_glibc_defaults_reach_the_children(monkeypatch):
+    """--glibc-malloc: the opt-out goes into the environment the bench's children inherit, so
+    neither they nor the kernels and workers the package starts get the thresholds."""
+    from analysis.core import memory
+
+    for k in memory.MALLOC_ENV:
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.delenv(memory.OPT_OUT, raising=False)
+    line = _report.malloc_setup(glibc_defaults=True)
+    assert os.environ[memory.OPT_OUT] == "0" and memory.batch_env() == {}
+    assert not any(k in os.environ for k in memory.MALLOC_ENV)
+    assert line.startswith("malloc: glibc's defaults")

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import errno
 import json
+import os
+import platform
+import sys
 
 import papermill
 import pytest
@@ -205,3 +208,34 @@ def test_a_notebook_writes_the_same_in_a_chain_kernel_as_alone(tmp_path, demo_ru
     for rel in files:
         pa, pc = (a.bundle, c.bundle) if rel is None else (a.bundle / rel, c.bundle / rel)
         assert pa.read_bytes() == pc.read_bytes(), rel
+
+
+@pytest.mark.skipif(not (sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"),
+                    reason="glibc's malloc only")
+def test_kernels_keep_the_arrays_they_free(tmp_path, monkeypatch):
+    """The kernels run_pipeline's notebooks run in (alone, or a chain's) start with glibc's
+    thresholds of analysis.core.memory. The oracle is the kernel's resident size after it frees a
+    256 MB array: glibc's defaults hand it back at once, the thresholds keep it; and the same
+    with ANALYSIS_KEEP_FREED_MEMORY=0, where the kernel must hand it back."""
+    from analysis.core import memory
+
+    src = tmp_path / "src"
+    src.mkdir()
+    _notebook(src / "m.ipynb", "x = 0",
+              "import os, numpy as np\npage = os.sysconf('SC_PAGE_SIZE')\n"
+              "rss = lambda: int(open('/proc/self/statm').read().split()[1]) * page / 2**20\n"
+              "before = rss()\na = np.ones(256 * 2**20 // 8)\ndel a\nprint('KEPT', rss() - before)")
+    monkeypatch.setattr(nr, "notebook_path", lambda name: src / f"{name}.ipynb")
+    for k in memory.MALLOC_ENV:
+        monkeypatch.delenv(k, raising=False)
+    kept = {}
+    nr.execute_notebook("m", tmp_path / "alone", {})
+    kept["alone"] = float(_printed(tmp_path / "alone" / "m.ipynb")[1]["KEPT"])
+    with nr.ChainKernel() as kernel:
+        nr.execute_notebook("m", tmp_path / "chain", {}, kernel=kernel)
+    kept["chain"] = float(_printed(tmp_path / "chain" / "m.ipynb")[1]["KEPT"])
+    monkeypatch.setenv(memory.OPT_OUT, "0")
+    nr.execute_notebook("m", tmp_path / "off", {})
+    kept["off"] = float(_printed(tmp_path / "off" / "m.ipynb")[1]["KEPT"])
+    assert kept["alone"] > 200 and kept["chain"] > 200 and kept["off"] < 32, kept
+    assert not any(k in os.environ for k in memory.MALLOC_ENV)  # this process's left as it was

@@ -504,13 +504,21 @@ def test_a_local_cluster_wakes_its_servers_seldom():
     nannies) and in the worker's own process (which gets the settings from its nanny)."""
     from distributed import Client
 
+    from analysis.core import memory
     from analysis.workflow.sweep import local_cluster
 
+    # glibc's thresholds of analysis.core.memory reach the workers (and the kernels they start),
+    # in a second cluster of this process too (the first one's nannies wrote Dask's own
+    # MALLOC_TRIM_THRESHOLD_ into os.environ)
+    want = {k: os.environ.get(k, str(memory.KEEP_BYTES) if memory.batch_env() else None)
+            for k in memory.MALLOC_ENV}
+    local_cluster(1, 1).close()
     cluster = local_cluster(1, 1)
     try:
         with Client(cluster) as client:
             workers = client.run(lambda dask_worker: {k: pc.callback_time for k, pc
                                                       in dask_worker.periodic_callbacks.items()})
+            malloc_env = client.run(lambda: {k: os.environ.get(k) for k in memory.MALLOC_ENV})
         servers = {"scheduler": {k: pc.callback_time for k, pc in cluster.scheduler.periodic_callbacks.items()}}
         servers.update({f"nanny {name}": {k: pc.callback_time for k, pc in nanny.periodic_callbacks.items()}
                         for name, nanny in cluster.workers.items()})
@@ -524,3 +532,4 @@ def test_a_local_cluster_wakes_its_servers_seldom():
             assert cbs["memory_monitor"] == 1000, (name, cbs)
         if name.startswith("worker"):
             assert "profile" not in cbs and "profile-cycle" not in cbs, (name, cbs)
+    assert list(malloc_env.values()) == [want], malloc_env

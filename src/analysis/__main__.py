@@ -35,6 +35,7 @@ import sys
 from pathlib import Path
 
 from analysis.core.errors import AnalysisError, ParameterError, show_warnings_plainly
+from analysis.core.memory import keep_freed_memory
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -366,6 +367,9 @@ def _abtest(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     show_warnings_plainly()
+    # a batch process: glibc keeps the arrays it frees for the next ones, in this process and in
+    # those it starts (analysis.core.memory: fresh memory is dear on some virtual machines)
+    keep_freed_memory()
     args = _parser().parse_args(argv)
     try:
         if hasattr(args, "handler"):

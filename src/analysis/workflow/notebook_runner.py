@@ -34,6 +34,7 @@ from papermill.utils import merge_kwargs, remove_args
 
 from analysis.core import config
 from analysis.core.errors import ParameterError, RunError
+from analysis.core.memory import batch_env
 
 __all__ = ["CHAIN_ENGINE", "FIGURE_TAG", "FIGURE_SKIPPED", "ChainKernel", "KERNEL_NAME", "KERNEL_RETRY_WAIT_S", "KERNEL_START_ATTEMPTS",
            "ensure_kernel", "execute_notebook", "is_kernel_start_failure", "notebook_path"]
@@ -298,18 +299,24 @@ def _shutdown(km: KernelManager) -> None:
 
 
 class _batch_env:
-    """``ANALYSIS_BATCH=1`` while kernels start (they inherit it: interactive views, see
-    :mod:`analysis.render.previews`, know that nobody is watching and keep to static figures)."""
+    """``ANALYSIS_BATCH=1``, and glibc's thresholds of :func:`analysis.core.memory.batch_env`,
+    while kernels start (they inherit them). With the first, interactive views (see
+    :mod:`analysis.render.previews`) know that nobody is watching and keep to static figures;
+    with the others the kernel, where the analysis runs, keeps the arrays it frees for its next
+    ones instead of paying for fresh memory each time (issue 23). What was set before is put
+    back after."""
 
     def __enter__(self):
-        self.before = os.environ.get("ANALYSIS_BATCH")
-        os.environ["ANALYSIS_BATCH"] = "1"
+        self.env = {"ANALYSIS_BATCH": "1", **batch_env()}
+        self.before = {k: os.environ.get(k) for k in self.env}
+        os.environ.update(self.env)
 
     def __exit__(self, *exc):
-        if self.before is None:
-            os.environ.pop("ANALYSIS_BATCH", None)
-        else:
-            os.environ["ANALYSIS_BATCH"] = self.before
+        for k, v in self.before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def execute_notebook(name: str, out_dir: Path, parameters: Mapping[str, Any], *,

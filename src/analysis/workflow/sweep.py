@@ -116,6 +116,7 @@ from tqdm.auto import tqdm
 from analysis import plots
 from analysis.core.errors import ParameterError, RunError
 from analysis.core.layout import RunLayout, SweepLayout
+from analysis.core.memory import batch_env
 from analysis.core.threads import available_cpus
 from analysis.corpus.manifest import load_manifest
 from analysis.demo import resolve_manifest
@@ -464,7 +465,8 @@ class SharedCluster:
 
 def local_cluster(workers: int | None, threads: int, config: Mapping[str, Any] | None = None):
     """The sweep's LocalCluster: ``workers`` processes (default ``available_cpus() // threads``),
-    one task thread each, ``threads`` in every :data:`THREAD_ENV` variable, with ``config``
+    one task thread each, ``threads`` in every :data:`THREAD_ENV` variable and glibc's thresholds
+    of :func:`analysis.core.memory.batch_env` in their environment, with ``config``
     (default :data:`LOCAL_CLUSTER_CONFIG`; ``{}``: distributed's own settings, which
     ``bench/bench_sweep.py`` measures beside the sweep's)."""
     from distributed import LocalCluster  # ~1 s to import: only where cells run
@@ -475,8 +477,18 @@ def local_cluster(workers: int | None, threads: int, config: Mapping[str, Any] |
     env = {name: str(threads) for name in THREAD_ENV}
     import dask
 
+    # glibc's thresholds too: the workers, and the kernels their cells start, keep the arrays
+    # they free (analysis.core.memory). Also as the nannies' pre-spawn environment, which they
+    # write into this process's os.environ (by default MALLOC_TRIM_THRESHOLD_=65536: a second
+    # cluster here would take that for the user's own).
+    malloc = batch_env()
+    env.update(malloc)
+    cfg = dict(LOCAL_CLUSTER_CONFIG if config is None else config)
+    if malloc:
+        cfg["distributed.nanny.pre-spawn-environ"] = {
+            **dask.config.get("distributed.nanny.pre-spawn-environ", default={}), **malloc}
     # read by the scheduler, the nannies and (passed on by them) the workers as they start
-    with dask.config.set(LOCAL_CLUSTER_CONFIG if config is None else dict(config)):
+    with dask.config.set(cfg):
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env,
                             dashboard_address=DASHBOARD_ADDRESS, silence_logs=40)
 
