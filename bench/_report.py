@@ -474,12 +474,19 @@ def diagnose(lines: list[str]) -> list[str]:
 
     out = []
     fixed = [k for k in MALLOC_FIXING if k in os.environ]
-    if fixed:
+    try:
+        mmap_at = int(os.environ.get("MALLOC_MMAP_THRESHOLD_", 128 * 1024))
+    except ValueError:
+        mmap_at = 0
+    # analysis.core.memory's own setting fixes the threshold high (arrays from the heap, kept):
+    # only a fixed threshold below glibc's largest dynamic one (32 MB) maps the arrays fresh
+    if fixed and mmap_at < 32 * 2**20:
         out.append(f"WARNING: {', '.join(f'{k}={os.environ[k]}' for k in fixed)} is set: glibc "
-                   "then keeps its mmap threshold fixed (128 kB unless set), so every array above "
+                   f"then keeps its mmap threshold fixed at {mmap_at} bytes, so every array above "
                    "it is mapped fresh and faulted in page by page at each allocation; a smoke "
                    "demo run took 44–49 s instead of 37–39 s with MALLOC_TRIM_THRESHOLD_=65536, "
-                   "which a Dask nanny sets in its workers (session 12): unset it for this command")
+                   "which a Dask nanny sets in its workers (session 12): unset it for this command "
+                   "(python -m analysis sets both to 1 GiB: analysis.core.memory)")
     flags = cpu_flags().split()
     for ln in lines:
         if ln.startswith("threadpool: openblas") and "numpy.libs" not in ln and \

@@ -4,7 +4,7 @@ scale rows.
 
     python bench/bench_pipeline.py [--repeats 3] [--skip-demo] [--paper-minutes 7]
     python bench/bench_pipeline.py --skip-demo --skip-paper --scale 7,14,28 [--rounds 4] \
-        [--vary-seed] [--raw-out F] [--hour] [--synth-minutes 10]
+        [--vary-seed] [--interleave] [--raw-out F] [--hour] [--synth-minutes 10]
     python bench/bench_pipeline.py --from-raw bench/raw/session15_scale_wall.json --clock wall
 
 Prints the environment first (CPUs the process may use, cgroup quota, SIMD flags, the BLAS
@@ -42,6 +42,11 @@ markdown table (median of the repeats). Scale rows (issue 23):
   iterations, outside the total, on the E-step threads the pipeline gives each:
   :func:`stage1_per_iteration`), ``joint_hmm_lag``'s training its E-steps and ms per E-step
   (:func:`step3_variants`), and ``neural`` its ms per epoch (early stopping decides the epochs).
+  ``--interleave`` runs each round as one process that holds the sizes side by side and runs
+  every step at each size in turn before the next step (:func:`interleaved_sizes`, the order of
+  :func:`step_order`): a step's runs at the three sizes then lie seconds to a minute apart, not
+  a quarter of an hour, so a box whose speed drifts 2× between runs (session 19) puts less of
+  that into the ratios; no peak RSS per size there (run without it for those).
 * ``--hour``: ``run_pipeline`` (notebooks 00 → 05, what ``analysis run`` does) on the demo at
   4 × 15 min, wall time and the kernels' peak RSS (target < 5 min on 2 cores), then each
   notebook's wall and CPU seconds (its kernel's, ffmpeg included) and the slowest cells.
@@ -124,6 +129,9 @@ _REPEAT_ENV = "BENCH_PIPELINE_RERUN_STEPS"
 #: keys of the steps rerun
 _RERUNS = [0.0, 0.0]
 _RERUN_KEYS: list[str] = []
+#: whether each step is rerun, as its first run in this process decided (without
+#: ``_REPEAT_ENV``): the sizes of an ``--interleave`` child rerun the same steps
+_DECIDED: dict[str, bool] = {}
 
 
 def _timed(key: str, fn):
@@ -134,9 +142,13 @@ def _timed(key: str, fn):
     out = fn()
     runs = [_now() - t0]
     chosen = os.environ.get(_REPEAT_ENV)
-    rerun = (key in json.loads(chosen)) if chosen is not None else runs[0] < REPEAT_BELOW_S
+    if chosen is not None:
+        rerun = key in json.loads(chosen)
+    else:  # the first run of ``key`` in this process decides, for every size that runs here
+        rerun = _DECIDED.setdefault(key, runs[0] < REPEAT_BELOW_S)
     if _REPEATS[0] > 1 and rerun:
-        _RERUN_KEYS.append(key)
+        if key not in _RERUN_KEYS:
+            _RERUN_KEYS.append(key)
         w0, c0 = time.perf_counter(), _cpu_with_workers()
         for _ in range(_REPEATS[0] - 1):
             t0 = _now()
@@ -154,28 +166,41 @@ def _machine() -> str:
 
 def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     """The computations of notebooks 01–05 as library calls; seconds per step."""
-    t = {}
+    t: dict = {}
+    for _ in analysis_steps(corpus, t, seed=seed, n_draws=n_draws):
+        pass
+    return t
+
+
+def analysis_steps(corpus, t: dict, seed: int = 0, n_draws: int = 10):
+    """:func:`analyse` one step at a time: a generator that fills ``t`` (seconds per step, as
+    :func:`analyse` returns it) and yields after each step, so that ``--interleave`` can run the
+    sizes' analyses side by side, step by step."""
     compiled0 = (COMPILES.seconds, COMPILES.count)
     recs = list(corpus.recordings)  # as notebook 01: one recording per CPU from 10 min of audio
     feats, t["prosody features"] = _timed("prosody", lambda: extract_prosody_many(
         [r.audio_path for r in recs], [np.random.default_rng([seed, i]) for i in range(len(recs))]))
     pf = dict(zip([r.id for r in recs], feats))
     ang = {r.id: r.load_pose()[0] for r in corpus.train + corpus.test}
+    yield
     fps = models.gesture_rate(corpus.train + corpus.test)
     # as notebook 02: Λ_g and Λ_p side by side (train_stage1), the same models as in a row
     (lg, lp), t["Λ_g + Λ_p side by side (5×10, 5×5, full)"] = _timed("stage1", lambda: models.train_stage1(
         [ang[r.id] for r in corpus.train], [pf[r.id].features for r in corpus.train], fps=fps,
         gesture=dict(random_state=seed), prosody_model=dict(random_state=seed)))
+    yield
     lab, t["Stage-I labels"] = _timed("labels", lambda: {
         r.id: (lg.branch_labels(gesture_features(ang[r.id])),
                models.prosody_labels_at_gesture_rate(lp, pf[r.id].features, ang[r.id].shape[0],
                                                      fps=fps))
         for r in corpus.train + corpus.test})
+    yield
     # as notebook 03: Γ_gp and the IOHMM side by side (train_stage2), the same models as in a row
     (gg, io), t["Γ_gp (6×4) + IOHMM (24) side by side"] = _timed("stage2", lambda: models.train_stage2(
         [models.joint_label_stream(*lab[r.id]) for r in corpus.train],
         [lab[r.id][1] for r in corpus.train], [lab[r.id][0] for r in corpus.train],
         n_gesture=5, n_prosody=5, joint=dict(random_state=seed), iohmm=dict(random_state=seed)))
+    yield
     # EM iterations of the restarts and of the move candidates (public records): the fit's cost
     # is iterations × cost per iteration, and only the second must be linear in the frames
     gg_iter = (sum(r["n_iter"] for r in gg.restarts_)
@@ -189,6 +214,7 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     res, sec = _timed("evaluation", lambda: evaluate_systems(bundle, tests, train=train,
                                                              n_draws=n_draws, seed=seed))
     t[f"evaluation ({len(res['systems'])} systems × {n_draws} draws, with bootstrap)"] = sec
+    yield
     t["total"] = sum(t.values())
     t["Γ_gp: EM iterations (restarts + moves)"] = float(gg_iter)
     t["IOHMM: EM iterations"] = float(len(io.monitor_) - 1)
@@ -198,20 +224,24 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
         [models.joint_label_stream(*lab[r.id]) for r in corpus.train], n_gesture=5, n_prosody=5,
         random_state=seed))
     t["Γ_gp alone: ms per EM iteration"] = 1e3 * sec / max(1, gg_iter)
+    yield
     # Λ_g and Λ_p: their cost per EM iteration on their own (outside the total), as Γ_gp's: a
     # warm start from the fitted model, a fixed number of iterations, no moves
     t.update(stage1_per_iteration(lg, lp, [gesture_features(ang[r.id]) for r in corpus.train],
                                   [pf[r.id].features for r in corpus.train]))
+    yield
     t.update(coupling_and_bootstrap(bundle, lab, held, corpus, seed, n_draws))
+    yield
     t.update(step3_variants(bundle, lab, held, corpus, seed, n_draws))
+    yield
     t.update(neural_baseline(bundle, held, corpus, seed, n_draws, total=t["total"]))
+    yield
     # inside the steps above (outside the total): a cold cache (fresh clone, new container,
     # unwritable cache folder) puts seconds of compilation into the first repeat's fits
     t["numba: compiling within the steps (cache misses), s"] = COMPILES.seconds - compiled0[0]
     t["numba: kernels compiled (cache misses)"] = float(COMPILES.count - compiled0[1])
     t["_bundle"] = bundle  # type: ignore[assignment]
     t["_prosody"] = pf     # type: ignore[assignment]
-    return t
 
 
 #: EM iterations of each warm-started fit in :func:`stage1_per_iteration`
@@ -389,6 +419,48 @@ def one_size(minutes: float, seed: int = 0, n_draws: int = 10) -> dict:
             "step_repeats": _REPEATS[0], "rerun": _RERUN_KEYS}
 
 
+def step_order(sizes: list[float], step: int, rnd: int) -> list[float]:
+    """The sizes' order for step ``step`` (0-based) of an ``--interleave`` child of round
+    ``rnd``: ascending and descending in turn from step to step, round 1 starting ascending and
+    round 2 descending, and so on. Each size then runs first, in the middle and last as often as
+    the others over the steps, so a steady drift of the box within the child falls on the
+    sizes alike."""
+    up = sorted(sizes)
+    return up if (step + rnd) % 2 == 0 else up[::-1]
+
+
+def interleaved_sizes(sizes: list[float], seed: int = 0, n_draws: int = 10, rnd: int = 0
+                      ) -> list[dict]:
+    """The analysis at 4 × every size of ``sizes`` in this (fresh) process, side by side: each
+    step at every size in turn (:func:`step_order`), then the next step. A step's runs at the
+    sizes lie seconds to a minute apart, not a quarter of an hour as in a round of per-size
+    processes, so the box's drift weighs less in its ratios. Results as :func:`one_size`'s, one per
+    size, without a peak RSS (the sizes share the process: nan); a size's wall and CPU seconds
+    are those of its own steps, reruns left out."""
+    sizes = sorted(sizes)
+    corpora = {m: load_manifest(build_demo_corpus(seed=seed, duration_s=60.0 * m)) for m in sizes}
+    t = {m: {} for m in sizes}
+    gens = {m: analysis_steps(corpora[m], t[m], seed=seed, n_draws=n_draws) for m in sizes}
+    wall = dict.fromkeys(sizes, 0.0)
+    cpu = dict.fromkeys(sizes, 0.0)
+    live, step = set(sizes), 0
+    while live:
+        for m in step_order(sizes, step, rnd):
+            if m not in live:
+                continue
+            r0, w0, c0 = list(_RERUNS), time.perf_counter(), _cpu_with_workers()
+            try:
+                next(gens[m])
+            except StopIteration:
+                live.discard(m)
+            wall[m] += time.perf_counter() - w0 - (_RERUNS[0] - r0[0])
+            cpu[m] += _cpu_with_workers() - c0 - (_RERUNS[1] - r0[1])
+        step += 1
+    return [{"minutes": 4 * m, "steps": {k: v for k, v in t[m].items() if not k.startswith("_")},
+             "wall": wall[m], "cpu": cpu[m], "peak_rss_mb": float("nan"),
+             "step_repeats": _REPEATS[0], "rerun": list(_RERUN_KEYS)} for m in sizes]
+
+
 #: a fresh Python process that runs ``body`` and reports its peak RSS on stderr: its own VmHWM
 #: or a child's (a notebook kernel) ru_maxrss, whichever is larger (a kernel's ru_maxrss starts
 #: from this small process's size at fork, see :func:`_peak_rss_mb`)
@@ -515,7 +587,8 @@ def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int
         row(step, lambda r, step=step: r["steps"].get(step, float("nan")), "{:.2f}", check=True)
     row("whole analysis, wall s", lambda r: r["wall"], "{:.1f}")
     row("whole analysis, CPU s", lambda r: r["cpu"], "{:.1f}")
-    row("peak RSS, MB", lambda r: r["peak_rss_mb"], "{:.0f}")
+    if any(math.isfinite(r["peak_rss_mb"]) for r in results):  # not for --interleave's rounds
+        row("peak RSS, MB", lambda r: r["peak_rss_mb"], "{:.0f}")
     probed = any(math.isfinite(r.get("probe_ms", float("nan"))) for r in results)
     if probed:  # runs of session 18 on; older raw files have no probe
         row("box speed probe just before the run, ms (fixed work: a ratio ≠ 1 is the box)",
@@ -558,7 +631,7 @@ def table_from_raw(path: str, clock: str, step_repeats: int) -> list[str]:
 
 def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: int = 1,
                vary_seed: bool = False, order: str = "alternate",
-               raw_out: str | None = None) -> list[str]:
+               raw_out: str | None = None, interleave: bool = False) -> list[str]:
     """Issue 23: every step at 4 × each size (fresh process each; a step under
     :data:`REPEAT_BELOW_S` as the median of ``step_repeats`` runs), ratio per doubling, peak RSS
     (:func:`scale_table`).
@@ -569,13 +642,36 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: in
     12.2 ms in runs a minute apart), and one run per size, the sizes one after the other, puts
     that drift into the ratios per doubling. ``vary_seed``: round r on the demo speaker of seed r
     (the module's ``--vary-seed``), else every round on seed 0. ``raw_out``: every round's
-    result as JSON, so that any figure of the table can be recomputed."""
+    result as JSON, so that any figure of the table can be recomputed. ``interleave``: each
+    round one process running the sizes side by side, step by step (:func:`interleaved_sizes`),
+    for ratios with less of the box's drift in them; no peak RSS per size."""
     sizes = sorted(sizes)
     per_size: dict[float, list[dict]] = {m: [] for m in sizes}
     os.environ.pop(_REPEAT_ENV, None)  # the smallest size's first run chooses the rerun steps
     try:
         for rnd in range(rounds):
             seed = rnd if vary_seed else 0
+            if interleave:
+                for m in sizes:
+                    build_demo_corpus(seed=seed, duration_s=60.0 * m)  # outside the timed process
+                probe = box_speed_ms()
+                proc, wall, rss = _child(
+                    "sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
+                    [__file__, "--interleaved-sizes", ",".join(f"{m:g}" for m in sizes), "--clock",
+                     clock, "--step-repeats", str(step_repeats), "--seed", str(seed),
+                     "--round", str(rnd)])
+                for res in json.loads(proc.stdout.strip().splitlines()[-1]):
+                    res.update(round=rnd, seed=seed, probe_ms=probe)
+                    per_size[res["minutes"] / 4].append(res)
+                if _REPEAT_ENV not in os.environ:
+                    os.environ[_REPEAT_ENV] = json.dumps(res["rerun"])
+                print(f"round {rnd + 1}/{rounds}, seed {seed}, the sizes side by side: wall "
+                      f"{wall:.1f} s, RSS {rss:.0f} MB, box speed probe before it {probe:.1f} ms",
+                      file=sys.stderr, flush=True)
+                if raw_out:
+                    Path(raw_out).write_text(json.dumps({f"{4 * k:g}": v for k, v in per_size.items()},
+                                                        indent=1))
+                continue
             for m in size_order(sizes, rnd, order):
                 build_demo_corpus(seed=seed, duration_s=60.0 * m)  # built outside the timed process
                 probe = box_speed_ms()  # the box's speed just before this run
@@ -595,7 +691,15 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: in
                                                         indent=1))
     finally:
         os.environ.pop(_REPEAT_ENV, None)
-    if rounds > 1:
+    if interleave:
+        description = (f"{rounds} round(s), each one process running the sizes side by side "
+                       "(`--interleave`): every step at each size in turn, the sizes ascending and "
+                       "descending from step to step (round 1 starting ascending, round 2 "
+                       "descending, …), so a step's runs at the sizes lie seconds to a minute "
+                       "apart; no peak RSS per size (one process)"
+                       + (f"; round r on the demo speaker of seed r (seeds 0–{rounds - 1})"
+                          if vary_seed else "; every round on seed 0"))
+    elif rounds > 1:
         description = (f"Each size run {rounds} times, "
                        + ("the sizes ascending in even rounds and descending in odd ones"
                           if order == "alternate" else "the sizes ascending every round")
@@ -703,6 +807,11 @@ def main(argv=None) -> int:
                     help="--scale: the sizes' order in each round (alternate: ascending, then "
                     "descending, ...; ascending: sessions 8-14's)")
     ap.add_argument("--raw-out", help="--scale: write every round's result to this JSON file")
+    ap.add_argument("--interleave", action="store_true",
+                    help="--scale: each round one process running the sizes side by side, step by "
+                         "step (ratios with less drift; no peak RSS per size)")
+    ap.add_argument("--round", type=int, default=0, help=argparse.SUPPRESS)  # the --interleave child's
+    ap.add_argument("--interleaved-sizes", help=argparse.SUPPRESS)  # the --interleave child
     ap.add_argument("--glibc-malloc", action="store_true",
                     help="glibc's malloc defaults, not python -m analysis's (analysis.core.memory)")
     ap.add_argument("--from-raw", help="print the scale table of a --raw-out file (no timing)")
@@ -710,15 +819,20 @@ def main(argv=None) -> int:
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
     ap.add_argument("--hour-child", help=argparse.SUPPRESS)  # the --hour child
     args = ap.parse_args(argv)
-    malloc = malloc_setup(args.glibc_malloc)  # children inherit it through the environment
     if args.from_raw:  # the table of a kept run, recomputed (bench/raw/ keeps session 15's)
         print("\n".join(table_from_raw(args.from_raw, args.clock, args.step_repeats)))
         return 0
+    malloc = malloc_setup(args.glibc_malloc)  # children inherit it through the environment
     COMPILES.start()
     _CLOCK[0] = args.clock  # the step rows of --scale and of the paper-scale table
     if args.one_size is not None:
         _REPEATS[0] = max(1, args.step_repeats)
         print(json.dumps(one_size(args.one_size, seed=args.seed)))
+        return 0
+    if args.interleaved_sizes is not None:
+        _REPEATS[0] = max(1, args.step_repeats)
+        print(json.dumps(interleaved_sizes([float(m) for m in args.interleaved_sizes.split(",")],
+                                           seed=args.seed, rnd=args.round)))
         return 0
     if args.hour_child is not None:  # the parent set the data and runs dirs
         print(json.dumps(hour_child(args.hour_child)))
@@ -736,7 +850,7 @@ def main(argv=None) -> int:
         print("\n".join(scale_rows([float(m) for m in args.scale.split(",")], args.clock,
                                     args.step_repeats, max(1, args.rounds),
                                     vary_seed=args.vary_seed, order=args.order,
-                                    raw_out=args.raw_out)) + "\n",
+                                    raw_out=args.raw_out, interleave=args.interleave)) + "\n",
               flush=True)
     if args.hour or args.synth_minutes:
         print("| what | wall s | CPU s | peak RSS MB |\n|---|---|---|---|", flush=True)

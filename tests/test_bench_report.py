@@ -63,6 +63,12 @@ def test_diagnose_warns_when_a_malloc_variable_fixes_the_mmap_threshold(monkeypa
         warned = [w for w in diagnose([]) if "MALLOC" in w]
         assert len(warned) == 1 and f"{name}=65536" in warned[0]
         monkeypatch.delenv(name)
+    # analysis.core.memory's thresholds fix it too, but above every array's size: no warning
+    for name in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_"):
+        monkeypatch.setenv(name, str(1 << 30))
+    assert [w for w in diagnose([]) if "MALLOC" in w] == []
+    monkeypatch.setenv("MALLOC_MMAP_THRESHOLD_", str(4 << 20))  # fixed below 32 MB: warned
+    assert len([w for w in diagnose([]) if "MALLOC" in w]) == 1
 
 
 def test_readme_section_ends_at_a_heading_outside_code_fences(tmp_path):
@@ -186,9 +192,9 @@ def test_malloc_setup_glibc_defaults_reach_the_children(monkeypatch):
     neither they nor the kernels and workers the package starts get the thresholds."""
     from analysis.core import memory
 
-    for k in memory.MALLOC_ENV:
-        monkeypatch.delenv(k, raising=False)
-    monkeypatch.delenv(memory.OPT_OUT, raising=False)
+    for k in (*memory.MALLOC_ENV, memory.OPT_OUT):  # set, then deleted: undone after the test
+        monkeypatch.setenv(k, "")
+        monkeypatch.delenv(k)
     line = _report.malloc_setup(glibc_defaults=True)
     assert os.environ[memory.OPT_OUT] == "0" and memory.batch_env() == {}
     assert not any(k in os.environ for k in memory.MALLOC_ENV)

@@ -131,3 +131,73 @@ def test_the_probe_row_shows_the_boxs_drift_between_a_rounds_runs():
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[1:] == ["30.0", "42.0", "30.0", "1.00", "1.00", "1.00"]
     assert not any("box speed probe" in ln for ln in bp.scale_table(_runs(_cost), "wall", 5, "x"))
+
+
+def test_step_order_puts_every_size_at_the_same_mean_position_within_a_child():
+    """--interleave: over an even number of steps each size's mean position among the sizes is
+    the middle one, in every round; round 2 starts where round 1 does not."""
+    sizes = [7.0, 14.0, 28.0]
+    for rnd in (0, 1):
+        pos = {m: [] for m in sizes}
+        for step in range(10):
+            order = bp.step_order(sizes, step, rnd)
+            assert sorted(order) == sizes
+            for i, m in enumerate(order):
+                pos[m].append(i)
+        assert all(sum(p) / len(p) == 1.0 for p in pos.values()), pos
+    assert bp.step_order(sizes, 0, 0) == sizes and bp.step_order(sizes, 0, 1) == sizes[::-1]
+
+
+def test_interleaved_sizes_run_each_step_at_every_size_before_the_next(monkeypatch):
+    """A planted analysis: step k at m minutes takes (k + 1) × m seconds on a planted clock and
+    records when it ran. The oracle: the calls come step by step in step_order's order, and each
+    size's wall seconds are its own steps' sum, (1 + 2 + 3) × m, whatever ran in between."""
+    clock = [0.0]
+    calls = []
+
+    def fake_steps(corpus, t, seed=0, n_draws=10):
+        for k in range(3):
+            clock[0] += (k + 1) * corpus
+            calls.append((k, corpus))
+            t[f"step {k}"] = (k + 1) * corpus
+            yield
+        t["_private"] = object()
+
+    monkeypatch.setattr(bp, "analysis_steps", fake_steps)
+    monkeypatch.setattr(bp, "build_demo_corpus", lambda seed, duration_s: duration_s / 60.0)
+    monkeypatch.setattr(bp, "load_manifest", lambda m: m)
+    monkeypatch.setattr(bp.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(bp, "_cpu_with_workers", lambda: 2 * clock[0])
+    out = bp.interleaved_sizes([14.0, 7.0], seed=3, rnd=1)
+    assert calls == [(0, 14.0), (0, 7.0), (1, 7.0), (1, 14.0), (2, 14.0), (2, 7.0)]
+    assert [r["minutes"] for r in out] == [28.0, 56.0]
+    for r, m in zip(out, (7.0, 14.0)):
+        assert r["steps"] == {f"step {k}": (k + 1) * m for k in range(3)}  # no private keys
+        assert r["wall"] == pytest.approx(6 * m) and r["cpu"] == pytest.approx(12 * m)
+        assert math.isnan(r["peak_rss_mb"])
+
+
+def test_a_steps_rerun_is_decided_once_for_the_sizes_of_a_process(monkeypatch):
+    """Without the parent's list, the first run of a step in the process decides whether it is
+    rerun, and a later size follows it: 1 s at the first size (rerun) and 3 s at the next (rerun
+    too), so both sizes' rows are medians of the same number of runs."""
+    monkeypatch.delenv(bp._REPEAT_ENV, raising=False)
+    monkeypatch.setattr(bp, "_DECIDED", {})
+    monkeypatch.setattr(bp, "_RERUN_KEYS", [])
+    monkeypatch.setattr(bp, "_RERUNS", [0.0, 0.0])
+    monkeypatch.setattr(bp, "_REPEATS", [3])
+    clock = [0.0]
+    monkeypatch.setattr(bp, "_now", lambda: clock[0])
+    runs = []
+
+    def step(sec):
+        def fn():
+            clock[0] += sec
+            runs.append(sec)
+        return fn
+
+    assert bp._timed("s", step(1.0))[1] == 1.0 and len(runs) == 3
+    assert bp._timed("s", step(3.0))[1] == 3.0 and len(runs) == 6
+    assert bp._timed("long", step(5.0))[1] == 5.0 and len(runs) == 7  # over 2 s: once
+    assert bp._timed("long", step(1.0))[1] == 1.0 and len(runs) == 8  # ... at every size
+    assert bp._RERUN_KEYS == ["s"]

@@ -55,7 +55,7 @@ _PROBE = textwrap.dedent("""
 
 
 def _probe(mode: str, env_extra: dict | None = None) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in memory.MALLOC_ENV}
+    env = {k: v for k, v in os.environ.items() if k not in (*memory.MALLOC_ENV, memory.OPT_OUT)}
     env.update(env_extra or {})
     proc = subprocess.run([sys.executable, "-c", _PROBE, mode, _PROBE],
                           capture_output=True, text=True, env=env, timeout=120)
@@ -87,10 +87,17 @@ def test_a_threshold_the_user_set_is_left_alone():
     assert out["child_kept_mb"] < 32, out
 
 
+def _clear(monkeypatch):
+    """The variables unset for the test, and put back as they were after it (a bare delenv of
+    an unset variable would not undo what the code under test sets)."""
+    for k in (*memory.MALLOC_ENV, memory.OPT_OUT):
+        monkeypatch.setenv(k, "")
+        monkeypatch.delenv(k)
+
+
 def test_off_glibc_it_does_nothing(monkeypatch):
     monkeypatch.setattr(memory.platform, "libc_ver", lambda: ("musl", "1.2"))
-    for k in memory.MALLOC_ENV:
-        monkeypatch.delenv(k, raising=False)
+    _clear(monkeypatch)
     assert memory.keep_freed_memory() is False
     assert not any(k in os.environ for k in memory.MALLOC_ENV)
 
@@ -111,9 +118,7 @@ def test_the_opt_out_leaves_glibc_alone():
 
 @needs_glibc
 def test_batch_env_passes_on_what_the_user_set(monkeypatch):
-    for k in memory.MALLOC_ENV:
-        monkeypatch.delenv(k, raising=False)
-    monkeypatch.delenv(memory.OPT_OUT, raising=False)
+    _clear(monkeypatch)
     assert memory.batch_env(1 << 28) == {k: str(1 << 28) for k in memory.MALLOC_ENV}
     monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "4096")  # the user's, passed on as it is
     assert memory.batch_env() == {"MALLOC_MMAP_THRESHOLD_": str(memory.KEEP_BYTES),

@@ -226,8 +226,9 @@ def test_kernels_keep_the_arrays_they_free(tmp_path, monkeypatch):
               "rss = lambda: int(open('/proc/self/statm').read().split()[1]) * page / 2**20\n"
               "before = rss()\na = np.ones(256 * 2**20 // 8)\ndel a\nprint('KEPT', rss() - before)")
     monkeypatch.setattr(nr, "notebook_path", lambda name: src / f"{name}.ipynb")
-    for k in memory.MALLOC_ENV:
-        monkeypatch.delenv(k, raising=False)
+    for k in (*memory.MALLOC_ENV, memory.OPT_OUT):  # set, then deleted: undone after the test
+        monkeypatch.setenv(k, "")
+        monkeypatch.delenv(k)
     kept = {}
     nr.execute_notebook("m", tmp_path / "alone", {})
     kept["alone"] = float(_printed(tmp_path / "alone" / "m.ipynb")[1]["KEPT"])
