@@ -38,12 +38,18 @@ def test_mi_of_identical_streams_is_the_entropy():
     assert mutual_information(a, b) == pytest.approx(0.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("T", [37, 36])  # a prime length (padded FFT) and a smooth one
-def test_shifted_counts_match_brute_force(rng, T):
-    g, p = rng.integers(0, 3, T), rng.integers(0, 4, T)
-    c = shifted_counts(g, p, 3, 4)
-    for s in (0, 1, 5, T - 1):
-        brute = np.zeros((3, 4))
+@pytest.mark.parametrize("T", [37, 36, 1, 2])  # a prime length (padded FFT), a smooth one, tiny
+@pytest.mark.parametrize("shape", [(3, 4), (1, 4), (3, 1), (1, 1), (6, 5)])
+def test_shifted_counts_match_brute_force(rng, T, shape):
+    """Every shift's table against the pairs counted one by one: the FFT's cells, the last row
+    and column taken from the margins, a single label on either side (margins only), and more
+    labels than the streams use (6 × 5 over labels 0–2 and 0–3: empty rows and columns)."""
+    n_g, n_p = shape
+    g, p = rng.integers(0, min(n_g, 3), T), rng.integers(0, min(n_p, 4), T)
+    c = shifted_counts(g, p, n_g, n_p)
+    assert c.shape == (T, n_g, n_p) and c.flags.c_contiguous
+    for s in range(T):
+        brute = np.zeros((n_g, n_p))
         for t in range(T):
             brute[g[t], p[(t - s) % T]] += 1
         np.testing.assert_array_equal(c[s], brute)

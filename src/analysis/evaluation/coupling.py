@@ -26,7 +26,9 @@ Lag profile
     maximum over the same window of lags around each null shift (``max_null_q95``,
     ``max_p_value``), so the look-elsewhere effect of choosing the lag is paid for.
     All shifts are computed at once: the joint counts at every circular shift are the circular
-    cross-correlations of the label indicator sequences (FFT, O(K_g K_p T log T)).
+    cross-correlations of the label indicator sequences (FFT, O((K_g − 1)(K_p − 1) T log T); the
+    last row and column from the margins), and the MI only at the shifts looked up (the null
+    shifts with their lag windows, the profile): a number of shifts independent of T.
 Continuous coupling (:func:`continuous_coupling`)
     First canonical correlation between windowed prosody and gesture features, with weights
     fitted once on the training recordings and scored on the test recordings (so the value is
@@ -53,6 +55,7 @@ from typing import Sequence
 
 import numpy as np
 from numba import njit
+import scipy.fft
 from scipy.fft import next_fast_len
 from scipy.special import xlogy
 
@@ -80,15 +83,33 @@ def circular_xcorr(x: np.ndarray, y: np.ndarray, *, convolve: bool = False) -> n
     streams: 34 ms at T = 50 400 = 2⁵·3²·5²·7, 127 ms at T = 50 401, 700 ms at T = 201 601),
     and a recording's frame count is whatever it is. So at a length that is a product of 2, 3,
     5, 7 and 11 (``scipy.fft.next_fast_len(T) == T``) the circular correlation is one FFT of
-    length T, and otherwise the linear correlation at the next such length ≥ 2T − 1, folded
-    back onto T (``out[s] = lin[s] + lin[s − T]``): the same sums, a cost that grows with T
-    alone.
+    length T, and otherwise the linear correlation at the next length ≥ 2T − 1 that is a
+    product of 2, 3 and 5 (``next_fast_len(2T − 1, real=True)``), folded back onto T
+    (``out[s] = lin[s] + lin[s − T]``): the same sums, a cost that grows with T alone.
+
+    The transforms are scipy's (``scipy.fft``, pocketfft's C++ version), not numpy's: on 5 × 5
+    label streams padded to 2T its cost per frame stayed flat from 7 to 56 minutes per
+    recording, where numpy's grew (1.0 → 1.8 µs per frame at lengths with factors 7 and 11:
+    the coupling diagnostic grew 2.3–2.6× per doubling in bench/bench_pipeline.py --scale,
+    session 21). The padded length counts only 2, 3 and 5 for the same reason.
     """
     T = x.shape[-1]
-    n = T if next_fast_len(T) == T else next_fast_len(2 * T - 1)
-    Y = np.fft.rfft(y, n=n, axis=-1)
-    full = np.fft.irfft(np.fft.rfft(x, n=n, axis=-1) * (Y if convolve else np.conj(Y)), n=n,
-                        axis=-1)
+    n = _fft_length(T)
+    Y = scipy.fft.rfft(y, n=n, axis=-1)
+    full = scipy.fft.irfft(scipy.fft.rfft(x, n=n, axis=-1) * (Y if convolve else np.conj(Y)),
+                           n=n, axis=-1)
+    return _fold(full, T, convolve)
+
+
+def _fft_length(T: int) -> int:
+    """The transform length of :func:`circular_xcorr` for sequences of T frames."""
+    return T if next_fast_len(T) == T else next_fast_len(2 * T - 1, real=True)
+
+
+def _fold(full: np.ndarray, T: int, convolve: bool = False) -> np.ndarray:
+    """The circular sums at lags 0 … T − 1 from the inverse transform ``full`` (last axis of
+    length :func:`_fft_length` (T)): itself at length T, else the linear sums folded back."""
+    n = full.shape[-1]
     if n == T:
         return full
     out = full[..., :T].copy()  # the linear sums at lags 0 … T − 1, plus the wrapped-around ones:
@@ -104,20 +125,37 @@ def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.n
 
     Returns
     -------
-    ndarray, shape (T, n_g, n_p)
-        ``out[s, i, j] = #{t : g_t = i, p_{(t − s) mod T} = j}`` (rounded FFT cross-correlations).
+    ndarray, shape (T, n_g, n_p), C-contiguous
+        ``out[s, i, j] = #{t : g_t = i, p_{(t − s) mod T} = j}``: rounded FFT cross-correlations
+        of the label indicators for i < n_g − 1 and j < n_p − 1 ((n_g − 1)(n_p − 1) inverse
+        transforms, not n_g · n_p), the last row and column from the margins, which no shift
+        changes (exact: the rounded counts are integers). Contiguous, so that one shift's table is one run of memory: :func:`label_coupling` reads
+        tables at scattered shifts, and from the (n_g, n_p, T) layout of the FFTs each table
+        was n_g · n_p reads T frames apart (out of cache for recordings of minutes).
     """
     g, p = label_stream(g, "gesture labels"), label_stream(p, "prosody labels")
     if g.size != p.size:
         raise ParameterError(f"gesture labels have {g.size} frames but prosody labels {p.size}")
     n_g = int(g.max() + 1 if n_g is None else n_g)
     n_p = int(p.max() + 1 if n_p is None else n_p)
-    G = np.eye(n_g)[g].T                               # (n_g, T) one-hot
-    P = np.eye(n_p)[p].T                               # (n_p, T)
-    cc = circular_xcorr(G[:, None, :], P[None, :, :])  # (n_g, n_p, T)
-    np.rint(cc, out=cc)
-    np.maximum(cc, 0.0, out=cc)
-    return np.moveaxis(cc, 2, 0)
+    T = g.size
+    out = np.empty((T, n_g, n_p))
+    a, b = n_g - 1, n_p - 1  # the last row and column follow from the margins
+    if a and b:
+        n = _fft_length(T)
+        P = np.zeros((b, T))
+        P[p[p < b], np.flatnonzero(p < b)] = 1.0       # one-hot of labels 0 … n_p − 2
+        Pf = np.conj(scipy.fft.rfft(P, n=n, axis=-1))   # (n_p − 1, n // 2 + 1)
+        for i in range(a):  # one gesture label at a time: the arrays of a row stay small
+            cc = _fold(scipy.fft.irfft(scipy.fft.rfft((g == i).astype(np.float64), n=n) * Pf,
+                                       n=n, axis=-1), T)  # (n_p − 1, T)
+            np.rint(cc, out=cc)
+            np.maximum(cc, 0.0, out=cc)
+            out[:, i, :b] = cc.T
+    # a circular shift moves no label: at every shift row i sums to #{g = i}, column j to #{p = j}
+    out[:, :a, b] = np.bincount(g, minlength=n_g)[:a] - out[:, :a, :b].sum(axis=2)
+    out[:, a, :] = np.bincount(p, minlength=n_p)[:n_p] - out[:, :a, :].sum(axis=1)
+    return out
 
 
 #: Shifts whose MI :func:`_mi_at_shifts` computes at once: the count tables of a block (4096 ×
@@ -256,11 +294,15 @@ def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=No
     L = int(round(max_lag_s * fps))
     lags = np.arange(-L, L + 1)
 
+    # the shifts whose MI is looked up below, each computed once: the null shifts and the lag
+    # window around each, the lag profile and 0 — at most n_shifts · (2L + 1) + 2L + 1 whatever
+    # the recordings' length (every shift from −L to T_min + L before session 21: a cost that
+    # grew with T on top of the FFTs')
+    needed = np.unique(np.concatenate([lags, (shifts[:, None] + lags[None, :]).ravel()]))
+
     def one(count_fn, g_all, p_all, n_frames):
-        # MI at every shift that is looked up below (−L .. T_min + L), computed once
-        grid = np.arange(-L, int(T.min()) + L + 1)
-        table = _mi_at_shifts(count_fn, grid)
-        mi_all = lambda s: table[np.asarray(s) + L]  # noqa: E731  (s: int array)
+        table = _mi_at_shifts(count_fn, needed)
+        mi_all = lambda s: table[np.searchsorted(needed, np.asarray(s))]  # noqa: E731
         mi0 = float(mi_all(np.array([0]))[0])
         null = mi_all(shifts)
         prof = mi_all(lags)
