@@ -172,10 +172,12 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     return t
 
 
-def analysis_steps(corpus, t: dict, seed: int = 0, n_draws: int = 10):
+def analysis_steps(corpus, t: dict, seed: int = 0, n_draws: int = 10, per_iteration=None):
     """:func:`analyse` one step at a time: a generator that fills ``t`` (seconds per step, as
     :func:`analyse` returns it) and yields after each step, so that ``--interleave`` can run the
-    sizes' analyses side by side, step by step."""
+    sizes' analyses side by side, step by step. ``per_iteration``: called as
+    ``per_iteration(t, Λ_g, Λ_p, f^g, f^p)`` to fill Λ_g's and Λ_p's per-iteration rows
+    (:class:`SideBySideStage1`); None: :func:`stage1_per_iteration` here."""
     compiled0 = (COMPILES.seconds, COMPILES.count)
     recs = list(corpus.recordings)  # as notebook 01: one recording per CPU from 10 min of audio
     feats, t["prosody features"] = _timed("prosody", lambda: extract_prosody_many(
@@ -227,8 +229,12 @@ def analysis_steps(corpus, t: dict, seed: int = 0, n_draws: int = 10):
     yield
     # Λ_g and Λ_p: their cost per EM iteration on their own (outside the total), as Γ_gp's: a
     # warm start from the fitted model, a fixed number of iterations, no moves
-    t.update(stage1_per_iteration(lg, lp, [gesture_features(ang[r.id]) for r in corpus.train],
-                                  [pf[r.id].features for r in corpus.train]))
+    fg1, fp1 = [gesture_features(ang[r.id]) for r in corpus.train], [pf[r.id].features for r in corpus.train]
+    if per_iteration is None:
+        t.update(stage1_per_iteration(lg, lp, fg1, fp1))
+    else:
+        per_iteration(t, lg, lp, fg1, fp1)
+    del fg1, fp1
     yield
     t.update(coupling_and_bootstrap(bundle, lab, held, corpus, seed, n_draws))
     yield
@@ -262,28 +268,83 @@ def stage1_per_iteration(lg, lp, feats_g, feats_p) -> dict:
     vary with the data (restarts, move candidates, convergence); the cost per iteration is what
     must be linear in the frames. (On both threads Λ_p's iteration grows faster between 28 and
     56 min on this 2-core box, 2.43 at session 11: two sequences' passes then leave the L3 cache;
-    ``bench_estep.py`` measures any thread count.)"""
+    ``bench_estep.py`` measures any thread count.) One size: :func:`stage1_per_iteration_sizes`."""
+    return stage1_per_iteration_sizes({0: (lg, lp, feats_g, feats_p)})[0][0]
+
+
+def _stage1_threads() -> dict[str, int]:
     from analysis.hmm.em import thread_count
-    from analysis.hmm.parallel import ParallelHMM
 
     threads = thread_count("numba", None)
-    share = ({"Λ_g": threads - threads // 2, "Λ_p": threads // 2} if threads >= 2
-             else {"Λ_g": threads, "Λ_p": threads})
-    t = {}
-    for name, model, feats in (("Λ_g", lg, feats_g), ("Λ_p", lp, feats_p)):
-        per_iter = []
+    return ({"Λ_g": threads - threads // 2, "Λ_p": threads // 2} if threads >= 2
+            else {"Λ_g": threads, "Λ_p": threads})
+
+
+def stage1_per_iteration_sizes(fits: dict, rnd: int = 0) -> tuple[dict, dict]:
+    """:func:`stage1_per_iteration` for several sizes at once, their warm starts in turn.
+
+    ``fits``: ``{size: (Λ_g, Λ_p, f^g list, f^p list)}``. For each model, warm start i is run at
+    every size before warm start i + 1, the sizes ascending and descending in turn
+    (:func:`step_order`, from round ``rnd``): the sizes' warm starts then lie seconds apart, not
+    the minute that a step of ``--interleave`` takes at three sizes. This box's speed switches
+    between two levels ~1.5× apart from one run of a few seconds to the next (session 21: the
+    pipeline's own Λ_g at 28 min per recording, 844–1525 ns per frame in consecutive E-steps;
+    steadily the slow level with the other core busy), and a minute apart one size can sit at
+    one level and the next at the other. Returns ``({size: rows}, {size: (wall s, CPU s) of its
+    warm starts})``; the rows' keys are :func:`stage1_per_iteration`'s."""
+    from analysis.hmm.parallel import ParallelHMM
+
+    share = _stage1_threads()
+    sizes = sorted(fits)
+    rows = {m: {} for m in sizes}
+    spent = {m: [0.0, 0.0] for m in sizes}
+    for j, name in enumerate(("Λ_g", "Λ_p")):
+        per_iter = {m: [] for m in sizes}
         with tempfile.TemporaryDirectory() as d:  # copies (the model holds its backend module)
-            model.save(Path(d) / "m")
-            for _ in range(PER_ITER_REPEATS):
-                m = ParallelHMM.load(Path(d) / "m")
-                m.max_iter, m.tol, m.moves, m.n_jobs = PER_ITER_N, -np.inf, (), share[name]
-                t0 = _now()
-                m.fit(feats, init="given")
-                per_iter.append(1e3 * (_now() - t0) / max(1, m.n_iter_))
+            for i, m in enumerate(sizes):
+                fits[m][j].save(Path(d) / f"m{i}")
+            for rep in range(PER_ITER_REPEATS):
+                for m in step_order(sizes, rep, rnd):
+                    model = ParallelHMM.load(Path(d) / f"m{sizes.index(m)}")
+                    model.max_iter, model.tol, model.moves = PER_ITER_N, -np.inf, ()
+                    model.n_jobs = share[name]
+                    w0, c0, t0 = time.perf_counter(), _cpu_with_workers(), _now()
+                    model.fit(fits[m][2 + j], init="given")
+                    per_iter[m].append(1e3 * (_now() - t0) / max(1, model.n_iter_))
+                    spent[m][0] += time.perf_counter() - w0
+                    spent[m][1] += _cpu_with_workers() - c0
         n = share[name]
-        t[f"{name} alone: ms per EM iteration ({n} E-step thread{'s' if n > 1 else ''}, as in the "
-          f"pipeline; median of {PER_ITER_REPEATS} warm starts)"] = statistics.median(per_iter)
-    return t
+        for m in sizes:
+            rows[m][f"{name} alone: ms per EM iteration ({n} E-step thread{'s' if n > 1 else ''}, "
+                    f"as in the pipeline; median of {PER_ITER_REPEATS} warm starts)"] = \
+                statistics.median(per_iter[m])
+    return rows, {m: tuple(v) for m, v in spent.items()}
+
+
+class SideBySideStage1:
+    """The ``per_iteration`` hook of :func:`analysis_steps` under ``--interleave``: each size's
+    generator hands its fitted Λ_g and Λ_p over; when the last size has, the warm starts of all
+    sizes run in turn (:func:`stage1_per_iteration_sizes`) and every size's rows go into its
+    ``t``. ``moved``: the wall and CPU seconds of the other sizes' warm starts, spent inside the
+    last size's step, for :func:`interleaved_sizes` to give back to them."""
+
+    def __init__(self, n_sizes: int, rnd: int = 0):
+        self.n_sizes, self.rnd = n_sizes, rnd
+        self.pending: list = []
+        self.moved: dict[int, tuple[float, float]] = {}
+
+    def __call__(self, t: dict, lg, lp, feats_g, feats_p) -> None:
+        self.pending.append((t, (lg, lp, feats_g, feats_p)))
+        if len(self.pending) < self.n_sizes:
+            return
+        # the sizes' frame counts order them (a size's key must sort as its length does)
+        order = sorted(self.pending, key=lambda e: sum(len(x) for x in e[1][2]))
+        rows, spent = stage1_per_iteration_sizes({i: e[1] for i, e in enumerate(order)}, self.rnd)
+        for i, (tk, _) in enumerate(order):
+            tk.update(rows[i])
+            if tk is not t:
+                self.moved[id(tk)] = spent[i]
+        self.pending = []
 
 
 def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
@@ -436,11 +497,16 @@ def interleaved_sizes(sizes: list[float], seed: int = 0, n_draws: int = 10, rnd:
     sizes lie seconds to a minute apart, not a quarter of an hour as in a round of per-size
     processes, so the box's drift weighs less in its ratios. Results as :func:`one_size`'s, one per
     size, without a peak RSS (the sizes share the process: nan); a size's wall and CPU seconds
-    are those of its own steps, reruns left out."""
+    are those of its own steps, reruns left out. Λ_g's and Λ_p's per-iteration warm starts go
+    further: the sizes' in turn, warm start by warm start (:class:`SideBySideStage1`), each
+    size's seconds counted to it."""
     sizes = sorted(sizes)
     corpora = {m: load_manifest(build_demo_corpus(seed=seed, duration_s=60.0 * m)) for m in sizes}
     t = {m: {} for m in sizes}
-    gens = {m: analysis_steps(corpora[m], t[m], seed=seed, n_draws=n_draws) for m in sizes}
+    stage1 = SideBySideStage1(len(sizes), rnd)  # Λ_g's and Λ_p's warm starts: the sizes in turn
+    gens = {m: analysis_steps(corpora[m], t[m], seed=seed, n_draws=n_draws, per_iteration=stage1)
+            for m in sizes}
+    size_of = {id(t[m]): m for m in sizes}
     wall = dict.fromkeys(sizes, 0.0)
     cpu = dict.fromkeys(sizes, 0.0)
     live, step = set(sizes), 0
@@ -455,6 +521,12 @@ def interleaved_sizes(sizes: list[float], seed: int = 0, n_draws: int = 10, rnd:
                 live.discard(m)
             wall[m] += time.perf_counter() - w0 - (_RERUNS[0] - r0[0])
             cpu[m] += _cpu_with_workers() - c0 - (_RERUNS[1] - r0[1])
+            for key, (w, c) in stage1.moved.items():  # other sizes' warm starts, run in m's step
+                wall[size_of[key]] += w
+                cpu[size_of[key]] += c
+                wall[m] -= w
+                cpu[m] -= c
+            stage1.moved.clear()
         step += 1
     return [{"minutes": 4 * m, "steps": {k: v for k, v in t[m].items() if not k.startswith("_")},
              "wall": wall[m], "cpu": cpu[m], "peak_rss_mb": float("nan"),
@@ -814,6 +886,9 @@ def main(argv=None) -> int:
     ap.add_argument("--interleaved-sizes", help=argparse.SUPPRESS)  # the --interleave child
     ap.add_argument("--glibc-malloc", action="store_true",
                     help="glibc's malloc defaults, not python -m analysis's (analysis.core.memory)")
+    ap.add_argument("--corpus-cache", help="build the demo corpora in this folder and keep them "
+                    "for the next run (default: a scratch folder removed at exit; a --scale run "
+                    "with --vary-seed builds 1.9 GB, ~2–5 minutes a round)")
     ap.add_argument("--from-raw", help="print the scale table of a --raw-out file (no timing)")
     ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)  # the --scale child's
     ap.add_argument("--one-size", type=float, help=argparse.SUPPRESS)  # the --scale child
@@ -838,7 +913,8 @@ def main(argv=None) -> int:
         print(json.dumps(hour_child(args.hour_child)))
         return 0
     tmp = scratch_dir("bench_pipeline_")  # removed at exit: a scale run builds 1.9 GB
-    os.environ["ANALYSIS_DATA_DIR"] = str(tmp / "data")
+    os.environ["ANALYSIS_DATA_DIR"] = str(Path(args.corpus_cache).expanduser().resolve()
+                                          if args.corpus_cache else tmp / "data")
     os.environ["ANALYSIS_RUNS_DIR"] = str(tmp / "runs")  # read by core.config at each call
 
     rows = []

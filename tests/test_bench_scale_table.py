@@ -7,6 +7,7 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
@@ -155,7 +156,7 @@ def test_interleaved_sizes_run_each_step_at_every_size_before_the_next(monkeypat
     clock = [0.0]
     calls = []
 
-    def fake_steps(corpus, t, seed=0, n_draws=10):
+    def fake_steps(corpus, t, seed=0, n_draws=10, per_iteration=None):
         for k in range(3):
             clock[0] += (k + 1) * corpus
             calls.append((k, corpus))
@@ -201,3 +202,97 @@ def test_a_steps_rerun_is_decided_once_for_the_sizes_of_a_process(monkeypatch):
     assert bp._timed("long", step(5.0))[1] == 5.0 and len(runs) == 7  # over 2 s: once
     assert bp._timed("long", step(1.0))[1] == 1.0 and len(runs) == 8  # ... at every size
     assert bp._RERUN_KEYS == ["s"]
+
+
+class _FakeFit:
+    """A warm start that costs ``ms_per_frame`` × its frames per iteration on a planted clock."""
+
+    def __init__(self, tag, log, clock, ms_per_frame):
+        self.tag, self.log, self.clock, self.ms = tag, log, clock, ms_per_frame
+
+    def save(self, path):
+        Path(path).write_text(self.tag)
+
+    def fit(self, feats, init):
+        assert init == "given" and self.max_iter == bp.PER_ITER_N and self.moves == ()
+        self.log.append(self.tag)
+        self.clock[0] += self.max_iter * 1e-3 * self.ms[self.tag[:3]] * sum(len(x) for x in feats)
+        self.n_iter_ = self.max_iter
+        return self
+
+
+def test_stage1_warm_starts_of_the_sizes_run_in_turn(monkeypatch):
+    """stage1_per_iteration_sizes: warm start i of a model runs at every size before warm start
+    i + 1, in step_order's order; each size's row is its planted cost per iteration (frames ×
+    ms per frame), and its seconds are its own warm starts' (the oracle: the planted clock)."""
+    from analysis.hmm import parallel
+
+    clock, log = [0.0], []
+    cost = {"Λ_g": 0.002, "Λ_p": 0.001}
+    monkeypatch.setattr(bp, "_now", lambda: clock[0])
+    monkeypatch.setattr(bp.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(bp, "_cpu_with_workers", lambda: 2 * clock[0])
+    monkeypatch.setattr(parallel.ParallelHMM, "load",
+                        staticmethod(lambda path: _FakeFit(Path(path).read_text(), log, clock, cost)))
+    frames = {0: 100, 1: 200, 2: 400}
+    fits = {m: (_FakeFit(f"Λ_g@{m}", log, clock, cost), _FakeFit(f"Λ_p@{m}", log, clock, cost),
+                [np.zeros((n, 6))] * 3, [np.zeros((3 * n, 3))] * 3) for m, n in frames.items()}
+    rows, spent = bp.stage1_per_iteration_sizes(fits, rnd=1)
+    want = [f"{name}@{m}" for name in ("Λ_g", "Λ_p") for rep in range(bp.PER_ITER_REPEATS)
+            for m in bp.step_order([0, 1, 2], rep, 1)]
+    assert log == want and log[:3] == ["Λ_g@2", "Λ_g@1", "Λ_g@0"]
+    for m, n in frames.items():
+        g, p = (next(v for k, v in rows[m].items() if k.startswith(name)) for name in ("Λ_g", "Λ_p"))
+        assert g == pytest.approx(0.002 * 3 * n) and p == pytest.approx(0.001 * 9 * n)
+        wall = bp.PER_ITER_REPEATS * bp.PER_ITER_N * (g + p) * 1e-3
+        assert spent[m] == pytest.approx((wall, 2 * wall))
+    assert rows[0].keys() == bp.stage1_per_iteration(*fits[0]).keys()
+
+
+def test_interleaved_sizes_count_each_sizes_warm_starts_to_it(monkeypatch):
+    """--interleave: the sizes' Λ warm starts run together inside the last size's step
+    (SideBySideStage1); each size's rows are its own, and its wall and CPU seconds are its own
+    steps' plus its own warm starts', not the last size's."""
+    clock = [0.0]
+
+    def fake_steps(corpus, t, seed=0, n_draws=10, per_iteration=None):
+        clock[0] += corpus
+        t["step 0"] = corpus
+        yield
+        per_iteration(t, f"g{corpus}", f"p{corpus}", [np.zeros((int(corpus), 6))], [])
+        yield
+
+    def fake_sizes(fits, rnd):
+        out, spent = {}, {}
+        for i, (lg, lp, fg, fp) in fits.items():
+            clock[0] += 10 * len(fg[0])
+            out[i] = {"Λ_g alone": float(len(fg[0])), "model": lg}
+            spent[i] = (10.0 * len(fg[0]), 20.0 * len(fg[0]))
+        return out, spent
+
+    monkeypatch.setattr(bp, "analysis_steps", fake_steps)
+    monkeypatch.setattr(bp, "stage1_per_iteration_sizes", fake_sizes)
+    monkeypatch.setattr(bp, "build_demo_corpus", lambda seed, duration_s: duration_s / 60.0)
+    monkeypatch.setattr(bp, "load_manifest", lambda m: m)
+    monkeypatch.setattr(bp.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(bp, "_cpu_with_workers", lambda: 2 * clock[0])
+    out = bp.interleaved_sizes([14.0, 7.0, 28.0], rnd=0)
+    for r, m in zip(out, (7.0, 14.0, 28.0)):
+        assert r["steps"]["Λ_g alone"] == m and r["steps"]["model"] == f"g{m}"
+        assert r["wall"] == pytest.approx(11 * m) and r["cpu"] == pytest.approx(22 * m)
+
+
+def test_corpus_cache_puts_the_corpora_where_asked(monkeypatch, tmp_path):
+    """--corpus-cache DIR: the scale rows build their corpora under DIR (kept for the next run);
+    without it, under the bench's scratch folder."""
+    import os
+
+    seen = []
+    monkeypatch.setenv("ANALYSIS_DATA_DIR", "unset")
+    monkeypatch.setenv("ANALYSIS_RUNS_DIR", "unset")
+    monkeypatch.setattr(bp, "scale_rows", lambda *a, **k: seen.append(os.environ["ANALYSIS_DATA_DIR"]) or [])
+    args = ["--skip-demo", "--skip-paper", "--scale", "7,14"]
+    assert bp.main(args + ["--corpus-cache", str(tmp_path / "kept")]) == 0
+    assert bp.main(args) == 0
+    assert seen[0] == str((tmp_path / "kept").resolve())
+    assert Path(seen[1]).name == "data" and Path(seen[1]).parent.name.startswith("bench_pipeline_")
