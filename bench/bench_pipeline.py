@@ -17,8 +17,12 @@ markdown table (median of the repeats). Scale rows (issue 23):
   RSS per size, ``ru_maxrss``), one run per size; then the time ratio per doubling of every step
   (target ≤ 2.2: linear cost). A step shorter than 2 s (:data:`REPEAT_BELOW_S`) at the smallest
   size is rerun within the run at every size, ``--step-repeats`` (5) runs in all, and its row is
-  the median: one sample of a sub-second step on a shared box moves by ±25 %, so its ratio per
-  doubling was noise. The set of rerun steps is chosen once, so that a step is measured the same
+  the fastest of them (the median until session 21): one sample of a sub-second step on a shared
+  box moves by ±25 %, so its ratio per doubling was noise; and this box's speed switches between
+  two levels ~1.5× apart from one run of a few seconds to the next, so that the median of five
+  runs at one size could sit at one level and the next size's at the other (session 21: the
+  evaluation of ``prosody_regression`` at 28 min, 0.70 / 1.05 / 0.70 / 1.00 s in four rounds).
+  The fastest run is the code's cost with the least interference (as ``timeit`` advises). The set of rerun steps is chosen once, so that a step is measured the same
   way at every size (a one-time cost, such as sklearn's import in a variant's first training, is
   one run of five, outside the median, at every size). The whole-analysis rows leave the reruns
   out. ``--rounds 4`` runs the sizes four times, ascending, then descending (``--order
@@ -134,10 +138,16 @@ _RERUN_KEYS: list[str] = []
 _DECIDED: dict[str, bool] = {}
 
 
+#: what a rerun step's row reports of its runs (recorded with every result: the raw files of
+#: sessions 15–20 hold medians)
+RERUN_ESTIMATE = "fastest"
+
+
 def _timed(key: str, fn):
     """``(fn(), seconds)`` of the step ``key`` on the step clock. A rerun step (see
-    :data:`REPEAT_BELOW_S`) is run ``_REPEATS`` times in all and the median is reported; the
-    first run's result is returned (every step is seeded: the reruns compute the same)."""
+    :data:`REPEAT_BELOW_S`) is run ``_REPEATS`` times in all and the fastest run is reported
+    (:data:`RERUN_ESTIMATE`; the module docstring says why); the first run's result is returned
+    (every step is seeded: the reruns compute the same)."""
     t0 = _now()
     out = fn()
     runs = [_now() - t0]
@@ -156,7 +166,7 @@ def _timed(key: str, fn):
             runs.append(_now() - t0)
         _RERUNS[0] += time.perf_counter() - w0
         _RERUNS[1] += _cpu_with_workers() - c0
-    return out, statistics.median(runs)
+    return out, min(runs)
 
 
 def _machine() -> str:
@@ -477,7 +487,7 @@ def one_size(minutes: float, seed: int = 0, n_draws: int = 10) -> dict:
     return {"minutes": 4 * minutes, "steps": steps,
             "wall": time.perf_counter() - w0 - _RERUNS[0],
             "cpu": _cpu_with_workers() - c0 - _RERUNS[1], "peak_rss_mb": _peak_rss_mb(),
-            "step_repeats": _REPEATS[0], "rerun": _RERUN_KEYS}
+            "step_repeats": _REPEATS[0], "rerun": _RERUN_KEYS, "rerun_estimate": RERUN_ESTIMATE}
 
 
 def step_order(sizes: list[float], step: int, rnd: int) -> list[float]:
@@ -530,7 +540,8 @@ def interleaved_sizes(sizes: list[float], seed: int = 0, n_draws: int = 10, rnd:
         step += 1
     return [{"minutes": 4 * m, "steps": {k: v for k, v in t[m].items() if not k.startswith("_")},
              "wall": wall[m], "cpu": cpu[m], "peak_rss_mb": float("nan"),
-             "step_repeats": _REPEATS[0], "rerun": list(_RERUN_KEYS)} for m in sizes]
+             "step_repeats": _REPEATS[0], "rerun": list(_RERUN_KEYS),
+             "rerun_estimate": RERUN_ESTIMATE} for m in sizes]
 
 
 #: a fresh Python process that runs ``body`` and reports its peak RSS on stderr: its own VmHWM
@@ -670,7 +681,8 @@ def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int
               "largest), every ratio the median over the rounds of that round's own ratio "
               "(`paired_ratios`).",
               "", f"Steps under {REPEAT_BELOW_S:g} s ({clock} clock) at {sizes[0]:g} min, "
-              f"at every size: the median of {step_repeats} runs in the same process "
+              f"at every size: the {results[0].get('rerun_estimate', 'median')} of {step_repeats} "
+              "runs in the same process "
               f"({', '.join(results[0]['rerun']) or 'none'}); the whole-analysis rows leave the "
               "reruns out.",
               "", "Ratio per doubling of the speech (target ≤ 2.2 for every step and doubling, steps "
@@ -705,7 +717,7 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: in
                vary_seed: bool = False, order: str = "alternate",
                raw_out: str | None = None, interleave: bool = False) -> list[str]:
     """Issue 23: every step at 4 × each size (fresh process each; a step under
-    :data:`REPEAT_BELOW_S` as the median of ``step_repeats`` runs), ratio per doubling, peak RSS
+    :data:`REPEAT_BELOW_S` as the fastest of ``step_repeats`` runs), ratio per doubling, peak RSS
     (:func:`scale_table`).
 
     ``rounds`` > 1 runs the sizes that many times, in the order of :func:`size_order`

@@ -296,3 +296,27 @@ def test_corpus_cache_puts_the_corpora_where_asked(monkeypatch, tmp_path):
     assert bp.main(args) == 0
     assert seen[0] == str((tmp_path / "kept").resolve())
     assert Path(seen[1]).name == "data" and Path(seen[1]).parent.name.startswith("bench_pipeline_")
+
+
+def test_a_rerun_step_reports_its_fastest_run_and_the_table_says_so(monkeypatch):
+    """A step under REPEAT_BELOW_S run 5 times at 1.5, 1.0, 1.6, 1.5, 1.4 s on a planted clock
+    (this box's two speed levels): its row is 1.0, and the scale table names the estimate — the
+    fastest for the results written now, the median for raw files from before it was recorded."""
+    monkeypatch.delenv(bp._REPEAT_ENV, raising=False)
+    monkeypatch.setattr(bp, "_DECIDED", {})
+    monkeypatch.setattr(bp, "_RERUN_KEYS", [])
+    monkeypatch.setattr(bp, "_RERUNS", [0.0, 0.0])
+    monkeypatch.setattr(bp, "_REPEATS", [5])
+    clock, costs = [0.0], iter([1.5, 1.0, 1.6, 1.5, 1.4])
+    monkeypatch.setattr(bp, "_now", lambda: clock[0])
+
+    def step():
+        clock[0] += next(costs)
+        return "out"
+
+    assert bp._timed("s", step) == ("out", 1.0)
+    runs = _runs(_cost)
+    new = {m: [dict(r, rerun=["s"], rerun_estimate=bp.RERUN_ESTIMATE) for r in rs] for m, rs in runs.items()}
+    old = {m: [dict(r, rerun=["s"]) for r in rs] for m, rs in runs.items()}
+    assert any("the fastest of 5 runs" in line for line in bp.scale_table(new, "wall", 5, "x"))
+    assert any("the median of 5 runs" in line for line in bp.scale_table(old, "wall", 5, "x"))
