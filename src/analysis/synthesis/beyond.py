@@ -149,8 +149,11 @@ def regression_angles(models: "ModelBundle", prosody_at_gesture_rate, rng, metho
         raise ModelError("the regression's residual covariance is not positive definite (a "
                          "constant gesture feature?): retrain the step-iii variants on more varied "
                          "recordings") from None
-    # one inverse, not one per frame (mlpg's covariance path inverts each of the T copies)
-    raw = mlpg(mu, precisions=np.broadcast_to(np.linalg.inv(C), (T, D2, D2)))
+    # one inverse, not one per frame (mlpg's covariance path inverts each of the T copies), as
+    # one state's row (mlpg's states=): the same system, checked once, where T broadcast copies
+    # were checked frame by frame (symmetry, a Cholesky factor each: (T, 2D, 2D) temporaries
+    # that grew this variant's evaluation 2.2–2.3× from 4 × 7 to 4 × 14 minutes, session 21)
+    raw = mlpg(mu, precisions=np.linalg.inv(C)[None], states=np.zeros(T, dtype=np.intp))
     return smooth_angles(raw, median_frames=median_frames, gaussian_frames=gaussian_frames)
 
 
