@@ -53,6 +53,16 @@ def test_shifted_counts_match_brute_force(rng, T, shape):
         for t in range(T):
             brute[g[t], p[(t - s) % T]] += 1
         np.testing.assert_array_equal(c[s], brute)
+    # only some shifts (label_coupling's way): any integers, negative, past T, repeated, unsorted
+    want = np.array([T + 3, -1, 0, 2 * T - 1, 5, 5, -T - 2])
+    sel = shifted_counts(g, p, n_g, n_p, shifts=want)
+    assert sel.shape == (want.size, n_g, n_p) and sel.flags.c_contiguous
+    for k, s in enumerate(want):
+        brute = np.zeros((n_g, n_p))
+        for t in range(T):
+            brute[g[t], p[(t - s) % T]] += 1
+        np.testing.assert_array_equal(sel[k], brute)
+    assert shifted_counts(g, p, n_g, n_p, shifts=[]).shape == (0, n_g, n_p)
 
 
 @pytest.mark.parametrize("T", [1, 2, 12, 37, 97, 100, 143])

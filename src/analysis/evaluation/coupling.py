@@ -120,18 +120,30 @@ def _fold(full: np.ndarray, T: int, convolve: bool = False) -> np.ndarray:
     return out
 
 
-def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.ndarray:
-    """Joint label counts at every circular shift.
+def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None, *,
+                   shifts=None) -> np.ndarray:
+    """Joint label counts at every circular shift, or at the shifts ``shifts``.
+
+    Parameters
+    ----------
+    shifts : array of int, optional
+        The shifts wanted (any integers, taken mod T, in any order, repeats allowed); default
+        every shift 0 … T − 1.
 
     Returns
     -------
-    ndarray, shape (T, n_g, n_p), C-contiguous
-        ``out[s, i, j] = #{t : g_t = i, p_{(t − s) mod T} = j}``: rounded FFT cross-correlations
+    ndarray, shape (T, n_g, n_p) or (len(shifts), n_g, n_p), C-contiguous
+        ``out[k, i, j] = #{t : g_t = i, p_{(t − s_k) mod T} = j}``: rounded FFT cross-correlations
         of the label indicators for i < n_g − 1 and j < n_p − 1 ((n_g − 1)(n_p − 1) inverse
         transforms, not n_g · n_p), the last row and column from the margins, which no shift
-        changes (exact: the rounded counts are integers). Contiguous, so that one shift's table is one run of memory: :func:`label_coupling` reads
-        tables at scattered shifts, and from the (n_g, n_p, T) layout of the FFTs each table
-        was n_g · n_p reads T frames apart (out of cache for recordings of minutes).
+        changes (exact: the rounded counts are integers). Contiguous, so that one shift's table
+        is one run of memory: :func:`label_coupling` reads tables at scattered shifts, and from
+        the (n_g, n_p, T) layout of the FFTs each table was n_g · n_p reads T frames apart (out
+        of cache for recordings of minutes). With ``shifts`` only their rows are kept, one
+        gesture label's transforms at a time: :func:`label_coupling` needs a number of shifts
+        that does not grow with T, and the whole (T, n_g, n_p) grid (10 MB a recording of 28
+        minutes at 5 × 5 labels, 40 MB for four) outgrew the cache: the coupling grew 2.3–2.7×
+        from 56 to 112 minutes of speech in session 21's scale runs.
     """
     g, p = label_stream(g, "gesture labels"), label_stream(p, "prosody labels")
     if g.size != p.size:
@@ -139,9 +151,12 @@ def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.n
     n_g = int(g.max() + 1 if n_g is None else n_g)
     n_p = int(p.max() + 1 if n_p is None else n_p)
     T = g.size
-    out = np.empty((T, n_g, n_p))
+    rows = None
+    if shifts is not None:
+        rows = np.mod(np.asarray(shifts, dtype=np.int64).ravel(), max(T, 1))
+    out = np.empty((T if rows is None else rows.size, n_g, n_p))
     a, b = n_g - 1, n_p - 1  # the last row and column follow from the margins
-    if a and b:
+    if a and b and out.shape[0]:
         n = _fft_length(T)
         P = np.zeros((b, T))
         P[p[p < b], np.flatnonzero(p < b)] = 1.0       # one-hot of labels 0 … n_p − 2
@@ -149,6 +164,8 @@ def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.n
         for i in range(a):  # one gesture label at a time: the arrays of a row stay small
             cc = _fold(scipy.fft.irfft(scipy.fft.rfft((g == i).astype(np.float64), n=n) * Pf,
                                        n=n, axis=-1), T)  # (n_p − 1, T)
+            if rows is not None:
+                cc = cc[:, rows]
             np.rint(cc, out=cc)
             np.maximum(cc, 0.0, out=cc)
             out[:, i, :b] = cc.T
@@ -158,14 +175,15 @@ def shifted_counts(g, p, n_g: int | None = None, n_p: int | None = None) -> np.n
     return out
 
 
-#: Shifts whose MI :func:`_mi_at_shifts` computes at once: the count tables of a block (4096 ×
+#: Shifts whose MI :func:`_mi_of_tables` computes at once: the count tables of a block (4096 ×
 #: n_g × n_p) stay in cache, where the whole grid's (T × n_g × n_p, 10 MB a recording at 28 min
 #: and 5 × 5 labels) did not, and the step grew 2.3× per doubling of the speech.
 SHIFT_BLOCK = 4096
 
 
-def _mi_at_shifts(count_fn, shifts: np.ndarray) -> np.ndarray:
-    """``mutual_information_from_counts(count_fn(shifts))``, the same numbers bit for bit, sooner.
+def _mi_of_tables(tables: np.ndarray) -> np.ndarray:
+    """``mutual_information_from_counts(tables)`` for count tables (n_shifts, n_g, n_p) of one
+    pair of streams at several circular shifts, the same numbers bit for bit, sooner.
 
     A circular shift moves neither stream's labels, so the margins (``n``, ``Σ c_i· log c_i·``,
     ``Σ c_·j log c_·j``) are the same at every shift: they are computed once, from the first
@@ -173,15 +191,15 @@ def _mi_at_shifts(count_fn, shifts: np.ndarray) -> np.ndarray:
     of ``k log k`` (``xlogy``, as :func:`~analysis.core.labels.mutual_information_from_counts`),
     one :data:`SHIFT_BLOCK` of shifts at a time.
     """
-    first = np.asarray(count_fn(shifts[:1]), dtype=np.float64)[0]
+    first = np.asarray(tables[0], dtype=np.float64)
     n = first.sum()
     ci, cj = first.sum(axis=-1), first.sum(axis=-2)
     margins_i, margins_j = xlogy(ci, ci).sum(), xlogy(cj, cj).sum()
     k = np.arange(int(n) + 1, dtype=np.float64)
     klogk = xlogy(k, k)
-    out = np.empty(shifts.size)
-    for a in range(0, shifts.size, SHIFT_BLOCK):
-        c = count_fn(shifts[a:a + SHIFT_BLOCK]).astype(np.intp)
+    out = np.empty(tables.shape[0])
+    for a in range(0, tables.shape[0], SHIFT_BLOCK):
+        c = tables[a:a + SHIFT_BLOCK].astype(np.intp)
         h = klogk[c].sum(axis=(-2, -1)) - margins_i - margins_j
         out[a:a + SHIFT_BLOCK] = np.maximum(h / n + np.log(n), 0.0)
     return out
@@ -288,7 +306,6 @@ def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=No
     ids = [str(i) for i in range(len(g_list))] if ids is None else [str(i) for i in ids]
     n_g = int(max(g.max() for g in g_list) + 1 if n_gesture is None else n_gesture)
     n_p = int(max(p.max() for p in p_list) + 1 if n_prosody is None else n_prosody)
-    counts = [shifted_counts(g, p, n_g, n_p) for g, p in zip(g_list, p_list)]
     T = np.array([g.size for g in g_list])
     shifts = _null_shifts(int(T.min()), fps, n_shifts, min_shift_s, rng)
     L = int(round(max_lag_s * fps))
@@ -297,11 +314,13 @@ def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=No
     # the shifts whose MI is looked up below, each computed once: the null shifts and the lag
     # window around each, the lag profile and 0 — at most n_shifts · (2L + 1) + 2L + 1 whatever
     # the recordings' length (every shift from −L to T_min + L before session 21: a cost that
-    # grew with T on top of the FFTs')
+    # grew with T on top of the FFTs'); each recording's count tables at those shifts only (mod
+    # its length), and the pooled tables their sum
     needed = np.unique(np.concatenate([lags, (shifts[:, None] + lags[None, :]).ravel()]))
+    counts = [shifted_counts(g, p, n_g, n_p, shifts=needed) for g, p in zip(g_list, p_list)]
 
-    def one(count_fn, g_all, p_all, n_frames):
-        table = _mi_at_shifts(count_fn, needed)
+    def one(tables, g_all, p_all, n_frames):
+        table = _mi_of_tables(tables)
         mi_all = lambda s: table[np.searchsorted(needed, np.asarray(s))]  # noqa: E731
         mi0 = float(mi_all(np.array([0]))[0])
         null = mi_all(shifts)
@@ -322,9 +341,8 @@ def label_coupling(gesture_labels: Sequence, prosody_labels: Sequence, *, ids=No
 
     per = {}
     for rid, c, g, p in zip(ids, counts, g_list, p_list):
-        per[rid] = one(lambda s, c=c: c[np.mod(s, c.shape[0])], g, p, g.size)
-    pooled = one(lambda s: sum(c[np.mod(s, c.shape[0])] for c in counts),
-                 np.concatenate(g_list), np.concatenate(p_list), T.sum())
+        per[rid] = one(c, g, p, g.size)
+    pooled = one(sum(counts), np.concatenate(g_list), np.concatenate(p_list), T.sum())
     return {"per_recording": per, "pooled": pooled, "n_shifts": int(n_shifts),
             "min_shift_s": float(min_shift_s), "fps": float(fps), "units": "nats"}
 
