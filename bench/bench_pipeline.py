@@ -364,9 +364,14 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
     ``joint_hmm_lag`` also gets its training's E-steps (:meth:`analysis.hmm.em.EM.e_step` calls,
     counted while it trains: one per EM iteration of its warm starts, their first E-steps
     included) and the ms per E-step (the E-steps' own time, ``_report.EStepTimer``), the figure
-    that must be linear in the frames (none when the lag is 0: Γ_gp is then reused, no EM runs).
-    Until session 19 the row divided the whole training by the E-steps, so its setup, spread
-    over 8 E-steps at 112 minutes and 20 at 56, grew the row 2.4× per doubling.)"""
+    that must be linear in the frames. (Until session 19 the row divided the whole training by
+    the E-steps, so its setup, spread over 8 E-steps at 112 minutes and 20 at 56, grew the row
+    2.4× per doubling.) Since session 22 the row is the median E-step of a training, the fastest
+    such median over the step's reruns (as the step's own row), and where the lag of strongest
+    coupling is 0 — Γ_gp is then reused and no EM runs: the row was nan, in two of four rounds
+    at 112 minutes in session 21, so that its ratio came from one round — the E-steps of an
+    extra warm start at a lag of 1 frame, outside the step's timing: an E-step's work does not
+    depend on the lag (T − lag frames per recording)."""
     tr = [r.id for r in corpus.train]
     pros_g = [to_gesture_rate(held[k].prosody, n_frames=held[k].angles.shape[0],
                               dst_rate=bundle.fps, kind="features") for k in tr]
@@ -384,7 +389,14 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
                     gamma_gp=bundle.gamma_gp)  # Γ_gp_lag warm-started (issue 11)
 
         parts[v], train_s = _timed(f"{v}: training", train)
-        n_e, e_ms = len(timers[-1].ms), sum(timers[-1].ms)
+        n_e = len(timers[-1].ms)
+        if v == "joint_hmm_lag" and parts[v].lag == 0:  # no EM ran: a warm start at lag 1
+            timers = [EStepTimer()]
+            with timers[0]:
+                train_step3([lab[k][0] for k in tr], [lab[k][1] for k in tr], pros_g, fg,
+                            n_gesture=5, n_prosody=5, variants=(v,), random_state=seed,
+                            gamma_gp=bundle.gamma_gp, lag=1)
+        e_ms = min((statistics.median(tm.ms) for tm in timers if tm.ms), default=float("nan"))
         bundle.step3 = parts[v]
         _, eval_s = _timed(f"{v}: evaluation", lambda: evaluate_systems(
             bundle, [held[r.id] for r in corpus.test], train=[held[k] for k in tr],
@@ -394,10 +406,9 @@ def step3_variants(bundle, lab, held, corpus, seed: int, n_draws: int) -> dict:
         t[f"{v}: **added in all** (target < 10 % of total)"] = train_s + eval_s
         if v == "joint_hmm_lag":
             # its warm starts' iteration counts vary with the data (as Γ_gp's): the cost per
-            # E-step (one per EM iteration, the runs' first ones included) must be linear;
-            # none at lag 0 (Γ_gp reused), where the row is nan
+            # E-step must be linear (at lag 0 a lag-1 warm start's, see the docstring)
             t[f"{v}: training, E-steps"] = float(n_e)
-            t[f"{v}: training, ms per E-step"] = e_ms / n_e if n_e else float("nan")
+            t[f"{v}: training, ms per E-step (median; at lag 0 a lag-1 warm start's)"] = e_ms
     bundle.step3 = None
     return t
 
