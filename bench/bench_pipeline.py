@@ -6,6 +6,7 @@ scale rows.
     python bench/bench_pipeline.py --skip-demo --skip-paper --scale 7,14,28 [--rounds 4] \
         [--vary-seed] [--interleave] [--raw-out F] [--hour] [--synth-minutes 10]
     python bench/bench_pipeline.py --from-raw bench/raw/session15_scale_wall.json --clock wall
+    python bench/bench_pipeline.py --from-raw A.json,B.json   # two runs' rounds pooled
 
 Prints the environment first (CPUs the process may use, cgroup quota, SIMD flags, the BLAS
 libraries and the kernel each chose, thread variables, numba's threads / threading layer / target
@@ -713,20 +714,36 @@ def table_from_raw(path: str, clock: str, step_repeats: int) -> list[str]:
     """:func:`scale_table` of a ``--raw-out`` file: every round's figures as the run wrote them
     (keyed by the minutes of speech), so that a kept run's table can be read again or recomputed
     another way without rerunning it. ``clock`` and ``step_repeats`` only label the table: give
-    the run's own."""
-    try:
-        raw = json.loads(Path(path).read_text())
-        per_size = {float(m): list(runs) for m, runs in raw.items()}
-    except (OSError, ValueError, AttributeError) as exc:
-        raise SystemExit(f"{path}: not a --raw-out file of bench_pipeline.py --scale ({exc})")
-    rounds = {r.get("round") for runs in per_size.values() for r in runs}
-    return scale_table(per_size, clock, step_repeats,
-                       f"From {path}: {len(rounds)} rounds at each size, as the run kept them")
+    the run's own. Several files, comma-separated: their rounds pooled, file by file in the order
+    given (each round keeps its own paired ratios; a size's round r of one file goes with the
+    other sizes' round r of the same file), for a run continued on other speakers
+    (``--first-seed``)."""
+    per_size: dict[float, list[dict]] = {}
+    n_rounds = 0
+    for one in path.split(","):
+        try:
+            raw = json.loads(Path(one).read_text())
+            runs = {float(m): list(v) for m, v in raw.items()}
+        except (OSError, ValueError, AttributeError) as exc:
+            raise SystemExit(f"{one}: not a --raw-out file of bench_pipeline.py --scale ({exc})")
+        if per_size and set(runs) != set(per_size):
+            raise SystemExit(f"{one}: sizes {sorted(runs)} differ from the first file's "
+                             f"{sorted(per_size)}; pool runs of the same --scale")
+        n = min(len(v) for v in runs.values())  # a file's last round may lack a size (stopped)
+        for m, v in runs.items():
+            per_size.setdefault(m, []).extend(v[:n])
+        n_rounds += len({r.get("round") for v in runs.values() for r in v[:n]})
+    seeds = sorted({r.get("seed") for v in per_size.values() for r in v if r.get("seed") is not None})
+    what = (f"From {path}: {n_rounds} rounds at each size, as the run kept them" if "," not in path
+            else f"From {path} pooled: {n_rounds} rounds at each size (seeds "
+                 f"{', '.join(map(str, seeds))}), as the runs kept them")
+    return scale_table(per_size, clock, step_repeats, what)
 
 
 def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: int = 1,
                vary_seed: bool = False, order: str = "alternate",
-               raw_out: str | None = None, interleave: bool = False) -> list[str]:
+               raw_out: str | None = None, interleave: bool = False, first_seed: int = 0
+               ) -> list[str]:
     """Issue 23: every step at 4 × each size (fresh process each; a step under
     :data:`REPEAT_BELOW_S` as the fastest of ``step_repeats`` runs), ratio per doubling, peak RSS
     (:func:`scale_table`).
@@ -736,7 +753,8 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: in
     every round): this box's speed drifts by ±20 % within minutes (the same E-step 7.0 and
     12.2 ms in runs a minute apart), and one run per size, the sizes one after the other, puts
     that drift into the ratios per doubling. ``vary_seed``: round r on the demo speaker of seed r
-    (the module's ``--vary-seed``), else every round on seed 0. ``raw_out``: every round's
+    (the module's ``--vary-seed``; seed ``first_seed`` + r with ``--first-seed``), else every
+    round on seed ``first_seed`` (0). ``raw_out``: every round's
     result as JSON, so that any figure of the table can be recomputed. ``interleave``: each
     round one process running the sizes side by side, step by step (:func:`interleaved_sizes`),
     for ratios with less of the box's drift in them; no peak RSS per size."""
@@ -745,7 +763,7 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: in
     os.environ.pop(_REPEAT_ENV, None)  # the smallest size's first run chooses the rerun steps
     try:
         for rnd in range(rounds):
-            seed = rnd if vary_seed else 0
+            seed = first_seed + (rnd if vary_seed else 0)
             if interleave:
                 for m in sizes:
                     build_demo_corpus(seed=seed, duration_s=60.0 * m)  # outside the timed process
@@ -792,14 +810,16 @@ def scale_rows(sizes: list[float], clock: str, step_repeats: int = 5, rounds: in
                        "descending from step to step (round 1 starting ascending, round 2 "
                        "descending, …), so a step's runs at the sizes lie seconds to a minute "
                        "apart; no peak RSS per size (one process)"
-                       + (f"; round r on the demo speaker of seed r (seeds 0–{rounds - 1})"
-                          if vary_seed else "; every round on seed 0"))
+                       + (f"; round r on the demo speaker of seed {first_seed} + r (seeds "
+                          f"{first_seed}–{first_seed + rounds - 1})" if vary_seed
+                          else f"; every round on seed {first_seed}"))
     elif rounds > 1:
         description = (f"Each size run {rounds} times, "
                        + ("the sizes ascending in even rounds and descending in odd ones"
                           if order == "alternate" else "the sizes ascending every round")
-                       + (f", round r on the demo speaker of seed r (seeds 0–{rounds - 1}, corpus "
-                          "and analysis)" if vary_seed else ", every round on seed 0"))
+                       + (f", round r on the demo speaker of seed {first_seed} + r (seeds "
+                          f"{first_seed}–{first_seed + rounds - 1}, corpus and analysis)"
+                          if vary_seed else f", every round on seed {first_seed}"))
     else:
         description = ("Each size run once (`--rounds 1`): the sizes one after the other, so the "
                        "box's drift over the run is in the ratios")
@@ -898,6 +918,10 @@ def main(argv=None) -> int:
                     "(4, the order alternating: what session 15 judged the ratios per doubling on)")
     ap.add_argument("--vary-seed", action="store_true",
                     help="--scale: round r on the demo speaker of seed r (medians over speakers)")
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="--scale: the first round's demo speaker (with --vary-seed round r is on "
+                    "seed FIRST_SEED + r): a run continued on other speakers, pooled with the "
+                    "first by --from-raw A,B")
     ap.add_argument("--order", choices=("alternate", "ascending"), default="alternate",
                     help="--scale: the sizes' order in each round (alternate: ascending, then "
                     "descending, ...; ascending: sessions 8-14's)")
@@ -949,7 +973,8 @@ def main(argv=None) -> int:
         print("\n".join(scale_rows([float(m) for m in args.scale.split(",")], args.clock,
                                     args.step_repeats, max(1, args.rounds),
                                     vary_seed=args.vary_seed, order=args.order,
-                                    raw_out=args.raw_out, interleave=args.interleave)) + "\n",
+                                    raw_out=args.raw_out, interleave=args.interleave,
+                                    first_seed=args.first_seed)) + "\n",
               flush=True)
     if args.hour or args.synth_minutes:
         print("| what | wall s | CPU s | peak RSS MB |\n|---|---|---|---|", flush=True)

@@ -320,3 +320,59 @@ def test_a_rerun_step_reports_its_fastest_run_and_the_table_says_so(monkeypatch)
     old = {m: [dict(r, rerun=["s"]) for r in rs] for m, rs in runs.items()}
     assert any("the fastest of 5 runs" in line for line in bp.scale_table(new, "wall", 5, "x"))
     assert any("the median of 5 runs" in line for line in bp.scale_table(old, "wall", 5, "x"))
+
+
+def test_two_raw_files_pool_their_rounds(tmp_path, capsys):
+    """--from-raw A,B: the rounds of two runs (the second on other speakers, --first-seed)
+    pooled, each keeping its own paired ratios: the table of the concatenated rounds, planted so
+    that only pooling gives the right median (A's rounds alone say 4.00 for the quadratic step,
+    B's rounds a slower box); sizes that differ between the files are refused."""
+    import json
+
+    a, b = _runs(_cost), _runs(_cost, drift=(0.9, 1.2))
+    for name, per_size, seed0 in (("a.json", a, 0), ("b.json", b, 3)):
+        (tmp_path / name).write_text(json.dumps(
+            {f"{m:g}": [dict(r, round=i, seed=seed0 + i) for i, r in enumerate(runs)]
+             for m, runs in per_size.items()}))
+    pooled = {m: a[m] + b[m] for m in SIZES}
+    paths = f"{tmp_path / 'a.json'},{tmp_path / 'b.json'}"
+    assert bp.main(["--from-raw", paths, "--clock", "cpu"]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    want = [ln for ln in bp.scale_table(pooled, "cpu", 5, "x") if ln.startswith("|")]
+    assert [ln for ln in printed if ln.startswith("|")] == want
+    assert any(ln.startswith(f"From {paths} pooled: 5 rounds at each size (seeds 0, 1, 2, 3, 4)")
+               for ln in printed)
+    steps, _ = bp.paired_ratios(pooled, lambda r: r["steps"]["linear"])
+    assert steps == pytest.approx([2.0, 2.0])  # each round's own drift cancels in its ratio
+    (tmp_path / "c.json").write_text(json.dumps({"28": a[28.0], "56": a[56.0]}))
+    with pytest.raises(SystemExit, match="c.json: sizes .* differ from the first file's"):
+        bp.main(["--from-raw", f"{tmp_path / 'a.json'},{tmp_path / 'c.json'}"])
+
+
+def test_first_seed_moves_every_rounds_speaker(monkeypatch):
+    """--first-seed N with --vary-seed: round r on the demo speaker of seed N + r (corpus built
+    and child run on it); without --vary-seed every round on seed N."""
+    import json
+
+    built, ran = [], []
+    monkeypatch.setattr(bp, "build_demo_corpus", lambda seed, duration_s: built.append(seed))
+    monkeypatch.setattr(bp, "box_speed_ms", lambda: 1.0)
+
+    def child(body, args):
+        seed = int(args[args.index("--seed") + 1])
+        ran.append(seed)
+        sizes = [float(m) for m in args[args.index("--interleaved-sizes") + 1].split(",")]
+        res = [{"minutes": 4 * m, "steps": {"s": m}, "wall": m, "cpu": m, "peak_rss_mb": 1.0,
+                "rerun": [], "rerun_estimate": "fastest"} for m in sizes]
+
+        class P:
+            stdout = json.dumps(res)
+        return P(), 1.0, 1.0
+
+    monkeypatch.setattr(bp, "_child", child)
+    lines = bp.scale_rows([7, 14], "wall", rounds=3, vary_seed=True, interleave=True, first_seed=8)
+    assert ran == [8, 9, 10] and sorted(set(built)) == [8, 9, 10]
+    assert any("seeds 8–10" in ln for ln in lines)
+    ran.clear()
+    bp.scale_rows([7, 14], "wall", rounds=2, vary_seed=False, interleave=True, first_seed=8)
+    assert ran == [8, 8]
