@@ -490,12 +490,40 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: kB
 
 
+#: the row of :func:`warm_neural`'s seconds in a scale child's results
+WARM_ROW = "neural: torch's import and a first training (once per process, before the steps), s"
+
+
+def warm_neural() -> float:
+    """Import torch and train a tiny ``neural`` model (2 × 600 frames of noise, 1 epoch), once,
+    before a scale child's timed steps; returns its wall seconds (:data:`WARM_ROW`).
+
+    ``neural``'s training imports torch late (``analysis.models.neural``), and torch's first
+    training in a process pays its set-up once (~1 s here, besides the import's ~1.5 s). Under
+    ``--interleave`` that fell on whichever size ran the step first, 4 × 28 minutes in rounds 2, 4,
+    6 and 8 and 4 × 112 in rounds 1, 3, 5 and 7 (:func:`step_order`): in session 22's first run
+    the ms per epoch grew 2.20–2.61 from 56 to 112 minutes in the odd rounds and 1.60–2.04 in the
+    even ones, and the training's row 2.63 (28 → 56: 1.43). A once-per-process cost is not a cost
+    of the speech's length; the paper-scale table (:func:`analyse`) still pays it in its step,
+    as a user's run does."""
+    from analysis.models.neural import train_neural
+
+    t0 = time.perf_counter()
+    r = np.random.default_rng(0)
+    train_neural([r.standard_normal((600, 3)) for _ in range(2)],
+                 [r.standard_normal((600, 6)) for _ in range(2)], random_state=0, max_epochs=1)
+    return time.perf_counter() - t0
+
+
 def one_size(minutes: float, seed: int = 0, n_draws: int = 10) -> dict:
-    """The analysis at 4 × ``minutes`` in this (fresh) process: seconds per step, peak RSS."""
+    """The analysis at 4 × ``minutes`` in this (fresh) process: seconds per step, peak RSS
+    (torch warmed up first, :func:`warm_neural`)."""
     corpus = load_manifest(build_demo_corpus(seed=seed, duration_s=60.0 * minutes))
+    warm = warm_neural()
     w0, c0 = time.perf_counter(), _cpu_with_workers()
     t = analyse(corpus, seed=seed, n_draws=n_draws)
     steps = {k: v for k, v in t.items() if not k.startswith("_")}
+    steps[WARM_ROW] = warm
     return {"minutes": 4 * minutes, "steps": steps,
             "wall": time.perf_counter() - w0 - _RERUNS[0],
             "cpu": _cpu_with_workers() - c0 - _RERUNS[1], "peak_rss_mb": _peak_rss_mb(),
@@ -521,9 +549,11 @@ def interleaved_sizes(sizes: list[float], seed: int = 0, n_draws: int = 10, rnd:
     size, without a peak RSS (the sizes share the process: nan); a size's wall and CPU seconds
     are those of its own steps, reruns left out. Λ_g's and Λ_p's per-iteration warm starts go
     further: the sizes' in turn, warm start by warm start (:class:`SideBySideStage1`), each
-    size's seconds counted to it."""
+    size's seconds counted to it. torch is warmed up first (:func:`warm_neural`), its seconds
+    every size's :data:`WARM_ROW`."""
     sizes = sorted(sizes)
     corpora = {m: load_manifest(build_demo_corpus(seed=seed, duration_s=60.0 * m)) for m in sizes}
+    warm = warm_neural()  # torch's once-per-process set-up, before any size's steps
     t = {m: {} for m in sizes}
     stage1 = SideBySideStage1(len(sizes), rnd)  # Λ_g's and Λ_p's warm starts: the sizes in turn
     gens = {m: analysis_steps(corpora[m], t[m], seed=seed, n_draws=n_draws, per_iteration=stage1)
@@ -550,7 +580,8 @@ def interleaved_sizes(sizes: list[float], seed: int = 0, n_draws: int = 10, rnd:
                 cpu[m] -= c
             stage1.moved.clear()
         step += 1
-    return [{"minutes": 4 * m, "steps": {k: v for k, v in t[m].items() if not k.startswith("_")},
+    return [{"minutes": 4 * m, "steps": {**{k: v for k, v in t[m].items() if not k.startswith("_")},
+                                         WARM_ROW: warm},
              "wall": wall[m], "cpu": cpu[m], "peak_rss_mb": float("nan"),
              "step_repeats": _REPEATS[0], "rerun": list(_RERUN_KEYS),
              "rerun_estimate": RERUN_ESTIMATE} for m in sizes]

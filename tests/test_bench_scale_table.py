@@ -164,16 +164,24 @@ def test_interleaved_sizes_run_each_step_at_every_size_before_the_next(monkeypat
             yield
         t["_private"] = object()
 
+    def fake_warm():  # torch's once-per-process set-up: 100 s on the planted clock
+        clock[0] += 100.0
+        calls.append("warm")
+        return 100.0
+
     monkeypatch.setattr(bp, "analysis_steps", fake_steps)
+    monkeypatch.setattr(bp, "warm_neural", fake_warm)
     monkeypatch.setattr(bp, "build_demo_corpus", lambda seed, duration_s: duration_s / 60.0)
     monkeypatch.setattr(bp, "load_manifest", lambda m: m)
     monkeypatch.setattr(bp.time, "perf_counter", lambda: clock[0])
     monkeypatch.setattr(bp, "_cpu_with_workers", lambda: 2 * clock[0])
     out = bp.interleaved_sizes([14.0, 7.0], seed=3, rnd=1)
-    assert calls == [(0, 14.0), (0, 7.0), (1, 7.0), (1, 14.0), (2, 14.0), (2, 7.0)]
+    # the warm-up once, before any size's first step, and in no size's wall or CPU seconds
+    assert calls == ["warm", (0, 14.0), (0, 7.0), (1, 7.0), (1, 14.0), (2, 14.0), (2, 7.0)]
     assert [r["minutes"] for r in out] == [28.0, 56.0]
     for r, m in zip(out, (7.0, 14.0)):
-        assert r["steps"] == {f"step {k}": (k + 1) * m for k in range(3)}  # no private keys
+        assert r["steps"] == {**{f"step {k}": (k + 1) * m for k in range(3)},  # no private keys
+                              bp.WARM_ROW: 100.0}
         assert r["wall"] == pytest.approx(6 * m) and r["cpu"] == pytest.approx(12 * m)
         assert math.isnan(r["peak_rss_mb"])
 
@@ -271,6 +279,7 @@ def test_interleaved_sizes_count_each_sizes_warm_starts_to_it(monkeypatch):
         return out, spent
 
     monkeypatch.setattr(bp, "analysis_steps", fake_steps)
+    monkeypatch.setattr(bp, "warm_neural", lambda: 0.0)
     monkeypatch.setattr(bp, "stage1_per_iteration_sizes", fake_sizes)
     monkeypatch.setattr(bp, "build_demo_corpus", lambda seed, duration_s: duration_s / 60.0)
     monkeypatch.setattr(bp, "load_manifest", lambda m: m)
@@ -376,3 +385,4 @@ def test_first_seed_moves_every_rounds_speaker(monkeypatch):
     ran.clear()
     bp.scale_rows([7, 14], "wall", rounds=2, vary_seed=False, interleave=True, first_seed=8)
     assert ran == [8, 8]
+
