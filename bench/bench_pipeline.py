@@ -16,7 +16,7 @@ markdown table (median of the repeats). Scale rows (issue 23):
 * ``--scale M1,M2,...``: the analysis of :func:`analyse` (every step, the coupling's shift null
   and the bootstrap included) on the demo at 4 × Mi minutes, each size in a fresh process (peak
   RSS per size, ``ru_maxrss``), one run per size; then the time ratio per doubling of every step
-  (target ≤ 2.2: linear cost). A step shorter than 2 s (:data:`REPEAT_BELOW_S`) at the smallest
+  (target ≤ 2.2: linear cost). A step shorter than 3 s (:data:`REPEAT_BELOW_S`) at the smallest
   size is rerun within the run at every size, ``--step-repeats`` (5) runs in all, and its row is
   the fastest of them (the median until session 21): one sample of a sub-second step on a shared
   box moves by ±25 %, so its ratio per doubling was noise; and this box's speed switches between
@@ -127,8 +127,11 @@ def _now() -> float:
 _REPEATS = [1]
 #: in the ``--scale`` rows the smallest size reruns every step shorter than this (seconds on the
 #: step clock); the larger sizes rerun the same steps (their keys, passed in this variable), so a
-#: step is measured the same way at every size
-REPEAT_BELOW_S = 2.0
+#: step is measured the same way at every size. 3 s since session 22 (2 s before): the evaluation
+#: of the 7 systems (2.4 s at 28 minutes) and Γ_gp + IOHMM (2.5 s) ran once per size, and the
+#: evaluation on one test recording of 28 minutes per recording read 6.02, 9.00 and 9.26 s in
+#: three runs of one process (the same bundle; 1.73–2.21 s and 3.21–3.93 s at 7 and 14 minutes)
+REPEAT_BELOW_S = 3.0
 _REPEAT_ENV = "BENCH_PIPELINE_RERUN_STEPS"
 #: wall and CPU seconds spent in reruns (taken out of a size's whole-analysis figures), and the
 #: keys of the steps rerun
@@ -943,7 +946,7 @@ def main(argv=None) -> int:
     ap.add_argument("--synth-minutes", type=float, help="time `analysis synthesize` on this "
                     "much speech (issue 23: 10)")
     ap.add_argument("--step-repeats", type=int, default=5,
-                    help=f"--scale: runs of each step under {REPEAT_BELOW_S:g} s (median reported)")
+                    help=f"--scale: runs of each step under {REPEAT_BELOW_S:g} s (the fastest reported)")
     ap.add_argument("--rounds", type=int, default=1,
                     help="--scale: run the sizes in turn this many times, medians reported "
                     "(4, the order alternating: what session 15 judged the ratios per doubling on)")

@@ -207,7 +207,7 @@ def test_a_steps_rerun_is_decided_once_for_the_sizes_of_a_process(monkeypatch):
 
     assert bp._timed("s", step(1.0))[1] == 1.0 and len(runs) == 3
     assert bp._timed("s", step(3.0))[1] == 3.0 and len(runs) == 6
-    assert bp._timed("long", step(5.0))[1] == 5.0 and len(runs) == 7  # over 2 s: once
+    assert bp._timed("long", step(5.0))[1] == 5.0 and len(runs) == 7  # over REPEAT_BELOW_S: once
     assert bp._timed("long", step(1.0))[1] == 1.0 and len(runs) == 8  # ... at every size
     assert bp._RERUN_KEYS == ["s"]
 
