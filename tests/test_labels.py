@@ -18,6 +18,16 @@ def test_runs_to_segments_against_a_frame_loop(rng):
     rebuilt = np.concatenate([[m] * (b - a) for a, b, m in segs])
     np.testing.assert_array_equal(rebuilt, lab)
     assert all(segs[i][2] != segs[i + 1][2] for i in range(len(segs) - 1))
+    # plain Python ints in tuples (the segments go to JSON and to numba-free loops)
+    assert all(type(s) is tuple and all(type(v) is int for v in s) for s in segs)
+    # brute force: a new segment wherever the label changes, scanning the frames
+    brute, start = [], 0
+    for i in range(1, lab.size + 1):
+        if i == lab.size or lab[i] != lab[start]:
+            brute.append((start, i, int(lab[start])))
+            start = i
+    assert segs == brute
+    assert runs_to_segments([7]) == [(0, 1, 7)]
     assert runs_to_segments([]) == []
     with pytest.raises(ParameterError, match="1-D"):
         runs_to_segments(np.zeros((2, 2)))
