@@ -17,7 +17,7 @@ markdown table (median of the repeats). Scale rows (issue 23):
   and the bootstrap included) on the demo at 4 × Mi minutes, each size in a fresh process (peak
   RSS per size, ``ru_maxrss``), one run per size; then the time ratio per doubling of every step
   (target ≤ 2.2: linear cost). A step shorter than 3 s (:data:`REPEAT_BELOW_S`) at the smallest
-  size is rerun within the run at every size, ``--step-repeats`` (5) runs in all, and its row is
+  size (its first run, or its second where the first is longer: first calls) is rerun within the run at every size, ``--step-repeats`` (5) runs in all, and its row is
   the fastest of them (the median until session 21): one sample of a sub-second step on a shared
   box moves by ±25 %, so its ratio per doubling was noise; and this box's speed switches between
   two levels ~1.5× apart from one run of a few seconds to the next, so that the median of five
@@ -151,26 +151,42 @@ def _timed(key: str, fn):
     """``(fn(), seconds)`` of the step ``key`` on the step clock. A rerun step (see
     :data:`REPEAT_BELOW_S`) is run ``_REPEATS`` times in all and the fastest run is reported
     (:data:`RERUN_ESTIMATE`; the module docstring says why); the first run's result is returned
-    (every step is seeded: the reruns compute the same)."""
+    (every step is seeded: the reruns compute the same).
+
+    Which steps are rerun is the parent's list (``_REPEAT_ENV``) or, without it, decided by the
+    step's first size in this process: rerun if its first run is under the threshold, and where
+    it is not, if a second run is (since session 23: a first run pays first calls, imports and
+    numba's cache loads, and in session 22 that put the 7 systems' evaluation, 2.1 s at 28
+    minutes, and Γ_gp + IOHMM, 2.3 s, over 3 s, so that they ran once per size)."""
     t0 = _now()
     out = fn()
     runs = [_now() - t0]
+    if _REPEATS[0] <= 1:
+        return out, runs[0]
+    w0, c0 = time.perf_counter(), _cpu_with_workers()
     chosen = os.environ.get(_REPEAT_ENV)
     if chosen is not None:
         rerun = key in json.loads(chosen)
-    else:  # the first run of ``key`` in this process decides, for every size that runs here
-        rerun = _DECIDED.setdefault(key, runs[0] < REPEAT_BELOW_S)
-    if _REPEATS[0] > 1 and rerun:
-        if key not in _RERUN_KEYS:
-            _RERUN_KEYS.append(key)
-        w0, c0 = time.perf_counter(), _cpu_with_workers()
-        for _ in range(_REPEATS[0] - 1):
+    elif key in _DECIDED:  # decided at an earlier size of this process
+        rerun = _DECIDED[key]
+    else:  # decided here, for every size that runs in this process, on the step's steady cost
+        if runs[0] >= REPEAT_BELOW_S:  # a first run pays first calls: decide on a second
             t0 = _now()
             fn()
             runs.append(_now() - t0)
-        _RERUNS[0] += time.perf_counter() - w0
-        _RERUNS[1] += _cpu_with_workers() - c0
-    return out, min(runs)
+        rerun = _DECIDED[key] = runs[-1] < REPEAT_BELOW_S
+    if rerun:
+        if key not in _RERUN_KEYS:
+            _RERUN_KEYS.append(key)
+        while len(runs) < _REPEATS[0]:
+            t0 = _now()
+            fn()
+            runs.append(_now() - t0)
+    _RERUNS[0] += time.perf_counter() - w0
+    _RERUNS[1] += _cpu_with_workers() - c0
+    # a step not rerun reports its first run, as at every other size (a deciding second run is
+    # left out of the row and, as a rerun, of the whole-analysis figures)
+    return out, (min(runs) if rerun else runs[0])
 
 
 def _machine() -> str:

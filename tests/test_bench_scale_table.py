@@ -207,9 +207,41 @@ def test_a_steps_rerun_is_decided_once_for_the_sizes_of_a_process(monkeypatch):
 
     assert bp._timed("s", step(1.0))[1] == 1.0 and len(runs) == 3
     assert bp._timed("s", step(3.0))[1] == 3.0 and len(runs) == 6
-    assert bp._timed("long", step(5.0))[1] == 5.0 and len(runs) == 7  # over REPEAT_BELOW_S: once
-    assert bp._timed("long", step(1.0))[1] == 1.0 and len(runs) == 8  # ... at every size
+    # over REPEAT_BELOW_S twice (the second run decides): its first run is its row, once at
+    # every later size
+    assert bp._timed("long", step(5.0))[1] == 5.0 and len(runs) == 8
+    assert bp._timed("long", step(1.0))[1] == 1.0 and len(runs) == 9  # ... at every size
     assert bp._RERUN_KEYS == ["s"]
+
+
+def test_a_step_whose_first_run_pays_first_calls_is_decided_on_its_second(monkeypatch):
+    """A first run over REPEAT_BELOW_S that only its first calls put there (planted: 5 s, then
+    2 s a run) is rerun, at this size and the next: the row is the fastest of _REPEATS runs, the
+    first run's result is returned, and a later size's first run no longer decides."""
+    monkeypatch.delenv(bp._REPEAT_ENV, raising=False)
+    monkeypatch.setattr(bp, "_DECIDED", {})
+    monkeypatch.setattr(bp, "_RERUN_KEYS", [])
+    monkeypatch.setattr(bp, "_RERUNS", [0.0, 0.0])
+    monkeypatch.setattr(bp, "_REPEATS", [3])
+    clock = [0.0]
+    monkeypatch.setattr(bp, "_now", lambda: clock[0])
+    runs = []
+
+    def step(first, then):
+        def fn():
+            clock[0] += first if not runs else then
+            runs.append(clock[0])
+            return len(runs)
+        return fn
+
+    assert bp._timed("eval", step(5.0, 2.0)) == (1, 2.0) and len(runs) == 3
+    runs.clear()
+    assert bp._timed("eval", step(8.0, 4.0)) == (1, 4.0) and len(runs) == 3  # rerun here too
+    assert bp._RERUN_KEYS == ["eval"]
+    monkeypatch.setattr(bp, "_REPEATS", [1])  # the paper-scale table: one run, nothing decided
+    runs.clear()
+    assert bp._timed("other", step(5.0, 2.0)) == (1, 5.0) and len(runs) == 1
+    assert "other" not in bp._DECIDED
 
 
 class _FakeFit:
