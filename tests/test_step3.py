@@ -199,6 +199,37 @@ def test_label_lag_profile_finds_a_planted_lag(rng):
         label_lag_profile(g, p, 5, 5, max_lag=-1)
 
 
+def test_label_lag_profile_against_frame_by_frame_counts(rng):
+    """Brute force: at every lag, the overlapping frame pairs of every recording counted one by
+    one into a dict and their plug-in MI in plain Python; recordings of unequal lengths, one
+    shorter than the longest lags, one empty, and labels past n_gesture / n_prosody."""
+    from math import log
+
+    Ts = (90, 7, 0, 150)
+    g = [rng.integers(0, 4, T) for T in Ts]
+    p = [rng.integers(0, 3, T) for T in Ts]
+    g[3][5] = 6  # a gesture label past n_gesture = 4
+    lags, mi = label_lag_profile(g, p, 4, 3, max_lag=10)
+    assert lags.tolist() == list(range(-10, 11))
+    for L, m in zip(lags.tolist(), mi):
+        pairs = [(int(a[t]), int(b[t - L])) for a, b in zip(g, p)
+                 for t in range(len(a)) if 0 <= t - L < len(a)]
+        n = len(pairs)
+        joint, ga, pa = {}, {}, {}
+        for x, y in pairs:
+            joint[x, y] = joint.get((x, y), 0) + 1
+            ga[x] = ga.get(x, 0) + 1
+            pa[y] = pa.get(y, 0) + 1
+        ref = sum(c / n * log(c * n / (ga[x] * pa[y])) for (x, y), c in joint.items())
+        assert m == pytest.approx(max(ref, 0.0), abs=1e-12), L
+    with pytest.raises(ParameterError, match="longer than every recording"):
+        label_lag_profile([np.zeros(5, int)], [np.zeros(5, int)], 2, 2, max_lag=5)
+    with pytest.raises(ParameterError, match="differ in length"):
+        label_lag_profile([np.zeros(5, int)], [np.zeros(4, int)], 2, 2, max_lag=1)
+    with pytest.raises(ParameterError, match="prosody labels of recording 0"):
+        label_lag_profile([np.zeros(5, int)], [np.full(5, -1)], 2, 2, max_lag=1)
+
+
 def test_positional_symbols():
     assert positional_symbols([2, 2, 2, 2, 2, 2, 0]).tolist() == [6, 6, 7, 7, 8, 8, 0]
 

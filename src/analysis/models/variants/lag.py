@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 
 from analysis.core.errors import ParameterError
-from analysis.core.labels import mutual_information
+from analysis.core.labels import label_stream, mutual_information_from_counts
 from analysis.hmm.parallel import ParallelHMM
 
 #: Lags searched by default, frames at 30 fps (−1 s .. +1 s, the coupling issue's range).
@@ -28,6 +28,14 @@ def label_lag_profile(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequ
     sign convention (positive lag: gestures follow prosody). Frames whose partner falls outside
     the recording are dropped (no edge replication, which would inflate MI at long lags).
 
+    How (session 23): each lag's joint counts are the ``np.bincount`` of the pair codes
+    ``ℓ^g · K_p + ℓ^p`` of the overlapping frames, summed over the recordings, and the MI of
+    all lags is one call of :func:`~analysis.core.labels.mutual_information_from_counts`. Before,
+    every lag concatenated the recordings' overlaps and counted them with ``np.add.at``: 0.50 s
+    for 3 recordings of 28 minutes, 0.10 s at 7 minutes (2.65× from 7 to 14 minutes). The
+    tables are K_g × K_p with K = max(``n_*``, largest label + 1) over all recordings (before,
+    over one lag's frames: the same MI, zero rows add nothing).
+
     Returns
     -------
     lags : ndarray of int, shape (2·max_lag + 1,)
@@ -36,23 +44,29 @@ def label_lag_profile(gesture_labels: Sequence[np.ndarray], prosody_labels: Sequ
     if not isinstance(max_lag, (int, np.integer)) or max_lag < 0:
         raise ParameterError(f"max_lag={max_lag!r} must be a non-negative integer (frames)")
     lags = np.arange(-int(max_lag), int(max_lag) + 1)
-    mi = np.empty(lags.size)
-    for i, L in enumerate(lags):
-        ga, pa = [], []
-        for g, p in zip(gesture_labels, prosody_labels):
-            g, p = np.asarray(g), np.asarray(p)
-            if g.shape != p.shape:
-                raise ParameterError(f"gesture and prosody labels differ in length ({g.size} vs "
-                                     f"{p.size}): bring prosody labels to the gesture rate first")
-            T = g.size
+    pairs = []
+    for i, (g, p) in enumerate(zip(gesture_labels, prosody_labels)):
+        g, p = np.asarray(g), np.asarray(p)
+        if g.shape != p.shape:
+            raise ParameterError(f"gesture and prosody labels differ in length ({g.size} vs "
+                                 f"{p.size}): bring prosody labels to the gesture rate first")
+        if g.size:  # an empty recording has no frame at any lag
+            pairs.append((label_stream(g, f"gesture labels of recording {i}"),
+                          label_stream(p, f"prosody labels of recording {i}")))
+    if not any(g.size > max_lag for g, _ in pairs):  # the longest lags would have no frame
+        raise ParameterError(f"max_lag={max_lag} is longer than every recording")
+    n_g = max([int(n_gesture)] + [int(g.max()) + 1 for g, _ in pairs])
+    n_p = max([int(n_prosody)] + [int(p.max()) + 1 for _, p in pairs])
+    codes = [(g * n_p, p) for g, p in pairs]
+    counts = np.zeros((lags.size, n_g * n_p), dtype=np.int64)
+    for i, L in enumerate(lags.tolist()):
+        for gc, p in codes:
+            T = gc.size
             if abs(L) >= T:
                 continue
-            ga.append(g[L:] if L >= 0 else g[:T + L])
-            pa.append(p[:T - L] if L >= 0 else p[-L:])
-        if not ga:
-            raise ParameterError(f"max_lag={max_lag} is longer than every recording")
-        mi[i] = mutual_information(np.concatenate(ga), np.concatenate(pa), n_gesture, n_prosody)
-    return lags, mi
+            pair = gc[L:] + p[:T - L] if L >= 0 else gc[:T + L] + p[-L:]
+            counts[i] += np.bincount(pair, minlength=n_g * n_p)
+    return lags, mutual_information_from_counts(counts.reshape(lags.size, n_g, n_p))
 
 
 def positional_symbols(prosody_labels, n_positions: int = N_POSITIONS) -> np.ndarray:
