@@ -140,6 +140,12 @@ _RERUN_KEYS: list[str] = []
 #: whether each step is rerun, as its first run in this process decided (without
 #: ``_REPEAT_ENV``): the sizes of an ``--interleave`` child rerun the same steps
 _DECIDED: dict[str, bool] = {}
+#: the size running now over the smallest size of this process (an ``--interleave`` child sets
+#: it before each size's step; 1 elsewhere): a step decided at a larger size, which ran it
+#: first, compares its run with :data:`REPEAT_BELOW_S` times this, the threshold's equivalent
+#: for a linear cost. Since session 23: in its first run a step that ran the sizes descending
+#: (Γ_gp + IOHMM: 2.1 s at 28 min, 9.1 s at 112) was decided at 112 minutes, and ran once.
+_SIZE_SCALE = [1.0]
 
 
 #: what a rerun step's row reports of its runs (recorded with every result: the raw files of
@@ -157,7 +163,9 @@ def _timed(key: str, fn):
     step's first size in this process: rerun if its first run is under the threshold, and where
     it is not, if a second run is (since session 23: a first run pays first calls, imports and
     numba's cache loads, and in session 22 that put the 7 systems' evaluation, 2.1 s at 28
-    minutes, and Γ_gp + IOHMM, 2.3 s, over 3 s, so that they ran once per size)."""
+    minutes, and Γ_gp + IOHMM, 2.3 s, over 3 s, so that they ran once per size). The threshold
+    is for the smallest size; where a larger one decides (``--interleave`` runs some steps'
+    sizes descending), it is scaled by the sizes' ratio (:data:`_SIZE_SCALE`)."""
     t0 = _now()
     out = fn()
     runs = [_now() - t0]
@@ -170,11 +178,12 @@ def _timed(key: str, fn):
     elif key in _DECIDED:  # decided at an earlier size of this process
         rerun = _DECIDED[key]
     else:  # decided here, for every size that runs in this process, on the step's steady cost
-        if runs[0] >= REPEAT_BELOW_S:  # a first run pays first calls: decide on a second
+        limit = REPEAT_BELOW_S * _SIZE_SCALE[0]
+        if runs[0] >= limit:  # a first run pays first calls: decide on a second
             t0 = _now()
             fn()
             runs.append(_now() - t0)
-        rerun = _DECIDED[key] = runs[-1] < REPEAT_BELOW_S
+        rerun = _DECIDED[key] = runs[-1] < limit
     if rerun:
         if key not in _RERUN_KEYS:
             _RERUN_KEYS.append(key)
@@ -586,10 +595,13 @@ def interleaved_sizes(sizes: list[float], seed: int = 0, n_draws: int = 10, rnd:
             if m not in live:
                 continue
             r0, w0, c0 = list(_RERUNS), time.perf_counter(), _cpu_with_workers()
+            _SIZE_SCALE[0] = m / sizes[0]  # a step decided here: its threshold at this size
             try:
                 next(gens[m])
             except StopIteration:
                 live.discard(m)
+            finally:
+                _SIZE_SCALE[0] = 1.0
             wall[m] += time.perf_counter() - w0 - (_RERUNS[0] - r0[0])
             cpu[m] += _cpu_with_workers() - c0 - (_RERUNS[1] - r0[1])
             for key, (w, c) in stage1.moved.items():  # other sizes' warm starts, run in m's step

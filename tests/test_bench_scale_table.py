@@ -186,6 +186,47 @@ def test_interleaved_sizes_run_each_step_at_every_size_before_the_next(monkeypat
         assert math.isnan(r["peak_rss_mb"])
 
 
+def test_a_step_decided_at_a_larger_size_is_rerun_as_the_smallest_would_decide(monkeypatch):
+    """--interleave runs some steps' sizes descending, so a larger size can decide whether a
+    step is rerun. Planted steps cost 0.3 × m s (2.1 s at 7 min: rerun) or 0.5 × m s (3.5 s: not)
+    on a planted clock; the oracle is the decision at the smallest size, whichever size runs the
+    step first (step 0 and 2 descending, step 1 ascending in round 1)."""
+    clock = [0.0]
+    runs = {}
+
+    def fake_steps(corpus, t, seed=0, n_draws=10, per_iteration=None):
+        for k, cost in enumerate((0.3, 0.5, 0.5)):
+            def fn(k=k, cost=cost):
+                clock[0] += cost * corpus
+                runs.setdefault((k, corpus), []).append(cost * corpus)
+            _, t[f"step {k}"] = bp._timed(f"s{k}", fn)
+            yield
+
+    monkeypatch.delenv(bp._REPEAT_ENV, raising=False)
+    monkeypatch.setattr(bp, "_DECIDED", {})
+    monkeypatch.setattr(bp, "_RERUN_KEYS", [])
+    monkeypatch.setattr(bp, "_RERUNS", [0.0, 0.0])
+    monkeypatch.setattr(bp, "_REPEATS", [3])
+    monkeypatch.setattr(bp, "analysis_steps", fake_steps)
+    monkeypatch.setattr(bp, "warm_neural", lambda: 0.0)
+    monkeypatch.setattr(bp, "build_demo_corpus", lambda seed, duration_s: duration_s / 60.0)
+    monkeypatch.setattr(bp, "load_manifest", lambda m: m)
+    monkeypatch.setattr(bp, "_now", lambda: clock[0])
+    monkeypatch.setattr(bp.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(bp, "_cpu_with_workers", lambda: clock[0])
+    out = bp.interleaved_sizes([7.0, 14.0], rnd=1)
+    assert [bp.step_order([7.0, 14.0], k, 1)[0] for k in range(3)] == [14.0, 7.0, 14.0]
+    assert bp._RERUN_KEYS == ["s0"]
+    assert len(runs[0, 7.0]) == len(runs[0, 14.0]) == 3  # rerun at both sizes
+    assert len(runs[1, 7.0]) == 2 and len(runs[1, 14.0]) == 1  # 7 decided on a second run
+    assert len(runs[2, 14.0]) == 2 and len(runs[2, 7.0]) == 1  # 14 decided, at 2 × 3 s
+    for r, m in zip(out, (7.0, 14.0)):
+        assert r["steps"] == {"step 0": pytest.approx(0.3 * m), "step 1": pytest.approx(0.5 * m),
+                              "step 2": pytest.approx(0.5 * m), bp.WARM_ROW: 0.0}
+        assert r["wall"] == pytest.approx(1.3 * m)  # each step's first run; reruns left out
+    assert bp._SIZE_SCALE == [1.0]
+
+
 def test_a_steps_rerun_is_decided_once_for_the_sizes_of_a_process(monkeypatch):
     """Without the parent's list, the first run of a step in the process decides whether it is
     rerun, and a later size follows it: 1 s at the first size (rerun) and 3 s at the next (rerun
