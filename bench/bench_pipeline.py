@@ -687,6 +687,20 @@ def _median_finite(vals) -> float:
     return statistics.median(vals) if vals else float("nan")
 
 
+#: the scale table's rows that are counts or shares, not times: printed with their ratios, left
+#: out of the verdict (an EM fit's iterations, early stopping's epochs and the share of the total
+#: are the data's, not the cost's growth; since session 23)
+COUNT_ROWS = ("Γ_gp: EM iterations (restarts + moves)", "IOHMM: EM iterations",
+              "numba: kernels compiled (cache misses)", "neural: epochs run (early stopping)",
+              "neural: share of the analysis' total (%)")
+
+
+def is_count_row(name: str) -> bool:
+    """Whether the scale table's row ``name`` is a count or a share (:data:`COUNT_ROWS`, and the
+    step-iii variants' ``…: training, E-steps``), not seconds."""
+    return name in COUNT_ROWS or name.endswith(": training, E-steps")
+
+
 def paired_ratios(per_size: dict[float, list[dict]], get) -> tuple[list[float], float]:
     """Ratios per doubling of ``get(run)`` between neighbouring sizes, and over the whole span,
     each the median over the rounds of that round's own ratio.
@@ -741,7 +755,8 @@ def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int
                      + " | ".join(f"{k:.2f}" for k in ratios) + f" | {overall:.2f} |")
 
     for step in steps:
-        row(step, lambda r, step=step: r["steps"].get(step, float("nan")), "{:.2f}", check=True)
+        row(step, lambda r, step=step: r["steps"].get(step, float("nan")), "{:.2f}",
+            check=None if is_count_row(step) else True)
     row("whole analysis, wall s", lambda r: r["wall"], "{:.1f}")
     row("whole analysis, CPU s", lambda r: r["cpu"], "{:.1f}")
     if any(math.isfinite(r["peak_rss_mb"]) for r in results):  # not for --interleave's rounds
@@ -760,8 +775,9 @@ def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int
               f"({', '.join(results[0]['rerun']) or 'none'}); the whole-analysis rows leave the "
               "reruns out.",
               "", "Ratio per doubling of the speech (target ≤ 2.2 for every step and doubling, steps "
-              "over 50 ms; an EM fit's iteration count varies with the data, so one doubling can "
-              "exceed it where the overall growth is linear: read both columns): "
+              "over 50 ms, the count and share rows left out; an EM fit's iteration count varies "
+              "with the data, so one doubling can exceed it where the overall growth is linear: "
+              "read both columns): "
               + ("**met**" if not worst else "**not met** by " + fmt(worst)),
               "", "For comparison, the ratio of the sizes' medians (sessions 8–14's figure): "
               + ("≤ 2.2 for every step" if not unpaired else "over 2.2 for " + fmt(unpaired))]

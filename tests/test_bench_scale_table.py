@@ -35,6 +35,31 @@ def _cost(step, m):
     return {"linear": 0.1 * m, "n log n": 0.1 * m * math.log(m * 1800), "quadratic": 1e-3 * m * m}[step]
 
 
+def test_the_verdict_reads_time_rows_and_leaves_counts_out():
+    """Planted rounds: an EM iteration count and an E-step count that triple per doubling (the
+    data's), times linear → met; the same with one time row quadratic → not met, by it alone.
+    Every row is printed either way."""
+    def per_size(time_cost):
+        out = {}
+        for m in SIZES:
+            out[m] = [{"minutes": m, "wall": 10 * m, "cpu": 15 * m, "peak_rss_mb": 500 + m,
+                       "rerun": [], "steps": {"fit": time_cost(m),
+                                              "Γ_gp: EM iterations (restarts + moves)": 3.0 ** (m / 28),
+                                              "v: training, E-steps": 3.0 ** (m / 28)}}
+                      for _ in range(3)]
+        return out
+
+    met = bp.scale_table(per_size(lambda m: 0.1 * m), "wall", 5, "planted")
+    verdict = next(ln for ln in met if ln.startswith("Ratio per doubling"))
+    assert verdict.endswith("**met**")
+    assert any(ln.startswith("| Γ_gp: EM iterations") for ln in met)
+    bad = bp.scale_table(per_size(lambda m: 1e-3 * m * m), "wall", 5, "planted")
+    verdict = next(ln for ln in bad if ln.startswith("Ratio per doubling"))
+    assert "**not met** by fit (" in verdict and "iterations" not in verdict.split("**not met**")[1]
+    assert bp.is_count_row("joint_hmm_lag: training, E-steps")
+    assert not bp.is_count_row("joint_hmm_lag: training, ms per E-step (median; at lag 0 a lag-1 warm start's)")
+
+
 def test_paired_ratios_cancel_each_rounds_speed():
     per_size = _runs(_cost)
     steps, overall = bp.paired_ratios(per_size, lambda r: r["steps"]["linear"])
