@@ -211,6 +211,13 @@ def analyse(corpus, seed: int = 0, n_draws: int = 10) -> dict[str, float]:
     return t
 
 
+def em_iterations(model) -> int:
+    """EM iterations a fitted :class:`~analysis.hmm.parallel.ParallelHMM` ran: its restarts'
+    and its move candidates' (public records ``restarts_`` and ``moves_``; 0 where absent)."""
+    return (sum(int(r["n_iter"]) for r in getattr(model, "restarts_", []))
+            + sum(int(m.get("n_iter", 0)) for m in getattr(model, "moves_", [])))
+
+
 def analysis_steps(corpus, t: dict, seed: int = 0, n_draws: int = 10, per_iteration=None):
     """:func:`analyse` one step at a time: a generator that fills ``t`` (seconds per step, as
     :func:`analyse` returns it) and yields after each step, so that ``--interleave`` can run the
@@ -244,8 +251,7 @@ def analysis_steps(corpus, t: dict, seed: int = 0, n_draws: int = 10, per_iterat
     yield
     # EM iterations of the restarts and of the move candidates (public records): the fit's cost
     # is iterations × cost per iteration, and only the second must be linear in the frames
-    gg_iter = (sum(r["n_iter"] for r in gg.restarts_)
-               + sum(m.get("n_iter", 0) for m in getattr(gg, "moves_", [])))
+    gg_iter = em_iterations(gg)
     bundle = models.ModelBundle(
         lg, lp, gg, io, {}, fps, np.concatenate([ang[r.id] for r in corpus.train]).mean(0).tolist(),
         models.label_statistics([lab[r.id][0] for r in corpus.train], 5))
@@ -258,6 +264,10 @@ def analysis_steps(corpus, t: dict, seed: int = 0, n_draws: int = 10, per_iterat
     yield
     t["total"] = sum(t.values())
     t["Γ_gp: EM iterations (restarts + moves)"] = float(gg_iter)
+    # Λ_g's and Λ_p's too: their fit runs once per size, so its seconds carry these counts (in
+    # session 23's second run its 28 → 56 ratios were 1.56–3.60 with each iteration linear)
+    t["Λ_g: EM iterations (restarts + moves)"] = float(em_iterations(lg))
+    t["Λ_p: EM iterations (restarts + moves)"] = float(em_iterations(lp))
     t["IOHMM: EM iterations"] = float(len(io.monitor_) - 1)
     # Γ_gp once more on its own (outside the total): its time per EM iteration, the figure whose
     # growth with the frames must be linear (the iteration count varies with the data)
@@ -691,6 +701,7 @@ def _median_finite(vals) -> float:
 #: out of the verdict (an EM fit's iterations, early stopping's epochs and the share of the total
 #: are the data's, not the cost's growth; since session 23)
 COUNT_ROWS = ("Γ_gp: EM iterations (restarts + moves)", "IOHMM: EM iterations",
+              "Λ_g: EM iterations (restarts + moves)", "Λ_p: EM iterations (restarts + moves)",
               "numba: kernels compiled (cache misses)", "neural: epochs run (early stopping)",
               "neural: share of the analysis' total (%)")
 

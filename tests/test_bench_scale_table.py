@@ -57,6 +57,7 @@ def test_the_verdict_reads_time_rows_and_leaves_counts_out():
     verdict = next(ln for ln in bad if ln.startswith("Ratio per doubling"))
     assert "**not met** by fit (" in verdict and "iterations" not in verdict.split("**not met**")[1]
     assert bp.is_count_row("joint_hmm_lag: training, E-steps")
+    assert bp.is_count_row("Λ_g: EM iterations (restarts + moves)")
     assert not bp.is_count_row("joint_hmm_lag: training, ms per E-step (median; at lag 0 a lag-1 warm start's)")
 
 
@@ -484,3 +485,15 @@ def test_first_seed_moves_every_rounds_speaker(monkeypatch):
     bp.scale_rows([7, 14], "wall", rounds=2, vary_seed=False, interleave=True, first_seed=8)
     assert ran == [8, 8]
 
+
+
+
+def test_em_iterations_sums_the_restarts_and_the_move_candidates():
+    """Planted records: restarts of 12 and 30 iterations, move candidates of 5 and 7 and one
+    without a count (a candidate refused before EM) → 54; a model with no records → 0."""
+    class Fit:
+        restarts_ = [{"n_iter": 12, "final": -1.0}, {"n_iter": 30, "final": -0.9}]
+        moves_ = [{"n_iter": 5}, {"name": "split", "accepted": False}, {"n_iter": 7}]
+
+    assert bp.em_iterations(Fit()) == 54
+    assert bp.em_iterations(object()) == 0
