@@ -212,6 +212,15 @@ def test_interleaved_sizes_run_each_step_at_every_size_before_the_next(monkeypat
         assert math.isnan(r["peak_rss_mb"])
 
 
+def _fresh_reruns(monkeypatch, repeats):
+    """No parent's rerun list, nothing decided or rerun yet, ``repeats`` runs of a rerun step."""
+    monkeypatch.delenv(bp._REPEAT_ENV, raising=False)
+    monkeypatch.setattr(bp, "_DECIDED", {})
+    monkeypatch.setattr(bp, "_RERUN_KEYS", [])
+    monkeypatch.setattr(bp, "_RERUNS", [0.0, 0.0])
+    monkeypatch.setattr(bp, "_REPEATS", [repeats])
+
+
 def test_a_step_decided_at_a_larger_size_is_rerun_as_the_smallest_would_decide(monkeypatch):
     """--interleave runs some steps' sizes descending, so a larger size can decide whether a
     step is rerun. Planted steps cost 0.3 × m s (2.1 s at 7 min: rerun) or 0.5 × m s (3.5 s: not)
@@ -228,11 +237,7 @@ def test_a_step_decided_at_a_larger_size_is_rerun_as_the_smallest_would_decide(m
             _, t[f"step {k}"] = bp._timed(f"s{k}", fn)
             yield
 
-    monkeypatch.delenv(bp._REPEAT_ENV, raising=False)
-    monkeypatch.setattr(bp, "_DECIDED", {})
-    monkeypatch.setattr(bp, "_RERUN_KEYS", [])
-    monkeypatch.setattr(bp, "_RERUNS", [0.0, 0.0])
-    monkeypatch.setattr(bp, "_REPEATS", [3])
+    _fresh_reruns(monkeypatch, repeats=3)
     monkeypatch.setattr(bp, "analysis_steps", fake_steps)
     monkeypatch.setattr(bp, "warm_neural", lambda: 0.0)
     monkeypatch.setattr(bp, "build_demo_corpus", lambda seed, duration_s: duration_s / 60.0)
@@ -257,11 +262,7 @@ def test_a_steps_rerun_is_decided_once_for_the_sizes_of_a_process(monkeypatch):
     """Without the parent's list, the first run of a step in the process decides whether it is
     rerun, and a later size follows it: 1 s at the first size (rerun) and 3 s at the next (rerun
     too), so both sizes' rows are medians of the same number of runs."""
-    monkeypatch.delenv(bp._REPEAT_ENV, raising=False)
-    monkeypatch.setattr(bp, "_DECIDED", {})
-    monkeypatch.setattr(bp, "_RERUN_KEYS", [])
-    monkeypatch.setattr(bp, "_RERUNS", [0.0, 0.0])
-    monkeypatch.setattr(bp, "_REPEATS", [3])
+    _fresh_reruns(monkeypatch, repeats=3)
     clock = [0.0]
     monkeypatch.setattr(bp, "_now", lambda: clock[0])
     runs = []
@@ -285,11 +286,7 @@ def test_a_step_whose_first_run_pays_first_calls_is_decided_on_its_second(monkey
     """A first run over REPEAT_BELOW_S that only its first calls put there (planted: 5 s, then
     2 s a run) is rerun, at this size and the next: the row is the fastest of _REPEATS runs, the
     first run's result is returned, and a later size's first run no longer decides."""
-    monkeypatch.delenv(bp._REPEAT_ENV, raising=False)
-    monkeypatch.setattr(bp, "_DECIDED", {})
-    monkeypatch.setattr(bp, "_RERUN_KEYS", [])
-    monkeypatch.setattr(bp, "_RERUNS", [0.0, 0.0])
-    monkeypatch.setattr(bp, "_REPEATS", [3])
+    _fresh_reruns(monkeypatch, repeats=3)
     clock = [0.0]
     monkeypatch.setattr(bp, "_now", lambda: clock[0])
     runs = []
@@ -410,11 +407,7 @@ def test_a_rerun_step_reports_its_fastest_run_and_the_table_says_so(monkeypatch)
     """A step under REPEAT_BELOW_S run 5 times at 1.5, 1.0, 1.6, 1.5, 1.4 s on a planted clock
     (this box's two speed levels): its row is 1.0, and the scale table names the estimate — the
     fastest for the results written now, the median for raw files from before it was recorded."""
-    monkeypatch.delenv(bp._REPEAT_ENV, raising=False)
-    monkeypatch.setattr(bp, "_DECIDED", {})
-    monkeypatch.setattr(bp, "_RERUN_KEYS", [])
-    monkeypatch.setattr(bp, "_RERUNS", [0.0, 0.0])
-    monkeypatch.setattr(bp, "_REPEATS", [5])
+    _fresh_reruns(monkeypatch, repeats=5)
     clock, costs = [0.0], iter([1.5, 1.0, 1.6, 1.5, 1.4])
     monkeypatch.setattr(bp, "_now", lambda: clock[0])
 
