@@ -218,6 +218,14 @@ def em_iterations(model) -> int:
             + sum(int(m.get("n_iter", 0)) for m in getattr(model, "moves_", [])))
 
 
+def moves_won(model) -> int:
+    """Merge–split move candidates a fitted :class:`~analysis.hmm.parallel.ParallelHMM` accepted
+    (public record ``moves_``; 0 where absent). Each one won adds a round of candidates and its
+    own EM run to the fit: in session 24, Λ_p on seed 22 won none at 14 minutes per recording and
+    5 at 28, and its EM iterations went 130 → 288."""
+    return sum(bool(m.get("accepted")) for m in getattr(model, "moves_", []))
+
+
 def analysis_steps(corpus, t: dict, seed: int = 0, n_draws: int = 10, per_iteration=None):
     """:func:`analyse` one step at a time: a generator that fills ``t`` (seconds per step, as
     :func:`analyse` returns it) and yields after each step, so that ``--interleave`` can run the
@@ -268,6 +276,8 @@ def analysis_steps(corpus, t: dict, seed: int = 0, n_draws: int = 10, per_iterat
     # session 23's second run its 28 → 56 ratios were 1.56–3.60 with each iteration linear)
     t["Λ_g: EM iterations (restarts + moves)"] = float(em_iterations(lg))
     t["Λ_p: EM iterations (restarts + moves)"] = float(em_iterations(lp))
+    t["Λ_g: moves won"] = float(moves_won(lg))
+    t["Λ_p: moves won"] = float(moves_won(lp))
     t["IOHMM: EM iterations"] = float(len(io.monitor_) - 1)
     # Γ_gp once more on its own (outside the total): its time per EM iteration, the figure whose
     # growth with the frames must be linear (the iteration count varies with the data)
@@ -702,6 +712,7 @@ def _median_finite(vals) -> float:
 #: are the data's, not the cost's growth; since session 23)
 COUNT_ROWS = ("Γ_gp: EM iterations (restarts + moves)", "IOHMM: EM iterations",
               "Λ_g: EM iterations (restarts + moves)", "Λ_p: EM iterations (restarts + moves)",
+              "Λ_g: moves won", "Λ_p: moves won",
               "numba: kernels compiled (cache misses)", "neural: epochs run (early stopping)",
               "neural: share of the analysis' total (%)")
 

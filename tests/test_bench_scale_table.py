@@ -490,3 +490,21 @@ def test_em_iterations_sums_the_restarts_and_the_move_candidates():
 
     assert bp.em_iterations(Fit()) == 54
     assert bp.em_iterations(object()) == 0
+
+
+def test_moves_won_counts_the_accepted_candidates_and_is_a_count_row():
+    """Planted records: 4 candidates, 2 accepted (one flag absent, one False) → 2; no records →
+    0. The rows are counts: a tripling per doubling in them leaves the verdict met."""
+    class Fit:
+        moves_ = [{"n_iter": 8, "accepted": True}, {"n_iter": 8}, {"n_iter": 8, "accepted": False},
+                  {"n_iter": 17, "accepted": True}]
+
+    assert bp.moves_won(Fit()) == 2
+    assert bp.moves_won(object()) == 0
+    assert bp.is_count_row("Λ_g: moves won") and bp.is_count_row("Λ_p: moves won")
+    runs = {m: [{"minutes": m, "steps": {"Λ_p: moves won": 3.0 ** k, "fit": 0.1 * m},
+                 "wall": 0.1 * m, "cpu": 0.1 * m, "peak_rss_mb": float("nan"), "step_repeats": 1,
+                 "rerun": [], "rerun_estimate": "fastest"}]
+            for k, m in enumerate([28, 56, 112])}
+    lines = bp.scale_table(runs, "wall", 1, "planted")
+    assert any("**met**" in ln for ln in lines)
