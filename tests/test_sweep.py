@@ -464,6 +464,41 @@ def test_cell_kernels_get_glibc_default_malloc_not_the_nanny_tuning(monkeypatch,
     assert "MALLOC_TRIM_THRESHOLD_" not in seen and all(seen[n] == "1" for n in THREAD_ENV)
 
 
+_LLVMPIPE_THREADS = """
+import os, numpy as np
+from analysis.render.frames import HeadRenderer
+with HeadRenderer(size=(64, 48)) as r:
+    r.render(np.zeros(3))
+    names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task")]
+print(sum(n.startswith("llvmpipe") for n in names))
+"""
+
+
+def test_a_cells_renderer_runs_as_many_threads_as_the_cell_is_given(tmp_path):
+    """The 3-D head of notebooks 00 and 04 renders through Mesa's llvmpipe, which starts one
+    render thread per CPU unless LP_NUM_THREADS says otherwise: a one-thread cell's kernel must
+    start one. Oracle: the render threads the OS lists for a process that rendered a frame under
+    a cell's environment, against the same process under the worker's own environment."""
+    from analysis.workflow.sweep import cell_environment
+
+    if not Path("/proc/self/task").is_dir():
+        pytest.skip("no /proc/self/task to count the render threads in")
+    worker = {k: v for k, v in os.environ.items() if k != "LP_NUM_THREADS"}
+
+    def render_threads(env) -> int:
+        out = subprocess.run([sys.executable, "-c", _LLVMPIPE_THREADS], env=env, cwd=tmp_path,
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr[-2000:]
+        return int(out.stdout.strip().splitlines()[-1])
+
+    free = render_threads(worker)
+    if free < 2:
+        pytest.skip(f"the renderer here starts {free} llvmpipe thread(s) on its own: "
+                    "not Mesa's llvmpipe, or one CPU, so a cap of 1 cannot be told apart")
+    assert render_threads(cell_environment(1, worker)) == 1
+    assert cell_environment(2, worker)["LP_NUM_THREADS"] == "2"
+
+
 def test_a_local_cluster_leaves_port_8787_alone():
     """The sweep's LocalCluster serves its HTTP routes on a port of the system's choosing on
     loopback: with port 8787 taken (another cluster, another program), distributed warns

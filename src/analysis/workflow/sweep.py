@@ -15,7 +15,8 @@ Scheduling (no home-made pool)
     use (:func:`analysis.core.threads.available_cpus`), one thread per worker, worker processes (a
     notebook kernel is a process anyway). Each cell caps the threads of everything below it to one: ``ANALYSIS_HMM_THREADS=1``
     (the numba E-step's threads, :class:`analysis.hmm.parallel.ParallelHMM` ``n_jobs``),
-    ``NUMBA_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` = 1,
+    ``NUMBA_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` and
+    ``LP_NUM_THREADS`` (the offscreen renderer's, Mesa llvmpipe; :data:`THREAD_ENV`) = 1,
     set in the worker before its kernels start (they inherit the environment), so ``n`` workers use
     ``n`` cores. ``threads_per_cell`` changes the cap (e.g. 4 workers × 4 threads on a 16-core node).
     When the cells have ended, the sweep's own figures are drawn on the same workers, side by
@@ -128,9 +129,14 @@ __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "coll
            "write_reports", "SharedCluster", "THREAD_ENV", "cell_environment", "local_cluster",
            "LOCAL_CLUSTER_CONFIG"]
 
-#: Environment every cell runs under (``{n}``: threads per cell).
+#: Environment every cell runs under (``{n}``: threads per cell). ``LP_NUM_THREADS``: the
+#: render threads of Mesa's llvmpipe (the software OpenGL behind the offscreen 3-D head of
+#: notebooks 00 and 04), by default one per CPU. Choice (issue 23, session 25): capped like the
+#: rest, so two one-thread cells on two cores do not run four render threads; notebook 04's
+#: render cell took 6.2 s (median of 4) with it against 6.6 s (of 8) without, two smoke cells at
+#: once on the 2-core box, and 7.6 s against 5.8 s alone (a sweep's cells are not alone).
 THREAD_ENV = ("ANALYSIS_HMM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-              "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+              "OMP_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS")
 SWEEP_VERSION = 1
 #: Where a LocalCluster's scheduler serves HTTP (its health and metrics routes; the dashboard
 #: itself needs bokeh, which is not installed): loopback, a port the system picks. distributed
