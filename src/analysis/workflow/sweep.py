@@ -129,12 +129,8 @@ __all__ = ["Cell", "parse_grid", "parse_seeds", "plan_sweep", "run_sweep", "coll
            "write_reports", "SharedCluster", "THREAD_ENV", "cell_environment", "local_cluster",
            "LOCAL_CLUSTER_CONFIG"]
 
-#: Environment every cell runs under (``{n}``: threads per cell). ``LP_NUM_THREADS``: the
-#: render threads of Mesa's llvmpipe (the software OpenGL behind the offscreen 3-D head of
-#: notebooks 00 and 04), by default one per CPU. Choice (issue 23, session 25): capped like the
-#: rest, so two one-thread cells on two cores do not run four render threads; notebook 04's
-#: render cell took 6.2 s (median of 4) with it against 6.6 s (of 8) without, two smoke cells at
-#: once on the 2-core box, and 7.6 s against 5.8 s alone (a sweep's cells are not alone).
+#: Environment every cell runs under (``{n}``: threads per cell); ``LP_NUM_THREADS``: the offscreen
+#: renderer's (Mesa llvmpipe: one per CPU by default; bench/README.md, ``## Sweep``, session 25).
 THREAD_ENV = ("ANALYSIS_HMM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
               "OMP_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS")
 SWEEP_VERSION = 1
