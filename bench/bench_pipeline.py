@@ -51,7 +51,12 @@ markdown table (median of the repeats). Scale rows (issue 23):
   every step at each size in turn before the next step (:func:`interleaved_sizes`, the order of
   :func:`step_order`): a step's runs at the three sizes then lie seconds to a minute apart, not
   a quarter of an hour, so a box whose speed drifts 2× between runs (session 19) puts less of
-  that into the ratios; no peak RSS per size there (run without it for those).
+  that into the ratios; no peak RSS per size there (run without it for those). After the
+  verdict, each time row's ratios with a 95 % interval (:func:`median_interval`, a percentile
+  bootstrap of the median over the rounds, seeded): a row whose interval lies above 2.2 grows
+  faster on this evidence, one whose interval crosses 2.2 is not decided by these rounds (one
+  8-round run of session 25 moved a median ratio by 0.38 against session 23's on the same
+  seeds and the same EM iterations).
 * ``--hour``: ``run_pipeline`` (notebooks 00 → 05, what ``analysis run`` does) on the demo at
   4 × 15 min, wall time and the kernels' peak RSS (target < 5 min on 2 cores), then each
   notebook's wall and CPU seconds (its kernel's, ffmpeg included) and the slowest cells.
@@ -734,15 +739,59 @@ def paired_ratios(per_size: dict[float, list[dict]], get) -> tuple[list[float], 
     and put that difference into the ratio; the paired ratio cancels whatever is common to a
     round. ``per_size[m][r]`` is round r's result at m minutes; ``get`` returns a figure or nan
     (a step a round lacks)."""
+    steps, overall = round_ratios(per_size, get)
+    return [_median_finite(k) for k in steps], _median_finite(overall)
+
+
+def round_ratios(per_size: dict[float, list[dict]], get) -> tuple[list[list[float]], list[float]]:
+    """Every round's own ratio per doubling of ``get(run)``: one list over the rounds per pair of
+    neighbouring sizes, and one over the whole span (nan where a round lacks the figure); what
+    :func:`paired_ratios` takes the medians of and :func:`paired_ratio_intervals` resamples."""
     sizes = sorted(per_size)
     n = min(len(per_size[m]) for m in sizes)
     val = {m: [get(per_size[m][r]) for r in range(n)] for m in sizes}
-    steps = [_median_finite(_per_doubling(val[a][r], val[b][r], a, b) for r in range(n))
+    steps = [[_per_doubling(val[a][r], val[b][r], a, b) for r in range(n)]
              for a, b in zip(sizes, sizes[1:])]
-    overall = _median_finite(_per_doubling(val[sizes[0]][r], val[sizes[-1]][r], sizes[0],
-                                           sizes[-1]) for r in range(n)) if len(sizes) > 1 \
-        else float("nan")
+    overall = ([_per_doubling(val[sizes[0]][r], val[sizes[-1]][r], sizes[0], sizes[-1])
+                for r in range(n)] if len(sizes) > 1 else [])
     return steps, overall
+
+
+#: the confidence of :func:`paired_ratio_intervals` and its resamples (fixed, so that a kept raw
+#: file gives the same intervals every time it is read)
+INTERVAL_LEVEL, INTERVAL_RESAMPLES, INTERVAL_SEED = 0.95, 9999, 0
+
+
+def median_interval(values) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of the median of ``values`` (the rounds' own ratios;
+    nan left out), by :func:`scipy.stats.bootstrap` with a fixed seed; (nan, nan) for fewer
+    than 3 values.
+
+    Choice: the rounds are resampled, not the runs within a round, because a round's sizes share
+    its speaker and its state of the box (:func:`paired_ratios`); the percentile method, because
+    the median of a few rounds takes only a few values and BCa's corrections are unstable there.
+    With 8 rounds the interval runs between about the 2nd and the 7th smallest ratio: it says how
+    far another run of as many rounds on other speakers could land, which is what one run's
+    median ratio must be read against."""
+    from scipy.stats import bootstrap
+
+    vals = np.array([v for v in values if math.isfinite(v)], dtype=float)
+    if vals.size < 3:
+        return float("nan"), float("nan")
+    if np.all(vals == vals[0]):  # no spread: the interval is the value (scipy warns otherwise)
+        return float(vals[0]), float(vals[0])
+    res = bootstrap((vals,), np.median, confidence_level=INTERVAL_LEVEL, method="percentile",
+                    n_resamples=INTERVAL_RESAMPLES, vectorized=True,
+                    random_state=np.random.default_rng(INTERVAL_SEED))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def paired_ratio_intervals(per_size: dict[float, list[dict]], get
+                           ) -> tuple[list[tuple[float, float]], tuple[float, float]]:
+    """:func:`median_interval` of each median :func:`paired_ratios` reports: per pair of
+    neighbouring sizes, and over the whole span."""
+    steps, overall = round_ratios(per_size, get)
+    return [median_interval(k) for k in steps], median_interval(overall)
 
 
 def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int,
@@ -761,18 +810,28 @@ def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int
     lines = [f"| step ({clock} s) | {head} | ratio {ratio_head} | overall per doubling |",
              "|---|" + "---|" * (len(sizes) + max(1, len(sizes) - 1) + 1)]
     worst, unpaired = [], []
+    above, across, interval_rows = [], [], []  # the intervals' reading (paired_ratio_intervals)
     steps = list(dict.fromkeys(k for r in results for k in r["steps"]))  # a step absent at a size: nan
 
     def row(name, get, fmt, check=None):
         vals = [get(r) for r in results]
         ratios, overall = paired_ratios(per_size, get)
         if check is not None:
-            for (ma, mb), (a, b), k in zip(zip(sizes, sizes[1:]), zip(vals, vals[1:]), ratios):
+            spans, _ = paired_ratio_intervals(per_size, get)
+            cells = []
+            for (ma, mb), (a, b), k, (lo, hi) in zip(zip(sizes, sizes[1:]), zip(vals, vals[1:]),
+                                                     ratios, spans):
                 if a >= 0.05 and k > 2.2:  # below 50 ms a ratio is timer noise
                     worst.append((name, ma, mb, k))
                 k_med = _per_doubling(a, b, ma, mb)
                 if a >= 0.05 and k_med > 2.2:
                     unpaired.append((name, ma, mb, k_med))
+                cells.append(f"{k:.2f} [{lo:.2f}, {hi:.2f}]" if a >= 0.05 else "(under 50 ms)")
+                if a >= 0.05 and lo > 2.2:
+                    above.append((name, ma, mb, lo, hi))
+                elif a >= 0.05 and not hi <= 2.2:  # nan (under 3 rounds): not decided either
+                    across.append((name, ma, mb, lo, hi))
+            interval_rows.append(f"| {name} | " + " | ".join(cells) + " |")
         lines.append(f"| {name} | " + " | ".join(fmt.format(v) for v in vals) + " | "
                      + " | ".join(f"{k:.2f}" for k in ratios) + f" | {overall:.2f} |")
 
@@ -803,6 +862,19 @@ def scale_table(per_size: dict[float, list[dict]], clock: str, step_repeats: int
               + ("**met**" if not worst else "**not met** by " + fmt(worst)),
               "", "For comparison, the ratio of the sizes' medians (sessions 8–14's figure): "
               + ("≤ 2.2 for every step" if not unpaired else "over 2.2 for " + fmt(unpaired))]
+    n_rounds = min(len(v) for v in per_size.values())
+    span = lambda w: "; ".join(f"{s} ({a:g}→{b:g} min: [{lo:.2f}, {hi:.2f}])"  # noqa: E731
+                               for s, a, b, lo, hi in w)
+    lines += ["", f"The time rows' ratios per doubling with their {INTERVAL_LEVEL:.0%} intervals "
+              f"(percentile bootstrap of the median over the {n_rounds} rounds, "
+              f"`median_interval`): how far the median of as many rounds on other speakers "
+              "could land.", "",
+              "| step | " + " | ".join(f"{a:g}→{b:g} [interval]" for a, b in zip(sizes, sizes[1:]))
+              + " |", "|---|" + "---|" * max(1, len(sizes) - 1), *interval_rows, "",
+              "By the intervals: shown to grow faster than 2.2 per doubling (the interval above "
+              "2.2): " + (span(above) if above else "**none**") + "; not decided by these rounds "
+              "(the interval across 2.2): " + (span(across) if across else "none")
+              + "; every other time row over 50 ms shown ≤ 2.2 (the interval below it)."]
     if probed:
         lines += ["", "The box speed probe (`_report.box_speed_ms`) does the same work before every "
                   "run: its ratio between two sizes of a round is the box's drift between those "

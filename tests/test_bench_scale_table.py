@@ -508,3 +508,59 @@ def test_moves_won_counts_the_accepted_candidates_and_is_a_count_row():
             for k, m in enumerate([28, 56, 112])}
     lines = bp.scale_table(runs, "wall", 1, "planted")
     assert any("**met**" in ln for ln in lines)
+
+
+def _binom_sf(k: int, n: int, p: float) -> float:
+    """P(X ≥ k) for X ~ Binomial(n, p), from its terms (the oracle of the intervals' test)."""
+    return sum(math.comb(n, j) * p ** j * (1 - p) ** (n - j) for j in range(k, n + 1))
+
+
+def test_median_interval_is_the_bootstrap_distribution_of_the_median_in_closed_form():
+    """The median of a resample of 7 distinct ratios is its 4th smallest draw, so
+    P(median ≤ v_k) = P(Binomial(7, k/7) ≥ 4): the 95 % percentile interval is the pair of
+    values where that distribution function crosses 2.5 % and 97.5 % (checked to lie far
+    from both, so the resamples' sampling error cannot move it). Ties: 4 rounds at 2.0 and 4 at
+    3.0 give [2.0, 3.0] (a resample's median is 2.0 or 3.0 with probability 0.36 each); one value
+    repeated gives itself; under 3 rounds, no interval."""
+    vals = [1.7, 1.9, 2.0, 2.1, 2.3, 2.6, 2.9]
+    cdf = [_binom_sf(4, 7, k / 7) for k in range(1, 8)]
+    lo_k = next(k for k, c in enumerate(cdf) if c >= 0.025)
+    hi_k = next(k for k, c in enumerate(cdf) if c >= 0.975)
+    assert min(abs(c - q) for c in cdf for q in (0.025, 0.975)) > 0.01  # the atoms are clear
+    assert bp.median_interval(vals[::-1]) == (vals[lo_k], vals[hi_k])
+    assert bp.median_interval([2.0] * 4 + [3.0] * 4) == (2.0, 3.0)
+    assert bp.median_interval([2.0] * 5 + [float("nan")]) == (2.0, 2.0)
+    assert all(math.isnan(v) for v in bp.median_interval([2.0, 2.5, float("nan")]))
+
+
+def test_the_intervals_tell_a_faster_step_from_one_these_rounds_cannot_decide():
+    """8 planted rounds: a linear step (every round's ratio 2), a linear step whose rounds' ratios
+    spread 1.6–2.6 (median 2.1, a run's median could land over 2.2: not decided), and a step
+    whose every round grows 2.5–2.9 per doubling (shown faster). The interval table lists each
+    ratio with :func:`median_interval` of its rounds' ratios, and the reading names each step
+    once, in its place."""
+    spread = np.linspace(0.8, 1.3, 8)  # round r's ratio 2·spread[r] on the noisy step
+    fast = np.linspace(1.25, 1.45, 8)[::-1]
+    per_size = {m: [] for m in SIZES}
+    for r in range(8):
+        for m in SIZES:
+            d = m / 28
+            per_size[m].append({"minutes": m, "wall": 10 * m, "cpu": 15 * m, "peak_rss_mb": 500 + m,
+                                "rerun": [], "steps": {"steady": 0.1 * d,
+                                                       "noisy": d * spread[r] ** math.log2(d),
+                                                       "fast": d * fast[r] ** math.log2(d)}})
+    lines = bp.scale_table(per_size, "wall", 5, "planted")
+    noisy = bp.median_interval(2 * spread)
+    fst = bp.median_interval(2 * fast)
+    assert noisy[0] < 2.2 < noisy[1] and fst[0] > 2.2
+    assert f"| noisy | {2 * np.median(spread):.2f} [{noisy[0]:.2f}, {noisy[1]:.2f}] | " \
+           f"{2 * np.median(spread):.2f} [{noisy[0]:.2f}, {noisy[1]:.2f}] |" in lines
+    assert "| steady | 2.00 [2.00, 2.00] | 2.00 [2.00, 2.00] |" in lines
+    reading = next(ln for ln in lines if ln.startswith("By the intervals"))
+    faster, rest = reading.split("; not decided by these rounds")
+    assert "fast (28→56 min" in faster and "fast (56→112 min" in faster and "noisy" not in faster
+    assert "noisy (28→56 min" in rest and "noisy (56→112 min" in rest
+    assert "steady" not in reading and "fast (" not in rest
+    few = bp.scale_table({m: runs[:2] for m, runs in per_size.items()}, "wall", 5, "planted")
+    reading = next(ln for ln in few if ln.startswith("By the intervals"))
+    assert "steady (28→56 min: [nan, nan])" in reading.split("not decided")[1]
